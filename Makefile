@@ -1,0 +1,45 @@
+# amb-codesign: every job has a target; the venv is made here.
+PY      ?= python3
+VENV    := .venv
+BIN     := $(VENV)/bin
+STAMP   := $(VENV)/.installed
+CONFIG  ?=
+CFG_ARG := $(if $(CONFIG),--config $(CONFIG),)
+
+.PHONY: all venv firmware test test-fast analyze sil bench cross check clean
+
+all: firmware
+
+$(STAMP): pyproject.toml
+	$(PY) -m venv $(VENV)
+	$(BIN)/pip install --quiet --upgrade pip
+	$(BIN)/pip install --quiet -e '.[test]'
+	touch $(STAMP)
+
+venv: $(STAMP)
+
+firmware: $(STAMP)
+	$(BIN)/amb-codesign firmware $(CFG_ARG) --out firmware/generated
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+test-fast: $(STAMP)
+	$(BIN)/python -m pytest -q -m 'not slow'
+
+analyze: $(STAMP)
+	$(BIN)/amb-codesign analyze $(CFG_ARG) --out out/analysis
+
+sil: $(STAMP)
+	$(BIN)/amb-codesign sil $(CFG_ARG) --out out/sil
+
+bench: $(STAMP)
+	$(BIN)/python -m bench
+
+cross: firmware
+	$(BIN)/python -m hil.cross firmware/generated
+
+check: test cross
+
+clean:
+	rm -rf out build firmware/generated .pytest_cache

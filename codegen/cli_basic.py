@@ -1,0 +1,60 @@
+"""``config`` and ``plant``: the default config, and the paper's eq. 6 at one speed."""
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+
+import numpy as np
+
+from .config import default_config_text, load_config
+from .errors import InputError
+from .model import FORCE_INPUTS, ROTOR_STATES, SENSOR_OUTPUTS, eq6_matrices
+
+
+def add_config_arg(p: argparse.ArgumentParser) -> None:
+    """The ``--config FILE`` option every command takes."""
+    p.add_argument("--config", metavar="FILE", default=None,
+                   help="TOML config (keys it omits keep the built-in default)")
+
+
+def register(sub) -> None:
+    p = sub.add_parser("config", help="print the default config (TOML)")
+    add_config_arg(p)
+    p.set_defaults(func=_config)
+    p = sub.add_parser("plant", help="the paper's eq. 6 rotor at one speed (state space)")
+    add_config_arg(p)
+    p.add_argument("--rpm", type=float, required=True, help="rotor speed, rpm")
+    p.add_argument("--json", action="store_true", help="print {A,B,C,D,states,inputs,outputs}")
+    p.set_defaults(func=_plant)
+
+
+def _config(args) -> int:
+    if args.config is None:
+        sys.stdout.write(default_config_text())
+    else:
+        from .config import to_toml
+        sys.stdout.write(to_toml(load_config(args.config), header=f"config read from {args.config}"))
+    return 0
+
+
+def _plant(args) -> int:
+    cfg = load_config(args.config)
+    top = cfg.rotor.max_speed_rpm
+    if not (0.0 <= args.rpm <= top) or not np.isfinite(args.rpm):
+        raise InputError(f"--rpm {args.rpm:g}: allowed 0 .. rotor.max_speed_rpm = {top:g}")
+    A, B, C, _ = eq6_matrices(cfg.rotor, args.rpm)
+    D = np.zeros((4, 4))
+    if args.json:
+        json.dump({"A": A.tolist(), "B": B.tolist(), "C": C.tolist(), "D": D.tolist(),
+                   "states": list(ROTOR_STATES), "inputs": list(FORCE_INPUTS),
+                   "outputs": list(SENSOR_OUTPUTS), "speed_rpm": args.rpm}, sys.stdout)
+        sys.stdout.write("\n")
+        return 0
+    np.set_printoptions(linewidth=200, precision=5)
+    print(f"# eq. 6 at {args.rpm:g} rpm: 12 states, inputs {', '.join(FORCE_INPUTS)}, "
+          f"outputs {', '.join(SENSOR_OUTPUTS)}")
+    print("states:", " ".join(ROTOR_STATES))
+    for name, M in (("A", A), ("B", B), ("C", C)):
+        print(f"{name} =\n{M}")
+    return 0

@@ -1,0 +1,376 @@
+"""Configuration: the TOML schema of interfaces.md section 1, validated into frozen dataclasses.
+
+Every key has a type and an allowed range. Unknown keys, wrong types and out-of-range values
+raise :class:`ConfigError` with a one-line message naming the key (``section.key``), the value
+and the allowed range; the CLI turns that into exit code 2.
+"""
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import math
+import tomllib
+from dataclasses import dataclass, fields
+from importlib import resources
+from pathlib import Path
+from typing import Any, Mapping
+
+from .errors import ConfigError
+
+__all__ = [
+    "Config", "Rotor", "Bearing", "Controller", "Notch", "Effects", "ConfigError",
+    "default_config", "default_config_text", "load_config", "config_from_dict", "to_toml",
+    "with_overrides", "parse_override", "config_hash",
+]
+
+INF = math.inf
+
+
+@dataclass(frozen=True)
+class Spec:
+    """Type and allowed range of one key: lo <(=) value <(=) hi."""
+    kind: type
+    lo: float = -INF
+    hi: float = INF
+    lo_open: bool = False
+    hi_open: bool = False
+
+    def describe(self) -> str:
+        lo = "(" if self.lo_open else "["
+        hi = ")" if self.hi_open else "]"
+        name = "integer" if self.kind is int else "number"
+        return f"a {name} in {lo}{_fmt(self.lo)}, {_fmt(self.hi)}{hi}"
+
+
+def _fmt(v: float) -> str:
+    if v == INF:
+        return "inf"
+    if v == -INF:
+        return "-inf"
+    return f"{v:g}"
+
+
+POS = dict(lo=0.0, lo_open=True)      # strictly positive
+NONNEG = dict(lo=0.0)                 # zero or positive
+
+SCHEMA: dict[str, dict[str, Spec]] = {
+    "rotor": {
+        "mass_kg": Spec(float, **POS, hi=1e5),
+        "J1e_kgm2": Spec(float, **POS, hi=1e4),
+        "J2e_kgm2": Spec(float, **POS, hi=1e4),
+        "J1z_kgm2": Spec(float, **NONNEG, hi=1e4),
+        "J2z_kgm2": Spec(float, **NONNEG, hi=1e4),
+        "lm_m": Spec(float, **POS, hi=10.0),
+        "ls_m": Spec(float, **POS, hi=10.0),
+        "kk_Nm_per_rad": Spec(float, **POS, hi=1e12),
+        "kv_Nms_per_rad": Spec(float, **NONNEG, hi=1e6),
+        "rated_speed_rpm": Spec(float, **POS, hi=1e6),
+        "max_speed_rpm": Spec(float, **NONNEG, hi=1e6),
+    },
+    "bearing": {
+        "ki_N_per_A": Spec(float, **POS, hi=1e6),
+        "kx_N_per_m": Spec(float, **NONNEG, hi=1e10),
+        "amplifier_bandwidth_hz": Spec(float, **POS, hi=1e7),
+        "stiffness_N_per_m": Spec(float, **POS, hi=1e10),
+        "damping_ratio": Spec(float, **POS, hi=5.0),
+    },
+    "controller": {
+        "fs_hz": Spec(float, lo=100.0, hi=1e7),
+        "compute_delay_samples": Spec(int, lo=0, hi=16),
+        "adc_bits": Spec(int, lo=2, hi=24),
+        "adc_m_per_lsb": Spec(float, **POS, hi=1e-2),
+        "dac_bits": Spec(int, lo=2, hi=24),
+        "dac_A_per_lsb": Spec(float, **POS, hi=10.0),
+        "integral_corner_hz": Spec(float, **NONNEG, hi=1e6),
+        "derivative_filter_hz": Spec(float, **POS, hi=1e7),
+        "integrator_limit_A": Spec(float, **POS, hi=1e4),
+    },
+    "notch": {
+        "fc1_hz": Spec(float, **POS, hi=1e7),
+        "grades": Spec(int, lo=0, hi=4),
+        "q_factor": Spec(float, **POS, hi=100.0),
+        "feedback_k": Spec(float, lo=0.0, hi=1.0, hi_open=True),
+        "omega2_ratio": Spec(float, lo=1.0, hi=4.0),
+        "table_fc1_min_hz": Spec(float, **POS, hi=1e7),
+        "table_fc1_max_hz": Spec(float, **POS, hi=1e7),
+        "table_fc1_step_hz": Spec(float, **POS, hi=1e7),
+    },
+    "effects": {
+        "delay_s": Spec(float, lo=0.0, hi=0.01),
+        "kk_drop_at_rated": Spec(float, lo=0.0, hi=1.0, hi_open=True),
+        "second_mode_hz": Spec(float, lo=0.0, hi=1e6),
+        "second_mode_damping_ratio": Spec(float, lo=0.0, hi=1.0),
+        "second_mode_gain_per_kg": Spec(float, lo=-1e6, hi=1e6),
+    },
+}
+
+
+@dataclass(frozen=True)
+class Rotor:
+    mass_kg: float
+    J1e_kgm2: float
+    J2e_kgm2: float
+    J1z_kgm2: float
+    J2z_kgm2: float
+    lm_m: float
+    ls_m: float
+    kk_Nm_per_rad: float
+    kv_Nms_per_rad: float
+    rated_speed_rpm: float
+    max_speed_rpm: float
+
+
+@dataclass(frozen=True)
+class Bearing:
+    ki_N_per_A: float
+    kx_N_per_m: float
+    amplifier_bandwidth_hz: float
+    stiffness_N_per_m: float
+    damping_ratio: float
+
+
+@dataclass(frozen=True)
+class Controller:
+    fs_hz: float
+    compute_delay_samples: int
+    adc_bits: int
+    adc_m_per_lsb: float
+    dac_bits: int
+    dac_A_per_lsb: float
+    integral_corner_hz: float
+    derivative_filter_hz: float
+    integrator_limit_A: float
+
+    @property
+    def ts_s(self) -> float:
+        return 1.0 / self.fs_hz
+
+
+@dataclass(frozen=True)
+class Notch:
+    fc1_hz: float
+    grades: int
+    q_factor: float
+    feedback_k: float
+    omega2_ratio: float
+    table_fc1_min_hz: float
+    table_fc1_max_hz: float
+    table_fc1_step_hz: float
+
+    def table_fc1_hz(self) -> list[float]:
+        """The fc1 grid of the board's notch table, in Hz (min..max inclusive)."""
+        n = int(round((self.table_fc1_max_hz - self.table_fc1_min_hz) / self.table_fc1_step_hz))
+        return [self.table_fc1_min_hz + i * self.table_fc1_step_hz for i in range(n + 1)]
+
+
+@dataclass(frozen=True)
+class Effects:
+    delay_s: float
+    kk_drop_at_rated: float
+    second_mode_hz: float
+    second_mode_damping_ratio: float
+    second_mode_gain_per_kg: float
+
+
+SECTION_TYPES = {"rotor": Rotor, "bearing": Bearing, "controller": Controller,
+                 "notch": Notch, "effects": Effects}
+
+
+@dataclass(frozen=True)
+class Config:
+    rotor: Rotor
+    bearing: Bearing
+    controller: Controller
+    notch: Notch
+    effects: Effects
+
+    def to_dict(self) -> dict[str, dict[str, Any]]:
+        return {name: dataclasses.asdict(getattr(self, name)) for name in SECTION_TYPES}
+
+    def replace(self, **sections: Mapping[str, Any]) -> "Config":
+        """A copy with some keys changed, validated: ``cfg.replace(notch={"fc1_hz": 1090.0})``."""
+        d = self.to_dict()
+        for sec, kv in sections.items():
+            if sec not in d:
+                raise ConfigError(f"unknown section [{sec}]; allowed: {', '.join(d)}")
+            d[sec].update(kv)
+        return config_from_dict(d)
+
+
+def _check_value(sec: str, key: str, value: Any, source: str) -> float | int:
+    spec = SCHEMA[sec][key]
+    where = f"{source}: " if source else ""
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise ConfigError(f"{where}{sec}.{key} = {value!r}: expected {spec.describe()}")
+    if spec.kind is int:
+        if isinstance(value, float):
+            if not value.is_integer():
+                raise ConfigError(f"{where}{sec}.{key} = {value!r}: expected {spec.describe()}")
+            value = int(value)
+    else:
+        value = float(value)
+    if not math.isfinite(value):
+        raise ConfigError(f"{where}{sec}.{key} = {value!r}: expected {spec.describe()}")
+    bad_lo = value <= spec.lo if spec.lo_open else value < spec.lo
+    bad_hi = value >= spec.hi if spec.hi_open else value > spec.hi
+    if bad_lo or bad_hi:
+        raise ConfigError(f"{where}{sec}.{key} = {value!r} is out of range: expected {spec.describe()}")
+    return value
+
+
+def config_from_dict(data: Mapping[str, Any], source: str = "", base: Config | None = None) -> Config:
+    """Validate a nested mapping into a :class:`Config`.
+
+    Keys missing from ``data`` are taken from ``base`` (the built-in default if None), so a
+    user file may hold only what it changes. Unknown sections or keys are errors.
+    """
+    where = f"{source}: " if source else ""
+    base_d = (base or default_config()).to_dict()
+    merged: dict[str, dict[str, Any]] = {}
+    for sec in data:
+        if sec not in SCHEMA:
+            raise ConfigError(f"{where}unknown section [{sec}]; allowed: {', '.join(SCHEMA)}")
+        if not isinstance(data[sec], Mapping):
+            raise ConfigError(f"{where}[{sec}] must be a table of keys, got {data[sec]!r}")
+        for key in data[sec]:
+            if key not in SCHEMA[sec]:
+                raise ConfigError(f"{where}unknown key {sec}.{key}; allowed in [{sec}]: "
+                                  f"{', '.join(SCHEMA[sec])}")
+    for sec, keys in SCHEMA.items():
+        merged[sec] = {}
+        for key in keys:
+            if sec in data and key in data[sec]:
+                merged[sec][key] = _check_value(sec, key, data[sec][key], source)
+            else:
+                merged[sec][key] = base_d[sec][key]
+    cfg = Config(**{sec: SECTION_TYPES[sec](**merged[sec]) for sec in SCHEMA})
+    _cross_check(cfg, where)
+    return cfg
+
+
+def _cross_check(cfg: Config, where: str) -> None:
+    nyq = cfg.controller.fs_hz / 2.0
+    n = cfg.notch
+    if n.fc1_hz * n.omega2_ratio >= nyq:
+        raise ConfigError(f"{where}notch.fc1_hz = {n.fc1_hz:g} (times notch.omega2_ratio = "
+                          f"{n.omega2_ratio:g}) must be below Nyquist, fs/2 = {nyq:g} Hz")
+    if not n.table_fc1_min_hz < n.table_fc1_max_hz:
+        raise ConfigError(f"{where}notch.table_fc1_min_hz = {n.table_fc1_min_hz:g} must be below "
+                          f"notch.table_fc1_max_hz = {n.table_fc1_max_hz:g}")
+    if n.table_fc1_max_hz * n.omega2_ratio >= nyq:
+        raise ConfigError(f"{where}notch.table_fc1_max_hz = {n.table_fc1_max_hz:g} (times "
+                          f"omega2_ratio) must be below Nyquist, fs/2 = {nyq:g} Hz")
+    span = (n.table_fc1_max_hz - n.table_fc1_min_hz) / n.table_fc1_step_hz
+    if abs(span - round(span)) > 1e-6 or round(span) + 1 > 1024:
+        raise ConfigError(f"{where}notch.table_fc1_step_hz = {n.table_fc1_step_hz:g} must divide "
+                          f"max - min = {n.table_fc1_max_hz - n.table_fc1_min_hz:g} Hz into at most "
+                          f"1023 steps")
+    c = cfg.controller
+    if c.derivative_filter_hz >= nyq:
+        raise ConfigError(f"{where}controller.derivative_filter_hz = {c.derivative_filter_hz:g} "
+                          f"must be below Nyquist, fs/2 = {nyq:g} Hz")
+    if c.integral_corner_hz >= nyq:
+        raise ConfigError(f"{where}controller.integral_corner_hz = {c.integral_corner_hz:g} must "
+                          f"be below Nyquist, fs/2 = {nyq:g} Hz")
+    r, e = cfg.rotor, cfg.effects
+    top = e.kk_drop_at_rated * (r.max_speed_rpm / r.rated_speed_rpm) ** 2
+    if top >= 1.0:
+        raise ConfigError(f"{where}effects.kk_drop_at_rated = {e.kk_drop_at_rated:g} makes kk <= 0 "
+                          f"at rotor.max_speed_rpm = {r.max_speed_rpm:g}; allowed: below "
+                          f"{(r.rated_speed_rpm / r.max_speed_rpm) ** 2:g}")
+    if e.second_mode_hz == 0.0 and e.second_mode_gain_per_kg != 0.0:
+        raise ConfigError(f"{where}effects.second_mode_gain_per_kg = {e.second_mode_gain_per_kg:g} "
+                          f"needs effects.second_mode_hz > 0")
+
+
+_DEFAULT: Config | None = None
+
+
+def default_config_text() -> str:
+    """The built-in default config file, with its comments (what ``amb-codesign config`` prints)."""
+    return resources.files(__package__).joinpath("default_config.toml").read_text(encoding="utf-8")
+
+
+def default_config() -> Config:
+    """The paper's rotor (Table 2) on the default board."""
+    global _DEFAULT
+    if _DEFAULT is None:
+        data = tomllib.loads(default_config_text())
+        _DEFAULT = _strict_from_dict(data, "built-in default")
+    return _DEFAULT
+
+
+def _strict_from_dict(data: Mapping[str, Any], source: str) -> Config:
+    for sec, keys in SCHEMA.items():
+        for key in keys:
+            if key not in data.get(sec, {}):
+                raise ConfigError(f"{source}: missing key {sec}.{key}")
+    merged = {sec: {k: _check_value(sec, k, data[sec][k], source) for k in keys}
+              for sec, keys in SCHEMA.items()}
+    cfg = Config(**{sec: SECTION_TYPES[sec](**merged[sec]) for sec in SCHEMA})
+    _cross_check(cfg, f"{source}: ")
+    return cfg
+
+
+def load_config(path: str | Path | None) -> Config:
+    """Read a TOML config file; keys it omits keep their built-in default values."""
+    if path is None:
+        return default_config()
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise ConfigError(f"cannot read config file {p}: {exc.strerror}") from None
+    try:
+        data = tomllib.loads(text)
+    except tomllib.TOMLDecodeError as exc:
+        raise ConfigError(f"{p}: not valid TOML: {exc}") from None
+    return config_from_dict(data, source=str(p))
+
+
+def parse_override(text: str) -> tuple[str, str, float]:
+    """Parse ``SECTION.KEY=VALUE`` (a ``--set`` argument)."""
+    if "=" not in text or "." not in text.split("=", 1)[0]:
+        raise ConfigError(f"--set {text!r}: expected SECTION.KEY=VALUE, e.g. effects.delay_s=5e-5")
+    lhs, rhs = text.split("=", 1)
+    sec, key = lhs.strip().split(".", 1)
+    try:
+        value = tomllib.loads(f"v = {rhs.strip()}")["v"]
+    except tomllib.TOMLDecodeError:
+        raise ConfigError(f"--set {text!r}: value {rhs.strip()!r} is not a number") from None
+    return sec, key, value
+
+
+def with_overrides(cfg: Config, overrides: list[str]) -> Config:
+    """Apply ``--set SECTION.KEY=VALUE`` overrides, validated like a file."""
+    d: dict[str, dict[str, Any]] = {}
+    for text in overrides:
+        sec, key, value = parse_override(text)
+        d.setdefault(sec, {})[key] = value
+    return config_from_dict(d, source="--set", base=cfg)
+
+
+def _toml_value(v: Any) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    r = repr(float(v))
+    return r
+
+
+def to_toml(cfg: Config, header: str = "") -> str:
+    """Serialize a config to TOML that :func:`load_config` reads back to an equal config."""
+    lines = [f"# {line}" if line else "#" for line in header.splitlines()]
+    for sec in SCHEMA:
+        if lines:
+            lines.append("")
+        lines.append(f"[{sec}]")
+        for f in fields(SECTION_TYPES[sec]):
+            lines.append(f"{f.name} = {_toml_value(getattr(getattr(cfg, sec), f.name))}")
+    return "\n".join(lines) + "\n"
+
+
+def config_hash(cfg: Config) -> str:
+    """A short content hash of the config values (printed in generated-file banners)."""
+    return hashlib.sha256(to_toml(cfg).encode()).hexdigest()[:16]

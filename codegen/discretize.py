@@ -1,0 +1,171 @@
+"""Sampled-data controller: each channel's notch cascade and PID at ``fs_hz``, in float.
+
+Choices (documented, tested in tests/test_discretize.py)
+--------------------------------------------------------
+* Notch grades: Tustin prewarped at their own centre, ``c = w1 / tan(w1 Ts/2)``, so the digital
+  null sits exactly at ``z = exp(j 2 pi fc1 / fs)``. Plain Tustin would move 1095 Hz to about
+  1055 Hz at 10 kHz. One second-order section per grade, ``a[0] = 1``, scipy's sign convention
+  ``H(z) = (b0 + b1 z^-1 + b2 z^-2) / (1 + a1 z^-1 + a2 z^-2)``; b0 == b2 exactly (symmetric
+  numerator: the zeros lie on the unit circle).
+* PID: proportional ``kp``; integral by backward Euler, ``I[k] = I[k-1] + ki*Ts*e[k]``, clamped to
+  ``+-integrator_limit_A`` (anti-windup: clamp, and no integration while the output saturates in
+  the same direction); derivative ``Kd s/(1 + s/wd)`` by plain Tustin (``c = 2/Ts``) as a
+  first-order section ``D[k] = -d_a1 D[k-1] + d_b (e[k] - e[k-1])``. Output saturated to the
+  DAC range.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from .config import Config
+from .design import ChannelDesign, Design, NotchDesign, PidDesign, notch_tf
+from .lti import StateSpace, block_diag, series, tf2ss_small
+
+__all__ = ["Biquad", "DiscretePid", "DiscreteChannel", "NotchEntry", "DiscreteDesign",
+           "bilinear_biquad", "notch_sections", "discretize_pid", "discretize",
+           "discrete_channel_ss", "discrete_controller_ss", "sos_response"]
+
+
+@dataclass(frozen=True)
+class Biquad:
+    """``(b0 + b1 z^-1 + b2 z^-2) / (1 + a1 z^-1 + a2 z^-2)``; ``a = (1, a1, a2)``."""
+    b: tuple[float, float, float]
+    a: tuple[float, float, float]
+
+
+@dataclass(frozen=True)
+class DiscretePid:
+    """Per-sample PID in SI (input m, output A): see the module doc for the recurrences."""
+    kp_A_per_m: float
+    ki_ts_A_per_m: float        # ki * Ts: integral increment per sample per metre of error
+    d_b_A_per_m: float          # derivative section numerator gain
+    d_a1: float                 # derivative section pole coefficient (D[k] = -d_a1 D[k-1] + ...)
+    integrator_limit_A: float
+    output_limit_A: float
+
+
+@dataclass(frozen=True)
+class DiscreteChannel:
+    name: str
+    notch: tuple[Biquad, ...]
+    pid: DiscretePid
+
+
+@dataclass(frozen=True)
+class NotchEntry:
+    index: int
+    fc1_hz: float
+    sections: tuple[Biquad, ...]
+
+
+@dataclass(frozen=True)
+class DiscreteDesign:
+    """The sampled-data design: per channel the default notch cascade and PID, and the board's
+    notch table (the same cascade for every fc1 on the table grid)."""
+    design: Design
+    fs_hz: float
+    channels: tuple[DiscreteChannel, ...]
+    notch_table: tuple[NotchEntry, ...]
+    default_index: int
+
+    @property
+    def config(self) -> Config:
+        return self.design.config
+
+
+def bilinear_biquad(num_s, den_s, c: float) -> Biquad:
+    """Map ``(n0 s^2 + n1 s + n2)/(d0 s^2 + d1 s + d2)`` by ``s = c (1 - z^-1)/(1 + z^-1)``."""
+    n0, n1, n2 = (float(v) for v in num_s)
+    d0, d1, d2 = (float(v) for v in den_s)
+    cc = c * c
+    b = np.array([n0 * cc + n1 * c + n2, 2.0 * (n2 - n0 * cc), n0 * cc - n1 * c + n2])
+    a = np.array([d0 * cc + d1 * c + d2, 2.0 * (d2 - d0 * cc), d0 * cc - d1 * c + d2])
+    b, a = b / a[0], a / a[0]
+    return Biquad((float(b[0]), float(b[1]), float(b[2])), (1.0, float(a[1]), float(a[2])))
+
+
+def notch_sections(notch: NotchDesign, fs_hz: float) -> tuple[Biquad, ...]:
+    """The ``grades`` sections of one notch cascade, Tustin prewarped at fc1."""
+    if notch.grades == 0:
+        return ()
+    w1 = notch.w1_rad_s
+    if not 0 < notch.fc1_hz * notch.omega2_ratio < fs_hz / 2:
+        raise ValueError(f"notch fc1 = {notch.fc1_hz:g} Hz (x omega2_ratio) must lie in "
+                         f"(0, fs/2 = {fs_hz / 2:g} Hz)")
+    c = w1 / math.tan(w1 / (2.0 * fs_hz))
+    num, den = notch_tf(notch)
+    bq = bilinear_biquad(num, den, c)
+    # numerator of a notch is symmetric: make b2 the very same number as b0
+    bq = Biquad((bq.b[0], bq.b[1], bq.b[0]), bq.a)
+    return (bq,) * notch.grades
+
+
+def discretize_pid(pid: PidDesign, cfg: Config) -> DiscretePid:
+    fs = cfg.controller.fs_hz
+    c = 2.0 * fs
+    wd = 2.0 * math.pi * pid.derivative_filter_hz
+    den0 = 1.0 + c / wd
+    d_b = pid.kd_As_per_m * c / den0
+    d_a1 = (1.0 - c / wd) / den0
+    out_lim = cfg.controller.dac_A_per_lsb * (2 ** (cfg.controller.dac_bits - 1) - 1)
+    return DiscretePid(pid.kp_A_per_m, pid.ki_A_per_ms / fs, d_b, d_a1,
+                       pid.integrator_limit_A, out_lim)
+
+
+def discretize(design: Design) -> DiscreteDesign:
+    cfg = design.config
+    fs = cfg.controller.fs_hz
+    chans = tuple(DiscreteChannel(ch.name, notch_sections(ch.notch, fs), discretize_pid(ch.pid, cfg))
+                  for ch in design.channels)
+    base = design.channels[0].notch
+    grid = cfg.notch.table_fc1_hz()
+    table = tuple(NotchEntry(i, f, notch_sections(base.with_fc1(f), fs)) for i, f in enumerate(grid))
+    default_index = int(np.argmin([abs(f - base.fc1_hz) for f in grid]))
+    return DiscreteDesign(design, fs, chans, table, default_index)
+
+
+def _pid_discrete_ss(p: DiscretePid, dt_s: float) -> StateSpace:
+    """Linear (unsaturated) discrete PID. States: integrator I[k-1], D[k-1], e[k-1]."""
+    kiT, db, da = p.ki_ts_A_per_m, p.d_b_A_per_m, p.d_a1
+    A = np.array([[1.0, 0.0, 0.0], [0.0, -da, -db], [0.0, 0.0, 0.0]])
+    B = np.array([[kiT], [db], [1.0]])
+    C = np.array([[1.0, -da, -db]])
+    D = np.array([[p.kp_A_per_m + kiT + db]])
+    states = ("pid.int", "pid.d", "pid.e1")
+    if kiT == 0.0:
+        A, B, C = A[1:, 1:], B[1:], C[:, 1:]
+        states = states[1:]
+    return StateSpace(A, B, C, D, states, ("x_m",), ("i_A",), dt_s)
+
+
+def discrete_channel_ss(ch: DiscreteChannel, dt_s: float, notch: tuple[Biquad, ...] | None = None
+                        ) -> StateSpace:
+    """One channel, discrete and linear: notch sections (``notch`` overrides) then the PID."""
+    sys = _pid_discrete_ss(ch.pid, dt_s)
+    sections = ch.notch if notch is None else notch
+    if sections:
+        casc = tf2ss_small(sections[0].b, sections[0].a, dt_s, "notch0.")
+        for g, bq in enumerate(sections[1:], start=1):
+            casc = series(casc, tf2ss_small(bq.b, bq.a, dt_s, f"notch{g}."))
+        sys = series(casc, sys)
+    return sys
+
+
+def discrete_controller_ss(dd: DiscreteDesign, notch: tuple[Biquad, ...] | None = None
+                           ) -> StateSpace:
+    """All four channels, discrete, sensors (m) in, commands (A) out, positive sign."""
+    dt = 1.0 / dd.fs_hz
+    return block_diag([discrete_channel_ss(c, dt, notch) for c in dd.channels],
+                      [c.name for c in dd.channels])
+
+
+def sos_response(sections: tuple[Biquad, ...], f_hz: np.ndarray, fs_hz: float) -> np.ndarray:
+    """Complex response of a cascade of sections at ``f_hz``."""
+    z1 = np.exp(-2j * np.pi * np.asarray(f_hz, float) / fs_hz)
+    h = np.ones_like(z1)
+    for s in sections:
+        h = h * (s.b[0] + s.b[1] * z1 + s.b[2] * z1 * z1) / (1.0 + s.a[1] * z1 + s.a[2] * z1 * z1)
+    return h

@@ -1,0 +1,114 @@
+"""Small linear-systems toolkit on state space (no high-order polynomials: conditioning).
+
+Continuous (``dt_s is None``) or discrete with step ``dt_s``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import signal
+
+__all__ = ["StateSpace", "feedback_closed_loop", "freqresp", "series", "block_diag",
+           "tf2ss_small", "poles"]
+
+
+@dataclass(frozen=True)
+class StateSpace:
+    """x' = A x + B u (or x[k+1] = ...), y = C x + D u; ``dt_s`` is None for continuous time."""
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    states: tuple[str, ...]
+    inputs: tuple[str, ...]
+    outputs: tuple[str, ...]
+    dt_s: float | None = None
+
+    @property
+    def n_states(self) -> int:
+        return self.A.shape[0]
+
+
+
+def tf2ss_small(b, a, dt_s: float | None = None, name: str = "s") -> StateSpace:
+    """State space of a low-order (<= 2) transfer function; order kept small for conditioning."""
+    A, B, C, D = signal.tf2ss(np.asarray(b, float), np.asarray(a, float))
+    n = A.shape[0]
+    return StateSpace(A, B, C, D, tuple(f"{name}{k}" for k in range(n)), ("u",), ("y",), dt_s)
+
+
+def series(first: StateSpace, second: StateSpace) -> StateSpace:
+    """``second(first(u))``: the output of ``first`` drives ``second``."""
+    n1, n2 = first.A.shape[0], second.A.shape[0]
+    A = np.zeros((n1 + n2, n1 + n2))
+    A[:n1, :n1] = first.A
+    A[n1:, :n1] = second.B @ first.C
+    A[n1:, n1:] = second.A
+    B = np.vstack([first.B, second.B @ first.D])
+    C = np.hstack([second.D @ first.C, second.C])
+    D = second.D @ first.D
+    return StateSpace(A, B, C, D, first.states + second.states, first.inputs, second.outputs,
+                      first.dt_s)
+
+
+def block_diag(systems: list[StateSpace], prefixes: list[str]) -> StateSpace:
+    """Independent systems side by side (e.g. the four controller channels)."""
+    from scipy.linalg import block_diag as bd
+    A = bd(*[s.A for s in systems])
+    B = bd(*[s.B for s in systems])
+    C = bd(*[s.C for s in systems])
+    D = bd(*[s.D for s in systems])
+    states = tuple(f"{p}.{x}" for s, p in zip(systems, prefixes) for x in s.states)
+    inputs = tuple(f"{p}.{x}" for s, p in zip(systems, prefixes) for x in s.inputs)
+    outputs = tuple(f"{p}.{x}" for s, p in zip(systems, prefixes) for x in s.outputs)
+    return StateSpace(A, B, C, D, states, inputs, outputs, systems[0].dt_s)
+
+
+def poles(ss: StateSpace) -> np.ndarray:
+    """Eigenvalues of A (s-plane, or z-plane for a discrete system)."""
+    return np.linalg.eigvals(ss.A)
+
+
+def feedback_closed_loop(plant: StateSpace, ctrl: StateSpace) -> StateSpace:
+    """Negative feedback ``v = -K y + u``: plant (v -> y) with controller (y -> K y).
+
+    Both continuous or both discrete with the same step. The closed loop's input ``u`` is an
+    excitation added to the command (A), its outputs the sensors (m); the state is
+    ``[plant; controller]``.
+    """
+    Ap, Bp, Cp = plant.A, plant.B, plant.C
+    Ak, Bk, Ck, Dk = ctrl.A, ctrl.B, ctrl.C, ctrl.D
+    n, q = Ap.shape[0], Ak.shape[0]
+    A = np.empty((n + q, n + q))
+    A[:n, :n] = Ap - Bp @ Dk @ Cp
+    A[:n, n:] = -Bp @ Ck
+    A[n:, :n] = Bk @ Cp
+    A[n:, n:] = Ak
+    B = np.vstack([Bp, np.zeros((q, Bp.shape[1]))])
+    C = np.hstack([Cp, np.zeros((Cp.shape[0], q))])
+    return StateSpace(A, B, C, np.zeros((Cp.shape[0], Bp.shape[1])), plant.states + ctrl.states,
+                      plant.inputs, plant.outputs, plant.dt_s)
+
+
+def freqresp(ss: StateSpace, f_hz: np.ndarray) -> np.ndarray:
+    """Frequency response ``H[k] = C (sI - A)^-1 B + D`` at ``f_hz`` (s = j w, or z = e^{j w Ts}).
+
+    Returns an array of shape (len(f_hz), n_outputs, n_inputs). Valid for unstable systems too.
+    """
+    f = np.atleast_1d(np.asarray(f_hz, dtype=float))
+    w = 2.0 * np.pi * f
+    pts = np.exp(1j * w * ss.dt_s) if ss.dt_s else 1j * w
+    # Diagonalize once when well conditioned; otherwise solve per point.
+    evals, V = np.linalg.eig(ss.A)
+    cond = np.linalg.cond(V)
+    if cond < 1e8:
+        CV = ss.C @ V
+        VB = np.linalg.solve(V, ss.B)
+        H = np.einsum("ok,fk,ki->foi", CV, 1.0 / (pts[:, None] - evals[None, :]), VB)
+    else:
+        n = ss.A.shape[0]
+        H = np.empty((len(f), ss.C.shape[0], ss.B.shape[1]), dtype=complex)
+        for k, p in enumerate(pts):
+            H[k] = ss.C @ np.linalg.solve(p * np.eye(n) - ss.A, ss.B)
+    return H + ss.D[None, :, :]
