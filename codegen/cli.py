@@ -36,7 +36,13 @@ def build_parser() -> argparse.ArgumentParser:
         if ep.value not in modules:
             modules.append(ep.value)
     for name in modules:
-        import_module(name).register(sub)
+        try:
+            mod = import_module(name)
+        except ModuleNotFoundError as exc:   # a registered command whose module is not there
+            if exc.name != name:
+                raise
+            continue
+        mod.register(sub)
     return parser
 
 
