@@ -1,0 +1,122 @@
+"""Closed-loop frequency-response estimation with the excitation as the instrument.
+
+In closed loop the command ``i = -K x + u`` is correlated with the sensor noise, so ``x/i`` is
+biased. With the injected excitation ``u`` as instrument (joint input-output method)::
+
+    G_xu = E[X U^H],  G_iu = E[I U^H]   (4x4 per line, Welch averages)
+    P    = G_xu G_iu^-1                  plant, current command (A) -> sensor (m)
+    K    = -G_cu G_xu^-1,  c = i - u     the controller the board runs (m -> A, positive sign)
+    T    = G_xu G_uu^-1                  closed loop, excitation (A) -> sensor (m)
+
+(scipy's ``csd(a, b)`` is ``E[conj(A) B]``; here the products are written out explicitly.)
+
+Uncertainty: with ``X = P I + N`` and ``N`` uncorrelated with ``u``, ``P_hat - P = G_nu G_iu^-1``
+so ``var(P_rc) = S_nn,r / M_eff * [G_iu^-H G_uu G_iu^-1]_cc`` where ``S_nn,r`` is estimated from
+the residual ``N_m = X_m - P_hat I_m`` of the M segments (M - 4 degrees of freedom, 4 inputs
+fitted per line) and ``M_eff = M / 1.056`` for a Hann window at 50 % overlap (Welch's
+correlation of neighbouring segments, ``1 + 2 c^2``, ``c = 0.167``). The same formula with the
+controller residual gives ``var(K)``.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .measurement import MIN_SEGMENTS, MeasurementSet, Run
+
+__all__ = ["Frf", "estimate_frf", "estimate_set", "nperseg_for"]
+
+HANN_OVERLAP_VAR = 1.0 + 2.0 * 0.167 ** 2     # variance inflation, Hann window, 50 % overlap
+
+
+@dataclass(frozen=True)
+class Frf:
+    """Estimated responses of one run. Arrays are (nf, 4, 4) [output, input] in channel order,
+    ``var_*`` the variance of each complex estimate (``E|P_hat - P|^2``), ``coherence`` (nf, 4)
+    the multiple coherence of each sensor with the four excitations, ``dof`` the residual degrees
+    of freedom (complex) of the variance estimate."""
+    speed_rpm: float
+    f_hz: np.ndarray
+    P: np.ndarray
+    var_P: np.ndarray
+    K: np.ndarray
+    var_K: np.ndarray
+    T: np.ndarray
+    coherence: np.ndarray
+    n_segments: int
+    dof: int
+    fs_hz: float
+
+
+def nperseg_for(fs_hz: float, resolution_hz: float) -> int:
+    """Samples per Welch segment for a frequency resolution (Hz)."""
+    return int(round(fs_hz / resolution_hz))
+
+
+def _segments(a: np.ndarray, nperseg: int, win: np.ndarray) -> np.ndarray:
+    """(M, nf, ch) windowed, mean-removed FFT segments at 50 % overlap."""
+    step = nperseg // 2
+    n = a.shape[0]
+    starts = np.arange(0, n - nperseg + 1, step)
+    seg = np.stack([a[s:s + nperseg] for s in starts])            # (M, nperseg, ch)
+    seg = seg - seg.mean(axis=1, keepdims=True)
+    return np.fft.rfft(seg * win[None, :, None], axis=1)
+
+
+def _iv(Y: np.ndarray, I: np.ndarray, U: np.ndarray, M_eff: float):
+    """Instrumental-variable estimate ``Y = H I`` with instrument U; its variance."""
+    M = Y.shape[0]
+    G_yu = np.einsum("mfa,mfb->fab", Y, U.conj()) / M
+    G_iu = np.einsum("mfa,mfb->fab", I, U.conj()) / M
+    G_uu = np.einsum("mfa,mfb->fab", U, U.conj()) / M
+    G_iu_inv = np.linalg.inv(G_iu)
+    H = G_yu @ G_iu_inv
+    N = Y - np.einsum("fab,mfb->mfa", H, I)
+    nin = U.shape[2]
+    S_nn = np.sum(np.abs(N) ** 2, axis=0) / (M - nin)             # (nf, out)
+    W = np.conj(np.transpose(G_iu_inv, (0, 2, 1))) @ G_uu @ G_iu_inv
+    wdiag = np.real(np.einsum("fcc->fc", W))                      # (nf, in)
+    var = S_nn[:, :, None] * wdiag[:, None, :] / M_eff
+    return H, var, G_yu, G_uu
+
+
+def estimate_frf(run: Run, fs_hz: float, nperseg: int) -> Frf:
+    """Plant, controller and closed-loop responses of one run (see the module doc).
+
+    Parameters
+    ----------
+    run : one record; its excitation must drive all four channels (several runs of single-
+        channel excitation are not combined here).
+    fs_hz : sample rate, Hz.
+    nperseg : samples per Hann segment (resolution ``fs_hz/nperseg`` Hz), 50 % overlap.
+    """
+    win = np.hanning(nperseg + 1)[:-1]          # periodic Hann
+    U = _segments(run.u_A, nperseg, win)
+    I = _segments(run.i_A, nperseg, win)
+    X = _segments(run.x_m, nperseg, win)
+    M = U.shape[0]
+    if M < MIN_SEGMENTS:
+        raise ValueError(f"{M} segments of {nperseg}: at least {MIN_SEGMENTS} needed")
+    active = np.std(run.u_A, axis=0) > 0
+    if not active.all():
+        from codegen.errors import InputError
+        quiet = [f"u_{c}_A" for c, a in zip(("xa", "xb", "ya", "yb"), active) if not a]
+        raise InputError(f"{run.file}: {', '.join(quiet)} carry no excitation: the 4x4 plant "
+                         f"estimate needs all four channels excited at once in each run")
+    M_eff = M / HANN_OVERLAP_VAR
+    f = np.fft.rfftfreq(nperseg, 1.0 / fs_hz)
+    P, var_P, G_xu, G_uu = _iv(X, I, U, M_eff)
+    C = I - U                                  # controller part of the command: c = -K x
+    Kneg, var_K, _, _ = _iv(C, X, U, M_eff)
+    T = G_xu @ np.linalg.inv(G_uu)
+    G_xx = np.real(np.einsum("mfa,mfa->fa", X, X.conj())) / M
+    expl = np.real(np.einsum("fab,fbc,fac->fa", G_xu, np.linalg.inv(G_uu), G_xu.conj()))
+    coh = np.clip(expl / np.maximum(G_xx, 1e-300), 0.0, 1.0)
+    return Frf(run.speed_rpm, f, P, var_P, -Kneg, var_K, T, coh, M, M - U.shape[2], fs_hz)
+
+
+def estimate_set(ms: MeasurementSet, resolution_hz: float = 5.0) -> list[Frf]:
+    """:func:`estimate_frf` for every run of a set, in the order of ``measurement.toml``."""
+    nper = nperseg_for(ms.fs_hz, resolution_hz)
+    return [estimate_frf(r, ms.fs_hz, nper) for r in ms.runs]

@@ -1,0 +1,95 @@
+"""A linear discrete closed-loop simulator that writes measurement sets (interfaces.md section 5),
+used where the compiled-firmware rig is not needed, and the FRF estimator checked on it.
+
+The loop: ``x[k]`` from ``codegen.model.sampled_plant`` of the TRUE config plus white sensor
+noise, ADC-quantized; the DESIGN config's ``discrete_controller_ss`` gives ``c[k]``; the command
+is ``i[k] = -c[k] + u[k]`` with ``u`` white Gaussian on all four channels.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from codegen.config import default_config
+from codegen.design import design_controller
+from codegen.discretize import discrete_controller_ss, discretize
+from codegen.lti import freqresp
+from codegen.model import sampled_plant
+from hil.frf import estimate_set
+from hil.measurement import read_measurement, write_measurement
+
+
+# The default design (5 Hz integral corner) has an unstable precession whirl near 10000 rpm and
+# an unstable nutation at 20000 rpm on the 10 kHz board (closed-loop poles, see the report), so
+# no bench could record there. These tests use the design without integral action, stable up to
+# about 12500 rpm, at three speeds inside that range.
+SPEEDS = (0.0, 6000.0, 12000.0)
+
+
+def synth_config():
+    return default_config().replace(controller={"integral_corner_hz": 0.0})
+
+
+def simulate_set(true_cfg, out_dir, speeds_rpm=SPEEDS, duration_s=2.0, seed=0,
+                 u_rms_A=0.05, noise_m_rms=20e-9, design_cfg=None, warmup_s=0.2):
+    design_cfg = design_cfg or synth_config()
+    dd = discretize(design_controller(design_cfg))
+    K = discrete_controller_ss(dd)
+    fs = design_cfg.controller.fs_hz
+    lsb = design_cfg.controller.adc_m_per_lsb
+    rng = np.random.default_rng(seed)
+    n = int(round(duration_s * fs))
+    nw = int(round(warmup_s * fs))
+    runs = []
+    for speed in speeds_rpm:
+        P = sampled_plant(true_cfg, speed)
+        Ap, Bp, Cp = P.A, P.B, P.C
+        Ak, Bk, Ck, Dk = K.A, K.B, K.C, K.D
+        xp = np.zeros(Ap.shape[0])
+        xk = np.zeros(Ak.shape[0])
+        u = rng.normal(0.0, u_rms_A, size=(n + nw, 4))
+        noise = rng.normal(0.0, noise_m_rms, size=(n + nw, 4))
+        X = np.empty((n + nw, 4))
+        Icmd = np.empty((n + nw, 4))
+        for k in range(n + nw):
+            y = Cp @ xp + noise[k]
+            y = np.round(y / lsb) * lsb
+            c = Ck @ xk + Dk @ y
+            xk = Ak @ xk + Bk @ y
+            i = -c + u[k]
+            xp = Ap @ xp + Bp @ i
+            X[k] = y
+            Icmd[k] = i
+        runs.append((f"run_{int(speed)}rpm.csv", speed, u[nw:], Icmd[nw:], X[nw:]))
+    return write_measurement(out_dir, fs, runs)
+
+
+@pytest.fixture(scope="module")
+def nominal_set(tmp_path_factory):
+    return simulate_set(synth_config(), tmp_path_factory.mktemp("nominal"), seed=1)
+
+
+def test_plant_estimate_matches_sampled_plant_within_uncertainty(nominal_set):
+    cfg = synth_config()
+    ms = read_measurement(nominal_set)
+    frfs = estimate_set(ms, 5.0)
+    for fr in frfs:
+        band = (fr.f_hz > 50) & (fr.f_hz < 4000) & ((fr.f_hz < 1050) | (fr.f_hz > 1250))
+        Pm = freqresp(sampled_plant(cfg, fr.speed_rpm), fr.f_hz[band])
+        z2 = np.abs(fr.P[band] - Pm) ** 2 / fr.var_P[band]
+        # |d|^2/var is ~ F(2, 2 dof): mean about 1; a wrong sign or transpose gives >> 1
+        assert 0.7 < z2.mean() < 1.5, (fr.speed_rpm, z2.mean())
+
+
+def test_controller_estimate_matches_design(nominal_set):
+    cfg = synth_config()
+    ms = read_measurement(nominal_set)
+    fr = estimate_set(ms, 5.0)[0]
+    K = discrete_controller_ss(discretize(design_controller(cfg)))
+    band = (fr.f_hz > 50) & (fr.f_hz < 4000)
+    Km = freqresp(K, fr.f_hz[band])
+    diag = np.arange(4)
+    rel = np.abs(fr.K[band][:, diag, diag] - Km[:, diag, diag]) / np.abs(Km[:, diag, diag])
+    assert np.median(rel) < 0.05
+    # the sign: the board's K is positive (v = -K y); a flipped estimate would be rel ~ 2
+    assert np.median(np.real(fr.K[band][:, 0, 0] / Km[:, 0, 0])) > 0.9
