@@ -1,0 +1,228 @@
+"""The rig plant prepared for fast exact stepping between samples.
+
+One :class:`SteppedPlant` holds, for one constant speed, the exact sampled-data plant of
+``codegen.model.sampled_plant`` (ZOH at ``fs``, compute delay ``d`` and the fractional
+``effects.delay_s``, interfaces.md section 2) split into
+
+* the physical part ``x[k+1] = Phi x[k] + G0 v[k-N] + G1 v[k-N-1] + Gf f[k]``, ``y[k] = C x[k]``,
+  with ``v`` the command current (A) computed from sample k, ``f`` a disturbance force at the
+  four bearings (N, held over the sample interval), ``y`` the sensor displacements (m);
+* the delay line of past commands (``N`` = integer samples of ``d*Ts + delay_s``; ``G1`` is
+  nonzero only when the delay has a fractional part), kept as a ring buffer by the stepper.
+
+The physical part is moved to real modal coordinates ``x = T z`` (eigendecomposition of ``Phi``,
+complex pairs as real 2x2 blocks, so ``T^-1 Phi T`` is tridiagonal with 2x2 blocks), which
+costs about ``3 n`` multiply-adds per step instead of ``n^2``. When the eigenvector matrix is
+ill-conditioned (defective or nearly repeated eigenvalues, e.g. ``kx = 0`` gives a double
+integrator at z = 1) the dense form is kept instead (``modal = False``). Everything is float64.
+
+The C loop (``hil/csrc/sil_loop.c``) and the pure-numpy reference :func:`step_linear` use the
+same arrays.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.linalg import cdf2rdf, expm
+
+from codegen.config import Config
+from codegen.model import continuous_plant, loop_delay_s, rotor_model, sampled_plant
+
+__all__ = ["SteppedPlant", "prepare_plant", "step_linear", "MODAL_COND_LIMIT"]
+
+MODAL_COND_LIMIT = 1e7     # largest cond(T) accepted for the modal form (float64 keeps ~1e-9)
+
+
+@dataclass(frozen=True)
+class SteppedPlant:
+    """One speed's plant in stepping form. Arrays are C-contiguous float64.
+
+    Attributes
+    ----------
+    speed_rpm : float
+    fs_hz : float
+    n : int
+        Physical states (rotor [+ second mode] + 4 amplifier currents).
+    delay_samples : int
+        ``N``: whole samples between the command of sample k and the start of its effect.
+    has_g1 : bool
+        The delay has a fractional part: ``G1`` carries ``v[k-N-1]`` over the first part of
+        the interval.
+    modal : bool
+        True if ``a_lo, a_d, a_up`` (tridiagonal, 2x2 blocks) hold the state matrix, False if
+        ``a_dense`` does.
+    T, T_inv : ndarray (n, n)
+        Physical state ``x = T z``; the identity in the dense form.
+    states : tuple of str
+        Names of the physical states (``x``, not ``z``).
+    """
+    speed_rpm: float
+    fs_hz: float
+    n: int
+    delay_samples: int
+    has_g1: bool
+    modal: bool
+    a_dense: np.ndarray
+    a_lo: np.ndarray
+    a_d: np.ndarray
+    a_up: np.ndarray
+    g0: np.ndarray
+    g1: np.ndarray
+    gf: np.ndarray
+    c: np.ndarray
+    T: np.ndarray
+    T_inv: np.ndarray
+    states: tuple[str, ...]
+
+    @property
+    def hist_len(self) -> int:
+        """Length of the command ring buffer (past commands needed)."""
+        return self.delay_samples + (1 if self.has_g1 else 0)
+
+    def phi_z(self) -> np.ndarray:
+        """The state matrix in the stepping coordinates (dense copy)."""
+        if not self.modal:
+            return self.a_dense.copy()
+        A = np.diag(self.a_d)
+        A += np.diag(self.a_lo[1:], -1) + np.diag(self.a_up[:-1], 1)
+        return A
+
+    def to_z(self, x: np.ndarray) -> np.ndarray:
+        """Physical state -> stepping coordinates."""
+        return self.T_inv @ np.asarray(x, float)
+
+    def to_x(self, z: np.ndarray) -> np.ndarray:
+        """Stepping coordinates -> physical state."""
+        return self.T @ np.asarray(z, float)
+
+
+def _force_hold(A: np.ndarray, Bf: np.ndarray, ts: float) -> np.ndarray:
+    n, m = Bf.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n] = A * ts
+    M[:n, n:] = Bf * ts
+    return expm(M)[:n, n:]
+
+
+def _real_modal(Phi: np.ndarray):
+    """Real block-diagonal form ``T^-1 Phi T`` with 1x1 and 2x2 blocks, or None."""
+    w, V = np.linalg.eig(Phi)
+    if not np.all(np.isfinite(w)):
+        return None
+    # order: each complex pair adjacent (eig already returns conjugates adjacently for real input)
+    try:
+        wr, Vr = cdf2rdf(w, V)
+    except ValueError:
+        return None
+    cond = np.linalg.cond(Vr)
+    if not np.isfinite(cond) or cond > MODAL_COND_LIMIT:
+        return None
+    Tinv = np.linalg.inv(Vr)
+    # wr is exactly block diagonal (1x1 real eigenvalues, 2x2 [[a, b], [-b, a]] pairs); check
+    # that it represents Phi in these coordinates
+    resid = np.max(np.abs(Phi @ Vr - Vr @ wr)) / max(np.max(np.abs(Phi)), 1e-300)
+    if not resid < 1e-10:
+        return None
+    tri = np.asarray(wr, float)
+    return Vr, Tinv, tri
+
+
+def prepare_plant(cfg: Config, speed_rpm: float, force_dense: bool = False) -> SteppedPlant:
+    """The plant of ``cfg`` at ``speed_rpm`` in stepping form (see the module doc).
+
+    Parameters
+    ----------
+    cfg : Config
+        The "true" config of the rig (its ``[effects]`` are applied).
+    speed_rpm : float
+        Constant rotor speed, rpm.
+    force_dense : bool
+        Keep the dense state matrix (no modal transformation), e.g. to cross-check.
+    """
+    cont = continuous_plant(cfg, speed_rpm)
+    sp = sampled_plant(cfg, speed_rpm, cont=cont)
+    n = cont.n_states
+    m = 4
+    ts = 1.0 / cfg.controller.fs_hz
+    tau = loop_delay_s(cfg)
+    N = int(math.floor(tau / ts + 1e-9))
+    L = (sp.n_states - n) // m             # N, or N + 1 with a fractional part
+    has_g1 = L == N + 1 and L > 0
+    Phi = sp.A[:n, :n].copy()
+
+    def past(k: int) -> slice:
+        return slice(n + (k - 1) * m, n + k * m)
+
+    G0 = sp.B[:n].copy() if N == 0 else sp.A[:n, past(N)].copy()
+    G1 = sp.A[:n, past(N + 1)].copy() if has_g1 else np.zeros((n, m))
+    rot, _ = rotor_model(cfg, speed_rpm)
+    Bf = np.zeros((n, m))
+    Bf[:rot.n_states] = rot.B
+    Gf = _force_hold(cont.A, Bf, ts)
+    C = sp.C[:, :n].copy()
+    modal = None if force_dense else _real_modal(Phi)
+    if modal is None:
+        T = np.eye(n)
+        Tinv = np.eye(n)
+        a_dense = Phi
+        a_lo = a_d = a_up = np.zeros(n)
+        is_modal = False
+    else:
+        T, Tinv, Az = modal
+        a_dense = np.zeros((n, n))
+        a_d = np.diag(Az).copy()
+        a_lo = np.zeros(n)
+        a_lo[1:] = np.diag(Az, -1)          # a_lo[i] = A[i, i-1]
+        a_up = np.zeros(n)
+        a_up[:-1] = np.diag(Az, 1)          # a_up[i] = A[i, i+1]
+        is_modal = True
+    c = np.ascontiguousarray
+    return SteppedPlant(
+        speed_rpm=float(speed_rpm), fs_hz=cfg.controller.fs_hz, n=n, delay_samples=N,
+        has_g1=has_g1, modal=is_modal, a_dense=c(a_dense), a_lo=c(a_lo), a_d=c(a_d),
+        a_up=c(a_up), g0=c(Tinv @ G0), g1=c(Tinv @ G1), gf=c(Tinv @ Gf), c=c(C @ T),
+        T=c(T), T_inv=c(Tinv), states=cont.states)
+
+
+def step_linear(plant: SteppedPlant, ctrl_ss, n_steps: int, u: np.ndarray | None = None,
+                noise: np.ndarray | None = None, force: np.ndarray | None = None):
+    """Plain per-sample numpy loop: the plant with a *linear* discrete controller.
+
+    This is the reference for the stepping arrays (tests, and the baseline of ``make bench``):
+    the command is ``v[k] = -K y_meas[k] + u[k]`` with ``K = ctrl_ss`` (sensors m -> A, positive
+    sign, e.g. ``codegen.discretize.discrete_controller_ss``), without quantization.
+
+    Returns ``(y, v)``: sensor displacements (m) and commands (A), each (n_steps, 4).
+    """
+    Ak, Bk, Ck, Dk = ctrl_ss.A, ctrl_ss.B, ctrl_ss.C, ctrl_ss.D
+    Az = plant.phi_z()
+    z = np.zeros(plant.n)
+    xk = np.zeros(Ak.shape[0])
+    H = plant.hist_len
+    hist = np.zeros((max(H, 1), 4))
+    r = 0
+    N = plant.delay_samples
+    y = np.empty((n_steps, 4))
+    v = np.empty((n_steps, 4))
+    for k in range(n_steps):
+        yk = plant.c @ z
+        ym = yk if noise is None else yk + noise[k]
+        vk = -(Ck @ xk + Dk @ ym)
+        xk = Ak @ xk + Bk @ ym
+        if u is not None:
+            vk = vk + u[k]
+        vN = vk if N == 0 else hist[(r - N) % H]
+        zn = Az @ z + plant.g0 @ vN
+        if plant.has_g1:
+            zn += plant.g1 @ hist[(r - N - 1) % H]
+        if force is not None:
+            zn += plant.gf @ force[k]
+        if H:
+            hist[r] = vk
+            r = (r + 1) % H
+        z = zn
+        y[k] = yk
+        v[k] = vk
+    return y, v

@@ -1,0 +1,342 @@
+"""Software in the loop: the gcc-compiled firmware in closed loop with the exact rig plant.
+
+The whole loop runs in C (``hil/csrc/sil_loop.c``): per sample the plant output is quantized by
+the ADC, ``amb_ctrl_step`` of the compiled firmware (interfaces.md section 4) computes the DAC
+codes, the DAC current plus any excitation enters the plant's delay line, and the plant steps
+exactly to the next sample (:mod:`hil.plant_step`). Python calls it once per block.
+
+* The firmware is rendered from a *design* config (``codegen.render.render_firmware``) and built
+  together with the loop into one shared library (``hil.build.build_shared_library``), cached by
+  content hash.
+* The plant, the ADC/DAC scaling and ranges come from the *true* config (which may carry
+  ``[effects]`` the design does not know).
+* Constant speed per block; a speed ramp is piecewise constant (:meth:`SilLoop.set_speed` moves
+  the physical state into the new speed's modal coordinates, the command delay line carries over).
+
+Signals (per sample k, channel order xa, xb, ya, yb): ``y`` the true sensor displacement (m),
+``adc`` the ADC codes of ``y + noise``, ``dac`` the firmware's DAC codes, ``u`` the excitation
+current (A) added to the DAC output, so the command is ``dac * dac_A_per_lsb + u``.
+"""
+from __future__ import annotations
+
+import ctypes
+import functools
+import hashlib
+import os
+import shutil
+import subprocess
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from codegen.config import Config, config_hash
+from codegen.errors import InputError
+from codegen.model import CHANNELS
+
+from .plant_step import SteppedPlant, prepare_plant
+
+__all__ = ["SilLoop", "SilBlock", "build_sil_library", "CSRC_DIR", "cached_plant"]
+
+CSRC_DIR = Path(__file__).resolve().parent / "csrc"
+_SOURCES = ("sil_loop.c",)
+
+
+def _cache_root() -> Path:
+    root = os.environ.get("AMB_CODESIGN_CACHE")
+    return Path(root) if root else Path(tempfile.gettempdir()) / "amb-codesign-cache"
+
+
+class _Plant(ctypes.Structure):
+    _fields_ = [("n", ctypes.c_int32), ("dense", ctypes.c_int32), ("delay_n", ctypes.c_int32),
+                ("has_g1", ctypes.c_int32), ("adc_min", ctypes.c_int32),
+                ("adc_max", ctypes.c_int32), ("adc_m_per_lsb", ctypes.c_double),
+                ("dac_A_per_lsb", ctypes.c_double)] + [
+        (name, ctypes.POINTER(ctypes.c_double))
+        for name in ("a_dense", "a_lo", "a_d", "a_up", "g0", "g1", "gf", "c")]
+
+
+class _State(ctypes.Structure):
+    _fields_ = [("z", ctypes.POINTER(ctypes.c_double)), ("hist", ctypes.POINTER(ctypes.c_double)),
+                ("work", ctypes.POINTER(ctypes.c_double)), ("hist_len", ctypes.c_int32),
+                ("hist_pos", ctypes.c_int32)]
+
+
+_DP = ctypes.POINTER(ctypes.c_double)
+_IP = ctypes.POINTER(ctypes.c_int32)
+
+
+def _ptr(a: np.ndarray | None, typ=_DP):
+    return None if a is None else a.ctypes.data_as(typ)
+
+
+def _render_firmware(design_cfg: Config) -> Path:
+    """Render the firmware of ``design_cfg`` once into the cache; returns the generated dir."""
+    from codegen.render import render_firmware
+    key = config_hash(design_cfg)
+    out = _cache_root() / "firmware" / key
+    if not (out / "coefficients.json").exists():
+        tmp = Path(tempfile.mkdtemp(prefix=f".{key}.", dir=_ensure(out.parent)))
+        try:
+            render_firmware(design_cfg, tmp)
+            try:
+                os.replace(tmp, out)
+            except OSError:                 # another process won the race
+                shutil.rmtree(tmp, ignore_errors=True)
+        finally:
+            if tmp.exists():
+                shutil.rmtree(tmp, ignore_errors=True)
+    return out
+
+
+def _ensure(p: Path) -> Path:
+    p.mkdir(parents=True, exist_ok=True)
+    return p
+
+
+def _gcc_build(generated_dir: Path) -> Path:
+    """Minimal gcc build of runtime + generated + the SIL loop (used when hil.build is absent)."""
+    runtime = Path(__file__).resolve().parents[1] / "firmware" / "runtime"
+    srcs = sorted(runtime.glob("*.c")) + sorted(Path(generated_dir).glob("*.c")) + \
+        [CSRC_DIR / s for s in _SOURCES]
+    h = hashlib.sha256()
+    for s in srcs + sorted(runtime.glob("*.h")) + sorted(Path(generated_dir).glob("*.h")) + \
+            [CSRC_DIR / "sil_loop.h"]:
+        h.update(s.name.encode())
+        h.update(s.read_bytes())
+    out = _ensure(_cache_root() / "lib") / f"libamb_sil_{h.hexdigest()[:16]}.so"
+    if not out.exists():
+        tmp = out.with_suffix(f".{os.getpid()}.tmp")
+        cmd = ["gcc", "-std=c99", "-O2", "-Wall", "-Wextra", "-fPIC", "-shared",
+               f"-I{runtime}", f"-I{generated_dir}", f"-I{CSRC_DIR}", *map(str, srcs),
+               "-o", str(tmp), "-lm"]
+        res = subprocess.run(cmd, capture_output=True, text=True)
+        if res.returncode != 0:
+            raise RuntimeError(f"gcc failed ({' '.join(cmd)}):\n{res.stderr}")
+        os.replace(tmp, out)
+    return out
+
+
+@functools.lru_cache(maxsize=16)
+def _build_for_hash(key: str, design_cfg: Config) -> Path:
+    gen = _render_firmware(design_cfg)
+    try:
+        from .build import build_shared_library
+    except ImportError:
+        return _gcc_build(gen)
+    return Path(build_shared_library(gen, extra_sources=[CSRC_DIR / s for s in _SOURCES],
+                                     extra_include_dirs=[CSRC_DIR]))
+
+
+def build_sil_library(design_cfg: Config) -> Path:
+    """The shared library of the firmware of ``design_cfg`` with the SIL loop (cached)."""
+    return _build_for_hash(config_hash(design_cfg), design_cfg)
+
+
+@functools.lru_cache(maxsize=256)
+def _plant_cached(key: str, speed_rpm: float, cfg: Config) -> SteppedPlant:
+    return prepare_plant(cfg, speed_rpm)
+
+
+def cached_plant(cfg: Config, speed_rpm: float) -> SteppedPlant:
+    """:func:`hil.plant_step.prepare_plant`, memoized per (config, speed)."""
+    return _plant_cached(config_hash(cfg), float(speed_rpm), cfg)
+
+
+@functools.lru_cache(maxsize=16)
+def _load(lib_path: str):
+    lib = ctypes.CDLL(lib_path)
+    lib.sil_abi.restype = ctypes.c_uint32
+    lib.sil_ctrl_size.restype = ctypes.c_uint32
+    lib.sil_plant_size.restype = ctypes.c_uint32
+    lib.sil_state_size.restype = ctypes.c_uint32
+    if lib.sil_abi() != 1:
+        raise RuntimeError(f"{lib_path}: SIL ABI {lib.sil_abi()} != 1 (rebuild)")
+    if lib.sil_plant_size() != ctypes.sizeof(_Plant) or lib.sil_state_size() != ctypes.sizeof(_State):
+        raise RuntimeError(f"{lib_path}: sil_plant_t/sil_state_t size differs from the binding")
+    lib.amb_ctrl_init.argtypes = [ctypes.c_void_p]
+    lib.amb_ctrl_init.restype = None
+    lib.amb_ctrl_set_notch.argtypes = [ctypes.c_void_p, ctypes.c_uint32]
+    lib.amb_ctrl_set_notch.restype = ctypes.c_int
+    lib.sil_run.argtypes = [ctypes.c_void_p, ctypes.POINTER(_Plant), ctypes.POINTER(_State),
+                            ctypes.c_int64, _DP, _DP, _DP, _DP, _IP, _IP]
+    lib.sil_run.restype = ctypes.c_int64
+    return lib
+
+
+@dataclass(frozen=True)
+class SilBlock:
+    """One block of samples (each array ``(n, 4)``, channel order xa, xb, ya, yb).
+
+    ``y_m`` true sensor displacement; ``adc`` ADC codes (of y + noise); ``dac`` DAC codes;
+    ``u_A`` the excitation added to the DAC current; ``x_m = adc * adc_m_per_lsb`` the reading
+    the board logs; ``i_A = dac * dac_A_per_lsb + u_A`` the total command.
+    """
+    y_m: np.ndarray
+    adc: np.ndarray
+    dac: np.ndarray
+    u_A: np.ndarray
+    adc_m_per_lsb: float
+    dac_A_per_lsb: float
+    speed_rpm: float
+
+    @property
+    def x_m(self) -> np.ndarray:
+        return self.adc * self.adc_m_per_lsb
+
+    @property
+    def i_A(self) -> np.ndarray:
+        return self.dac * self.dac_A_per_lsb + self.u_A
+
+
+class SilLoop:
+    """The compiled firmware of ``design_cfg`` in closed loop with the plant of ``true_cfg``.
+
+    Parameters
+    ----------
+    true_cfg : Config
+        The rig's truth: plant, effects, ADC and DAC scaling.
+    design_cfg : Config, optional
+        What the firmware is built from (default: ``true_cfg``).
+    speed_rpm : float
+        Initial rotor speed, rpm.
+    lib_path : path, optional
+        A prebuilt library holding the firmware and ``sil_loop.c`` (default: built and cached).
+    """
+
+    def __init__(self, true_cfg: Config, design_cfg: Config | None = None, speed_rpm: float = 0.0,
+                 lib_path: str | Path | None = None):
+        self.true_cfg = true_cfg
+        self.design_cfg = true_cfg if design_cfg is None else design_cfg
+        if abs(self.design_cfg.controller.fs_hz - true_cfg.controller.fs_hz) > 0:
+            raise InputError(f"controller.fs_hz differs between the design config "
+                             f"({self.design_cfg.controller.fs_hz:g}) and the rig "
+                             f"({true_cfg.controller.fs_hz:g})")
+        path = Path(lib_path) if lib_path is not None else build_sil_library(self.design_cfg)
+        self.lib_path = path
+        self._lib = _load(str(path))
+        self._ctrl = ctypes.create_string_buffer(int(self._lib.sil_ctrl_size()) + 16)
+        c = true_cfg.controller
+        self.adc_m_per_lsb = c.adc_m_per_lsb
+        self.dac_A_per_lsb = c.dac_A_per_lsb
+        self.adc_min = -(1 << (c.adc_bits - 1))
+        self.adc_max = (1 << (c.adc_bits - 1)) - 1
+        self.fs_hz = c.fs_hz
+        self._plant: SteppedPlant | None = None
+        self.samples = 0
+        self.init()
+        self.set_speed(speed_rpm)
+
+    # ---- controller
+    def init(self) -> None:
+        """``amb_ctrl_init``: zero controller state, default notch entry."""
+        self._lib.amb_ctrl_init(self._ctrl)
+
+    def set_notch(self, index: int) -> None:
+        """``amb_ctrl_set_notch``; raises ValueError on a nonzero return code."""
+        rc = self._lib.amb_ctrl_set_notch(self._ctrl, int(index))
+        if rc != 0:
+            raise ValueError(f"amb_ctrl_set_notch({index}) returned {rc}: index out of range")
+
+    # ---- plant
+    @property
+    def speed_rpm(self) -> float:
+        return self._plant.speed_rpm
+
+    @property
+    def plant(self) -> SteppedPlant:
+        return self._plant
+
+    def physical_state(self) -> np.ndarray:
+        """The plant's physical state ``x`` (rotor, amplifier currents)."""
+        return self._plant.to_x(self._z)
+
+    def set_speed(self, speed_rpm: float) -> None:
+        """Change the (constant) speed: the physical state and the command delay line carry over."""
+        new = cached_plant(self.true_cfg, speed_rpm)
+        if self._plant is None:
+            z = np.zeros(new.n)
+            hist = np.zeros((max(new.hist_len, 1), 4))
+            pos = 0
+        else:
+            old = self._plant
+            if old.hist_len != new.hist_len or old.n != new.n:
+                raise RuntimeError("plant structure changed between speeds")
+            z = new.to_z(old.to_x(self._z))
+            hist, pos = self._hist, self._state.hist_pos
+        self._install(new, z, hist, pos)
+
+    def reset_plant(self, x: np.ndarray | None = None) -> None:
+        """Set the physical state (default zero) and clear the command delay line."""
+        p = self._plant
+        z = np.zeros(p.n) if x is None else p.to_z(np.asarray(x, float))
+        self._install(p, z, np.zeros((max(p.hist_len, 1), 4)), 0)
+
+    def _install(self, p: SteppedPlant, z: np.ndarray, hist: np.ndarray, pos: int) -> None:
+        self._plant = p
+        self._z = np.ascontiguousarray(z, dtype=float)
+        self._hist = np.ascontiguousarray(hist, dtype=float)
+        self._work = np.zeros(p.n)
+        st = _State()
+        st.z, st.hist, st.work = _ptr(self._z), _ptr(self._hist), _ptr(self._work)
+        st.hist_len, st.hist_pos = p.hist_len, pos
+        self._state = st
+        pl = _Plant()
+        pl.n, pl.dense, pl.delay_n, pl.has_g1 = p.n, 0 if p.modal else 1, p.delay_samples, int(p.has_g1)
+        pl.adc_min, pl.adc_max = self.adc_min, self.adc_max
+        pl.adc_m_per_lsb, pl.dac_A_per_lsb = self.adc_m_per_lsb, self.dac_A_per_lsb
+        for name in ("a_dense", "a_lo", "a_d", "a_up", "g0", "g1", "gf", "c"):
+            setattr(pl, name, _ptr(getattr(p, name)))
+        self._pl = pl
+
+    # ---- run
+    def run(self, n_steps: int, u_A: np.ndarray | None = None, noise_m: np.ndarray | None = None,
+            force_N: np.ndarray | None = None, record: bool = True) -> SilBlock:
+        """Run ``n_steps`` samples in one C call.
+
+        Parameters
+        ----------
+        n_steps : int
+        u_A : ndarray (n_steps, 4), optional
+            Excitation current added to the DAC output, A.
+        noise_m : ndarray (n_steps, 4), optional
+            Sensor noise (or a sensor-point excitation) added before the ADC, m.
+        force_N : ndarray (n_steps, 4), optional
+            Disturbance force at the four bearings, N (held over each sample interval).
+        record : bool
+            Return the signals (else only the state advances; the block's arrays are empty).
+
+        Raises
+        ------
+        FloatingPointError
+            If the plant state became non-finite (a diverged loop).
+        """
+        n = int(n_steps)
+
+        def arr(a, name):
+            if a is None:
+                return None
+            a = np.ascontiguousarray(a, dtype=float)
+            if a.shape != (n, 4):
+                raise ValueError(f"{name} must have shape ({n}, 4), got {a.shape}")
+            return a
+
+        u, nz, f = arr(u_A, "u_A"), arr(noise_m, "noise_m"), arr(force_N, "force_N")
+        if record:
+            y = np.empty((n, 4))
+            adc = np.empty((n, 4), dtype=np.int32)
+            dac = np.empty((n, 4), dtype=np.int32)
+        else:
+            y = adc = dac = None
+        rc = self._lib.sil_run(self._ctrl, ctypes.byref(self._pl), ctypes.byref(self._state), n,
+                               _ptr(u), _ptr(nz), _ptr(f), _ptr(y), _ptr(adc, _IP), _ptr(dac, _IP))
+        if rc != n:
+            raise FloatingPointError(f"SIL plant state became non-finite at step {-rc - 1} of "
+                                     f"{n} (speed {self.speed_rpm:g} rpm)")
+        self.samples += n
+        if not record:
+            y = np.empty((0, 4))
+            adc = dac = np.empty((0, 4), dtype=np.int32)
+        return SilBlock(y, adc, dac, np.zeros((n, 4)) if u is None else u,
+                        self.adc_m_per_lsb, self.dac_A_per_lsb, self.speed_rpm)
