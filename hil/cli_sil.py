@@ -1,0 +1,80 @@
+"""``sil`` and ``rig`` commands.
+
+* ``amb-codesign sil [--config FILE] --out DIR [--quick]``: the SIL report (Markdown + PNG plots):
+  small-signal agreement with the analysis, the paper's figures 2, 13, 14a in SIL, speed ramps for
+  the Table 1 fc1 values, ISO 14839-3 sensitivity, recovery after saturation.
+* ``amb-codesign rig --out DIR [--config FILE] [--set SECTION.KEY=VALUE]... [--speeds R1,R2,...]
+  [--duration-s T] [--seed N] [--excitation random|multisine|chirp] [--channels all|xa,...]
+  [--noise-m-rms V] [--amplitude-a A]`` (interfaces.md section 3): the firmware is built from the
+  ``--config`` file, the plant from the config plus the ``--set`` overrides.
+"""
+from __future__ import annotations
+
+import math
+import sys
+
+from codegen.cli_basic import add_config_arg
+from codegen.config import load_config, with_overrides
+from codegen.errors import InputError
+
+
+def register(sub) -> None:
+    p = sub.add_parser("sil", help="software-in-the-loop report (compiled firmware + plant)")
+    add_config_arg(p)
+    p.add_argument("--out", required=True, metavar="DIR", help="report directory")
+    p.add_argument("--quick", action="store_true", help="shorter runs and coarser sweeps")
+    p.set_defaults(func=_sil)
+
+    p = sub.add_parser("rig", help="virtual test rig: write a measurement set")
+    add_config_arg(p)
+    p.add_argument("--out", required=True, metavar="DIR", help="measurement set directory")
+    p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
+                   help="override of the true plant (repeatable), e.g. effects.delay_s=5e-5")
+    p.add_argument("--speeds", default="0,10000,20000", metavar="R1,R2,...",
+                   help="speeds, rpm (default 0,10000,20000)")
+    p.add_argument("--duration-s", type=float, default=2.0, metavar="T",
+                   help="logged seconds per speed (default 2)")
+    p.add_argument("--seed", type=int, default=0, metavar="N", help="seed (default 0)")
+    p.add_argument("--excitation", default="random", choices=("random", "multisine", "chirp"))
+    p.add_argument("--channels", default="all", metavar="all|xa,...",
+                   help="channels excited (default all)")
+    p.add_argument("--noise-m-rms", type=float, default=None, metavar="V",
+                   help="sensor noise, m rms (default 20e-9)")
+    p.add_argument("--amplitude-a", type=float, default=None, metavar="A",
+                   help="excitation, A rms per channel (default depends on --excitation)")
+    p.set_defaults(func=_rig)
+
+
+def _parse_speeds(text: str) -> list[float]:
+    out = []
+    for part in text.split(","):
+        part = part.strip()
+        try:
+            v = float(part)
+        except ValueError:
+            raise InputError(f"--speeds {text!r}: {part!r} is not a number; expected R1,R2,... rpm")
+        if not math.isfinite(v):
+            raise InputError(f"--speeds {text!r}: {part!r} is not finite")
+        out.append(v)
+    return out
+
+
+def _rig(args) -> int:
+    from .rig import DEFAULT_NOISE_M_RMS, run_rig
+    design = load_config(args.config)
+    truth = with_overrides(design, args.set)
+    speeds = _parse_speeds(args.speeds)
+    noise = DEFAULT_NOISE_M_RMS if args.noise_m_rms is None else args.noise_m_rms
+    out = run_rig(truth, args.out, speeds_rpm=speeds, duration_s=args.duration_s, seed=args.seed,
+                  excitation=args.excitation, channels=args.channels, noise_m_rms=noise,
+                  design_cfg=design, amplitude_A=args.amplitude_a)
+    print(f"wrote {out}/measurement.toml ({len(speeds)} runs)", file=sys.stderr)
+    return 0
+
+
+def _sil(args) -> int:
+    from .sil_report import write_report
+    cfg = load_config(args.config)
+    path = write_report(cfg, args.out, quick=args.quick)
+    print(f"wrote {path}", file=sys.stderr)
+    return 0

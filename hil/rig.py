@@ -1,0 +1,269 @@
+"""The virtual test rig: the compiled firmware on a "true" plant, excitation, a logger.
+
+A bench engineer's rehearsal and the source of test data for the diagnosis. The firmware is
+built from the *design* config (what the engineer believes), the plant from the *true* config
+(which may carry ``[effects]`` and changed parameters the design does not know). At each speed
+the loop runs a settling time with the excitation already on, then logs ``duration_s`` and
+writes one CSV per speed plus ``measurement.toml`` (interfaces.md section 5), atomically.
+
+Logged columns, row k = sample k (``t_s = k / fs``), channel order xa, xb, ya, yb:
+
+* ``x_*_m``: the board's sensor reading, i.e. the ADC code of sample k times ``adc_m_per_lsb``
+  (quantized, with the sensor noise: what the DSP saw and what a real board logs);
+* ``i_*_A``: the total current command computed from sample k: the firmware's DAC code times
+  ``dac_A_per_lsb`` plus the excitation; it reaches the DAC at ``k + compute_delay_samples``;
+* ``u_*_A``: the excitation part of ``i`` (analog summing at the current command).
+
+Extra columns (ignored by readers): ``y_*_m``, the true (noise-free, unquantized) sensor
+displacement, handy for checking.
+
+Excitation (``excitation``): ``random`` (Gaussian, low-passed at 4 kHz by a 4th-order
+Butterworth, independent per channel), ``multisine`` (log-spaced lines 10 Hz..4 kHz on the record's
+frequency grid, Schroeder-like random phases; with several channels each channel gets its own
+interleaved subset of lines, so the inputs are uncorrelated) or ``chirp`` (logarithmic sweep
+10 Hz..4 kHz over the record, channel j shifted by j/n_channels of the record). Deterministic
+for a seed.
+
+Stability: if the loop is unstable at a speed the rotor would run into its touchdown bearings;
+the rig refuses to write such a record (:class:`RigUnstableError`, naming the speed), because
+data from a saturated loop are not a linear measurement.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+from scipy import signal
+
+from codegen.config import Config, default_config
+from codegen.errors import InputError
+from codegen.fileio import atomic_dir
+from codegen.model import CHANNELS
+
+from .sil import SilLoop
+
+__all__ = ["run_rig", "make_excitation", "RigUnstableError", "EXCITATIONS", "parse_channels",
+           "DEFAULT_NOISE_M_RMS", "DEFAULT_AMPLITUDE_A", "design_from_truth"]
+
+EXCITATIONS = ("random", "multisine", "chirp")
+DEFAULT_NOISE_M_RMS = 20e-9        # sensor noise, m rms (a few ADC LSB; eddy-current probes)
+# excitation, A rms per excited channel: the sensor response stays near 10-30 um rms (ADC range
+# +-250 um, noise 20 nm) and the current near 1 A peak (DAC range +-5 A). Multisine and chirp
+# put more power at low frequency, where the closed-loop compliance is largest.
+DEFAULT_AMPLITUDE_A = {"random": 0.2, "multisine": 0.06, "chirp": 0.06}
+SETTLE_S = 0.3                     # excitation on, not logged (transients of the loop decay)
+F_LO_HZ, F_HI_HZ = 10.0, 4000.0
+
+
+class RigUnstableError(InputError):
+    """The closed loop is unstable (or saturates) at a requested speed."""
+
+
+def parse_channels(channels: str | tuple[str, ...] | list[str]) -> tuple[int, ...]:
+    """``"all"``, a channel name or a comma list (``"xa,ya"``) -> channel indices."""
+    if isinstance(channels, str):
+        if channels.strip() == "all":
+            return tuple(range(4))
+        names = [c.strip() for c in channels.split(",") if c.strip()]
+    else:
+        names = list(channels)
+    idx = []
+    for c in names:
+        if c not in CHANNELS:
+            raise InputError(f"channel {c!r}: allowed 'all' or a comma list of {', '.join(CHANNELS)}")
+        if CHANNELS.index(c) not in idx:
+            idx.append(CHANNELS.index(c))
+    if not idx:
+        raise InputError("channels: empty; allowed 'all' or a comma list of xa, xb, ya, yb")
+    return tuple(sorted(idx))
+
+
+def make_excitation(kind: str, n: int, fs_hz: float, channels: tuple[int, ...], rms_A: float,
+                    rng: np.random.Generator, period_n: int | None = None) -> np.ndarray:
+    """Excitation currents (n, 4), A; zero on channels not excited.
+
+    ``period_n`` (multisine only): the period in samples (default ``n``), so a record that is a
+    whole number of periods sees exact lines.
+    """
+    u = np.zeros((n, 4))
+    nch = len(channels)
+    if kind == "random":
+        sos = signal.butter(4, min(F_HI_HZ, 0.45 * fs_hz), fs=fs_hz, output="sos")
+        w = rng.standard_normal((n + 2000, nch))
+        w = signal.sosfilt(sos, w, axis=0)[2000:]
+        w /= np.sqrt(np.mean(w * w, axis=0))
+        u[:, channels] = rms_A * w
+    elif kind == "multisine":
+        P = n if period_n is None else int(period_n)
+        df = fs_hz / P
+        kmin = max(1, int(math.ceil(F_LO_HZ / df)))
+        kmax = int(min(F_HI_HZ, 0.45 * fs_hz) / df)
+        lines = np.unique(np.round(np.geomspace(kmin, kmax, 4 * 60)).astype(int))
+        t = np.arange(n)
+        for j, ch in enumerate(channels):
+            mine = lines[j::nch]
+            ph = rng.uniform(0, 2 * np.pi, len(mine))
+            s = np.zeros(n)
+            for k, p in zip(mine, ph):
+                s += np.cos(2 * np.pi * k * t / P + p)
+            u[:, ch] = rms_A * s / np.sqrt(np.mean(s * s))
+    elif kind == "chirp":
+        t = np.arange(n) / fs_hz
+        T = n / fs_hz
+        f1 = min(F_HI_HZ, 0.45 * fs_hz)
+        for j, ch in enumerate(channels):
+            tt = (t + j * T / nch) % T
+            s = signal.chirp(tt, F_LO_HZ, T, f1, method="logarithmic")
+            u[:, ch] = rms_A * np.sqrt(2.0) * s
+    else:
+        raise InputError(f"excitation {kind!r}: allowed {', '.join(EXCITATIONS)}")
+    return u
+
+
+def design_from_truth(true_cfg: Config) -> Config:
+    """The default design config of a truth: the same config with ``[effects]`` absent."""
+    d = default_config().effects
+    return true_cfg.replace(effects={k: getattr(d, k) for k in
+                                     ("delay_s", "kk_drop_at_rated", "second_mode_hz",
+                                      "second_mode_damping_ratio", "second_mode_gain_per_kg")})
+
+
+@dataclass(frozen=True)
+class _Record:
+    speed_rpm: float
+    u: np.ndarray
+    i: np.ndarray
+    x: np.ndarray
+    y: np.ndarray
+
+
+def _check_speed(cfg: Config, rpm: float) -> float:
+    rpm = float(rpm)
+    top = cfg.rotor.max_speed_rpm
+    if not (math.isfinite(rpm) and 0.0 <= rpm <= top):
+        raise InputError(f"speed {rpm:g} rpm: allowed 0 .. rotor.max_speed_rpm = {top:g}")
+    return rpm
+
+
+def _record(loop: SilLoop, rpm: float, n: int, n_settle: int, kind: str, chans, rms_A: float,
+            noise_m_rms: float, rng: np.random.Generator) -> _Record:
+    fs = loop.fs_hz
+    loop.init()
+    loop.set_speed(rpm)
+    loop.reset_plant()
+    if kind == "multisine":
+        # period = the logged length: the record is exactly one period
+        u_all = make_excitation(kind, n_settle + n, fs, chans, rms_A, rng, period_n=n)
+    else:
+        u_all = make_excitation(kind, n_settle + n, fs, chans, rms_A, rng)
+    noise = noise_m_rms * rng.standard_normal((n_settle + n, 4)) if noise_m_rms > 0 else None
+    try:
+        blk = loop.run(n_settle + n, u_A=u_all, noise_m=noise)
+    except FloatingPointError as exc:
+        raise RigUnstableError(f"the loop diverges at {rpm:g} rpm ({exc}); no record written")
+    c = loop.true_cfg.controller
+    dac_max = (1 << (c.dac_bits - 1)) - 1
+    adc_max = (1 << (c.adc_bits - 1)) - 1
+    log = slice(n_settle, n_settle + n)
+    sat_dac = np.abs(blk.dac[log]) >= dac_max
+    sat_adc = np.abs(blk.adc[log]) >= adc_max
+    if sat_dac.any() or sat_adc.any():
+        k = int(np.argmax(sat_dac.any(axis=1) | sat_adc.any(axis=1)))
+        what = "DAC" if sat_dac.any() else "ADC"
+        raise RigUnstableError(
+            f"the loop saturates the {what} at {rpm:g} rpm (t = {k / fs:.3f} s into the record): "
+            f"unstable or excitation too large; no record written")
+    return _Record(rpm, u_all[log], blk.i_A[log], blk.x_m[log], blk.y_m[log])
+
+
+def _csv_text(rec: _Record, fs_hz: float) -> str:
+    n = rec.u.shape[0]
+    t = np.arange(n) / fs_hz
+    cols = (["t_s"] + [f"u_{c}_A" for c in CHANNELS] + [f"i_{c}_A" for c in CHANNELS]
+            + [f"x_{c}_m" for c in CHANNELS] + [f"y_{c}_m" for c in CHANNELS])
+    data = np.column_stack([t, rec.u, rec.i, rec.x, rec.y])
+    import io
+    buf = io.StringIO()
+    np.savetxt(buf, data, delimiter=",", fmt="%.12g", header=",".join(cols), comments="")
+    return buf.getvalue()
+
+
+def run_rig(true_cfg: Config, out_dir: str | Path, speeds_rpm=(0.0, 10000.0, 20000.0),
+            duration_s: float = 2.0, seed: int = 0, excitation: str = "random",
+            channels: str = "all", noise_m_rms: float = DEFAULT_NOISE_M_RMS,
+            design_cfg: Config | None = None, amplitude_A: float | None = None) -> Path:
+    """Run the virtual rig and write a measurement set (interfaces.md section 5).
+
+    Parameters
+    ----------
+    true_cfg : Config
+        The truth: the plant, its effects, ADC and DAC.
+    out_dir : path
+        The measurement set directory (written atomically: nothing changes on failure).
+    speeds_rpm : sequence of float
+        One run per speed, rpm (0 .. rotor.max_speed_rpm).
+    duration_s : float
+        Logged length per run, s (after ``SETTLE_S`` of settling with the excitation on).
+    seed : int
+        Seed of excitation and noise; the same seed gives byte-identical files.
+    excitation : {"random", "multisine", "chirp"}
+    channels : str
+        ``"all"`` or a comma list of channel names to excite.
+    noise_m_rms : float
+        Sensor noise before the ADC, m rms (0: none).
+    design_cfg : Config, optional
+        What the firmware is built from; default :func:`design_from_truth` (``[effects]`` absent).
+    amplitude_A : float, optional
+        Excitation, A rms per excited channel (default ``DEFAULT_AMPLITUDE_A[excitation]``).
+
+    Returns
+    -------
+    Path
+        ``out_dir``.
+    """
+    if excitation not in EXCITATIONS:
+        raise InputError(f"excitation {excitation!r}: allowed {', '.join(EXCITATIONS)}")
+    chans = parse_channels(channels)
+    if amplitude_A is None:
+        amplitude_A = DEFAULT_AMPLITUDE_A[excitation]
+    fs = true_cfg.controller.fs_hz
+    if not (math.isfinite(duration_s) and 0.01 <= duration_s <= 600.0):
+        raise InputError(f"duration {duration_s:g} s: allowed 0.01 .. 600")
+    if not (math.isfinite(noise_m_rms) and 0.0 <= noise_m_rms <= 1e-5):
+        raise InputError(f"noise {noise_m_rms:g} m rms: allowed 0 .. 1e-5")
+    if not (math.isfinite(amplitude_A) and 0.0 < amplitude_A <= 5.0):
+        raise InputError(f"excitation amplitude {amplitude_A:g} A rms: allowed (0, 5]")
+    speeds = [_check_speed(true_cfg, r) for r in speeds_rpm]
+    if not speeds:
+        raise InputError("speeds: at least one speed is needed")
+    n = int(round(duration_s * fs))
+    n_settle = int(round(SETTLE_S * fs))
+    design = design_from_truth(true_cfg) if design_cfg is None else design_cfg
+    loop = SilLoop(true_cfg, design, speed_rpm=speeds[0])
+    records = []
+    for j, rpm in enumerate(speeds):
+        rng = np.random.default_rng([int(seed), j])
+        records.append(_record(loop, rpm, n, n_settle, excitation, chans, amplitude_A,
+                               noise_m_rms, rng))
+    names = []
+    for rec in records:
+        base = f"run_{rec.speed_rpm:g}rpm"
+        name, k = f"{base}.csv", 1
+        while name in names:
+            k += 1
+            name = f"{base}_{k}.csv"
+        names.append(name)
+    toml = [f"fs_hz = {fs!r}",
+            f"# virtual rig: excitation {excitation} on {','.join(CHANNELS[c] for c in chans)}, "
+            f"{amplitude_A:g} A rms; sensor noise {noise_m_rms:g} m rms; seed {seed}",
+            "# x = ADC code * adc_m_per_lsb (the board's reading); y = true sensor displacement"]
+    for name, rec in zip(names, records):
+        toml += ["", "[[run]]", f'file = "{name}"', f"speed_rpm = {rec.speed_rpm!r}"]
+    out = Path(out_dir)
+    with atomic_dir(out) as tmp:
+        for name, rec in zip(names, records):
+            (tmp / name).write_text(_csv_text(rec, fs), encoding="utf-8")
+        (tmp / "measurement.toml").write_text("\n".join(toml) + "\n", encoding="utf-8")
+    return out
