@@ -1,0 +1,823 @@
+"""Closed-loop analysis: the paper's ENV loci, the flag branch, speed and fc1 sweeps.
+
+What is computed
+----------------
+* The closed loop of the sampled-data DSP loop (:func:`codegen.model.sampled_plant`, the
+  linear discrete controller of :func:`codegen.discretize.discrete_controller_ss`, negative
+  feedback as :func:`codegen.lti.feedback_closed_loop`), its eigenvalues ``z`` mapped to the
+  s-plane by ``s = fs * log(z)`` (rad/s). ``sampled=False`` gives the continuous loop (the
+  continuous plant and the ideal continuous controller of :func:`codegen.design.controller_ss`,
+  no DSP timing: the paper's simulation setup).
+* Whirl direction. The rotor is axisymmetric and the four channels are identical, so the loop
+  commutes with a rotation of the x-y plane: its matrix has the block form
+  ``[[P, -G], [G, P]]`` in (x-plane, y-plane) states, and the complex coordinate
+  ``r = x-plane + j * y-plane`` obeys ``r' = (P + jG) r``. The real loop's spectrum is
+  ``eig(P + jG)`` and its conjugate; in ``eig(P + jG)`` an eigenvalue with positive imaginary
+  part is a **forward** whirl (rotating x -> y, the sense of the spin), negative a **backward**
+  whirl. This is exact, halves the matrix size, and separates forward and backward branches
+  without any frequency window. The structure is checked numerically at every call.
+* Modal participation. In the rotor coordinates ``x``, the rigid tilt
+  ``phi = (J1e*theta + J2e*theta')/(J1e + J2e)`` and the disk-axis relative tilt
+  ``delta = theta - theta'`` (the ENV coordinate; ``theta = beta + j(-alpha)``), the
+  participation factors ``p_k = |w_k v_k|`` (left and right eigenvectors, normalized to sum 1:
+  invariant to state scaling) are summed per group: ``env`` (delta, delta'), ``tilt``
+  (phi, phi'), ``translation``, ``notch``, ``pid``, ``amplifier``, ``delay``, ``second_mode``.
+* The ENV family: the modes in which the ENV coordinate and the notch states together
+  participate most (``env + notch >= 0.5``): the ENV pair and the notch poles it couples to
+  (the paper's "ten branches" for two grades: 2 ENV + 8 notch poles per sign of frequency).
+  The flag branch is the least damped member (the paper's definition), f1 its frequency.
+* Rigid-body whirl: ``tilt``-dominated modes; forward = nutation, backward = precession.
+  Translation-dominated modes are the cylindrical (bounce) modes.
+
+Stability words used throughout: *ENV stable* means the flag branch has positive damping
+(the paper's Table 1 criterion); *loop stable* means every closed-loop pole is in the open
+left half plane (``worst_real_part_per_s < 0``).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.linalg
+from scipy.optimize import brentq, minimize_scalar
+
+from .config import Config
+from .design import controller_ss, design_controller
+from .discretize import discrete_controller_ss, discretize, notch_sections
+from .errors import InputError
+from .lti import StateSpace, feedback_closed_loop
+from .model import continuous_plant, sampled_plant
+
+__all__ = [
+    "Mode", "LoopModes", "Sweep", "Calibration", "GROUPS",
+    "closed_loop", "closed_loop_poles", "loop_modes", "env_family", "flag_branch",
+    "env_pole", "whirl_modes", "sweep", "stable_fc1_band", "stable_speed_range",
+    "optimum_fc1", "calibrate", "kk_for_env_frequency", "free_rotor_env_pole",
+    "track_branches", "speed_grid", "first_unstable_speed",
+]
+
+GROUPS = ("env", "tilt", "translation", "notch", "pid", "amplifier", "delay", "second_mode")
+_ENV_FAMILY_SHARE = 0.5          # env + notch participation for membership in the ENV family
+_Z_FLOOR = 1e-300                # z = 0 (pure delay states) mapped to a finite s
+
+
+# --------------------------------------------------------------------------- data
+
+@dataclass(frozen=True)
+class Mode:
+    """One closed-loop mode.
+
+    Attributes
+    ----------
+    freq_hz : float
+        ``|Im s| / (2 pi)``, Hz.
+    damping_ratio : float
+        ``-Re s / |s|`` (negative: unstable).
+    s : complex
+        The pole, rad/s (as a whirl eigenvalue: ``Im s > 0`` forward, ``< 0`` backward).
+    whirl : str
+        ``"forward"``, ``"backward"`` or ``"standstill"`` (at 0 rpm both coincide).
+    participation : dict
+        Participation per group of :data:`GROUPS` (sums to 1).
+    """
+    freq_hz: float
+    damping_ratio: float
+    s: complex
+    whirl: str = "standstill"
+    participation: dict = field(default_factory=dict, compare=False, hash=False)
+
+    @property
+    def real_part_per_s(self) -> float:
+        return float(self.s.real)
+
+    @property
+    def kind(self) -> str:
+        """The dominant group of the mode."""
+        if not self.participation:
+            return "?"
+        return max(self.participation, key=self.participation.get)
+
+
+@dataclass(frozen=True)
+class LoopModes:
+    """All whirl eigenvalues of one closed loop with their participations.
+
+    ``s`` (n,) complex rad/s, eigenvalues of the complex (whirl) loop; the real loop's poles are
+    ``s`` and ``conj(s)``. ``share`` (n, len(GROUPS)) participation per group.
+    """
+    s: np.ndarray
+    share: np.ndarray
+    speed_rpm: float
+    fc1_hz: float | None
+    sampled: bool
+
+    def group(self, name: str) -> np.ndarray:
+        return self.share[:, GROUPS.index(name)]
+
+    def mode(self, i: int) -> Mode:
+        s = complex(self.s[i])
+        return _mode(s, self.share[i], self.speed_rpm)
+
+    def env_family(self) -> np.ndarray:
+        """Indices of the ENV family (env + notch participation >= 0.5, oscillatory)."""
+        sh = self.group("env") + self.group("notch")
+        return np.flatnonzero((sh >= _ENV_FAMILY_SHARE) & (np.abs(self.s.imag) > 1.0))
+
+    def flag_index(self) -> int:
+        fam = self.env_family()
+        if fam.size == 0:
+            raise RuntimeError("no ENV-dominated mode found in the closed loop")
+        zeta = _zeta(self.s[fam])
+        return int(fam[np.argmin(zeta)])
+
+    @property
+    def worst_real_part_per_s(self) -> float:
+        return float(np.max(self.s.real))
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """The fc1 x speed sweep. Arrays are indexed ``[i_fc1, i_speed]``.
+
+    ``flag_freq_hz``, ``flag_damping``, ``flag_s`` (rad/s, whirl sign), ``flag_whirl``
+    (+1 forward, -1 backward, 0 standstill), ``worst_real_part_per_s`` (max Re over every
+    closed-loop pole), ``stable`` (ENV stable: flag damping > 0), ``loop_stable`` (every pole in
+    the open LHP), ``worst_whirl_s`` (the rigid-tilt mode of largest real part).
+    """
+    fc1_hz: np.ndarray
+    speed_rpm: np.ndarray
+    flag_freq_hz: np.ndarray
+    flag_damping: np.ndarray
+    flag_s: np.ndarray
+    flag_whirl: np.ndarray
+    worst_real_part_per_s: np.ndarray
+    stable: np.ndarray
+    loop_stable: np.ndarray
+    worst_whirl_s: np.ndarray
+    family_s: np.ndarray | None = None     # [i_fc1, i_speed, k] ENV-family whirl eigenvalues
+
+    def worst_damping(self) -> np.ndarray:
+        """Worst-case ENV damping over the speeds, per fc1."""
+        return self.flag_damping.min(axis=1)
+
+
+@dataclass(frozen=True)
+class Calibration:
+    """The paper's parameter evaluation on this loop.
+
+    ``config`` the calibrated config; ``kk``/``kv`` fitted values (Nm/rad, Nms/rad);
+    ``f_p1_model_hz`` the un-notched ENV frequency of the calibrated loop at standstill;
+    ``band_model_hz`` its stable fc1 band; residuals in Hz (model - measured).
+    """
+    config: Config
+    kk: float
+    kv: float
+    f_p1_target_hz: float
+    f_p1_model_hz: float
+    band_target_hz: tuple[float, float]
+    band_model_hz: tuple[float, float]
+    residual_f_p1_hz: float
+    residual_band_hz: tuple[float, float]
+    kv_scan: tuple[tuple[float, float, float], ...]      # (kv, lo, hi) for the record
+
+
+# --------------------------------------------------------------------------- loop assembly
+
+def _zeta(s: np.ndarray) -> np.ndarray:
+    s = np.asarray(s, complex)
+    mag = np.abs(s)
+    return np.where(mag > 0, -s.real / np.where(mag > 0, mag, 1.0), 1.0)
+
+
+def _mode(s: complex, share: np.ndarray, speed_rpm: float) -> Mode:
+    if speed_rpm == 0.0 or abs(s.imag) < 1e-9:
+        whirl = "standstill" if speed_rpm == 0.0 else ("forward" if s.imag > 0 else "backward")
+    else:
+        whirl = "forward" if s.imag > 0 else "backward"
+    return Mode(abs(s.imag) / (2 * math.pi), float(_zeta(np.array([s]))[0]), s, whirl,
+                {g: float(v) for g, v in zip(GROUPS, share)})
+
+
+def _controller_for(cfg: Config, fc1_hz: float | None, sampled: bool, dd=None) -> StateSpace:
+    """The four-channel controller at ``fc1_hz`` (config's if None), discrete or continuous."""
+    if fc1_hz is not None:
+        _check_fc1(cfg, fc1_hz)
+    if sampled:
+        dd = discretize(design_controller(cfg)) if dd is None else dd
+        if fc1_hz is None or cfg.notch.grades == 0:
+            return discrete_controller_ss(dd)
+        base = dd.design.channels[0].notch
+        return discrete_controller_ss(dd, notch_sections(base.with_fc1(fc1_hz), dd.fs_hz))
+    d = design_controller(cfg)
+    if fc1_hz is not None:
+        d = d.with_fc1(fc1_hz)
+    return controller_ss(d)
+
+
+def _check_fc1(cfg: Config, fc1_hz: float) -> None:
+    nyq = cfg.controller.fs_hz / 2
+    if not (0 < fc1_hz and fc1_hz * cfg.notch.omega2_ratio < nyq) or not math.isfinite(fc1_hz):
+        raise InputError(f"fc1_hz = {fc1_hz:g}: allowed (0, {nyq / cfg.notch.omega2_ratio:g}) Hz "
+                         f"(fc1 * notch.omega2_ratio below Nyquist)")
+
+
+def _check_speed(cfg: Config, speed_rpm: float) -> None:
+    if not (0.0 <= speed_rpm) or not math.isfinite(speed_rpm):
+        raise InputError(f"speed_rpm = {speed_rpm:g}: allowed 0 .. {cfg.rotor.max_speed_rpm:g} "
+                         f"(rotor.max_speed_rpm) and beyond, but not negative")
+
+
+def _plant_for(cfg: Config, speed_rpm: float, sampled: bool) -> StateSpace:
+    _check_speed(cfg, speed_rpm)
+    return sampled_plant(cfg, speed_rpm) if sampled else continuous_plant(cfg, speed_rpm)
+
+
+def closed_loop(cfg: Config, speed_rpm: float, fc1_hz: float | None = None,
+                sampled: bool = True) -> StateSpace:
+    """The closed loop (``v = -K y + u``) at one speed, discrete (``dt_s = 1/fs``) or continuous.
+
+    Parameters
+    ----------
+    cfg : Config
+    speed_rpm : float
+        Rotor speed, rpm.
+    fc1_hz : float, optional
+        Notch centre, Hz (the config's ``notch.fc1_hz`` if None; ignored if ``grades == 0``).
+    sampled : bool
+        True: the DSP loop (ZOH, compute delay, effects.delay_s); False: the continuous loop.
+    """
+    return feedback_closed_loop(_plant_for(cfg, speed_rpm, sampled),
+                                _controller_for(cfg, fc1_hz, sampled))
+
+
+def _to_s(ev: np.ndarray, dt_s: float | None) -> np.ndarray:
+    if dt_s is None:
+        return np.asarray(ev, complex)
+    z = np.asarray(ev, complex)
+    mag = np.maximum(np.abs(z), _Z_FLOOR)
+    return (np.log(mag) + 1j * np.angle(z)) / dt_s
+
+
+def closed_loop_poles(cfg: Config, speed_rpm: float, fc1_hz: float | None = None,
+                      sampled: bool = True) -> np.ndarray:
+    """Every closed-loop pole in the s-plane, rad/s (sampled loop: ``s = fs log z``), sorted by
+    imaginary then real part. See :func:`closed_loop` for the parameters."""
+    T = closed_loop(cfg, speed_rpm, fc1_hz, sampled)
+    s = _to_s(np.linalg.eigvals(T.A), T.dt_s)
+    return s[np.lexsort((s.real, s.imag))]
+
+
+# --------------------------------------------------------------------------- whirl coordinates
+
+_ROTOR_PAIRS = {"x_m": "y_m", "beta_rad": "minus_alpha_rad", "xdot_m_per_s": "ydot_m_per_s",
+                "betadot_rad_per_s": "minus_alphadot_rad_per_s",
+                "beta_disk_rad": "minus_alpha_disk_rad",
+                "betadot_disk_rad_per_s": "minus_alphadot_disk_rad_per_s",
+                "q_x": "q_y", "qdot_x": "qdot_y"}
+
+
+def _y_name(name: str) -> str | None:
+    if name in _ROTOR_PAIRS:
+        return _ROTOR_PAIRS[name]
+    for a, b in (("xa", "ya"), ("xb", "yb")):
+        if a in name:
+            return name.replace(a, b)
+    return None
+
+
+@dataclass(frozen=True)
+class _Layout:
+    """x-plane state indices, their y-plane partners, and per x-state the group it belongs to;
+    plus the positions (in the complex state) of theta, theta', theta_dot, theta'_dot."""
+    xi: np.ndarray
+    yi: np.ndarray
+    groups: np.ndarray            # group index per complex state (after the tilt transform)
+    tilt: tuple[int, int, int, int] | None
+
+
+def _layout(states: tuple[str, ...]) -> _Layout:
+    pos = {n: i for i, n in enumerate(states)}
+    xi, yi, grp = [], [], []
+    names = []
+    for i, n in enumerate(states):
+        y = _y_name(n)
+        if y is None or n in _ROTOR_PAIRS.values() or any(t in n for t in ("ya", "yb")):
+            continue
+        if y not in pos:
+            raise RuntimeError(f"state {n!r} has no y-plane partner {y!r}")
+        xi.append(i)
+        yi.append(pos[y])
+        names.append(n)
+    if 2 * len(xi) != len(states):
+        raise RuntimeError("the loop's states do not split into x and y planes")
+
+    def group_of(n: str) -> str:
+        if n in ("x_m", "xdot_m_per_s"):
+            return "translation"
+        if n in ("beta_rad", "betadot_rad_per_s"):
+            return "tilt"                   # becomes phi after the transform
+        if n in ("beta_disk_rad", "betadot_disk_rad_per_s"):
+            return "env"                    # becomes delta after the transform
+        if n in ("q_x", "qdot_x"):
+            return "second_mode"
+        if "notch" in n:
+            return "notch"
+        if "pid" in n:
+            return "pid"
+        if n.startswith("i_coil"):
+            return "amplifier"
+        if n.startswith("v_"):
+            return "delay"
+        raise RuntimeError(f"state {n!r}: unknown group")
+
+    grp = np.array([GROUPS.index(group_of(n)) for n in names])
+    loc = {n: k for k, n in enumerate(names)}
+    tilt = None
+    if "beta_rad" in loc:
+        tilt = (loc["beta_rad"], loc["beta_disk_rad"], loc["betadot_rad_per_s"],
+                loc["betadot_disk_rad_per_s"])
+    return _Layout(np.array(xi), np.array(yi), grp, tilt)
+
+
+def _whirl_matrix(A: np.ndarray, lay: _Layout) -> np.ndarray:
+    """``P + jG`` from the real loop matrix; checks the rotational symmetry."""
+    xi, yi = lay.xi, lay.yi
+    P = A[np.ix_(xi, xi)]
+    G = A[np.ix_(yi, xi)]
+    scale = np.max(np.abs(A)) + 1e-300
+    if (np.max(np.abs(A[np.ix_(yi, yi)] - P)) > 1e-9 * scale
+            or np.max(np.abs(A[np.ix_(xi, yi)] + G)) > 1e-9 * scale):
+        raise RuntimeError("closed loop is not rotationally symmetric in x/y "
+                           "(the whirl reduction needs identical channels)")
+    return P + 1j * G
+
+
+def _tilt_transform(n: int, lay: _Layout, J1: float, J2: float) -> tuple[np.ndarray, np.ndarray]:
+    """T (complex state -> modal rotor coordinates) and its inverse."""
+    T = np.eye(n)
+    Ti = np.eye(n)
+    if lay.tilt is None:
+        return T, Ti
+    a, b = J1 / (J1 + J2), J2 / (J1 + J2)
+    th, thd, v, vd = lay.tilt
+    for p, q in ((th, thd), (v, vd)):
+        # phi = a theta + b theta' ; delta = theta - theta'
+        T[p, p], T[p, q] = a, b
+        T[q, p], T[q, q] = 1.0, -1.0
+        # theta = phi + b delta ; theta' = phi - a delta
+        Ti[p, p], Ti[p, q] = 1.0, b
+        Ti[q, p], Ti[q, q] = 1.0, -a
+    return T, Ti
+
+
+def _modes_of(A: np.ndarray, dt_s: float | None, lay: _Layout, J1: float, J2: float,
+              vectors: bool = True):
+    M = _whirl_matrix(A, lay)
+    n = M.shape[0]
+    if not vectors:
+        return _to_s(np.linalg.eigvals(M), dt_s), None
+    T, Ti = _tilt_transform(n, lay, J1, J2)
+    Mt = T @ M @ Ti
+    ev, vl, vr = scipy.linalg.eig(Mt, left=True, right=True)
+    p = np.abs(np.conj(vl) * vr)                        # (state, mode)
+    p /= np.maximum(p.sum(axis=0, keepdims=True), 1e-300)
+    share = np.zeros((n, len(GROUPS)))
+    for g in range(len(GROUPS)):
+        mask = lay.groups == g
+        if mask.any():
+            share[:, g] = p[mask].sum(axis=0)
+    return _to_s(ev, dt_s), share
+
+
+def loop_modes(cfg: Config, speed_rpm: float, fc1_hz: float | None = None,
+               sampled: bool = True) -> LoopModes:
+    """Whirl eigenvalues of the closed loop with their participations (see module doc)."""
+    T = closed_loop(cfg, speed_rpm, fc1_hz, sampled)
+    lay = _layout(T.states)
+    s, share = _modes_of(T.A, T.dt_s, lay, cfg.rotor.J1e_kgm2, cfg.rotor.J2e_kgm2)
+    return LoopModes(s, share, float(speed_rpm), fc1_hz, sampled)
+
+
+def env_family(poles, cfg: Config | None = None) -> list[Mode]:
+    """The ENV family of a loop, least damped first.
+
+    ``poles`` is a :class:`LoopModes` (from :func:`loop_modes`); the family is chosen by modal
+    participation (env + notch >= 0.5), not by a frequency window. For a bare array of poles
+    (s-plane, rad/s) there is no participation to use: then the family is the oscillatory poles
+    within +-40 % of the config's free-free ENV frequency (a documented fallback).
+    """
+    if isinstance(poles, LoopModes):
+        idx = poles.env_family()
+        modes = [poles.mode(i) for i in idx]
+    else:
+        if cfg is None:
+            raise ValueError("env_family of a bare pole array needs cfg")
+        s = np.asarray(poles, complex)
+        f0 = free_rotor_env_pole(cfg).imag / (2 * math.pi)
+        f = np.abs(s.imag) / (2 * math.pi)
+        sel = s[(f > 0.6 * f0) & (f < 1.4 * f0) & (s.imag > 0)]
+        modes = [Mode(abs(x.imag) / (2 * math.pi), float(_zeta(np.array([x]))[0]), complex(x))
+                 for x in sel]
+    return sorted(modes, key=lambda m: m.damping_ratio)
+
+
+def flag_branch(cfg: Config, speed_rpm: float, fc1_hz: float | None = None,
+                sampled: bool = True) -> Mode:
+    """The least damped mode of the ENV family (the paper's flag branch); ``freq_hz`` is f1."""
+    lm = loop_modes(cfg, speed_rpm, fc1_hz, sampled)
+    return lm.mode(lm.flag_index())
+
+
+def env_pole(cfg: Config, speed_rpm: float = 0.0, fc1_hz: float | None = None,
+             sampled: bool = True, whirl: int = 0) -> Mode:
+    """The mode with the largest ENV participation (``whirl`` +1 forward / -1 backward only)."""
+    lm = loop_modes(cfg, speed_rpm, fc1_hz, sampled)
+    env = lm.group("env").copy()
+    if whirl:
+        env[np.sign(lm.s.imag) != np.sign(whirl)] = -1.0
+    else:
+        env[lm.s.imag < 0] = -1.0
+    return lm.mode(int(np.argmax(env)))
+
+
+def whirl_modes(cfg: Config, speed_rpm: float, fc1_hz: float | None = None,
+                sampled: bool = True) -> dict[str, Mode]:
+    """Rigid-body tilt modes: ``nutation`` (forward) and ``precession`` (backward), each the
+    tilt-dominated oscillatory mode of that whirl sense with the largest tilt participation;
+    at standstill both are the conical mode. Also ``worst_tilt``: the tilt-dominated mode of
+    largest real part (the one that loses damping first)."""
+    lm = loop_modes(cfg, speed_rpm, fc1_hz, sampled)
+    tilt = lm.group("tilt")
+    osc = np.abs(lm.s.imag) > 2 * math.pi * 0.5
+    out = {}
+    for name, sign in (("nutation", 1), ("precession", -1)):
+        cand = np.flatnonzero(osc & (np.sign(lm.s.imag) == sign) & (tilt >= 0.3))
+        if cand.size:
+            out[name] = lm.mode(int(cand[np.argmax(tilt[cand])]))
+    cand = np.flatnonzero(osc & (tilt >= 0.3))
+    if cand.size:
+        out["worst_tilt"] = lm.mode(int(cand[np.argmax(lm.s.real[cand])]))
+    return out
+
+
+def free_rotor_env_pole(cfg: Config, speed_rpm: float = 0.0, kk: float | None = None,
+                        kv: float | None = None) -> complex:
+    """The ENV pole of the free rotor (eq. 6 alone, no bearings), rad/s, upper half plane; at
+    speed the backward (lower) branch is returned with ``Im > 0`` sign convention dropped."""
+    from .model import eq6_matrices
+    r = cfg.rotor
+    if kv is not None:
+        r = cfg.replace(rotor={"kv_Nms_per_rad": kv}).rotor
+    A, _, _, _ = eq6_matrices(r, speed_rpm, kk)
+    ev = np.linalg.eigvals(A)
+    ev = ev[ev.imag > 1.0]
+    return complex(ev[np.argmin(np.abs(ev.imag - np.median(ev.imag)))] if ev.size > 1 else ev[0])
+
+
+# --------------------------------------------------------------------------- sweeps
+
+class _SweepEngine:
+    """Plant per speed and controller per fc1, built once and reused; the closed-loop matrix
+    assembled directly (the formula of :func:`codegen.lti.feedback_closed_loop`)."""
+
+    def __init__(self, cfg: Config, sampled: bool = True):
+        self.cfg = cfg
+        self.sampled = sampled
+        self.dd = discretize(design_controller(cfg)) if sampled else None
+        self._plants: dict[float, StateSpace] = {}
+        self._ctrls: dict[float | None, StateSpace] = {}
+        self._layout: _Layout | None = None
+
+    def plant(self, speed_rpm: float) -> StateSpace:
+        key = float(speed_rpm)
+        if key not in self._plants:
+            self._plants[key] = _plant_for(self.cfg, key, self.sampled)
+        return self._plants[key]
+
+    def ctrl(self, fc1_hz: float | None) -> StateSpace:
+        key = None if fc1_hz is None else float(fc1_hz)
+        if key not in self._ctrls:
+            self._ctrls[key] = _controller_for(self.cfg, key, self.sampled, self.dd)
+        return self._ctrls[key]
+
+    def matrix(self, speed_rpm: float, fc1_hz: float | None) -> tuple[np.ndarray, _Layout]:
+        P, K = self.plant(speed_rpm), self.ctrl(fc1_hz)
+        n, q = P.A.shape[0], K.A.shape[0]
+        A = np.empty((n + q, n + q))
+        A[:n, :n] = P.A - P.B @ K.D @ P.C
+        A[:n, n:] = -P.B @ K.C
+        A[n:, :n] = K.B @ P.C
+        A[n:, n:] = K.A
+        if self._layout is None:
+            self._layout = _layout(P.states + K.states)
+        return A, self._layout
+
+    def modes(self, speed_rpm: float, fc1_hz: float | None) -> LoopModes:
+        A, lay = self.matrix(speed_rpm, fc1_hz)
+        s, share = _modes_of(A, 1.0 / self.cfg.controller.fs_hz if self.sampled else None, lay,
+                             self.cfg.rotor.J1e_kgm2, self.cfg.rotor.J2e_kgm2)
+        return LoopModes(s, share, float(speed_rpm), fc1_hz, self.sampled)
+
+
+def speed_grid(cfg: Config, step_rpm: float) -> np.ndarray:
+    """0 .. rotor.max_speed_rpm inclusive in steps of ``step_rpm``."""
+    top = cfg.rotor.max_speed_rpm
+    n = int(math.floor(top / step_rpm + 1e-9))
+    g = np.arange(n + 1) * step_rpm
+    return g if g[-1] >= top - 1e-9 else np.append(g, top)
+
+
+def sweep(cfg: Config, fc1_hz_list, speed_rpm_list, sampled: bool = True,
+          keep_family: bool = False, engine: _SweepEngine | None = None) -> Sweep:
+    """Flag branch and loop stability over a grid of notch centres and speeds.
+
+    Parameters
+    ----------
+    cfg : Config
+    fc1_hz_list : sequence of float or None
+        Notch centres, Hz (``[None]``: the config's; with ``notch.grades == 0`` fc1 is moot).
+    speed_rpm_list : sequence of float
+        Rotor speeds, rpm.
+    sampled : bool
+        The DSP loop (default) or the continuous one.
+    keep_family : bool
+        Also return the ENV family's whirl eigenvalues (for loci plots), NaN-padded.
+    """
+    eng = engine or _SweepEngine(cfg, sampled)
+    fc1s = list(fc1_hz_list)
+    spd = np.asarray(list(speed_rpm_list), float)
+    nf, ns = len(fc1s), len(spd)
+    ff = np.empty((nf, ns)); fz = np.empty((nf, ns)); fs_ = np.empty((nf, ns), complex)
+    fw = np.zeros((nf, ns), int); wr = np.empty((nf, ns)); ww = np.empty((nf, ns), complex)
+    fams: list[list[np.ndarray]] = [[None] * ns for _ in range(nf)]
+    for i, f in enumerate(fc1s):
+        for j, v in enumerate(spd):
+            lm = eng.modes(v, f)
+            k = lm.flag_index()
+            s = complex(lm.s[k])
+            fs_[i, j] = s
+            ff[i, j] = abs(s.imag) / (2 * math.pi)
+            fz[i, j] = _zeta(np.array([s]))[0]
+            fw[i, j] = 0 if v == 0 else int(np.sign(s.imag))
+            wr[i, j] = lm.worst_real_part_per_s
+            tilt = np.flatnonzero((lm.group("tilt") >= 0.3) & (np.abs(lm.s.imag) > 3.0))
+            ww[i, j] = lm.s[tilt[np.argmax(lm.s.real[tilt])]] if tilt.size else np.nan
+            if keep_family:
+                fams[i][j] = lm.s[lm.env_family()]
+    fam = None
+    if keep_family:
+        kmax = max(len(x) for row in fams for x in row)
+        fam = np.full((nf, ns, kmax), np.nan + 0j)
+        for i in range(nf):
+            for j in range(ns):
+                x = np.sort_complex(fams[i][j])
+                fam[i, j, :len(x)] = x
+    fc1_arr = np.array([np.nan if f is None else f for f in fc1s], float)
+    return Sweep(fc1_arr, spd, ff, fz, fs_, fw, wr, fz > 0, wr < 0, ww, fam)
+
+
+def track_branches(family_s: np.ndarray) -> np.ndarray:
+    """Order the ENV-family eigenvalues along a sweep so that column k follows one branch.
+
+    ``family_s`` is (n_points, k) (NaN-padded) for one fc1; branches are continued from point to
+    point by minimum-distance assignment (Hungarian), separately for forward and backward
+    whirl (the sign of the whirl eigenvalue never changes along a branch at speed).
+    """
+    from scipy.optimize import linear_sum_assignment
+    out = np.full_like(family_s, np.nan + 0j)
+    cur = family_s[0][~np.isnan(family_s[0])]
+    cur = cur[np.argsort(cur.imag)]
+    out[0, :len(cur)] = cur
+    for j in range(1, family_s.shape[0]):
+        nxt = family_s[j][~np.isnan(family_s[j])]
+        prev = out[j - 1]
+        ok = ~np.isnan(prev)
+        pi = np.flatnonzero(ok)
+        if pi.size == 0 or nxt.size == 0:
+            out[j, :len(nxt)] = nxt
+            continue
+        # penalize whirl-sign changes heavily; distances in rad/s
+        d = np.abs(prev[pi][:, None] - nxt[None, :])
+        d += 1e6 * (np.sign(prev[pi].imag)[:, None] != np.sign(nxt.imag)[None, :])
+        r, c = linear_sum_assignment(d)
+        for a, b in zip(r, c):
+            out[j, pi[a]] = nxt[b]
+        rest = [b for b in range(nxt.size) if b not in set(c)]
+        free = [k for k in range(out.shape[1]) if np.isnan(out[j, k])]
+        for b, k in zip(rest, free):
+            out[j, k] = nxt[b]
+    return out
+
+
+# --------------------------------------------------------------------------- bands and ranges
+
+def _flag_zeta(eng: _SweepEngine, speed_rpm: float, fc1_hz: float) -> float:
+    lm = eng.modes(speed_rpm, fc1_hz)
+    return float(_zeta(lm.s[[lm.flag_index()]])[0])
+
+
+def stable_fc1_band(cfg: Config, speed_rpm: float = 0.0, lo_hz: float = 200.0,
+                    hi_hz: float = 1600.0, step_hz: float = 10.0, tol_hz: float = 0.05,
+                    sampled: bool = True, engine: _SweepEngine | None = None
+                    ) -> tuple[float, float]:
+    """The contiguous band of notch centres (Hz) that keeps the ENV stable at one speed.
+
+    Scans ``lo_hz..hi_hz`` in ``step_hz``, takes the stable run containing the best damping, and
+    refines both edges by bisection to ``tol_hz``. ``(nan, nan)`` if no fc1 is stable.
+    """
+    if cfg.notch.grades == 0:
+        raise InputError("stable_fc1_band needs notch.grades >= 1")
+    eng = engine or _SweepEngine(cfg, sampled)
+    grid = np.arange(lo_hz, hi_hz + step_hz / 2, step_hz)
+    z = np.array([_flag_zeta(eng, speed_rpm, f) for f in grid])
+    if not (z > 0).any():
+        return (math.nan, math.nan)
+    k = int(np.argmax(z))
+    a = k
+    while a > 0 and z[a - 1] > 0:
+        a -= 1
+    b = k
+    while b < len(grid) - 1 and z[b + 1] > 0:
+        b += 1
+    g = lambda f: _flag_zeta(eng, speed_rpm, f)
+    lo = grid[a] if a == 0 else brentq(g, grid[a - 1], grid[a], xtol=tol_hz)
+    hi = grid[b] if b == len(grid) - 1 else brentq(g, grid[b], grid[b + 1], xtol=tol_hz)
+    return (float(lo), float(hi))
+
+
+def stable_speed_range(cfg: Config, fc1_hz: float | None = None, step_rpm: float = 600.0,
+                       tol_rpm: float = 10.0, sampled: bool = True, criterion: str = "env",
+                       engine: _SweepEngine | None = None) -> tuple[float, float]:
+    """The speed range (rpm) from standstill up that a notch centre keeps stable.
+
+    ``criterion="env"``: the flag branch (Table 1's criterion); ``"loop"``: every pole.
+    Returns ``(0, v)`` with v the first speed where stability is lost (bisected to ``tol_rpm``),
+    ``(0, max_speed_rpm)`` if it never is, ``(nan, nan)`` if unstable at standstill.
+    """
+    eng = engine or _SweepEngine(cfg, sampled)
+    f = cfg.notch.fc1_hz if fc1_hz is None else fc1_hz
+
+    def margin(v: float) -> float:
+        lm = eng.modes(v, f)
+        if criterion == "env":
+            return float(_zeta(lm.s[[lm.flag_index()]])[0])
+        return -lm.worst_real_part_per_s
+
+    v = first_unstable_speed(margin, cfg.rotor.max_speed_rpm, step_rpm, tol_rpm)
+    if v is None:
+        return (0.0, cfg.rotor.max_speed_rpm)
+    if v == 0.0:
+        return (math.nan, math.nan)
+    return (0.0, v)
+
+
+def first_unstable_speed(margin, top_rpm: float, step_rpm: float = 600.0,
+                         tol_rpm: float = 10.0) -> float | None:
+    """First speed (rpm) in 0..top where ``margin(speed)`` turns <= 0 (bisected), None if never."""
+    if margin(0.0) <= 0:
+        return 0.0
+    prev = 0.0
+    v = step_rpm
+    while prev < top_rpm:
+        v = min(v, top_rpm)
+        if margin(v) <= 0:
+            return float(brentq(margin, prev, v, xtol=tol_rpm))
+        prev, v = v, v + step_rpm
+    return None
+
+
+def optimum_fc1(cfg: Config, lo_hz: float | None = None, hi_hz: float | None = None,
+                step_hz: float = 10.0, speed_step_rpm: float = 1200.0, sampled: bool = True,
+                engine: _SweepEngine | None = None) -> tuple[float, float, Sweep]:
+    """The fc1 that maximises the worst-case ENV damping over 0..max_speed_rpm.
+
+    Coarse grid (the board's table range by default, ``step_hz``), then a bounded scalar
+    refinement around the best grid point. Returns ``(fc1_hz, worst_damping, coarse_sweep)``.
+    """
+    eng = engine or _SweepEngine(cfg, sampled)
+    lo = cfg.notch.table_fc1_min_hz if lo_hz is None else lo_hz
+    hi = cfg.notch.table_fc1_max_hz if hi_hz is None else hi_hz
+    grid = np.arange(lo, hi + step_hz / 2, step_hz)
+    spd = speed_grid(cfg, speed_step_rpm)
+    sw = sweep(cfg, grid, spd, sampled, engine=eng)
+    worst = sw.worst_damping()
+    k = int(np.argmax(worst))
+
+    def neg_worst(f: float) -> float:
+        return -min(_flag_zeta(eng, v, f) for v in spd)
+
+    a, b = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
+    if b > a:
+        r = minimize_scalar(neg_worst, bounds=(a, b), method="bounded",
+                            options={"xatol": 0.1})
+        if -r.fun >= worst[k]:
+            return float(r.x), float(-r.fun), sw
+    return float(grid[k]), float(worst[k]), sw
+
+
+# --------------------------------------------------------------------------- calibration
+
+def kk_for_env_frequency(cfg: Config, f_hz: float, sampled: bool = True, loop: bool = True,
+                         lo: float = 1e4, hi: float = 1e8) -> float:
+    """The kk (Nm/rad) at which the un-notched ENV (standstill) sits at ``f_hz``.
+
+    ``loop=True``: the ENV pole of the closed loop without notch (sampled or continuous);
+    ``loop=False``: the free rotor (no bearings). Solved by Brent's method in log kk.
+    """
+    base = cfg.replace(notch={"grades": 0})
+
+    def f_of(kk: float) -> float:
+        if not loop:
+            return free_rotor_env_pole(base, 0.0, kk).imag / (2 * math.pi)
+        c = base.replace(rotor={"kk_Nm_per_rad": kk})
+        return env_pole(c, 0.0, None, sampled).freq_hz
+
+    g = lambda lk: f_of(math.exp(lk)) - f_hz
+    return float(math.exp(brentq(g, math.log(lo), math.log(hi), xtol=1e-7)))
+
+
+def calibrate(cfg: Config, f_p1_hz: float = 1140.0, band: tuple[float, float] = (1046.0, 1120.0),
+              grades: int = 2, kv_bounds: tuple[float, float] = (0.0, 20.0),
+              sampled: bool = True) -> Calibration:
+    """The paper's parameter evaluation on this loop (sampled-data DSP loop by default).
+
+    1. kk from the measured un-notched ENV frequency ``f_p1_hz`` at standstill (the frequency is
+       set by kk, the paper's Fig. 7 argument): root of ``f_ENV(kk) = f_p1`` (Brent).
+    2. kv from the measured stable fc1 band at standstill with ``grades`` notches. kv is one
+       parameter and the band has two edges, so each edge is solved for on its own: the kv that
+       puts the model's upper edge on ``band[1]`` and, if one exists in ``kv_bounds``, the kv that
+       puts the lower edge on ``band[0]``. If both exist, kv minimizes the squared edge errors
+       between them; if only one edge can be matched, kv matches that edge and the other edge's
+       residual is reported as it is (it is not hidden by a compromise that fits neither).
+    """
+    kv = cfg.rotor.kv_Nms_per_rad
+    lo_scan = max(50.0, band[0] - 900.0)
+    scan: dict[tuple[float, float], tuple[float, float]] = {}
+    # f_p1 depends weakly on kv and the band on kk: alternate the two fits to a fixed point.
+    try_lo = [True]
+    for _ in range(4):
+        kk = kk_for_env_frequency(cfg.replace(rotor={"kv_Nms_per_rad": kv}), f_p1_hz, sampled)
+        kv_new = _fit_kv(cfg.replace(rotor={"kk_Nm_per_rad": kk}, notch={"grades": grades}),
+                         band, kv_bounds, sampled, lo_scan, scan, kv, try_lo)
+        done = abs(kv_new - kv) <= 1e-4 * max(kv_new, 1e-3)
+        kv = kv_new
+        if done:
+            break
+    kk = kk_for_env_frequency(cfg.replace(rotor={"kv_Nms_per_rad": kv}), f_p1_hz, sampled)
+    c_fit = cfg.replace(rotor={"kk_Nm_per_rad": kk, "kv_Nms_per_rad": kv})
+    f_model = env_pole(c_fit.replace(notch={"grades": 0}), 0.0, None, sampled).freq_hz
+    c_kk = c_fit.replace(notch={"grades": grades})
+
+    def band_at(kv: float) -> tuple[float, float]:
+        return _band_cached(c_kk, kv, band, sampled, lo_scan, scan)
+
+    lo, hi = band_at(kv)
+    out_cfg = cfg.replace(rotor={"kk_Nm_per_rad": kk, "kv_Nms_per_rad": kv})
+    return Calibration(out_cfg, kk, kv, f_p1_hz, f_model, tuple(band), (lo, hi),
+                       f_model - f_p1_hz, (lo - band[0], hi - band[1]),
+                       tuple(sorted((k[1], v[0], v[1]) for k, v in scan.items())))
+
+
+def _band_cached(c_kk: Config, kv: float, band, sampled: bool, lo_scan: float,
+                 scan: dict) -> tuple[float, float]:
+    key = (c_kk.rotor.kk_Nm_per_rad, float(kv))
+    if key not in scan:
+        c = c_kk.replace(rotor={"kv_Nms_per_rad": float(kv)})
+        scan[key] = stable_fc1_band(c, 0.0, lo_hz=lo_scan, hi_hz=band[1] + 400.0,
+                                    step_hz=10.0, tol_hz=0.05, sampled=sampled)
+    return scan[key]
+
+
+def _fit_kv(c_kk: Config, band, kv_bounds, sampled: bool, lo_scan: float, scan: dict,
+            kv_guess: float, try_lo: list[bool]) -> float:
+    """kv matching the band edges (see :func:`calibrate`) at the kk of ``c_kk``."""
+    band_at = lambda kv: _band_cached(c_kk, kv, band, sampled, lo_scan, scan)
+
+    def edge_root(which: int, target: float) -> float | None:
+        def g(kv: float) -> float:
+            e = band_at(kv)[which]
+            return (e if not math.isnan(e) else -1e9) - target
+        near = [max(kv_bounds[0], kv_guess / 1.5), min(kv_bounds[1], kv_guess * 1.5)]
+        wide = list(np.concatenate([[kv_bounds[0]], np.geomspace(0.02, kv_bounds[1], 14)]))
+        for kvs in (near, wide):
+            vals = [g(k) for k in kvs]
+            for a, b, ga, gb in zip(kvs[:-1], kvs[1:], vals[:-1], vals[1:]):
+                if ga == 0.0:
+                    return float(a)
+                if ga * gb < 0:
+                    return float(brentq(g, a, b, xtol=1e-5))
+        return None
+
+    kv_hi = edge_root(1, band[1])
+    kv_lo = edge_root(0, band[0]) if try_lo[0] else None
+    try_lo[0] = kv_lo is not None       # the lower edge out of reach once: do not search again
+    cands = [k for k in (kv_hi, kv_lo) if k is not None]
+    if not cands:
+        raise RuntimeError(f"no kv in {kv_bounds} reproduces either edge of the band {band}")
+    if len(cands) == 2 and abs(cands[0] - cands[1]) > 1e-9:
+        cost = lambda kv: sum((e - t) ** 2 for e, t in zip(band_at(kv), band))
+        a, b = sorted(cands)
+        r = minimize_scalar(cost, bounds=(a, b), method="bounded", options={"xatol": 1e-4})
+        return float(r.x)
+    return float(cands[0])

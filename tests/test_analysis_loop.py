@@ -1,0 +1,143 @@
+"""Physics of the closed-loop analysis: ENV stability, notch, sampled-data limit, whirl."""
+import math
+
+import numpy as np
+import pytest
+
+from codegen import analysis as an
+from codegen.config import default_config
+
+CFG = default_config()
+NO_NOTCH = CFG.replace(notch={"grades": 0})
+
+
+def _match_max_err(a, b):
+    from scipy.optimize import linear_sum_assignment
+    a, b = np.asarray(a, complex), np.asarray(b, complex)
+    assert a.shape == b.shape
+    d = np.abs(a[:, None] - b[None, :])
+    r, c = linear_sum_assignment(d)
+    return d[r, c]
+
+
+@pytest.mark.parametrize("speed", [0.0, 13000.0])
+@pytest.mark.parametrize("sampled", [True, False])
+def test_whirl_reduction_gives_every_pole(speed, sampled):
+    """eig(P + jG) and its conjugate are exactly the real loop's spectrum."""
+    full = an.closed_loop_poles(CFG, speed, 1100.0, sampled)
+    lm = an.loop_modes(CFG, speed, 1100.0, sampled)
+    both = np.concatenate([lm.s, np.conj(lm.s)])
+    if sampled:     # compare in z: s = fs log z is ambiguous by 2 pi j fs on the negative axis
+        ts = 1.0 / CFG.controller.fs_hz
+        full, both = np.exp(full * ts), np.exp(both * ts)
+    err = _match_max_err(full, both)
+    assert err.max() < 1e-6 * np.abs(full).max()
+
+
+def test_fast_sweep_equals_per_point_analysis():
+    fc1 = [1060.0, 1150.0]
+    spd = [0.0, 9600.0, 24000.0]
+    sw = an.sweep(CFG, fc1, spd)
+    for i, f in enumerate(fc1):
+        for j, v in enumerate(spd):
+            m = an.flag_branch(CFG, v, f)
+            assert sw.flag_freq_hz[i, j] == pytest.approx(m.freq_hz, rel=1e-9)
+            assert sw.flag_damping[i, j] == pytest.approx(m.damping_ratio, rel=1e-6, abs=1e-9)
+            poles = an.closed_loop_poles(CFG, v, f)
+            assert sw.worst_real_part_per_s[i, j] == pytest.approx(poles.real.max(), abs=1e-6)
+
+
+def test_unnotched_env_unstable_at_standstill():
+    """The default board without notch: the ENV oscillates (as measured, Fig. 2)."""
+    m = an.flag_branch(NO_NOTCH, 0.0)
+    assert m.damping_ratio < 0
+    assert m.participation["env"] > 0.5
+    # it is the ENV: above the free-rotor frequency (the loop stiffens it), below 1.2x of it
+    f_free = math.sqrt(CFG.rotor.kk_Nm_per_rad * (1 / CFG.rotor.J1e_kgm2 + 1 / CFG.rotor.J2e_kgm2)
+                       ) / (2 * math.pi)
+    assert f_free < m.freq_hz < 1.2 * f_free
+
+
+def test_notch_1095_stabilizes_env_at_standstill():
+    m = an.flag_branch(CFG, 0.0, 1095.0)
+    assert m.damping_ratio > 0
+    # all rotor + controller poles of the loop are stable at standstill
+    assert an.closed_loop_poles(CFG, 0.0, 1095.0).real.max() < 0
+
+
+def test_flag_branch_is_an_eigenvalue_with_its_own_frequency_and_damping():
+    m = an.flag_branch(CFG, 0.0, 1095.0)
+    poles = an.closed_loop_poles(CFG, 0.0, 1095.0)
+    k = np.argmin(np.abs(poles - m.s))
+    assert abs(poles[k] - m.s) < 1e-7 * abs(m.s)
+    assert m.freq_hz == pytest.approx(abs(m.s.imag) / (2 * math.pi), rel=1e-12)
+    assert m.damping_ratio == pytest.approx(-m.s.real / abs(m.s), rel=1e-12)
+    # least damped member of the ENV family, and ENV dominated
+    fam = an.env_family(an.loop_modes(CFG, 0.0, 1095.0))
+    assert fam[0].s == m.s
+    assert all(f.damping_ratio >= m.damping_ratio for f in fam)
+    assert m.participation["env"] > 0.5
+    # ten branches (2 ENV + 8 notch poles for 2 grades, per sign of whirl frequency)
+    assert len(fam) == 10
+
+
+def test_sampled_loop_tends_to_continuous_loop_as_fs_grows():
+    """With a fast DSP and no compute delay the sampled-data loop converges on the continuous
+    one; the error of the ENV pole shrinks about like Ts (the half-sample ZOH delay)."""
+    errs = []
+    for fs in (50e3, 100e3, 200e3):
+        c = NO_NOTCH.replace(controller={"fs_hz": fs, "compute_delay_samples": 0})
+        e_s = an.env_pole(c, 0.0, sampled=True).s
+        e_c = an.env_pole(c, 0.0, sampled=False).s
+        errs.append(abs(e_s - e_c) / abs(e_c))
+        if fs == 200e3:
+            w_s = an.whirl_modes(c, 12000.0, sampled=True)
+            w_c = an.whirl_modes(c, 12000.0, sampled=False)
+            for k in ("nutation", "precession"):
+                assert abs(w_s[k].s - w_c[k].s) < 0.02 * abs(w_c[k].s)
+    assert errs[2] < 5e-3
+    assert errs[1] < 0.7 * errs[0] and errs[2] < 0.7 * errs[1]
+
+
+def test_env_splits_into_forward_and_backward_whirl():
+    f0 = an.env_pole(NO_NOTCH, 0.0).freq_hz
+    fw = an.env_pole(NO_NOTCH, 12000.0, whirl=+1)
+    bw = an.env_pole(NO_NOTCH, 12000.0, whirl=-1)
+    assert fw.whirl == "forward" and bw.whirl == "backward"
+    assert bw.freq_hz < f0 < fw.freq_hz
+
+
+def test_nutation_follows_polar_over_equatorial_inertia():
+    """At high speed the (forward) nutation of the rigid rotor tends to Jz/Je * Omega."""
+    r = CFG.rotor
+    omega_hz = 24000.0 / 60.0
+    expect = (r.J1z_kgm2 + r.J2z_kgm2) / (r.J1e_kgm2 + r.J2e_kgm2) * omega_hz
+    w = an.whirl_modes(NO_NOTCH, 24000.0)
+    assert w["nutation"].whirl == "forward"
+    assert w["nutation"].freq_hz == pytest.approx(expect, rel=0.15)
+    assert w["precession"].whirl == "backward"
+    assert w["precession"].freq_hz < 0.1 * expect
+
+
+def test_stable_band_edges_are_sign_changes_of_the_flag_damping():
+    lo, hi = an.stable_fc1_band(CFG, 0.0, lo_hz=900.0, hi_hz=1400.0, step_hz=20.0, tol_hz=0.01)
+    assert lo < 1095.0 < hi
+    assert an.flag_branch(CFG, 0.0, hi - 0.5).damping_ratio > 0
+    assert an.flag_branch(CFG, 0.0, hi + 0.5).damping_ratio < 0
+
+
+def test_stable_speed_range_ends_where_the_flag_damping_crosses_zero():
+    lo, hi = an.stable_speed_range(CFG, 1190.0, step_rpm=2400.0, tol_rpm=5.0)
+    assert lo == 0.0 and hi < CFG.rotor.max_speed_rpm
+    assert an.flag_branch(CFG, hi - 50.0, 1190.0).damping_ratio > 0
+    assert an.flag_branch(CFG, hi + 50.0, 1190.0).damping_ratio < 0
+
+
+def test_track_branches_keeps_whirl_sense():
+    spd = np.arange(0.0, 24001.0, 4800.0)
+    sw = an.sweep(CFG, [1090.0], spd, keep_family=True)
+    tr = an.track_branches(sw.family_s[0])
+    for k in range(tr.shape[1]):
+        col = tr[1:, k]
+        col = col[~np.isnan(col)]
+        assert np.all(np.sign(col.imag) == np.sign(col.imag[0]))
