@@ -1,0 +1,124 @@
+"""Python integer model of one ``amb_ctrl_step``: the reference the compiled C matches bit for bit.
+
+Plain Python integers (unbounded) carry every value, and each int64 intermediate is checked
+against its bound, so the model also proves that the C (which uses int64) cannot overflow on
+the samples it is run on. The arithmetic is the contract of :mod:`codegen.quantize` (and of
+``firmware/runtime/amb_ctrl.h``); the order of operations is the C's:
+
+per step: adopt the pending notch entry; then per channel
+``x = clamp(adc) * 2**input_shift`` -> DF1 sections (node histories shared: the output history of
+section k is the input history of section k+1) -> PID -> ``dac = -sat(out)``.
+
+Notch switch: the DF1 node histories are *kept*. They are past input and output samples of
+the cascade, valid signals in the same format whichever coefficients come next, so the new
+filter starts from the signal's recent past (a transient bounded by the coefficient change)
+instead of from zero, which would inject a step of the full signal amplitude into the PID.
+"""
+from __future__ import annotations
+
+import numpy as np
+
+from .quantize import QuantizedDesign, rround
+
+__all__ = ["FixedPointController"]
+
+_I32 = 2 ** 31 - 1
+_I64 = 2 ** 63
+
+
+def _sat32(v: int) -> int:
+    return _I32 if v > _I32 else (-_I32 if v < -_I32 else v)
+
+
+def _chk(v: int) -> int:
+    if not -_I64 <= v < _I64:
+        raise OverflowError(f"int64 overflow in the fixed-point model: {v}")
+    return v
+
+
+class FixedPointController:
+    """The firmware's controller in Python integers.
+
+    Parameters
+    ----------
+    qd : QuantizedDesign
+        From :func:`codegen.quantize.quantize`.
+    """
+
+    def __init__(self, qd: QuantizedDesign):
+        self.qd = qd
+        self._table = [[(s.b_int[0], s.b_int[1], -s.a_int[1], -s.a_int[2]) for s in e.sections]
+                       for e in qd.notch_table]
+        self._pid = [(p.kp_int, p.kd_int, p.ki_int, p.dfilt_na1_int, p.ilim_int) for p in qd.pid]
+        self.reset()
+
+    # -- API mirroring amb_ctrl_init / amb_ctrl_set_notch / amb_ctrl_step ------------------
+    def reset(self) -> None:
+        """Zero state, notch entry ``default_index`` (``amb_ctrl_init``)."""
+        n = self.qd.n_sections
+        self.active = self.pending = self.qd.default_index
+        self._z = [[[0, 0] for _ in range(n + 1)] for _ in self.qd.channels]
+        self._w1 = [0] * len(self.qd.channels)
+        self._integ = [0] * len(self.qd.channels)
+
+    def set_notch(self, index: int) -> int:
+        """Request table entry ``index`` from the next step on; 0 ok, 1 out of range (ignored)."""
+        if 0 <= index < len(self.qd.notch_table):
+            self.pending = int(index)
+            return 0
+        return 1
+
+    def step(self, adc) -> list[int]:
+        """One sample of all channels: ADC counts in, DAC counts out (sign applied)."""
+        self.active = self.pending
+        secs = self._table[self.active]
+        return [self._channel(j, int(a), secs) for j, a in enumerate(adc)]
+
+    def run(self, adc_block) -> np.ndarray:
+        """Steps over ``adc_block[n, n_channels]``; returns ``dac_block[n, n_channels]`` int32."""
+        blk = np.asarray(adc_block)
+        out = np.empty(blk.shape, dtype=np.int32)
+        for k, row in enumerate(blk.tolist()):
+            out[k] = self.step(row)
+        return out
+
+    # -- one channel ---------------------------------------------------------------------
+    def _channel(self, j: int, adc: int, secs) -> int:
+        qd = self.qd
+        a = min(max(adc, qd.adc_min), qd.adc_max)
+        v = a << qd.input_shift
+        z = self._z[j]
+        f = qd.notch_frac_bits
+        for k, (b0, b1, na1, na2) in enumerate(secs):
+            hx, hy = z[k], z[k + 1]
+            acc = _chk(b0 * v + b1 * hx[0] + b0 * hx[1] + na1 * hy[0] + na2 * hy[1])
+            y = _sat32(rround(acc, f))
+            hx[1] = hx[0]
+            hx[0] = v
+            v = y
+        e = v
+        hn = z[-1]
+        e1 = hn[0]
+        hn[1] = hn[0]
+        hn[0] = e
+        return -self._pid_step(j, e, e1)
+
+    def _pid_step(self, j: int, e: int, e1: int) -> int:
+        qd = self.qd
+        kp, kd, ki, na1, ilim = self._pid[j]
+        fw = qd.dfilt_frac_bits
+        F = qd.pid_frac_bits
+        ish = qd.int_frac_bits - F
+        umax = qd.dac_max
+        w = _sat32(rround(_chk((e - e1) * (1 << fw) + na1 * self._w1[j]), fw))
+        pd = _chk(kp * e + kd * w)
+        i_old = self._integ[j]
+        i_new = _chk(i_old + ki * e)
+        i_new = ilim if i_new > ilim else (-ilim if i_new < -ilim else i_new)
+        out = rround(_chk(pd + (rround(i_new, ish) if ish else i_new)), F)
+        if (out > umax and i_new > i_old) or (out < -umax and i_new < i_old):
+            i_new = i_old
+            out = rround(_chk(pd + (rround(i_new, ish) if ish else i_new)), F)
+        self._integ[j] = i_new
+        self._w1[j] = w
+        return umax if out > umax else (-umax if out < -umax else out)

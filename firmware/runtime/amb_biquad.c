@@ -1,0 +1,11 @@
+/* amb_biquad: state reset (the kernel is inline in amb_biquad.h). */
+#include "amb_biquad.h"
+
+void amb_biquad_reset(int32_t (*z)[2], uint32_t n_nodes)
+{
+    uint32_t k;
+    for (k = 0u; k < n_nodes; ++k) {
+        z[k][0] = 0;
+        z[k][1] = 0;
+    }
+}

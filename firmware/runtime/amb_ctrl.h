@@ -1,0 +1,83 @@
+/* amb_ctrl: the AMB controller, four channels (xa, xb, ya, yb). The header callers include.
+ *
+ * API (interfaces.md section 4)
+ * -----------------------------
+ *   amb_ctrl_t ctrl;                       complete type, statically allocatable, no heap
+ *   amb_ctrl_init(&ctrl);                  zero state, notch entry AMB_NOTCH_DEFAULT_INDEX
+ *   amb_ctrl_step(&ctrl, adc, dac);        one sample of all channels, no floating point
+ *   amb_ctrl_set_notch(&ctrl, index);      0 ok; AMB_ERR_RANGE: out of range, nothing changed
+ *
+ * Fixed-point contract (the Python model codegen.fixedpoint is the bit-exact reference)
+ * -------------------------------------------------------------------------------------
+ * Integers only; every product is int32 x int32 -> int64; no signed overflow and no shift of
+ * a negative value can occur for any input (bounds chosen and checked by codegen.quantize).
+ * rround(v, f): round half away from zero of v / 2^f (amb_rround). sat32: +-(2^31 - 1).
+ *
+ * 1. Input: a = clamp(adc[j], AMB_ADC_MIN, AMB_ADC_MAX); x = a * 2^AMB_INPUT_SHIFT (int32).
+ *    AMB_INPUT_SHIFT leaves every internal node below 2^30 for a full-scale input (l1 norm).
+ * 2. Notch: AMB_NOTCH_SECTIONS direct-form-1 sections in series (0 = no notch), coefficients
+ *    with AMB_NOTCH_FRAC_BITS fraction bits (Q2.30 or a wider integer part if a section's
+ *    coefficient sum needs it), b2 == b0, denominators stored negated:
+ *        y = sat32(rround(b0 x + b1 x[n-1] + b0 x[n-2] + na1 y[n-1] + na2 y[n-2], f)).
+ * 3. PID on the notch output e (e1 its previous sample):
+ *        w   = sat32(rround((e - e1) 2^AMB_DFILT_FRAC_BITS + dfilt_na1 w[n-1], DFILT_FRAC_BITS))
+ *        u   = kp e + kd w + rround(I', AMB_INT_FRAC_BITS - AMB_PID_FRAC_BITS)   (int64)
+ *        I'  = clamp(I + ki e, +-ilim)            integrator, own int64 state
+ *        out = rround(u, AMB_PID_FRAC_BITS)       DAC counts
+ *    anti-windup: if |out| > AMB_DAC_MAX and I' moved further in that direction, I is held
+ *    (I' = I) and out recomputed. out is saturated to +-AMB_DAC_MAX.
+ * 4. Output: dac[j] = -out (the firmware applies the feedback sign: a positive displacement
+ *    gives a negative command).
+ *
+ * Notch switching: amb_ctrl_set_notch writes a pending index; amb_ctrl_step adopts it at
+ * its start (a sample boundary), so a whole step always uses one entry. The DF1 node
+ * histories are kept across a switch: they are past samples of the cascade's signals, valid
+ * whichever coefficients follow, so the new filter continues from the signal instead of
+ * restarting from zero (clearing would inject a step of the full signal into the PID).
+ * Call set_notch and step from the same context, or where a 32-bit store is atomic.
+ */
+#ifndef AMB_CTRL_H
+#define AMB_CTRL_H
+
+#define AMB_RUNTIME_ABI 1
+#define AMB_N_CHANNELS 4
+#define AMB_ERR_RANGE 1
+
+#include <stdint.h>
+#include "amb_config.h"
+
+#if !defined(AMB_CONFIG_ABI) || AMB_CONFIG_ABI != AMB_RUNTIME_ABI
+#error "amb_config.h does not match runtime ABI 1: regenerate (make firmware)"
+#endif
+#if AMB_NOTCH_SECTIONS < 0 || AMB_NOTCH_SECTIONS > 4
+#error "AMB_NOTCH_SECTIONS must be 0..4"
+#endif
+
+#include "amb_biquad.h"
+#include "amb_pid.h"
+#include "amb_channel.h"
+
+/* One entry of the board's notch table (const, in flash). */
+typedef struct {
+    uint32_t fc1_mhz;                          /* centre frequency, millihertz */
+#if AMB_NOTCH_SECTIONS > 0
+    amb_biquad_coef_t sec[AMB_NOTCH_SECTIONS];
+#endif
+} amb_notch_entry_t;
+
+/* Generated (amb_tables.c). */
+extern const amb_notch_entry_t amb_notch_table[AMB_NOTCH_TABLE_LEN];
+extern const amb_pid_coef_t amb_pid_coef[AMB_N_CHANNELS];
+
+typedef struct {
+    amb_channel_t ch[AMB_N_CHANNELS];
+    uint32_t active;    /* notch entry in use */
+    uint32_t pending;   /* requested entry, adopted at the start of the next step */
+} amb_ctrl_t;
+
+void amb_ctrl_init(amb_ctrl_t *c);
+void amb_ctrl_step(amb_ctrl_t *c, const int32_t adc[AMB_N_CHANNELS],
+                   int32_t dac[AMB_N_CHANNELS]);
+int amb_ctrl_set_notch(amb_ctrl_t *c, uint32_t index);
+
+#endif /* AMB_CTRL_H */

@@ -1,0 +1,25 @@
+/* Host-only helpers for the Python binding and the SIL (never part of the board build). */
+#include <stddef.h>
+#include "amb_ctrl.h"
+
+size_t amb_ctrl_sizeof(void);
+uint32_t amb_ctrl_abi(void);
+uint32_t amb_ctrl_table_len(void);
+uint32_t amb_ctrl_default_index(void);
+uint32_t amb_ctrl_active_index(const amb_ctrl_t *c);
+void amb_ctrl_run(amb_ctrl_t *c, uint32_t n, const int32_t *adc, int32_t *dac);
+
+size_t amb_ctrl_sizeof(void) { return sizeof(amb_ctrl_t); }
+uint32_t amb_ctrl_abi(void) { return (uint32_t)AMB_RUNTIME_ABI; }
+uint32_t amb_ctrl_table_len(void) { return (uint32_t)AMB_NOTCH_TABLE_LEN; }
+uint32_t amb_ctrl_default_index(void) { return (uint32_t)AMB_NOTCH_DEFAULT_INDEX; }
+uint32_t amb_ctrl_active_index(const amb_ctrl_t *c) { return c->active; }
+
+/* n steps; adc and dac are row-major [n][AMB_N_CHANNELS]. */
+void amb_ctrl_run(amb_ctrl_t *c, uint32_t n, const int32_t *adc, int32_t *dac)
+{
+    uint32_t k;
+    for (k = 0u; k < n; ++k) {
+        amb_ctrl_step(c, &adc[(size_t)k * AMB_N_CHANNELS], &dac[(size_t)k * AMB_N_CHANNELS]);
+    }
+}

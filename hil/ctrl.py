@@ -1,0 +1,112 @@
+"""ctypes binding of the compiled controller (a library from :func:`hil.build.build_shared_library`).
+
+``CompiledController(lib_path)`` allocates one ``amb_ctrl_t`` of the size the library reports
+(``amb_ctrl_sizeof``), checks the runtime ABI, and wraps ``amb_ctrl_init``, ``amb_ctrl_step``,
+``amb_ctrl_set_notch`` and the host-side batch loop ``amb_ctrl_run`` (C loops over the block).
+"""
+from __future__ import annotations
+
+import ctypes
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["CompiledController", "ABI"]
+
+ABI = 1
+N_CHANNELS = 4
+_I32P = ctypes.POINTER(ctypes.c_int32)
+
+
+class CompiledController:
+    """The firmware controller in a shared library.
+
+    Parameters
+    ----------
+    lib_path : path
+        The shared library.
+    expected_table_len : int, optional
+        If given, checked against ``AMB_NOTCH_TABLE_LEN`` of the library.
+    """
+
+    def __init__(self, lib_path: str | Path, expected_table_len: int | None = None):
+        self.lib_path = Path(lib_path)
+        lib = ctypes.CDLL(str(self.lib_path))
+        self._lib = lib
+        lib.amb_ctrl_sizeof.restype = ctypes.c_size_t
+        lib.amb_ctrl_sizeof.argtypes = []
+        for name in ("amb_ctrl_abi", "amb_ctrl_table_len", "amb_ctrl_default_index"):
+            getattr(lib, name).restype = ctypes.c_uint32
+            getattr(lib, name).argtypes = []
+        lib.amb_ctrl_active_index.restype = ctypes.c_uint32
+        lib.amb_ctrl_active_index.argtypes = [ctypes.c_void_p]
+        lib.amb_ctrl_init.restype = None
+        lib.amb_ctrl_init.argtypes = [ctypes.c_void_p]
+        lib.amb_ctrl_step.restype = None
+        lib.amb_ctrl_step.argtypes = [ctypes.c_void_p, _I32P, _I32P]
+        lib.amb_ctrl_set_notch.restype = ctypes.c_int
+        lib.amb_ctrl_set_notch.argtypes = [ctypes.c_void_p, ctypes.c_uint32]
+        lib.amb_ctrl_run.restype = None
+        lib.amb_ctrl_run.argtypes = [ctypes.c_void_p, ctypes.c_uint32, _I32P, _I32P]
+
+        abi = lib.amb_ctrl_abi()
+        if abi != ABI:
+            raise RuntimeError(f"{self.lib_path}: runtime ABI {abi}, binding expects {ABI}")
+        size = lib.amb_ctrl_sizeof()
+        if not 0 < size <= 1 << 16 or size % 8:
+            raise RuntimeError(f"{self.lib_path}: implausible sizeof(amb_ctrl_t) = {size}")
+        self.sizeof = int(size)
+        self.table_len = int(lib.amb_ctrl_table_len())
+        self.default_index = int(lib.amb_ctrl_default_index())
+        if expected_table_len is not None and self.table_len != expected_table_len:
+            raise RuntimeError(f"{self.lib_path}: AMB_NOTCH_TABLE_LEN = {self.table_len}, "
+                               f"expected {expected_table_len}")
+        # 8-byte aligned storage for the struct (it holds int64 members)
+        self._buf = (ctypes.c_uint64 * (self.sizeof // 8))()
+        self._ptr = ctypes.cast(self._buf, ctypes.c_void_p)
+        self._adc = (ctypes.c_int32 * N_CHANNELS)()
+        self._dac = (ctypes.c_int32 * N_CHANNELS)()
+        self.init()
+
+    @property
+    def handle(self) -> ctypes.c_void_p:
+        """Pointer to the ``amb_ctrl_t`` (for C code linked into the same library)."""
+        return self._ptr
+
+    def init(self) -> None:
+        """``amb_ctrl_init``: zero state, default notch entry."""
+        self._lib.amb_ctrl_init(self._ptr)
+
+    def reset(self) -> None:
+        self.init()
+
+    def step(self, adc) -> np.ndarray:
+        """One sample: ``adc[4]`` counts in, ``dac[4]`` counts out (int32)."""
+        a = np.asarray(adc)
+        if a.shape != (N_CHANNELS,):
+            raise ValueError(f"adc must have shape (4,), got {a.shape}")
+        for j in range(N_CHANNELS):
+            self._adc[j] = int(a[j])
+        self._lib.amb_ctrl_step(self._ptr, self._adc, self._dac)
+        return np.array(self._dac[:], dtype=np.int32)
+
+    def set_notch(self, index: int) -> int:
+        """``amb_ctrl_set_notch``: 0 ok (adopted at the next step), nonzero out of range."""
+        if not 0 <= int(index) < 2 ** 32:
+            return 1
+        return int(self._lib.amb_ctrl_set_notch(self._ptr, ctypes.c_uint32(int(index))))
+
+    @property
+    def active_index(self) -> int:
+        return int(self._lib.amb_ctrl_active_index(self._ptr))
+
+    def run(self, adc_block) -> np.ndarray:
+        """``n`` steps in C over ``adc_block[n, 4]`` (int32 counts); returns ``dac_block[n, 4]``."""
+        a = np.ascontiguousarray(adc_block, dtype=np.int32)
+        if a.ndim != 2 or a.shape[1] != N_CHANNELS:
+            raise ValueError(f"adc_block must have shape (n, 4), got {a.shape}")
+        out = np.empty_like(a)
+        if a.shape[0]:
+            self._lib.amb_ctrl_run(self._ptr, ctypes.c_uint32(a.shape[0]),
+                                   a.ctypes.data_as(_I32P), out.ctypes.data_as(_I32P))
+        return out
