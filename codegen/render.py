@@ -19,6 +19,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 from pathlib import Path
 
 import jinja2
@@ -96,8 +97,19 @@ def _report_csv(qd: QuantizedDesign) -> str:
     return buf.getvalue()
 
 
+def _finite(obj):
+    """Non-finite floats (no null without a notch, -inf depth) become JSON null."""
+    if isinstance(obj, float):
+        return obj if math.isfinite(obj) else None
+    if isinstance(obj, dict):
+        return {k: _finite(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_finite(v) for v in obj]
+    return obj
+
+
 def _json(obj) -> str:
-    return json.dumps(obj, indent=1, allow_nan=True) + "\n"
+    return json.dumps(_finite(obj), indent=1, allow_nan=False) + "\n"
 
 
 def render_files(qd: QuantizedDesign) -> dict[str, str]:
