@@ -1,0 +1,162 @@
+"""The candidate causes of interfaces.md section 5 as parametrized model extensions.
+
+Each candidate maps its parameters onto a config with ``cfg.replace(...)``, so
+:func:`codegen.model.sampled_plant` builds the extended plant; nothing here duplicates the model.
+The fit works in transformed variables (log for scale parameters) inside bounds; the reported
+parameters are the SI values under the names of interfaces.md section 5.
+
+=====================  ==========================================  =========================
+cause                  config key(s)                               fitted range
+=====================  ==========================================  =========================
+delay                  effects.delay_s                             0 .. 500 us (one-sided)
+amplifier_bandwidth    bearing.amplifier_bandwidth_hz              300 Hz .. 100 kHz (log)
+env_stiffness          rotor.kk_Nm_per_rad                         0.4x .. 2.5x (log)
+env_damping            rotor.kv_Nms_per_rad                        1/50x .. 50x (log)
+disk_polar_inertia     rotor.J2z_kgm2                              0 .. 4x
+speed_softening        effects.kk_drop_at_rated                    0 .. config limit (one-sided)
+negative_stiffness     bearing.kx_N_per_m                          0 .. 3x
+current_gain           bearing.ki_N_per_A                          0.3x .. 3x (log)
+second_mode            effects.second_mode_hz, _damping_ratio,     50 Hz .. 0.98 fs/2,
+                       _gain_per_kg                                1e-4 .. 0.3, +-20 1/kg
+=====================  ==========================================  =========================
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from typing import Callable
+
+import numpy as np
+
+from codegen.config import Config
+
+__all__ = ["Candidate", "candidates", "CAUSES", "SEPARATING_DATA"]
+
+CAUSES = ("delay", "amplifier_bandwidth", "env_stiffness", "env_damping", "disk_polar_inertia",
+          "speed_softening", "negative_stiffness", "current_gain", "second_mode")
+
+
+@dataclass(frozen=True)
+class Candidate:
+    """One cause: ``apply(cfg, values)`` gives the extended config for SI parameter values.
+
+    ``to_x``/``from_x`` map SI values to the fit variables and back, ``lo``/``hi`` bound the fit
+    variables, ``grid`` holds starting points (fit variables), ``nominal`` the SI values of the
+    design config, ``one_sided`` marks a parameter whose null value sits on a bound (the
+    likelihood-ratio threshold is then 2.71 rather than 3.84 at 5 %).
+    """
+    cause: str
+    names: tuple[str, ...]
+    nominal: tuple[float, ...]
+    lo: tuple[float, ...]
+    hi: tuple[float, ...]
+    grid: tuple[tuple[float, ...], ...]
+    one_sided: bool
+    apply: Callable[[Config, tuple[float, ...]], Config]
+    to_x: Callable[[tuple[float, ...]], tuple[float, ...]]
+    from_x: Callable[[tuple[float, ...]], tuple[float, ...]]
+
+    @property
+    def n_params(self) -> int:
+        return len(self.names)
+
+
+def _lin(v):
+    return tuple(float(a) for a in v)
+
+
+def _log(v):
+    return tuple(math.log(float(a)) for a in v)
+
+
+def _exp(v):
+    return tuple(math.exp(float(a)) for a in v)
+
+
+def _one(section: str, key: str):
+    return lambda cfg, v: cfg.replace(**{section: {key: float(v[0])}})
+
+
+def candidates(cfg: Config) -> tuple[Candidate, ...]:
+    """All candidates of section 5 around the design config ``cfg``."""
+    r, b, c, e = cfg.rotor, cfg.bearing, cfg.controller, cfg.effects
+    out = []
+
+    def scalar(cause, name, section, key, nom, lo, hi, grid, log, one_sided=False):
+        if log:
+            tx, fx = _log, _exp
+        else:
+            tx, fx = _lin, _lin
+        out.append(Candidate(cause, (name,), (float(nom),), tx((lo,)), tx((hi,)),
+                             tuple(tx((g,)) for g in grid), one_sided, _one(section, key), tx, fx))
+
+    d0 = e.delay_s
+    scalar("delay", "delay_s", "effects", "delay_s", d0, d0, d0 + 500e-6,
+           [d0 + g * 1e-6 for g in (0, 5, 15, 30, 60, 100, 160, 250, 400)], False, True)
+    fa = b.amplifier_bandwidth_hz
+    scalar("amplifier_bandwidth", "amplifier_bandwidth_hz", "bearing", "amplifier_bandwidth_hz",
+           fa, 300.0, 1e5, [fa * g for g in (0.15, 0.25, 0.4, 0.6, 0.8, 1.0, 1.5, 3.0, 10.0)], True)
+    kk = r.kk_Nm_per_rad
+    scalar("env_stiffness", "kk_Nm_per_rad", "rotor", "kk_Nm_per_rad", kk, 0.4 * kk, 2.5 * kk,
+           [kk * g for g in np.geomspace(0.45, 2.2, 25)], True)
+    kv = r.kv_Nms_per_rad if r.kv_Nms_per_rad > 0 else 0.1
+    scalar("env_damping", "kv_Nms_per_rad", "rotor", "kv_Nms_per_rad", r.kv_Nms_per_rad,
+           kv / 50.0, kv * 50.0, [kv * g for g in (0.03, 0.1, 0.3, 0.6, 1.0, 1.6, 3.0, 10.0, 30.0)],
+           True)
+    J = r.J2z_kgm2
+    Js = J if J > 0 else 0.05
+    scalar("disk_polar_inertia", "J2z_kgm2", "rotor", "J2z_kgm2", J, 0.0, 4.0 * Js,
+           [Js * g for g in (0.0, 0.3, 0.6, 0.85, 1.0, 1.2, 1.5, 2.0, 3.0)], False)
+    smax = min(0.95, 0.98 * (r.rated_speed_rpm / r.max_speed_rpm) ** 2)
+    s0 = e.kk_drop_at_rated
+    scalar("speed_softening", "kk_drop_at_rated", "effects", "kk_drop_at_rated", s0, s0, smax,
+           [s0 + g * (smax - s0) for g in (0.0, 0.02, 0.05, 0.1, 0.2, 0.35, 0.5, 0.75, 1.0)],
+           False, True)
+    kx = b.kx_N_per_m
+    kxs = kx if kx > 0 else 1e5
+    scalar("negative_stiffness", "kx_N_per_m", "bearing", "kx_N_per_m", kx, 0.0, 3.0 * kxs,
+           [kxs * g for g in (0.0, 0.4, 0.7, 0.9, 1.0, 1.1, 1.3, 1.7, 2.5)], False)
+    ki = b.ki_N_per_A
+    scalar("current_gain", "ki_N_per_A", "bearing", "ki_N_per_A", ki, 0.3 * ki, 3.0 * ki,
+           [ki * g for g in (0.4, 0.6, 0.8, 0.9, 1.0, 1.1, 1.25, 1.6, 2.5)], True)
+
+    fmax = 0.98 * c.fs_hz / 2.0
+
+    def sm_apply(cfg_, v):
+        return cfg_.replace(effects={"second_mode_hz": float(v[0]),
+                                     "second_mode_damping_ratio": float(v[1]),
+                                     "second_mode_gain_per_kg": float(v[2])})
+
+    def sm_to_x(v):
+        return (math.log(v[0]), math.log(max(v[1], 1e-4)), float(v[2]))
+
+    def sm_from_x(x):
+        return (math.exp(x[0]), math.exp(x[1]), float(x[2]))
+
+    out.append(Candidate("second_mode",
+                         ("second_mode_hz", "second_mode_damping_ratio", "second_mode_gain_per_kg"),
+                         (e.second_mode_hz, e.second_mode_damping_ratio, e.second_mode_gain_per_kg),
+                         (math.log(50.0), math.log(1e-4), -20.0),
+                         (math.log(fmax), math.log(0.3), 20.0),
+                         (), False, sm_apply, sm_to_x, sm_from_x))
+    return tuple(out)
+
+
+#: What would separate two candidates that fit the same data equally well.
+SEPARATING_DATA = {
+    frozenset({"delay", "amplifier_bandwidth"}):
+        "coherent plant data up to a good fraction of the amplifier corner: a delay changes phase "
+        "only, a first-order lag also loses magnitude (as f^2 well below its corner)",
+    frozenset({"env_stiffness", "speed_softening"}):
+        "several speeds, including standstill: kk shifts the ENV at every speed, softening grows "
+        "with speed squared and is absent at 0 rpm",
+    frozenset({"env_stiffness", "disk_polar_inertia"}):
+        "standstill and high-speed runs: J2z only acts through the gyroscopic split (zero at 0 rpm)",
+    frozenset({"speed_softening", "disk_polar_inertia"}):
+        "forward and backward whirl resolved at speed: J2z splits them apart, softening moves both down",
+    frozenset({"current_gain", "negative_stiffness"}):
+        "low-frequency plant data (below the suspension frequency): kx sets the quasi-static "
+        "compliance, ki scales the whole response",
+    frozenset({"env_damping", "second_mode"}):
+        "finer frequency resolution around the ENV (longer records)",
+}

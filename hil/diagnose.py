@@ -1,0 +1,531 @@
+"""What the design model gets wrong: compare measured responses with the model, fit every
+candidate cause, select, and measure the gain.
+
+Metric (``metric`` in the JSON)
+-------------------------------
+``error = sqrt(chi2 / dof)``: the weighted RMS of the complex plant residual
+``P_meas - P_model`` over every used line, channel pair and speed, each normalized by its
+standard uncertainty (:mod:`hil.frf`), ``chi2 = sum 2 |d|^2 / var``, ``dof`` = number of real
+residuals (2 per complex value). The variance estimated from ``nu = 2 (M - 4)`` real degrees of
+freedom is inflated by ``nu / (nu - 2)`` so that a model that is right gives ``E[error^2] = 1``.
+
+Lines used: every line of the plant estimate between ``f_lo`` and ``f_hi`` whose median relative
+uncertainty over the 16 pairs is below ``max_rel_sigma`` (the informative band; with the default
+board and excitation about 20 Hz to 2 kHz; above that the plant falls into the sensor noise).
+
+Selection
+---------
+Each candidate is fitted by weighted least squares on the complex response
+(``scipy.optimize.least_squares``, bounded, from the best points of a starting grid). Scores are
+BIC (``chi2 + k ln N``, ``N`` real residuals). A candidate is *significant* when it beats the
+nominal model by ``Delta BIC > BIC_MARGIN`` and its likelihood-ratio ``chi2_nom - chi2`` exceeds
+the 5 % threshold (2.71 for a one-sided single parameter such as a delay >= 0, else the chi2_k
+quantile), and it removes more than ``REL_FLOOR * N`` of chi2: with tens of thousands of
+residuals a 0.1 % bias of the estimated variances (Hann leakage at the ENV peak, the
+weights estimated from the same data) is "significant" by the first two tests alone; the floor
+sets the detection limit at a 1 % drop of error^2. The decision:
+
+* ``none``: no candidate is significant and the nominal model fits within the noise
+  (``error_nominal^2 <= FIT_TOL``).
+* the best significant candidate, when it fits within the noise (``error^2 <= FIT_TOL``).
+* ``unexplained`` otherwise: no candidate is significant but the nominal model misfits, or the
+  best candidate still leaves a residual beyond the noise (two effects at once, an effect not in
+  the list). The JSON then carries ``best_candidate`` and a ``warnings`` entry with the residual;
+  the ``parameters`` are those of the best candidate, and ``extended.toml`` applies it (a better
+  model than the nominal one, flagged as incomplete).
+
+Candidates within ``TIE_MARGIN`` of the best BIC are reported as ties, with the data that would
+separate them (:data:`hil.candidates.SEPARATING_DATA`).
+"""
+from __future__ import annotations
+
+import contextlib
+import ctypes
+import math
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from scipy import optimize, stats
+
+from codegen.config import Config
+from codegen.design import design_controller
+from codegen.discretize import discrete_controller_ss, discretize
+from codegen.lti import freqresp
+from codegen.model import sampled_plant
+
+from .candidates import SEPARATING_DATA, Candidate, candidates
+from .frf import Frf, estimate_set
+from .measurement import MeasurementSet, read_measurement
+
+__all__ = ["FitData", "CandidateFit", "Diagnosis", "prepare", "fit_candidate", "diagnose",
+           "diagnose_path", "env_mode", "METRIC", "FIT_TOL", "BIC_MARGIN", "TIE_MARGIN"]
+
+METRIC = ("sqrt(chi2/dof) of the complex plant residual P_meas - P_model (current command -> "
+          "sensor, all 16 channel pairs, all speeds, informative lines) normalized by its standard "
+          "uncertainty; 1 = within the noise")
+FIT_TOL = 1.25          # error^2 up to this counts as "within the noise"
+BIC_MARGIN = 10.0       # "very strong" evidence (Kass & Raftery) beyond the parameter penalty
+TIE_MARGIN = 10.0
+REL_FLOOR = 0.01        # systematic floor: Delta chi2 must exceed this fraction of N
+
+
+@dataclass(frozen=True)
+class SpeedData:
+    speed_rpm: float
+    f_hz: np.ndarray            # used lines
+    P: np.ndarray               # (nf, 4, 4) measured plant
+    w: np.ndarray               # (nf, 4, 4) sqrt(2/var): real residual weight
+    frf: Frf                    # the full estimate (all lines)
+
+
+@dataclass(frozen=True)
+class FitData:
+    cfg: Config
+    speeds: tuple[SpeedData, ...]
+
+    @property
+    def n_real(self) -> int:
+        return int(sum(2 * s.P.size for s in self.speeds))
+
+
+@dataclass(frozen=True)
+class CandidateFit:
+    cause: str
+    parameters: dict[str, float]
+    chi2: float
+    n_params: int
+    error: float
+    bic: float
+    lr: float
+    significant: bool
+    n_evals: int
+    config: Config
+
+
+@dataclass
+class Diagnosis:
+    cause: str
+    parameters: dict[str, float]
+    error_nominal: float
+    error_extended: float
+    gain: float
+    candidates: list[CandidateFit]
+    extended: Config
+    data: FitData
+    ties: list[str] = field(default_factory=list)
+    warnings: list[str] = field(default_factory=list)
+    notes: list[str] = field(default_factory=list)
+    fit_time_s: float = 0.0
+    best: CandidateFit | None = None
+    controller_check: list[dict[str, Any]] = field(default_factory=list)
+    env: list[dict[str, Any]] = field(default_factory=list)
+    design_effect: dict[str, Any] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        out: dict[str, Any] = {
+            "cause": self.cause, "parameters": self.parameters,
+            "error_nominal": self.error_nominal, "error_extended": self.error_extended,
+            "gain": self.gain, "metric": METRIC,
+            "candidates": [{"cause": c.cause, "parameters": c.parameters, "error": c.error,
+                            "score": c.bic, "delta_chi2": c.lr, "significant": c.significant}
+                           for c in self.candidates],
+        }
+        if self.best is not None and self.cause == "unexplained":
+            out["best_candidate"] = self.best.cause
+        if self.ties:
+            out["ties"] = self.ties
+        if self.warnings:
+            out["warnings"] = self.warnings
+        out["speeds_rpm"] = [s.speed_rpm for s in self.data.speeds]
+        out["n_lines"] = int(sum(len(s.f_hz) for s in self.data.speeds))
+        out["controller_check"] = self.controller_check
+        out["env"] = self.env
+        if self.design_effect:
+            out["design_effect"] = self.design_effect
+        out["fit_time_s"] = self.fit_time_s
+        return out
+
+
+# ---------------------------------------------------------------------------- BLAS threads
+@contextlib.contextmanager
+def single_thread_blas():
+    """Run the fit with one BLAS thread: the matrices are 20-30 states, where OpenBLAS threads
+    only contend (measured: 19.7 s with the default threads against 4.1 s with one, two cores
+    under load). Finds the OpenBLAS libraries numpy and scipy loaded (``/proc/self/maps``) and
+    restores their thread counts afterwards; a no-op where that is not possible."""
+    restore = []
+    try:
+        with open("/proc/self/maps", encoding="utf-8") as fh:
+            libs = sorted({ln.split()[-1] for ln in fh if "openblas" in ln and ".so" in ln})
+    except OSError:
+        libs = []
+    for path in libs:
+        try:
+            lib = ctypes.CDLL(path)
+        except OSError:
+            continue
+        for suffix in ("64_", "", "_64_"):
+            get = getattr(lib, f"scipy_openblas_get_num_threads{suffix}", None) or \
+                getattr(lib, f"openblas_get_num_threads{suffix}", None)
+            put = getattr(lib, f"scipy_openblas_set_num_threads{suffix}", None) or \
+                getattr(lib, f"openblas_set_num_threads{suffix}", None)
+            if get is not None and put is not None:
+                try:
+                    n = int(get())
+                    put(ctypes.c_int(1))
+                    restore.append((put, n))
+                except Exception:  # noqa: BLE001 - an unexpected ABI: leave the threads alone
+                    pass
+                break
+    try:
+        yield
+    finally:
+        for put, n in restore:
+            put(ctypes.c_int(n))
+
+
+# ---------------------------------------------------------------------------- model evaluation
+def plant_freqresp(ss, f_hz: np.ndarray) -> np.ndarray:
+    """Frequency response of a :func:`codegen.model.sampled_plant` (nf, 4, 4), fast.
+
+    The delay-line states (``v_*[k-j]``) form a nilpotent shift whose eigenvectors are
+    degenerate, so the general :func:`codegen.lti.freqresp` falls back to one solve per line.
+    Here the shift is eliminated exactly, ``B(z) = B_x + sum_j A_x,j z^-j``, and the physical
+    part is diagonalized once: ``H = C V diag(1/(z - lam)) V^-1 B(z)``. Falls back to
+    :func:`codegen.lti.freqresp` when ``V`` is ill-conditioned."""
+    f = np.asarray(f_hz, float)
+    n = sum(1 for st in ss.states if not st.startswith("v_"))
+    m = ss.B.shape[1]
+    L = (ss.A.shape[0] - n) // m
+    lam, V = np.linalg.eig(ss.A[:n, :n])
+    if ss.dt_s is None or np.linalg.cond(V) > 1e8 or n + L * m != ss.A.shape[0]:
+        return freqresp(ss, f)
+    z = np.exp(2j * np.pi * f * ss.dt_s)
+    Bz = np.broadcast_to(ss.B[:n].astype(complex), (len(f), n, m)).copy()
+    for j in range(1, L + 1):
+        Bz += z[:, None, None] ** (-j) * ss.A[:n, n + (j - 1) * m:n + j * m][None]
+    CV = ss.C[:, :n] @ V
+    VB = np.linalg.solve(V, Bz.transpose(1, 0, 2).reshape(n, -1)).reshape(n, len(f), m)
+    H = np.einsum("ok,fk,kfi->foi", CV, 1.0 / (z[:, None] - lam[None]), VB, optimize=True)
+    return H + ss.D[None]
+
+
+class _PlantCache:
+    """Sampled-plant responses at the used lines, cached by (config, speed)."""
+
+    def __init__(self, data: FitData):
+        self.data = data
+        self.cache: dict[tuple, list[np.ndarray]] = {}
+        self.n_evals = 0
+
+    def responses(self, cfg: Config) -> list[np.ndarray]:
+        key = _cfg_key(cfg)
+        hit = self.cache.get(key)
+        if hit is None:
+            self.n_evals += 1
+            hit = [plant_freqresp(sampled_plant(cfg, s.speed_rpm), s.f_hz)
+                   for s in self.data.speeds]
+            if len(self.cache) > 4000:
+                self.cache.clear()
+            self.cache[key] = hit
+        return hit
+
+    def residual(self, cfg: Config) -> np.ndarray:
+        parts = []
+        for s, Pm in zip(self.data.speeds, self.responses(cfg)):
+            d = (s.P - Pm) * s.w
+            parts.append(d.real.ravel())
+            parts.append(d.imag.ravel())
+        return np.concatenate(parts)
+
+
+def _cfg_key(cfg: Config) -> tuple:
+    return tuple(tuple(getattr(cfg, sec).__dict__.values()) for sec in
+                 ("rotor", "bearing", "controller", "effects"))
+
+
+def chi2_of(cache: _PlantCache, cfg: Config) -> float:
+    r = cache.residual(cfg)
+    return float(r @ r)
+
+
+# ---------------------------------------------------------------------------- data preparation
+def prepare(ms: MeasurementSet, cfg: Config, resolution_hz: float = 5.0, f_lo: float = 15.0,
+            f_hi: float | None = None, max_rel_sigma: float = 0.35) -> FitData:
+    """FRF of every run and the informative lines (see the module doc)."""
+    frfs = estimate_set(ms, resolution_hz)
+    f_hi = 0.9 * ms.fs_hz / 2.0 if f_hi is None else f_hi
+    speeds = []
+    for fr in frfs:
+        nu = 2.0 * fr.dof
+        var = fr.var_P * (nu / (nu - 2.0))
+        rel = np.sqrt(np.median(var, axis=(1, 2))) / np.median(np.abs(fr.P), axis=(1, 2))
+        use = (fr.f_hz >= f_lo) & (fr.f_hz <= f_hi) & (rel < max_rel_sigma)
+        if use.sum() < 10:
+            from codegen.errors import InputError
+            raise InputError(f"{ms.path}: run at {fr.speed_rpm:g} rpm has only {int(use.sum())} "
+                             f"frequency lines with a relative uncertainty below "
+                             f"{max_rel_sigma:g}: excitation too weak for a diagnosis")
+        speeds.append(SpeedData(fr.speed_rpm, fr.f_hz[use], fr.P[use],
+                                np.sqrt(2.0 / var[use]), fr))
+    return FitData(cfg, tuple(speeds))
+
+
+# ---------------------------------------------------------------------------- fitting
+def _lr_threshold(cand: Candidate) -> float:
+    if cand.one_sided and cand.n_params == 1:
+        return 2.71
+    return float(stats.chi2.ppf(0.95, cand.n_params))
+
+
+def fit_candidate(cand: Candidate, cache: _PlantCache, chi2_nom: float, n_starts: int = 2
+                  ) -> CandidateFit:
+    """Weighted least squares of one candidate from the best points of its starting grid."""
+    cfg0 = cache.data.cfg
+    n0 = cache.n_evals
+    lo, hi = np.array(cand.lo), np.array(cand.hi)
+
+    def cfg_at(x) -> Config:
+        x = np.clip(np.asarray(x, float), lo, hi)
+        return cand.apply(cfg0, cand.from_x(tuple(x)))
+
+    if cand.cause == "second_mode":
+        starts = _second_mode_starts(cand, cache)
+    else:
+        scored = sorted((chi2_of(cache, cfg_at(g)), g) for g in cand.grid)
+        starts = [np.array(g) for _, g in scored[:n_starts]]
+    best_x, best_c = None, math.inf
+    span = hi - lo
+    for x0 in starts:
+        x0 = np.clip(x0, lo + 1e-9 * span, hi - 1e-9 * span)
+        res = optimize.least_squares(lambda x: cache.residual(cfg_at(x)), x0, bounds=(lo, hi),
+                                     x_scale=np.maximum(span / 20.0, 1e-12),
+                                     diff_step=1e-4, xtol=1e-6, ftol=1e-7, max_nfev=60)
+        c = float(res.fun @ res.fun)
+        if c < best_c:
+            best_x, best_c = res.x, c
+    cfg = cfg_at(best_x)
+    vals = cand.from_x(tuple(np.clip(best_x, lo, hi)))
+    params = {n: float(v) for n, v in zip(cand.names, vals)}
+    N = cache.data.n_real
+    dof = N
+    lr = chi2_nom - best_c
+    bic = best_c + cand.n_params * math.log(N)
+    significant = bool(lr > _lr_threshold(cand) and (chi2_nom - bic) > BIC_MARGIN
+                       and lr > REL_FLOOR * N)
+    return CandidateFit(cand.cause, params, best_c, cand.n_params, math.sqrt(best_c / dof), bic,
+                        lr, significant, cache.n_evals - n0, cfg)
+
+
+def _second_mode_starts(cand: Candidate, cache: _PlantCache) -> list[np.ndarray]:
+    """Grid over (frequency, damping); the modal gain enters linearly (the mode is seen by the
+    sensors only: ``P(g) = P_nom + g (P(1) - P_nom)``), so it is solved for in closed form."""
+    cfg0 = cache.data.cfg
+    nom = cache.responses(cfg0)
+    fmax = math.exp(cand.hi[0])
+    freqs = np.geomspace(60.0, fmax, 70)
+    best = []
+    for f2 in freqs:
+        for z in (0.003, 0.02, 0.08):
+            cfg1 = cand.apply(cfg0, (f2, z, 1.0))
+            r1 = [plant_freqresp(sampled_plant(cfg1, s.speed_rpm), s.f_hz)
+                  for s in cache.data.speeds]
+            num = den = 0.0
+            for s, Pn, P1 in zip(cache.data.speeds, nom, r1):
+                q = (P1 - Pn) * s.w
+                d = (s.P - Pn) * s.w
+                num += float(np.sum((q.conj() * d).real))
+                den += float(np.sum(np.abs(q) ** 2))
+            g = float(np.clip(num / den, cand.lo[2], cand.hi[2])) if den > 0 else 0.0
+            gain = num * num / den if den > 0 else 0.0
+            best.append((-gain, f2, z, g))
+    best.sort()
+    return [np.array(cand.to_x((f2, z, g))) for _, f2, z, g in best[:2]]
+
+
+# ---------------------------------------------------------------------------- checks
+def controller_check(data: FitData) -> list[dict[str, Any]]:
+    """The controller the board runs (from the same data) against the discrete design."""
+    K = discrete_controller_ss(discretize(design_controller(data.cfg)))
+    out = []
+    for s in data.speeds:
+        fr = s.frf
+        use = np.isin(fr.f_hz, s.f_hz)
+        Km = freqresp(K, fr.f_hz[use])
+        diag = np.arange(4)
+        Kd, Kmd = fr.K[use][:, diag, diag], Km[:, diag, diag]
+        z2 = np.abs(Kd - Kmd) ** 2 / np.maximum(fr.var_K[use][:, diag, diag], 1e-300)
+        rel = np.abs(Kd - Kmd) / np.abs(Kmd)
+        sign = float(np.median(np.real(Kd / Kmd)))
+        out.append({"speed_rpm": s.speed_rpm, "median_rel_error": float(np.median(rel)),
+                    "chi2_per_dof": float(z2.mean()), "sign": 1 if sign > 0 else -1,
+                    "ok": bool(np.median(rel) < 0.05 and sign > 0)})
+    return out
+
+
+def env_mode(f_hz: np.ndarray, H: np.ndarray, band=(800.0, 1500.0), half_width_hz: float = 30.0
+             ) -> tuple[float, float]:
+    """ENV resonance (frequency Hz, damping ratio) from a local fit of the closed-loop response.
+
+    Around the largest peak of ``sum_j |H_jj|`` in ``band`` one pole pair ``p`` is fitted to the
+    four diagonal elements, ``H_jj(s) = r_j / (s - p) + a_j + b_j s`` (residues and background
+    linear, solved inside; ``p`` by least squares)."""
+    diag = np.arange(4)
+    Hd = H[:, diag, diag]
+    inb = (f_hz >= band[0]) & (f_hz <= band[1])
+    if inb.sum() < 3:
+        return float("nan"), float("nan")
+    mag = np.abs(Hd).sum(axis=1)
+    k = np.flatnonzero(inb)[np.argmax(mag[inb])]
+    fpk = f_hz[k]
+    sel = np.abs(f_hz - fpk) <= half_width_hz
+    s = 2j * np.pi * f_hz[sel]
+    Y = Hd[sel]
+
+    def resid(v):
+        p = complex(v[0], v[1])
+        A = np.column_stack([1.0 / (s - p), np.ones_like(s), s / (2 * np.pi * fpk)])
+        coef, *_ = np.linalg.lstsq(A, Y, rcond=None)
+        e = (A @ coef - Y) / np.abs(Y).max()
+        return np.concatenate([e.real.ravel(), e.imag.ravel()])
+
+    w0 = 2 * np.pi * fpk
+    best = None
+    for z0 in (0.002, 0.01, 0.04):
+        r = optimize.least_squares(resid, [-z0 * w0, w0], x_scale=[w0 * 0.01, w0 * 0.01])
+        if best is None or r.cost < best.cost:
+            best = r
+    p = complex(best.x[0], best.x[1])
+    return float(abs(p.imag) / (2 * np.pi)), float(-p.real / abs(p))
+
+
+def _closed_loop(P: np.ndarray, K: np.ndarray) -> np.ndarray:
+    """``T = (I + P K)^-1 P``: excitation (A) -> sensor (m) for v = -K y + u."""
+    eye = np.eye(P.shape[1])[None]
+    return np.linalg.solve(eye + P @ K, P)
+
+
+def env_comparison(data: FitData, cfgs: dict[str, Config]) -> list[dict[str, Any]]:
+    """Closed-loop ENV resonance per speed: measured (measured P with the measured K) against
+    the models (model P with the designed K), the same local fit on the same lines."""
+    K = discrete_controller_ss(discretize(design_controller(data.cfg)))
+    out = []
+    for s in data.speeds:
+        fr = s.frf
+        band = (fr.f_hz >= 700) & (fr.f_hz <= 1600)
+        f = fr.f_hz[band]
+        Km = freqresp(K, f)
+        f_m, z_m = env_mode(f, _closed_loop(fr.P[band], Km))
+        row = {"speed_rpm": s.speed_rpm, "measured_hz": f_m, "measured_damping": z_m}
+        for name, c in cfgs.items():
+            fp, zp = env_mode(f, _closed_loop(plant_freqresp(sampled_plant(c, s.speed_rpm), f), Km))
+            row[f"{name}_hz"] = fp
+            row[f"{name}_damping"] = zp
+        out.append(row)
+    return out
+
+
+def design_effect(nominal: Config, extended: Config, speeds_rpm) -> dict[str, Any]:
+    """Stable fc1 band and flag branch over speed, nominal next to extended (codegen.analysis)."""
+    try:
+        from codegen import analysis
+    except ImportError:
+        return {"note": "codegen.analysis not available: stable band and flag branch not computed"}
+    out: dict[str, Any] = {}
+    for name, c in (("nominal", nominal), ("extended", extended)):
+        row: dict[str, Any] = {}
+        try:
+            lo, hi = analysis.stable_fc1_band(c, 0.0)
+            row["stable_fc1_band_hz"] = [float(lo), float(hi)]
+        except Exception as exc:  # noqa: BLE001 - reported, not hidden
+            row["stable_fc1_band_hz"] = f"not computed: {exc}"
+        flags = []
+        for sp in speeds_rpm:
+            try:
+                m = analysis.flag_branch(c, sp)
+                flags.append({"speed_rpm": sp, "freq_hz": float(m.freq_hz),
+                              "damping_ratio": float(m.damping_ratio)})
+            except Exception as exc:  # noqa: BLE001
+                flags.append({"speed_rpm": sp, "error": str(exc)})
+        row["flag_branch"] = flags
+        out[name] = row
+    return out
+
+
+# ---------------------------------------------------------------------------- the decision
+def diagnose(ms: MeasurementSet, cfg: Config, resolution_hz: float = 5.0,
+             with_design_effect: bool = True) -> Diagnosis:
+    """Fit every candidate to a measurement set and decide (see the module doc)."""
+    with single_thread_blas():
+        return _diagnose(ms, cfg, resolution_hz, with_design_effect)
+
+
+def _diagnose(ms: MeasurementSet, cfg: Config, resolution_hz: float,
+              with_design_effect: bool) -> Diagnosis:
+    t0 = time.perf_counter()
+    data = prepare(ms, cfg, resolution_hz)
+    cache = _PlantCache(data)
+    N = data.n_real
+    chi2_nom = chi2_of(cache, cfg)
+    err_nom = math.sqrt(chi2_nom / N)
+    fits = [fit_candidate(c, cache, chi2_nom) for c in candidates(cfg)]
+    fit_time = time.perf_counter() - t0
+    fits.sort(key=lambda f: f.bic)
+    best = fits[0]
+    sig = [f for f in fits if f.significant]
+    warnings: list[str] = []
+    notes: list[str] = []
+    ties: list[str] = []
+    if not sig:
+        if err_nom ** 2 <= FIT_TOL:
+            cause, params, ext, err_ext = "none", {}, cfg, err_nom
+        else:
+            cause, params, ext, err_ext = "unexplained", {}, cfg, err_nom
+            warnings.append(f"the nominal model misfits (error {err_nom:.3g}) and no single "
+                            f"candidate improves it significantly")
+    else:
+        top = sig[0]
+        ties = [f.cause for f in sig[1:] if f.bic - top.bic < TIE_MARGIN]
+        params, ext, err_ext = top.parameters, top.config, top.error
+        if top.error ** 2 <= FIT_TOL:
+            cause = top.cause
+        else:
+            cause = "unexplained"
+            warnings.append(f"best single cause {top.cause} ({_fmt_params(top.parameters)}) "
+                            f"leaves error {top.error:.3g} (> {math.sqrt(FIT_TOL):.3g}, noise level "
+                            f"1): more than one effect, or one not in the list")
+        for t in ties:
+            sep = SEPARATING_DATA.get(frozenset({top.cause, t}), "data at more speeds and lines")
+            notes.append(f"tie: {top.cause} and {t} fit equally well; to separate them: {sep}")
+        best = top
+    if cause == "current_gain" or (best is not None and best.cause == "current_gain"):
+        notes.append("current_gain: a sensor-gain error scales the plant the same way; the two "
+                     "cannot be told apart from this data")
+    d = Diagnosis(cause, params, err_nom, err_ext, err_nom / err_ext if err_ext > 0 else math.inf,
+                  fits, ext, data, ties, warnings, notes, fit_time, best)
+    d.controller_check = controller_check(data)
+    for cc in d.controller_check:
+        if not cc["ok"]:
+            warnings.append(f"the controller estimated at {cc['speed_rpm']:g} rpm differs from "
+                            f"the design (median relative error {cc['median_rel_error']:.3g}, "
+                            f"sign {cc['sign']:+d}): the board may not run this config")
+    d.env = env_comparison(data, {"nominal": cfg, "extended": ext})
+    if with_design_effect:
+        d.design_effect = design_effect(cfg, ext, [s.speed_rpm for s in data.speeds])
+    return d
+
+
+def _fmt_params(p: dict[str, float]) -> str:
+    return ", ".join(f"{k} = {v:.4g}" for k, v in p.items())
+
+
+def diagnose_path(path, cfg: Config, resolution_hz: float = 5.0, **kw) -> Diagnosis:
+    """Read, validate and diagnose a measurement set directory."""
+    from .frf import nperseg_for
+    from .measurement import resolve_toml, _load_toml
+    fs = _load_toml(resolve_toml(path)).get("fs_hz")
+    nper = nperseg_for(float(fs), resolution_hz) if isinstance(fs, (int, float)) and fs > 0 else None
+    ms = read_measurement(path, nperseg=nper, max_speed_rpm=max(cfg.rotor.max_speed_rpm, 1.0))
+    return diagnose(ms, cfg, resolution_hz, **kw)
