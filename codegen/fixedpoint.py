@@ -60,6 +60,8 @@ class FixedPointController:
         self._z = [[[0, 0] for _ in range(n + 1)] for _ in self.qd.channels]
         self._w1 = [0] * len(self.qd.channels)
         self._integ = [0] * len(self.qd.channels)
+        self.last_e = [0] * len(self.qd.channels)   # notch output of the last step (data LSB)
+        self.last_u = [0] * len(self.qd.channels)   # PID sum before rounding (2**pid_frac_bits)
 
     def set_notch(self, index: int) -> int:
         """Request table entry ``index`` from the next step on; 0 ok, 1 out of range (ignored)."""
@@ -74,13 +76,27 @@ class FixedPointController:
         secs = self._table[self.active]
         return [self._channel(j, int(a), secs) for j, a in enumerate(adc)]
 
-    def run(self, adc_block) -> np.ndarray:
-        """Steps over ``adc_block[n, n_channels]``; returns ``dac_block[n, n_channels]`` int32."""
+    def run(self, adc_block, trace: bool = False):
+        """Steps over ``adc_block[n, n_channels]``; returns ``dac_block[n, n_channels]`` int32.
+
+        With ``trace=True`` returns ``(dac, e, u)``: also the notch output ``e`` (int64, data
+        LSB) and the PID sum ``u`` before its final rounding (float, DAC counts, positive
+        controller sign), for comparisons against the float design.
+        """
         blk = np.asarray(adc_block)
         out = np.empty(blk.shape, dtype=np.int32)
+        if not trace:
+            for k, row in enumerate(blk.tolist()):
+                out[k] = self.step(row)
+            return out
+        e = np.empty(blk.shape, dtype=np.int64)
+        u = np.empty(blk.shape, dtype=float)
+        sc = 2.0 ** -self.qd.pid_frac_bits
         for k, row in enumerate(blk.tolist()):
             out[k] = self.step(row)
-        return out
+            e[k] = self.last_e
+            u[k] = [v * sc for v in self.last_u]
+        return out, e, u
 
     # -- one channel ---------------------------------------------------------------------
     def _channel(self, j: int, adc: int, secs) -> int:
@@ -121,4 +137,6 @@ class FixedPointController:
             out = rround(_chk(pd + (rround(i_new, ish) if ish else i_new)), F)
         self._integ[j] = i_new
         self._w1[j] = w
+        self.last_e[j] = e
+        self.last_u[j] = pd + (rround(i_new, ish) if ish else i_new)
         return umax if out > umax else (-umax if out < -umax else out)
