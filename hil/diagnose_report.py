@@ -1,0 +1,195 @@
+"""The diagnosis report: Markdown with PNG overlays (measured, nominal, extended) and
+``extended.toml``.
+
+Files written into ``--out DIR`` (atomically):
+
+* ``diagnosis.md``: the decision, the candidates, the discrepancy per channel pair and speed
+  (magnitude and phase, measured against the nominal and the extended model, and the weighted
+  residual against its uncertainty), the ENV resonance measured against predicted, the board
+  check, and what the extension changes for the design.
+* ``frf_<speed>rpm.png``: plant magnitude and phase of the direct (xa->xa) and cross-bearing
+  (xa->xb) pairs: measured with its 1-sigma band, nominal, extended.
+* ``extended.toml``: :func:`codegen.config.to_toml` of the extended config.
+* ``diagnosis.json``: the same object ``--json`` prints.
+"""
+from __future__ import annotations
+
+import io
+import json
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from codegen.config import to_toml  # noqa: E402
+from codegen.fileio import atomic_dir  # noqa: E402
+from codegen.model import CHANNELS, sampled_plant  # noqa: E402
+
+from .diagnose import METRIC, Diagnosis, plant_freqresp  # noqa: E402
+
+__all__ = ["write_report", "extended_toml_text", "pair_table"]
+
+
+def extended_toml_text(d: Diagnosis) -> str:
+    head = (f"extended config written by amb-codesign diagnose\ncause: {d.cause}\n"
+            + "".join(f"{k} = {v:.6g}\n" for k, v in d.parameters.items())
+            + f"error_nominal {d.error_nominal:.4g} -> error_extended {d.error_extended:.4g}")
+    return to_toml(d.extended, header=head)
+
+
+def pair_table(d: Diagnosis) -> list[tuple[float, str, str, float, float, float, float, float]]:
+    """Per speed and channel pair: (speed, out, in, rms magnitude error dB nominal, extended,
+    rms phase error deg nominal, extended, weighted residual nominal / extended ratio)."""
+    rows = []
+    for s in d.data.speeds:
+        Pn = plant_freqresp(sampled_plant(d.data.cfg, s.speed_rpm), s.f_hz)
+        Pe = plant_freqresp(sampled_plant(d.extended, s.speed_rpm), s.f_hz)
+        for o in range(4):
+            for i in range(4):
+                m = s.P[:, o, i]
+                if np.median(np.abs(m)) < 1e-3 * np.median(np.abs(s.P[:, i, i])):
+                    continue            # x-y pairs at standstill: nothing to compare
+                row = [s.speed_rpm, CHANNELS[o], CHANNELS[i]]
+                for Pm in (Pn, Pe):
+                    row.append(float(np.sqrt(np.mean((20 * np.log10(np.abs(m) / np.abs(Pm[:, o, i]))) ** 2))))
+                for Pm in (Pn, Pe):
+                    row.append(float(np.sqrt(np.mean(np.degrees(np.angle(m / Pm[:, o, i])) ** 2))))
+                for Pm in (Pn, Pe):
+                    w = s.w[:, o, i]
+                    row.append(float(np.sqrt(np.mean(np.abs((m - Pm[:, o, i]) * w) ** 2) / 2.0)))
+                rows.append(tuple(row))
+    return rows
+
+
+def _figure(d: Diagnosis, s) -> bytes:
+    fr = s.frf
+    use = (fr.f_hz >= s.f_hz.min()) & (fr.f_hz <= s.f_hz.max())
+    f = fr.f_hz[use]
+    Pn = plant_freqresp(sampled_plant(d.data.cfg, s.speed_rpm), f)
+    Pe = plant_freqresp(sampled_plant(d.extended, s.speed_rpm), f)
+    fig, axes = plt.subplots(2, 2, figsize=(11, 6.5), sharex=True)
+    for col, (o, i) in enumerate(((0, 0), (1, 0))):
+        m = fr.P[use][:, o, i]
+        sig = np.sqrt(fr.var_P[use][:, o, i])
+        ax = axes[0, col]
+        ax.fill_between(f, 20 * np.log10(np.maximum(np.abs(m) - sig, 0.1 * np.abs(m))),
+                        20 * np.log10(np.abs(m) + sig), color="0.8", label="measured +-1 sigma")
+        ax.semilogx(f, 20 * np.log10(np.abs(m)), "k.", ms=2.5, label="measured")
+        ax.semilogx(f, 20 * np.log10(np.abs(Pn[:, o, i])), "C0-", lw=1.2, label="nominal")
+        ax.semilogx(f, 20 * np.log10(np.abs(Pe[:, o, i])), "C3--", lw=1.2,
+                    label=f"extended ({d.cause if d.cause not in ('none',) else 'nominal'})")
+        ax.set_ylabel("|P| (dB re 1 m/A)")
+        ax.set_title(f"{CHANNELS[i]} command -> {CHANNELS[o]} sensor, {s.speed_rpm:g} rpm")
+        ax.grid(True, which="both", alpha=0.3)
+        if col == 0:
+            ax.legend(fontsize=8)
+        ax = axes[1, col]
+        ax.semilogx(f, np.degrees(np.angle(m)), "k.", ms=2.5)
+        ax.semilogx(f, np.degrees(np.angle(Pn[:, o, i])), "C0-", lw=1.2)
+        ax.semilogx(f, np.degrees(np.angle(Pe[:, o, i])), "C3--", lw=1.2)
+        ax.set_ylabel("phase (deg)")
+        ax.set_xlabel("frequency (Hz)")
+        ax.grid(True, which="both", alpha=0.3)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def _markdown(d: Diagnosis, source: str, figs: list[str]) -> str:
+    L = [f"# Diagnosis of {source}", "",
+         f"**Cause: `{d.cause}`**" + (f" ({', '.join(f'{k} = {v:.5g}' for k, v in d.parameters.items())})"
+                                       if d.parameters else ""), "",
+         f"- error_nominal = {d.error_nominal:.4g}, error_extended = {d.error_extended:.4g}, "
+         f"gain = {d.gain:.4g}",
+         f"- metric: {METRIC}",
+         f"- {sum(len(s.f_hz) for s in d.data.speeds)} frequency lines at speeds "
+         f"{', '.join(f'{s.speed_rpm:g}' for s in d.data.speeds)} rpm; fit time {d.fit_time_s:.2f} s", ""]
+    for w in d.warnings:
+        L.append(f"> **Warning:** {w}")
+    for n in d.notes:
+        L.append(f"> {n}")
+    L += ["", "## Candidates", "",
+          "| cause | parameters | error | BIC | Delta chi2 | significant |",
+          "|---|---|---|---|---|---|"]
+    for c in d.candidates:
+        p = ", ".join(f"{k} = {v:.5g}" for k, v in c.parameters.items())
+        L.append(f"| {c.cause} | {p} | {c.error:.4g} | {c.bic:.6g} | {c.lr:.4g} | "
+                 f"{'yes' if c.significant else 'no'} |")
+    L += ["", "## Discrepancy per channel pair and speed", "",
+          "RMS over the used lines of the magnitude error (dB) and phase error (deg) of the measured "
+          "plant against each model, and the weighted residual (1 = within the uncertainty).", "",
+          "| speed (rpm) | pair (cmd -> sensor) | mag nominal (dB) | mag extended (dB) | "
+          "phase nominal (deg) | phase extended (deg) | resid nominal | resid extended |",
+          "|---|---|---|---|---|---|---|---|"]
+    for r in pair_table(d):
+        L.append(f"| {r[0]:g} | {r[2]} -> {r[1]} | {r[3]:.3f} | {r[4]:.3f} | {r[5]:.2f} | "
+                 f"{r[6]:.2f} | {r[7]:.3g} | {r[8]:.3g} |")
+    L += ["", "## ENV resonance (closed loop), measured against predicted", "",
+          "Local one-pole-pair fit around the largest closed-loop peak in 800-1500 Hz "
+          "(measured: measured plant with the measured controller).", "",
+          "| speed (rpm) | measured (Hz) | nominal (Hz) | extended (Hz) | measured zeta | "
+          "nominal zeta | extended zeta |", "|---|---|---|---|---|---|---|"]
+    for e in d.env:
+        L.append(f"| {e['speed_rpm']:g} | {e['measured_hz']:.1f} | {e['nominal_hz']:.1f} | "
+                 f"{e['extended_hz']:.1f} | {e['measured_damping']:.4f} | "
+                 f"{e['nominal_damping']:.4f} | {e['extended_damping']:.4f} |")
+    L += ["", "## Board check: the controller estimated from the same data against the design", "",
+          "| speed (rpm) | median relative error | chi2/dof | sign | ok |", "|---|---|---|---|---|"]
+    for c in d.controller_check:
+        L.append(f"| {c['speed_rpm']:g} | {c['median_rel_error']:.3g} | {c['chi2_per_dof']:.3g} | "
+                 f"{c['sign']:+d} | {'yes' if c['ok'] else 'NO'} |")
+    if d.design_effect:
+        L += ["", "## What the extension changes for the design", ""]
+        de = d.design_effect
+        if "note" in de:
+            L.append(de["note"])
+        else:
+            L += ["| model | stable fc1 band at 0 rpm (Hz) | flag branch over speed (Hz, zeta) |",
+                  "|---|---|---|"]
+            for name in ("nominal", "extended"):
+                row = de[name]
+                band = row["stable_fc1_band_hz"]
+                bs = f"{band[0]:.1f} - {band[1]:.1f}" if isinstance(band, list) else str(band)
+                fl = "; ".join(f"{x['speed_rpm']:g} rpm: {x['freq_hz']:.1f} Hz, {x['damping_ratio']:.4f}"
+                               if "freq_hz" in x else f"{x['speed_rpm']:g} rpm: {x['error']}"
+                               for x in row["flag_branch"])
+                L.append(f"| {name} | {bs} | {fl} |")
+    L += ["", "## Overlays", ""]
+    L += [f"![{f}]({f})" for f in figs]
+    L += ["", "`extended.toml` holds the extended config: `amb-codesign analyze --config "
+          "extended.toml` and `amb-codesign firmware --config extended.toml` re-design on it.", ""]
+    return "\n".join(L)
+
+
+def write_report(d: Diagnosis, out_dir: str | Path, source: str) -> Path:
+    """Write the report files (see the module doc) into ``out_dir``."""
+    out = Path(out_dir)
+    with atomic_dir(out) as tmp:
+        figs = []
+        for s in d.data.speeds:
+            name = f"frf_{s.speed_rpm:g}rpm.png"
+            (tmp / name).write_bytes(_figure(d, s))
+            figs.append(name)
+        (tmp / "diagnosis.md").write_text(_markdown(d, source, figs), encoding="utf-8")
+        (tmp / "extended.toml").write_text(extended_toml_text(d), encoding="utf-8")
+        (tmp / "diagnosis.json").write_text(json.dumps(_clean(d.to_json()), indent=1) + "\n",
+                                            encoding="utf-8")
+    return out
+
+
+def _clean(obj):
+    """JSON-safe: NaN/inf become null (strict JSON has neither)."""
+    if isinstance(obj, dict):
+        return {k: _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, float) and not math.isfinite(obj):
+        return None
+    if isinstance(obj, (np.floating, np.integer)):
+        return _clean(obj.item())
+    return obj
