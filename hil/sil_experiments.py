@@ -1,0 +1,610 @@
+"""The SIL experiments: what the compiled firmware does in closed loop with the rig plant.
+
+Each function runs the C loop (:class:`hil.sil.SilLoop`) and compares with the linear
+sampled-data analysis (:mod:`codegen.analysis`, :mod:`codegen.model`, :mod:`codegen.discretize`).
+Signals are what the board sees: ADC readings ``x = adc * adc_m_per_lsb``.
+
+* :func:`env_impulse` - ENV frequency and damping from a free decay (matrix pencil).
+* :func:`sensitivity` - the sensitivity function of each channel (multisine at the sensor
+  summing point), analytic ``S = (I + P K)^-1`` beside it, ISO 14839-3 peak and zone.
+* :func:`no_notch_limit_cycle` - Fig. 2: without notch the ENV grows at about f_p1 until the DAC
+  saturates; then either a limit cycle, or (in this plant) the saturated loop loses the rotor.
+* :func:`residual_env` - Fig. 14a: the noise-driven ENV amplitude with the notch, relative to
+  the limit cycle.
+* :func:`speed_ramp` - one continuous run through a piecewise-constant speed ramp: the first
+  speed at which the loop loses stability; :func:`speed_scan` - per speed (fresh start) and per
+  band (precession/cylindrical, nutation, ENV) stable or not, beside the analysis.
+* :func:`notch_table_scan` - Fig. 13: one continuous run stepping through the notch table.
+* :func:`recovery` - a large disturbance that saturates the DAC, and the way back.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy import signal
+from scipy.linalg import eigvals, hankel, pinv, svd
+
+from codegen import analysis
+from codegen.config import Config
+from codegen.design import design_controller
+from codegen.discretize import discrete_controller_ss, discretize
+from codegen.lti import freqresp
+from codegen.model import CHANNELS, sampled_plant
+
+from .sil import SilLoop
+
+__all__ = ["matrix_pencil", "EnvFit", "env_impulse", "Sensitivity", "sensitivity",
+           "iso_zone", "LimitCycle", "no_notch_limit_cycle", "Residual", "residual_env",
+           "spectrum_peak", "Ramp", "speed_ramp", "Scan", "speed_scan", "BANDS_HZ",
+           "NotchScan", "notch_table_scan", "Recovery", "recovery", "notch_index",
+           "analysis_unstable_speeds"]
+
+ISO_ZONES = (("A", 3.0), ("B", 4.0), ("C", 5.0))
+BANDS_HZ = {"low": (0.5, 120.0), "nutation": (250.0, 900.0), "env": (900.0, 1600.0)}
+
+
+# ----------------------------------------------------------------------------- helpers
+
+def matrix_pencil(y: np.ndarray, order: int, fs_hz: float) -> np.ndarray:
+    """s-plane poles (rad/s) of a sum of ``order`` damped exponentials fitted to ``y``
+    (matrix-pencil method, pencil parameter N/3, SVD truncated to ``order``)."""
+    y = np.asarray(y, float)
+    N = len(y)
+    L = N // 3
+    Y = hankel(y[: N - L], y[N - L - 1:])
+    _, _, Vh = svd(Y, full_matrices=False)
+    V = Vh[:order].T
+    z = eigvals(pinv(V[:-1]) @ V[1:])
+    return np.log(z.astype(complex)) * fs_hz
+
+
+def notch_index(cfg: Config, fc1_hz: float) -> int:
+    """Index of ``fc1_hz`` in the board's notch table (ValueError if not on the grid)."""
+    grid = np.array(cfg.notch.table_fc1_hz())
+    i = int(np.argmin(np.abs(grid - fc1_hz)))
+    if abs(grid[i] - fc1_hz) > 1e-6:
+        raise ValueError(f"fc1 = {fc1_hz:g} Hz is not on the notch table grid "
+                         f"({grid[0]:g}..{grid[-1]:g} step {cfg.notch.table_fc1_step_hz:g})")
+    return i
+
+
+def _loop(cfg: Config, speed_rpm: float = 0.0, fc1_hz: float | None = None) -> SilLoop:
+    loop = SilLoop(cfg, speed_rpm=speed_rpm)
+    if fc1_hz is not None:
+        loop.set_notch(notch_index(cfg, fc1_hz))
+    return loop
+
+
+def _tilt(x: np.ndarray) -> np.ndarray:
+    """The x-plane tilt reading (x_xa - x_xb)/2 (m): the ENV shows in the tilt."""
+    return 0.5 * (x[:, 0] - x[:, 1])
+
+
+def spectrum_peak(x: np.ndarray, fs_hz: float, band_hz: tuple[float, float]):
+    """Peak of the Hann-windowed amplitude spectrum (m, a sine of amplitude A reads A) in a band.
+
+    Returns ``(freq_hz, amplitude, f, spectrum)``.
+    """
+    x = np.asarray(x, float) - np.mean(x)
+    n = len(x)
+    w = np.hanning(n)
+    X = np.abs(np.fft.rfft(x * w)) * 2.0 / np.sum(w)
+    f = np.fft.rfftfreq(n, 1.0 / fs_hz)
+    sel = (f >= band_hz[0]) & (f <= band_hz[1])
+    k = np.flatnonzero(sel)[np.argmax(X[sel])]
+    return float(f[k]), float(X[k]), f, X
+
+
+def _controller(cfg: Config, fc1_hz: float | None):
+    dd = discretize(design_controller(cfg))
+    if fc1_hz is None or cfg.notch.grades == 0:
+        return discrete_controller_ss(dd)
+    return discrete_controller_ss(dd, notch=dd.notch_table[notch_index(cfg, fc1_hz)].sections)
+
+
+# ----------------------------------------------------------------------------- ENV impulse
+
+@dataclass(frozen=True)
+class EnvFit:
+    """ENV mode from a SIL free decay beside the analysis eigenvalue."""
+    speed_rpm: float
+    fc1_hz: float | None
+    freq_hz: float
+    damping_ratio: float
+    analysis_freq_hz: float
+    analysis_damping_ratio: float
+    t_s: np.ndarray = field(repr=False)
+    tilt_m: np.ndarray = field(repr=False)
+
+
+def env_impulse(cfg: Config, speed_rpm: float = 0.0, fc1_hz: float | None = None,
+                kick_A: float = 1.0, window_s: tuple[float, float] = (0.01, 0.11),
+                order: int = 8) -> EnvFit:
+    """Kick the tilt with a one-sample current pulse (``+kick`` on xa, ``-kick`` on xb) and fit
+    the free decay of the ADC tilt reading over ``window_s`` by a matrix pencil; the SIL pole is
+    the fitted pole nearest the analysis' ENV pole (the flag branch at that speed)."""
+    loop = _loop(cfg, speed_rpm, fc1_hz)
+    fs = loop.fs_hz
+    n = int(round((window_s[1] + 0.02) * fs))
+    u = np.zeros((n, 4))
+    u[0] = [kick_A, -kick_A, 0.0, 0.0]
+    blk = loop.run(n, u_A=u)
+    tilt = _tilt(blk.x_m)
+    ref = analysis.flag_branch(cfg, speed_rpm, fc1_hz)
+    sref = complex(ref.s.real, abs(ref.s.imag))
+    y = tilt[int(window_s[0] * fs): int(window_s[1] * fs)]
+    s = matrix_pencil(y, order, fs)
+    s = s[s.imag > 0]
+    best = s[np.argmin(np.abs(s - sref))]
+    return EnvFit(speed_rpm, fc1_hz, float(best.imag / (2 * np.pi)),
+                  float(-best.real / abs(best)), float(abs(ref.s.imag) / (2 * np.pi)),
+                  float(ref.damping_ratio), np.arange(n) / fs, tilt)
+
+
+# ----------------------------------------------------------------------------- sensitivity
+
+def iso_zone(peak: float) -> str:
+    """ISO 14839-3 zone of a sensitivity peak (magnitude): A < 3, B < 4, C < 5, else D."""
+    for name, lim in ISO_ZONES:
+        if peak < lim:
+            return name
+    return "D"
+
+
+@dataclass(frozen=True)
+class Sensitivity:
+    """Per channel j: ``S_jj`` measured (multisine at channel j's sensor point) and analytic."""
+    speed_rpm: float
+    fc1_hz: float | None
+    f_hz: np.ndarray
+    measured: np.ndarray          # (nf, 4) complex
+    analytic: np.ndarray          # (nf, 4) complex
+    peak: np.ndarray              # (4,) measured peak magnitude
+    peak_freq_hz: np.ndarray
+    analytic_peak: np.ndarray     # (4,) on a fine grid
+    stable: bool
+
+    @property
+    def zones(self) -> list[str]:
+        return [iso_zone(p) for p in self.peak]
+
+    @property
+    def max_error_db(self) -> float:
+        return float(np.max(np.abs(20 * np.log10(np.abs(self.measured) / np.abs(self.analytic)))))
+
+    @property
+    def max_error_deg(self) -> float:
+        return float(np.max(np.abs(np.degrees(np.angle(self.measured / self.analytic)))))
+
+
+def _multisine_lines(n_period: int, fs_hz: float, f_lo: float, f_hi: float, count: int):
+    df = fs_hz / n_period
+    k = np.unique(np.round(np.geomspace(f_lo / df, f_hi / df, count)).astype(int))
+    return k
+
+
+def analytic_sensitivity(cfg: Config, speed_rpm: float, fc1_hz: float | None,
+                         f_hz: np.ndarray) -> np.ndarray:
+    """``S = (I + P K)^-1`` of the sampled-data loop at ``f_hz``: (nf, 4, 4)."""
+    P = freqresp(sampled_plant(cfg, speed_rpm), f_hz)
+    K = freqresp(_controller(cfg, fc1_hz), f_hz)
+    eye = np.eye(4)[None]
+    return np.linalg.inv(eye + P @ K)
+
+
+def sensitivity(cfg: Config, speed_rpm: float = 0.0, fc1_hz: float | None = None,
+                f_lo_hz: float = 10.0, f_hi_hz: float = 4000.0, n_lines: int = 90,
+                line_m: float = 0.3e-6, period_s: float = 1.0, settle_periods: int = 2
+                ) -> Sensitivity:
+    """Measure ``S_jj`` channel by channel: a multisine ``d`` added at the sensor (before the
+    ADC) of channel j, ``S_jj = X_j / D_j`` at the lines, from one period after settling.
+
+    ``line_m`` is the amplitude of each line (m); the lines are log-spaced on the period's grid.
+    """
+    fs = cfg.controller.fs_hz
+    P = int(round(period_s * fs))
+    k = _multisine_lines(P, fs, f_lo_hz, f_hi_hz, n_lines)
+    f = k * fs / P
+    rng = np.random.default_rng(12345)
+    t = np.arange(P)
+    meas = np.zeros((len(k), 4), complex)
+    stable = True
+    for j in range(4):
+        ph = rng.uniform(0, 2 * np.pi, len(k))
+        d = line_m * np.cos(2 * np.pi * np.outer(t, k) / P + ph).sum(axis=1)
+        loop = _loop(cfg, speed_rpm, fc1_hz)
+        noise = np.zeros(((settle_periods + 1) * P, 4))
+        noise[:, j] = np.tile(d, settle_periods + 1)
+        try:
+            blk = loop.run(noise.shape[0], noise_m=noise)
+        except FloatingPointError:
+            stable = False
+            break
+        dac_max = (1 << (cfg.controller.dac_bits - 1)) - 1
+        if np.any(np.abs(blk.dac) >= dac_max):
+            stable = False
+            break
+        xm = blk.x_m[settle_periods * P:, j]
+        X = np.fft.rfft(xm)[k]
+        D = np.fft.rfft(d)[k]
+        meas[:, j] = X / D
+    S = analytic_sensitivity(cfg, speed_rpm, fc1_hz, f)
+    ana = np.stack([S[:, j, j] for j in range(4)], axis=1)
+    ff = np.geomspace(f_lo_hz, f_hi_hz, 4000)
+    Sf = analytic_sensitivity(cfg, speed_rpm, fc1_hz, ff)
+    apk = np.array([np.max(np.abs(Sf[:, j, j])) for j in range(4)])
+    if stable:
+        mag = np.abs(meas)
+        pk = mag.max(axis=0)
+        pkf = f[np.argmax(mag, axis=0)]
+    else:
+        pk = np.full(4, np.inf)
+        pkf = np.full(4, np.nan)
+    return Sensitivity(float(speed_rpm), fc1_hz, f, meas, ana, pk, pkf, apk, stable)
+
+
+# ----------------------------------------------------------------------------- Fig. 2, 14a
+
+@dataclass(frozen=True)
+class LimitCycle:
+    """Without notch: the ENV growth fitted before saturation, then what the saturated loop does.
+
+    ``limit_cycle`` is True if the DAC saturates while the ADC never clips over the last
+    ``window_s`` (a bounded oscillation: Fig. 2); then ``lc_*`` describe it. If the ADC clips the
+    saturated loop has lost the rotor (the SIL has no touchdown bearings), ``lc_*`` are NaN.
+    ``reference_amplitude_m`` is the paper's "original amplitude" for Fig. 14a: the limit
+    cycle's amplitude, or else the ENV amplitude at the onset of DAC saturation (the largest
+    amplitude of the linear growth, a conservative reference).
+    """
+    growth_freq_hz: float
+    growth_damping_ratio: float
+    analysis_freq_hz: float
+    analysis_damping_ratio: float
+    t_saturation_s: float
+    amplitude_at_saturation_m: float     # max |x_xa| over the 2 ms before the DAC saturates
+    t_adc_clip_s: float                  # first ADC clip (inf: never)
+    limit_cycle: bool
+    lc_freq_hz: float
+    lc_amplitude_m: float                # spectral peak amplitude of x_xa, 900..1600 Hz
+    saturated_fraction: float            # of the samples in the last window, any channel
+    t_s: np.ndarray = field(repr=False)
+    x_m: np.ndarray = field(repr=False)
+    dac: np.ndarray = field(repr=False)
+
+    @property
+    def reference_amplitude_m(self) -> float:
+        return self.lc_amplitude_m if self.limit_cycle else self.amplitude_at_saturation_m
+
+
+def no_notch_limit_cycle(cfg: Config, duration_s: float = 1.0, kick_A: float = 0.05,
+                         window_s: float = 0.5) -> LimitCycle:
+    """Fig. 2 in SIL: the firmware built with ``notch.grades = 0`` at standstill, a small tilt
+    kick, ``duration_s`` of free run."""
+    cfg0 = cfg.replace(notch={"grades": 0})
+    loop = SilLoop(cfg0)
+    fs = loop.fs_hz
+    n = int(round(duration_s * fs))
+    u = np.zeros((n, 4))
+    u[0] = [kick_A, -kick_A, 0.0, 0.0]
+    try:
+        blk = loop.run(n, u_A=u)
+    except FloatingPointError:
+        raise RuntimeError("the loop without notch diverged to non-finite values")
+    c = cfg.controller
+    dac_max = (1 << (c.dac_bits - 1)) - 1
+    adc_lo, adc_hi = -(1 << (c.adc_bits - 1)), (1 << (c.adc_bits - 1)) - 1
+    sat = np.any(np.abs(blk.dac) >= dac_max, axis=1)
+    if not sat.any():
+        raise RuntimeError("no DAC saturation without notch: the ENV did not grow")
+    k_sat = int(np.argmax(sat))
+    clip = np.any((blk.adc <= adc_lo) | (blk.adc >= adc_hi), axis=1)
+    t_clip = float(np.argmax(clip) / fs) if clip.any() else math.inf
+    k_30 = int(np.argmax(np.any(np.abs(blk.dac) >= 0.3 * dac_max, axis=1)))
+    ref = max(analysis.closed_loop_poles(cfg0, 0.0), key=lambda z: z.real)
+    sref = complex(ref.real, abs(ref.imag))
+    y = _tilt(blk.x_m)[int(0.002 * fs): k_30]
+    s = matrix_pencil(y, 6, fs)
+    s = s[s.imag > 0]
+    best = s[np.argmin(np.abs(s - sref))]
+    a_sat = float(np.max(np.abs(blk.x_m[max(k_sat - int(0.002 * fs), 0): k_sat + 1, 0])))
+    win = slice(n - int(window_s * fs), n)
+    is_lc = not clip[win].any()
+    if is_lc:
+        f_lc, a_lc, _, _ = spectrum_peak(blk.x_m[win, 0], fs, BANDS_HZ["env"])
+    else:
+        f_lc = a_lc = math.nan
+    return LimitCycle(float(best.imag / (2 * np.pi)), float(-best.real / abs(best)),
+                      float(abs(ref.imag) / (2 * np.pi)), float(-ref.real / abs(ref)),
+                      k_sat / fs, a_sat, t_clip, is_lc, f_lc, a_lc, float(np.mean(sat[win])),
+                      np.arange(n) / fs, blk.x_m, blk.dac)
+
+
+@dataclass(frozen=True)
+class Residual:
+    """With the notch: noise-driven ENV peak, beside the limit cycle's."""
+    fc1_hz: float
+    freq_hz: float
+    amplitude_m: float
+    reference_amplitude_m: float       # LimitCycle.reference_amplitude_m
+    f_hz: np.ndarray = field(repr=False)
+    spectrum_m: np.ndarray = field(repr=False)
+
+    @property
+    def ratio_db(self) -> float:
+        return 20 * math.log10(self.amplitude_m / self.reference_amplitude_m)
+
+
+def residual_env(cfg: Config, limit_cycle: LimitCycle, fc1_hz: float | None = None,
+                 noise_m_rms: float = 20e-9, duration_s: float = 1.5, window_s: float = 0.5,
+                 seed: int = 0) -> Residual:
+    """Fig. 14a in SIL: at standstill with the notch, sensor noise only; the spectral peak of
+    ``x_xa`` in 900..1600 Hz over the last ``window_s`` (same window length as the limit cycle's)."""
+    loop = _loop(cfg, 0.0, fc1_hz)
+    fs = loop.fs_hz
+    n = int(round(duration_s * fs))
+    noise = noise_m_rms * np.random.default_rng(seed).standard_normal((n, 4))
+    blk = loop.run(n, noise_m=noise)
+    win = slice(n - int(window_s * fs), n)
+    f_pk, a_pk, f, X = spectrum_peak(blk.x_m[win, 0], fs, BANDS_HZ["env"])
+    fc1 = cfg.notch.fc1_hz if fc1_hz is None else fc1_hz
+    return Residual(fc1, f_pk, a_pk, limit_cycle.reference_amplitude_m, f, X)
+
+
+# ----------------------------------------------------------------------------- speed
+
+def analysis_unstable_speeds(cfg: Config, fc1_hz: float | None, speeds_rpm) -> dict:
+    """Per band of :data:`BANDS_HZ` and per speed: the largest real part (1/s) of the analysis
+    poles whose frequency lies in the band (the low band includes real poles)."""
+    out = {b: [] for b in BANDS_HZ}
+    for rpm in speeds_rpm:
+        s = analysis.closed_loop_poles(cfg, float(rpm), fc1_hz)
+        s = s[np.abs(s) < 2 * np.pi * 4500]
+        f = np.abs(s.imag) / (2 * np.pi)
+        for b, (lo, hi) in BANDS_HZ.items():
+            sel = (f <= hi) & ((f >= lo) if b != "low" else True)
+            out[b].append(float(np.max(s.real[sel])) if sel.any() else -np.inf)
+    return {b: np.array(v) for b, v in out.items()}
+
+
+@dataclass(frozen=True)
+class Ramp:
+    """One continuous run through a piecewise-constant speed ramp."""
+    fc1_hz: float | None
+    speeds_rpm: np.ndarray
+    growth: np.ndarray                # rms(last quarter) / rms(second quarter) per segment
+    saturated: np.ndarray             # bool per segment
+    lost_rpm: float | None            # first segment judged unstable (None: stable throughout)
+    analysis_lost_rpm: float | None   # first grid speed with a pole in the right half plane
+    t_s: np.ndarray = field(repr=False)
+    tilt_m: np.ndarray = field(repr=False)
+
+
+def speed_ramp(cfg: Config, fc1_hz: float | None = None, step_rpm: float = 1200.0,
+               segment_s: float = 0.5, noise_m_rms: float = 20e-9, u_rms_A: float = 0.01,
+               growth_limit: float = 3.0, seed: int = 0) -> Ramp:
+    """0 -> max_speed_rpm in steps of ``step_rpm``, each held ``segment_s``, one continuous run
+    under sensor noise and a small random current. A segment loses stability when its rms grows
+    by more than ``growth_limit`` from its second to its last quarter, or the DAC saturates; the
+    run continues (the state carries over) to the top speed."""
+    top = cfg.rotor.max_speed_rpm
+    speeds = np.arange(0.0, top + 0.5 * step_rpm, step_rpm)
+    speeds = speeds[speeds <= top + 1e-9]
+    loop = _loop(cfg, 0.0, fc1_hz)
+    fs = loop.fs_hz
+    n = int(round(segment_s * fs))
+    rng = np.random.default_rng(seed)
+    dac_max = (1 << (cfg.controller.dac_bits - 1)) - 1
+    growth, sat, tilt = [], [], []
+    diverged = False
+    for rpm in speeds:
+        if diverged:
+            growth.append(np.inf)
+            sat.append(True)
+            tilt.append(np.full(n, np.nan))
+            continue
+        loop.set_speed(rpm)
+        try:
+            blk = loop.run(n, u_A=u_rms_A * rng.standard_normal((n, 4)),
+                           noise_m=noise_m_rms * rng.standard_normal((n, 4)))
+        except FloatingPointError:
+            diverged = True
+            growth.append(np.inf)
+            sat.append(True)
+            tilt.append(np.full(n, np.nan))
+            continue
+        x = blk.x_m - blk.x_m.mean(axis=0)
+        q = n // 4
+        r2 = np.sqrt(np.mean(x[q:2 * q] ** 2))
+        r4 = np.sqrt(np.mean(x[3 * q:] ** 2))
+        growth.append(r4 / max(r2, 1e-30))
+        sat.append(bool(np.any(np.abs(blk.dac) >= dac_max)))
+        tilt.append(_tilt(blk.x_m))
+    growth = np.array(growth)
+    sat = np.array(sat)
+    lost = np.flatnonzero((growth > growth_limit) | sat)
+    ana = analysis_unstable_speeds(cfg, fc1_hz, speeds)
+    worst = np.max(np.stack(list(ana.values())), axis=0)
+    alost = np.flatnonzero(worst > 0)
+    t = np.arange(len(speeds) * n) / fs
+    return Ramp(fc1_hz, speeds, growth, sat, float(speeds[lost[0]]) if lost.size else None,
+                float(speeds[alost[0]]) if alost.size else None, t, np.concatenate(tilt))
+
+
+@dataclass(frozen=True)
+class Scan:
+    """Per speed (each a fresh start with a kick), per band: SIL growth ratio and analysis."""
+    fc1_hz: float | None
+    speeds_rpm: np.ndarray
+    sil_growth: dict                   # band -> (n_speeds,) energy ratio late / early window
+    analysis_real_part: dict           # band -> (n_speeds,) largest real part, 1/s
+    growth_limit: float
+
+    def sil_unstable(self, band: str) -> np.ndarray:
+        return self.sil_growth[band] > self.growth_limit
+
+    def analysis_unstable(self, band: str) -> np.ndarray:
+        return self.analysis_real_part[band] > 0.0
+
+    def disagreements(self, band: str) -> np.ndarray:
+        """Speeds where SIL and analysis disagree, except within one grid step of a change of
+        the analysis verdict (the boundary lies somewhere in that step)."""
+        a = self.analysis_unstable(band)
+        s = self.sil_unstable(band)
+        near = np.zeros_like(a)
+        ch = np.flatnonzero(a[1:] != a[:-1])
+        for i in ch:
+            near[i] = near[i + 1] = True
+        return self.speeds_rpm[(a != s) & ~near]
+
+
+def speed_scan(cfg: Config, fc1_hz: float | None = None, step_rpm: float = 1200.0,
+               duration_s: float = 0.5, kick_A: float = 1.0, growth_limit: float = 1.5) -> Scan:
+    """At each speed of the grid: a fresh loop, a one-sample kick on all channels (tilt and
+    translation), no noise; per band the energy of the band-passed ADC readings in
+    ``[0.2, 0.3] T`` against ``[0.8, 0.9] T``, T = ``duration_s``, as a growth ratio."""
+    top = cfg.rotor.max_speed_rpm
+    speeds = np.arange(0.0, top + 0.5 * step_rpm, step_rpm)
+    speeds = speeds[speeds <= top + 1e-9]
+    fs = cfg.controller.fs_hz
+    n = int(round(duration_s * fs))
+    loop = _loop(cfg, 0.0, fc1_hz)
+    sos = {b: signal.butter(4, (lo, hi), btype="bandpass", fs=fs, output="sos")
+           for b, (lo, hi) in BANDS_HZ.items()}
+    w1 = slice(int(0.2 * n), int(0.3 * n))
+    w2 = slice(int(0.8 * n), int(0.9 * n))
+    dac_max = (1 << (cfg.controller.dac_bits - 1)) - 1
+    growth = {b: [] for b in BANDS_HZ}
+    idx = None if fc1_hz is None else notch_index(cfg, fc1_hz)
+    for rpm in speeds:
+        loop.init()
+        if idx is not None:
+            loop.set_notch(idx)
+        loop.set_speed(rpm)
+        loop.reset_plant()
+        u = np.zeros((n, 4))
+        u[0] = [kick_A, -0.5 * kick_A, 0.7 * kick_A, 0.2 * kick_A]
+        try:
+            blk = loop.run(n, u_A=u)
+            x = blk.x_m
+            bad = bool(np.any(np.abs(blk.dac) >= dac_max))
+        except FloatingPointError:
+            x, bad = None, True
+        for b in BANDS_HZ:
+            if x is None:
+                growth[b].append(np.inf)
+                continue
+            xb = signal.sosfiltfilt(sos[b], x, axis=0)
+            e1 = np.mean(xb[w1] ** 2)
+            e2 = np.mean(xb[w2] ** 2)
+            g = e2 / max(e1, 1e-40)
+            growth[b].append(max(g, growth_limit * 10) if bad and g > growth_limit else g)
+    ana = analysis_unstable_speeds(cfg, fc1_hz, speeds)
+    return Scan(fc1_hz, speeds, {b: np.array(v) for b, v in growth.items()}, ana, growth_limit)
+
+
+# ----------------------------------------------------------------------------- Fig. 13
+
+@dataclass(frozen=True)
+class NotchScan:
+    """One continuous run at standstill through the notch table (amb_ctrl_set_notch)."""
+    fc1_hz: np.ndarray
+    env_rms_m: np.ndarray            # 900..1600 Hz band rms of the x_xa reading, end of each hold
+    saturated: np.ndarray
+    analysis_zeta: np.ndarray        # flag-branch damping ratio per fc1
+    t_s: np.ndarray = field(repr=False)
+    x_m: np.ndarray = field(repr=False)
+
+
+def notch_table_scan(cfg: Config, hold_s: float = 0.4, measure_s: float = 0.1,
+                     noise_m_rms: float = 20e-9, u_rms_A: float = 0.01, seed: int = 0,
+                     stride: int = 1) -> NotchScan:
+    """Fig. 13 in SIL: step through the table (every ``stride``-th entry, ascending fc1), hold each
+    entry ``hold_s`` under sensor noise and a small random current, record the ENV band rms over
+    the last ``measure_s`` of each hold."""
+    loop = SilLoop(cfg)
+    fs = loop.fs_hz
+    grid = np.array(cfg.notch.table_fc1_hz())
+    idx = np.arange(0, len(grid), stride)
+    n = int(round(hold_s * fs))
+    m = int(round(measure_s * fs))
+    rng = np.random.default_rng(seed)
+    sos = signal.butter(4, BANDS_HZ["env"], btype="bandpass", fs=fs, output="sos")
+    dac_max = (1 << (cfg.controller.dac_bits - 1)) - 1
+    rms, sat, xs = [], [], []
+    for i in idx:
+        loop.set_notch(int(i))
+        blk = loop.run(n, u_A=u_rms_A * rng.standard_normal((n, 4)),
+                       noise_m=noise_m_rms * rng.standard_normal((n, 4)))
+        xb = signal.sosfilt(sos, blk.x_m[:, 0])
+        rms.append(float(np.sqrt(np.mean(xb[-m:] ** 2))))
+        sat.append(bool(np.any(np.abs(blk.dac[-m:]) >= dac_max)))
+        xs.append(blk.x_m[:, 0])
+    zeta = np.array([analysis.flag_branch(cfg, 0.0, float(grid[i])).damping_ratio for i in idx])
+    x = np.concatenate(xs)
+    return NotchScan(grid[idx], np.array(rms), np.array(sat), zeta, np.arange(len(x)) / fs, x)
+
+
+# ----------------------------------------------------------------------------- recovery
+
+@dataclass(frozen=True)
+class Recovery:
+    """A large sensor-side disturbance that saturates the DAC, and the way back.
+
+    In this design the ADC range (+-250 um) is reached by slow motion long before the DAC
+    (+-5 A = 1.1 mm through kp), so a force on the rotor clips the ADC first; what saturates the
+    DAC is a fast disturbance through the derivative path: a burst at the sensor summing point
+    (a probe glitch or a shock seen by the sensor). ``linear_*`` is the same burst scaled down
+    by ``scale`` (no saturation) and the response scaled back up: without wind-up the large
+    response settles about as fast as the linear one.
+    """
+    burst_m: float
+    burst_s: float
+    saturated_samples: int
+    adc_clipped_samples: int
+    max_y_m: float                   # true sensor displacement, largest
+    settle_s: float                  # after the burst, until |y| stays below settle_band_m
+    linear_settle_s: float
+    settle_band_m: float
+    final_current_A: float           # mean |i| over the last 0.1 s
+    t_s: np.ndarray = field(repr=False)
+    y_m: np.ndarray = field(repr=False)
+    linear_y_m: np.ndarray = field(repr=False)
+    i_A: np.ndarray = field(repr=False)
+
+
+def recovery(cfg: Config, burst_m: float = 200e-6, burst_s: float = 0.002,
+             duration_s: float = 1.0, settle_band_m: float = 2e-6, scale: float = 20.0
+             ) -> Recovery:
+    """At standstill: ``burst_m`` added to the xa sensor for ``burst_s`` from 0.05 s."""
+    loop = SilLoop(cfg)
+    fs = loop.fs_hz
+    n = int(round(duration_s * fs))
+    k0 = int(0.05 * fs)
+    k1 = k0 + int(round(burst_s * fs))
+
+    def run(a):
+        loop.init()
+        loop.reset_plant()
+        d = np.zeros((n, 4))
+        d[k0:k1, 0] = a
+        return loop.run(n, noise_m=d)
+
+    big = run(burst_m)
+    lin = run(burst_m / scale)
+    c = cfg.controller
+    dac_max = (1 << (c.dac_bits - 1)) - 1
+    adc_lo, adc_hi = -(1 << (c.adc_bits - 1)), (1 << (c.adc_bits - 1)) - 1
+    sat = int(np.sum(np.any(np.abs(big.dac) >= dac_max, axis=1)))
+    clip = int(np.sum(np.any((big.adc <= adc_lo) | (big.adc >= adc_hi), axis=1)))
+
+    def settle(y):
+        out = np.flatnonzero(np.max(np.abs(y[k1:]), axis=1) > settle_band_m)
+        return float((out[-1] + 1) / fs) if out.size else 0.0
+
+    last = slice(n - int(0.1 * fs), n)
+    return Recovery(burst_m, burst_s, sat, clip, float(np.max(np.abs(big.y_m))), settle(big.y_m),
+                    settle(scale * lin.y_m), settle_band_m,
+                    float(np.mean(np.abs(big.i_A[last]))), np.arange(n) / fs, big.y_m,
+                    scale * lin.y_m, big.i_A)
