@@ -1,0 +1,71 @@
+"""Cortex-M4 cross build (`make cross`): every file compiles with arm-none-eabi-gcc
+-mcpu=cortex-m4 -mthumb -O2 -ffreestanding and the strict flags; the linked image, run
+instruction by instruction in an emulator (Unicorn, if installed), equals the Python model.
+
+Without the cross compiler the tests skip with a reason, unless AMB_REQUIRE_CROSS=1 (CI),
+where they fail."""
+from __future__ import annotations
+
+import os
+import shutil
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from codegen.fixedpoint import FixedPointController
+from hil.cross import CROSS_CC, cross_compile, link_m4_image
+
+pytestmark = pytest.mark.cross
+
+
+def _need_cross():
+    if shutil.which(CROSS_CC) is None:
+        if os.environ.get("AMB_REQUIRE_CROSS") == "1":
+            pytest.fail(f"{CROSS_CC} not found and AMB_REQUIRE_CROSS=1")
+        pytest.skip(f"{CROSS_CC} not found (apt-get install gcc-arm-none-eabi); "
+                    f"set AMB_REQUIRE_CROSS=1 to make this a failure")
+
+
+def test_cross_compile_and_size(firmware_build, tmp_path):
+    _need_cross()
+    cb = cross_compile(firmware_build.generated_dir, tmp_path)
+    names = sorted(cb.sizes)
+    assert names == ["amb_biquad.o", "amb_channel.o", "amb_ctrl.o", "amb_pid.o", "amb_tables.o"]
+    text, data, bss = cb.total
+    # the table is const (flash): 51 entries x (4 + 2 sections x 16) bytes + PID 4 x 24 bytes
+    assert cb.sizes["amb_tables.o"][0] >= 51 * (4 + 2 * 16) + 4 * 24
+    assert data == 0 and bss == 0            # no mutable globals: the caller owns amb_ctrl_t
+    # no floating point and no library calls in the firmware objects
+    nm = subprocess.run([CROSS_CC.replace("gcc", "nm"), "-u", *map(str, cb.objects)],
+                        capture_output=True, text=True, check=True).stdout
+    undefined = {ln.split()[-1] for ln in nm.splitlines() if ln.strip() and ":" not in ln}
+    defined = subprocess.run([CROSS_CC.replace("gcc", "nm"), "--defined-only", *map(str, cb.objects)],
+                             capture_output=True, text=True, check=True).stdout
+    defined = {ln.split()[-1] for ln in defined.splitlines() if len(ln.split()) == 3}
+    assert undefined <= defined, undefined - defined     # resolved within the firmware itself
+
+
+def test_cross_cli(firmware_build):
+    _need_cross()
+    p = subprocess.run([sys.executable, "-m", "hil.cross", str(firmware_build.generated_dir)],
+                       capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    assert "total" in p.stdout and "amb_ctrl.o" in p.stdout
+
+
+def test_m4_image_bitexact_in_emulator(firmware_build, schedule, tmp_path):
+    _need_cross()
+    pytest.importorskip("unicorn", reason="unicorn (CPU emulator) not installed")
+    from hil.cross import M4Emulator
+    em = M4Emulator(link_m4_image(firmware_build.generated_dir, tmp_path))
+    py = FixedPointController(firmware_build.qd)
+    segs = schedule.make(firmware_build.qd, 1000, seed=31)
+    for idx, blk in segs:
+        if idx is not None:
+            assert em.set_notch(idx) == py.set_notch(idx)
+        for row in blk:
+            d, n_instr, cycles = em.step(row)
+            assert d == py.step(row)
+            assert 0 < n_instr <= cycles
