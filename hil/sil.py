@@ -21,10 +21,7 @@ from __future__ import annotations
 
 import ctypes
 import functools
-import hashlib
-import os
 import shutil
-import subprocess
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
@@ -33,7 +30,6 @@ import numpy as np
 
 from codegen.config import Config, config_hash
 from codegen.errors import InputError
-from codegen.model import CHANNELS
 
 from .plant_step import SteppedPlant, prepare_plant
 
@@ -41,11 +37,6 @@ __all__ = ["SilLoop", "SilBlock", "build_sil_library", "CSRC_DIR", "cached_plant
 
 CSRC_DIR = Path(__file__).resolve().parent / "csrc"
 _SOURCES = ("sil_loop.c",)
-
-
-def _cache_root() -> Path:
-    root = os.environ.get("AMB_CODESIGN_CACHE")
-    return Path(root) if root else Path(tempfile.gettempdir()) / "amb-codesign-cache"
 
 
 class _Plant(ctypes.Structure):
@@ -71,60 +62,27 @@ def _ptr(a: np.ndarray | None, typ=_DP):
     return None if a is None else a.ctypes.data_as(typ)
 
 
+_RENDER_DIR: Path | None = None
+
+
 def _render_firmware(design_cfg: Config) -> Path:
-    """Render the firmware of ``design_cfg`` once into the cache; returns the generated dir."""
+    """Render the firmware of ``design_cfg`` into this process's scratch directory (rendering
+    takes milliseconds; the compiled library is cached across processes by content hash)."""
+    global _RENDER_DIR
     from codegen.render import render_firmware
-    key = config_hash(design_cfg)
-    out = _cache_root() / "firmware" / key
-    if not (out / "coefficients.json").exists():
-        tmp = Path(tempfile.mkdtemp(prefix=f".{key}.", dir=_ensure(out.parent)))
-        try:
-            render_firmware(design_cfg, tmp)
-            try:
-                os.replace(tmp, out)
-            except OSError:                 # another process won the race
-                shutil.rmtree(tmp, ignore_errors=True)
-        finally:
-            if tmp.exists():
-                shutil.rmtree(tmp, ignore_errors=True)
-    return out
-
-
-def _ensure(p: Path) -> Path:
-    p.mkdir(parents=True, exist_ok=True)
-    return p
-
-
-def _gcc_build(generated_dir: Path) -> Path:
-    """Minimal gcc build of runtime + generated + the SIL loop (used when hil.build is absent)."""
-    runtime = Path(__file__).resolve().parents[1] / "firmware" / "runtime"
-    srcs = sorted(runtime.glob("*.c")) + sorted(Path(generated_dir).glob("*.c")) + \
-        [CSRC_DIR / s for s in _SOURCES]
-    h = hashlib.sha256()
-    for s in srcs + sorted(runtime.glob("*.h")) + sorted(Path(generated_dir).glob("*.h")) + \
-            [CSRC_DIR / "sil_loop.h"]:
-        h.update(s.name.encode())
-        h.update(s.read_bytes())
-    out = _ensure(_cache_root() / "lib") / f"libamb_sil_{h.hexdigest()[:16]}.so"
-    if not out.exists():
-        tmp = out.with_suffix(f".{os.getpid()}.tmp")
-        cmd = ["gcc", "-std=c99", "-O2", "-Wall", "-Wextra", "-fPIC", "-shared",
-               f"-I{runtime}", f"-I{generated_dir}", f"-I{CSRC_DIR}", *map(str, srcs),
-               "-o", str(tmp), "-lm"]
-        res = subprocess.run(cmd, capture_output=True, text=True)
-        if res.returncode != 0:
-            raise RuntimeError(f"gcc failed ({' '.join(cmd)}):\n{res.stderr}")
-        os.replace(tmp, out)
+    if _RENDER_DIR is None or not _RENDER_DIR.exists():
+        _RENDER_DIR = Path(tempfile.mkdtemp(prefix="amb-sil-"))
+        import atexit
+        atexit.register(shutil.rmtree, _RENDER_DIR, True)
+    out = _RENDER_DIR / config_hash(design_cfg)
+    render_firmware(design_cfg, out)
     return out
 
 
 @functools.lru_cache(maxsize=16)
 def _build_for_hash(key: str, design_cfg: Config) -> Path:
+    from .build import build_shared_library
     gen = _render_firmware(design_cfg)
-    try:
-        from .build import build_shared_library
-    except ImportError:
-        return _gcc_build(gen)
     return Path(build_shared_library(gen, extra_sources=[CSRC_DIR / s for s in _SOURCES],
                                      extra_include_dirs=[CSRC_DIR]))
 
