@@ -291,9 +291,11 @@ def quantize(dd: DiscreteDesign) -> QuantizedDesign:
         where = f"notch table entry {e.index} (fc1 = {e.fc1_hz:g} Hz)"
         secs = tuple(_quantize_section(s, f, where) for s in e.sections)
         for q in secs:
+            one, a1, a2 = q.a_int
             r = _pole_radius(q)
-            if not r < 1.0:
-                raise InputError(f"{where}: quantized pole radius {r:.9f} >= 1 (pole on or outside "
+            # exact (integer) stability triangle: |a2| < 1 and |a1| < 1 + a2
+            if not (abs(a2) < one and abs(a1) < one + a2) or not r < 1.0:
+                raise InputError(f"{where}: quantized pole radius {max(r, 1.0):.9f} >= 1 (pole on or outside "
                                  f"the unit circle): not representable; allowed: radius < 1")
         table.append(QEntry(e.index, float(e.fc1_hz), secs))
 
@@ -303,7 +305,7 @@ def quantize(dd: DiscreteDesign) -> QuantizedDesign:
         if not abs(ch.pid.d_a1) < 1.0 - 2.0 ** -DFILT_FRAC_BITS:
             raise InputError(f"channel {ch.name}: derivative filter pole d_a1 = {ch.pid.d_a1:g} must "
                              f"satisfy |d_a1| < 1 (controller.derivative_filter_hz below Nyquist)")
-    l1s = [max(_node_l1(q.sections, a)[0] for a in d_a1s) for q in table]
+    l1s = [max(_node_l1(q.sections, a)[0] for a in sorted(set(d_a1s))) for q in table]
     l1_max = max(l1s)
     x_fs = 2.0 ** (c.adc_bits - 1)
     s_shift = math.floor(math.log2(NODE_LIMIT / (l1_max * x_fs)))

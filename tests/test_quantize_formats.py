@@ -1,0 +1,177 @@
+"""codegen.quantize: rounding rule, formats and their overflow bounds, the per-entry report
+(checked by independent computations), and refusals of unrepresentable designs."""
+from __future__ import annotations
+
+import dataclasses
+import math
+from fractions import Fraction
+
+import numpy as np
+import pytest
+
+from codegen.config import default_config
+from codegen.design import design_controller
+from codegen.discretize import Biquad, discretize
+from codegen.errors import InputError
+from codegen.fixedpoint import FixedPointController
+from codegen.quantize import (NODE_LIMIT, NOTCH_FRAC_MAX, quantize, quantize_coefficient,
+                              rround)
+
+
+@pytest.fixture(scope="module")
+def dd():
+    return discretize(design_controller(default_config()))
+
+
+@pytest.fixture(scope="module")
+def qd(dd):
+    return quantize(dd)
+
+
+def _ref_round(fr: Fraction) -> int:
+    """Half away from zero on an exact rational."""
+    a = abs(fr)
+    r = math.floor(a + Fraction(1, 2))
+    return r if fr >= 0 else -r
+
+
+def test_rround_is_half_away_from_zero():
+    rng = np.random.default_rng(0)
+    vals = [int(v) for v in rng.integers(-2 ** 62, 2 ** 62, 3000)]
+    for f in (1, 2, 8, 29, 30, 40, 48):
+        h = 1 << (f - 1)
+        special = [h, -h, 3 * h, -3 * h, h - 1, -h + 1, h + 1, -h - 1, 0, 1, -1]
+        for v in vals[:400] + special:
+            assert rround(v, f) == _ref_round(Fraction(v, 1 << f)), (v, f)
+    assert rround(-(1 << 4), 5) == -1 and rround(1 << 4, 5) == 1     # -0.5 -> -1, 0.5 -> 1
+    assert rround(-v if (v := 3 << 3) else 0, 4) == -rround(3 << 3, 4)  # odd symmetry
+
+
+def test_quantize_coefficient_explicit_rule():
+    f = 10
+    assert quantize_coefficient(2.5 / 2 ** f, f) == 3          # round() would give 2
+    assert quantize_coefficient(-2.5 / 2 ** f, f) == -3
+    assert quantize_coefficient(1.49 / 2 ** f, f) == 1
+    rng = np.random.default_rng(1)
+    for c in rng.uniform(-1.99, 1.99, 500):
+        assert quantize_coefficient(float(c), 30) == _ref_round(Fraction(float(c)) * 2 ** 30)
+
+
+def test_notch_format_bounds(dd, qd):
+    f = qd.notch_frac_bits
+    assert f <= NOTCH_FRAC_MAX
+
+    def worst(fb):
+        return max(2 * abs(quantize_coefficient(s.b[0], fb)) + abs(quantize_coefficient(s.b[1], fb))
+                   + abs(quantize_coefficient(s.a[1], fb)) + abs(quantize_coefficient(s.a[2], fb))
+                   for e in dd.notch_table for s in e.sections)
+    # accumulator: sum|c_int| * (2^31 - 1) + rounding half < 2^63 for ANY int32 data
+    assert worst(f) * (2 ** 31 - 1) + 2 ** (f - 1) < 2 ** 63
+    if f < NOTCH_FRAC_MAX:
+        assert worst(f + 1) >= 2 ** 32                       # one more bit would not be safe
+    # |a1| > 1 for this notch: plain Q1.31 could not hold it
+    assert max(abs(s.a[1]) for e in dd.notch_table for s in e.sections) > 1.0
+    for e in qd.notch_table:
+        for s in e.sections:
+            assert s.b_int[2] == s.b_int[0] and s.frac_bits == f and s.a_int[0] == 1 << f
+
+
+def test_report_null_depth_radius(dd, qd):
+    fs = qd.fs_hz
+    assert len(qd.report) == len(dd.notch_table) == 51
+    for r, e, fe in zip(qd.report, qd.notch_table, dd.notch_table):
+        assert r.fc1_hz == e.fc1_hz == fe.fc1_hz
+        s = e.sections[0]
+        # independent: zeros of the integer numerator by np.roots
+        z = np.roots(np.array(s.b_int, float))
+        assert np.allclose(np.abs(z), 1.0, atol=1e-12)
+        f_null = abs(np.angle(z[0])) * fs / (2 * np.pi)
+        assert r.null_hz == pytest.approx(f_null, abs=1e-6)
+        assert abs(r.null_shift_hz) < 1e-4                  # Q2.30-class: << 0.01 Hz
+        assert r.null_depth_db < -130.0
+        # pole radius: sqrt(a2) for the complex pair, and close to the float design's
+        assert r.pole_radius == pytest.approx(math.sqrt(s.a_int[2] / 2 ** s.frac_bits), rel=1e-12)
+        assert r.pole_radius == pytest.approx(math.sqrt(fe.sections[0].a[2]), abs=1e-8)
+        assert r.pole_radius < 1.0
+
+
+def test_l1_gain_and_headroom_by_worst_case_input(qd):
+    """The l1 norm is attained by the input sign(h[N-1-n]); running the integer model with it
+    at full scale reaches (nearly) l1 * full scale at some node, and stays below 2^30."""
+    e = qd.notch_table[qd.default_index]
+    f = e.sections[0].frac_bits
+    # impulse responses to each node by direct float recursion (independent of lfilter)
+    n = 400
+    h = np.zeros(n)
+    h[0] = 1.0
+    nodes = []
+    for s in e.sections:
+        b = [v / 2 ** f for v in s.b_int]
+        a = [v / 2 ** f for v in s.a_int]
+        y = np.zeros(n)
+        for k in range(n):
+            y[k] = (b[0] * h[k] + (b[1] * h[k - 1] if k > 0 else 0) + (b[2] * h[k - 2] if k > 1 else 0)
+                    - (a[1] * y[k - 1] if k > 0 else 0) - (a[2] * y[k - 2] if k > 1 else 0))
+        h = y
+        nodes.append(np.sum(np.abs(h)))
+    rep = qd.report[qd.default_index]
+    assert max(nodes) <= rep.l1_gain * (1 + 1e-9)          # the report also covers the D node
+    x_fs = 2 ** (qd.adc_bits - 1) * 2 ** qd.input_shift
+    assert rep.l1_gain * x_fs <= NODE_LIMIT < 2 * rep.l1_gain * x_fs   # shift is the largest
+    assert rep.headroom_bits == pytest.approx(math.log2(2 ** 31 / (rep.l1_gain * x_fs)))
+    # drive the integer model with the worst-case sign sequence for the notch output
+    m = FixedPointController(qd)
+    seq = np.where(h[::-1] >= 0, qd.adc_max, qd.adc_min).astype(np.int32)
+    m.run(np.repeat(seq[:, None], 4, axis=1))
+    peak = abs(m._z[0][-1][0])
+    assert peak <= NODE_LIMIT
+    assert peak >= 0.98 * nodes[-1] * x_fs
+
+
+def _with_section(dd, index, sec: Biquad):
+    table = list(dd.notch_table)
+    e = table[index]
+    table[index] = dataclasses.replace(e, sections=(sec,) * len(e.sections))
+    return dataclasses.replace(dd, notch_table=tuple(table))
+
+
+def test_refuses_pole_on_unit_circle(dd):
+    s = dd.notch_table[7].sections[0]
+    bad = _with_section(dd, 7, Biquad(s.b, (1.0, s.a[1], 1.0)))
+    with pytest.raises(InputError, match=r"entry 7 \(fc1 = 1035 Hz\).*pole radius.*unit circle"):
+        quantize(bad)
+
+
+def test_refuses_overflowing_coefficients(dd):
+    bad = _with_section(dd, 3, Biquad((5000.0, -1.0, 5000.0), (1.0, -1.0, 0.5)))
+    with pytest.raises(InputError, match=r"entry 3 \(fc1 = 1015 Hz\).*overflowing"):
+        quantize(bad)
+
+
+def test_refuses_asymmetric_numerator(dd):
+    s = dd.notch_table[0].sections[0]
+    bad = _with_section(dd, 0, Biquad((s.b[0], s.b[1], s.b[0] * (1 + 1e-9)), s.a))
+    with pytest.raises(InputError, match=r"entry 0 .*b2 != b0"):
+        quantize(bad)
+
+
+def test_refuses_no_headroom():
+    cfg = default_config().replace(notch={"q_factor": 100.0, "feedback_k": 0.99},
+                                   controller={"adc_bits": 24})
+    with pytest.raises(InputError, match=r"adc_bits = 24.*l1.*overflows the 32-bit"):
+        quantize(discretize(design_controller(cfg)))
+
+
+def test_pid_gains_precision(dd, qd):
+    """Gains in counts keep >= 24 significant bits (relative error < 2^-24)."""
+    p_int = qd.pid[0]
+    F, FI = qd.pid_frac_bits, qd.int_frac_bits
+    for val, cpe, fb in ((p_int.kp_int, p_int.kp_cpe, F), (p_int.kd_int, p_int.kd_cpe, F),
+                         (p_int.ki_int, p_int.ki_cpe, FI)):
+        assert abs(val) < 2 ** 30
+        assert abs(val / 2 ** fb - cpe) <= 2.0 ** -(fb + 1)
+        assert abs(val) >= 2 ** 24
+    c = default_config().controller
+    assert p_int.kp_cpe == pytest.approx(dd.channels[0].pid.kp_A_per_m * c.adc_m_per_lsb
+                                         / c.dac_A_per_lsb / 2 ** qd.input_shift, rel=1e-15)
+    assert p_int.ilim_int / 2 ** FI == pytest.approx(1.0 / c.dac_A_per_lsb, rel=1e-12)
