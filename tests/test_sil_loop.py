@@ -1,0 +1,146 @@
+"""The SIL loop: the compiled firmware is what runs, exactly; the loop agrees with the linear
+sampled-data analysis; the paper's behaviour in SIL."""
+import numpy as np
+import pytest
+
+from codegen.config import default_config
+from codegen.design import design_controller
+from codegen.discretize import discrete_controller_ss, discretize
+from codegen.fixedpoint import FixedPointController
+from codegen.quantize import quantize
+from hil import sil_experiments as E
+from hil.plant_step import step_linear
+from hil.sil import SilLoop
+
+CFG = default_config()
+
+
+@pytest.fixture(scope="module")
+def loop():
+    return SilLoop(CFG)
+
+
+def test_firmware_in_the_loop_is_bit_exact_with_the_integer_model(loop):
+    """The DAC codes of the SIL run equal the Python integer model fed the same ADC codes,
+    including a notch switch in the middle of the run."""
+    loop.init()
+    loop.reset_plant()
+    rng = np.random.default_rng(3)
+    n = 1500
+    a = loop.run(n, u_A=0.2 * rng.standard_normal((n, 4)),
+                 noise_m=30e-9 * rng.standard_normal((n, 4)))
+    loop.set_notch(5)
+    b = loop.run(n, u_A=0.2 * rng.standard_normal((n, 4)))
+    fp = FixedPointController(quantize(discretize(design_controller(CFG))))
+    dac_a = fp.run(a.adc)
+    assert fp.set_notch(5) == 0
+    dac_b = fp.run(b.adc)
+    assert np.array_equal(dac_a, a.dac)
+    assert np.array_equal(dac_b, b.dac)
+    assert np.any(a.dac != 0) and np.any(b.dac != 0)
+
+
+def test_set_notch_out_of_range_is_refused(loop):
+    with pytest.raises(ValueError):
+        loop.set_notch(len(CFG.notch.table_fc1_hz()))
+
+
+def test_sil_follows_the_linear_loop_within_quantization(loop):
+    """Kick response of the SIL (fixed point, ADC/DAC quantization) against the float linear
+    controller on the same stepping plant (plain numpy loop)."""
+    loop.init()
+    loop.set_speed(3000.0)
+    loop.reset_plant()
+    n = 3000
+    u = np.zeros((n, 4))
+    u[0] = [0.5, -0.5, 0.2, 0.1]
+    blk = loop.run(n, u_A=u)
+    K = discrete_controller_ss(discretize(design_controller(CFG)))
+    y, v = step_linear(loop.plant, K, n, u=u)
+    assert np.max(np.abs(blk.y_m - y)) < 0.01 * np.max(np.abs(y))
+    assert np.max(np.abs(blk.i_A - v)) < 0.01 * np.max(np.abs(v))
+    loop.set_speed(0.0)
+
+
+def test_blocks_and_speed_reinstall_carry_the_state(loop):
+    rng = np.random.default_rng(0)
+    n = 2000
+    u = 0.1 * rng.standard_normal((n, 4))
+    loop.init()
+    loop.set_speed(3000.0)
+    loop.reset_plant()
+    one = loop.run(n, u_A=u)
+    loop.init()
+    loop.reset_plant()
+    a = loop.run(700, u_A=u[:700])
+    b = loop.run(n - 700, u_A=u[700:])
+    assert np.array_equal(np.vstack([a.y_m, b.y_m]), one.y_m)      # two blocks == one pass
+    assert np.array_equal(np.vstack([a.dac, b.dac]), one.dac)
+    loop.init()
+    loop.reset_plant()
+    a = loop.run(700, u_A=u[:700])
+    loop.set_speed(3000.0)          # re-enters through the physical state x = T z
+    b = loop.run(n - 700, u_A=u[700:])
+    # the round trip costs ~1e-12 relative; an ADC code may flip, nothing more
+    err = np.max(np.abs(np.vstack([a.y_m, b.y_m]) - one.y_m))
+    assert err < 1e-3 * np.max(np.abs(one.y_m))
+    loop.set_speed(0.0)
+
+
+def test_env_frequency_and_damping_from_sil_impulse_match_analysis():
+    fit = E.env_impulse(CFG, 0.0)
+    assert abs(fit.freq_hz - fit.analysis_freq_hz) < 0.5
+    assert abs(fit.damping_ratio - fit.analysis_damping_ratio) < 0.05 * fit.analysis_damping_ratio
+    # a different notch entry moves the ENV: the SIL follows it
+    fit2 = E.env_impulse(CFG, 0.0, fc1_hz=1190.0)
+    assert abs(fit2.freq_hz - fit2.analysis_freq_hz) < 0.5
+    assert abs(fit2.damping_ratio - fit2.analysis_damping_ratio) < 0.05 * fit2.analysis_damping_ratio
+    assert abs(fit2.freq_hz - fit.freq_hz) > 1.0
+
+
+def test_sensitivity_matches_analytic_and_iso_zone_at_standstill():
+    s = E.sensitivity(CFG, 0.0)
+    assert s.stable
+    assert s.f_hz.min() <= 10.5 and s.f_hz.max() >= 3990.0
+    assert s.max_error_db < 0.5
+    assert s.max_error_deg < 3.0
+    # the measured peak is the analytic peak (on the line grid it can only be lower)
+    assert np.all(s.peak <= s.analytic_peak * 1.01)
+    assert np.all(s.peak >= s.analytic_peak * 0.95)
+    assert all(z == E.iso_zone(p) for z, p in zip(s.zones, s.peak))
+
+
+def test_iso_zone_limits():
+    assert [E.iso_zone(v) for v in (2.99, 3.0, 3.99, 4.0, 4.99, 5.0)] == \
+        ["A", "B", "B", "C", "C", "D"]
+
+
+def test_without_notch_env_grows_at_analysis_pole_until_dac_saturates():
+    lc = E.no_notch_limit_cycle(CFG)
+    assert abs(lc.growth_freq_hz - lc.analysis_freq_hz) < 0.5
+    assert lc.analysis_damping_ratio < 0
+    assert abs(lc.growth_damping_ratio - lc.analysis_damping_ratio) < \
+        0.05 * abs(lc.analysis_damping_ratio)
+    assert 0.0 < lc.t_saturation_s < 0.2
+    # with the notch the noise-driven ENV residual is far below the unstable ENV's amplitude
+    res = E.residual_env(CFG, lc)
+    assert res.ratio_db < -60.0
+
+
+def test_recovery_after_dac_saturation_without_windup():
+    r = E.recovery(CFG)
+    assert r.saturated_samples > 0
+    assert r.adc_clipped_samples == 0
+    assert r.settle_s < 1.5 * r.linear_settle_s + 0.01
+    assert r.final_current_A < 1e-3
+
+
+@pytest.mark.parametrize("fc1", [1040.0, 1090.0, 1140.0, 1190.0])
+def test_speed_ramp_loses_stability_where_the_analysis_says(fc1):
+    r = E.speed_ramp(CFG, fc1)
+    assert r.analysis_lost_rpm is not None     # this plant: the precession at ~6000 rpm
+    assert r.lost_rpm is not None
+    assert abs(r.lost_rpm - r.analysis_lost_rpm) <= 1200.0 + 1e-9
+    # below the loss every segment stayed linear and bounded
+    below = r.speeds_rpm < min(r.lost_rpm, r.analysis_lost_rpm) - 1e-9
+    assert not r.saturated[below].any()
