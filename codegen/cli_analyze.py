@@ -1,0 +1,73 @@
+"""``analyze`` and ``calibrate``: the paper's analysis reproduced on the configured loop.
+
+* ``amb-codesign analyze [--config FILE] --out DIR [--quick]`` writes the report folder:
+  ``report.md`` (tables and findings), the PNG loci of Figs. 6, 7, 8, 9, 11, the fc1 x speed
+  sweep maps, the whirl plot, ``table1.md`` and the calibrated config ``calibrated.toml``.
+* ``amb-codesign calibrate [--config FILE] --out FILE [--f-p1-hz F] [--band LO,HI]`` writes
+  only the calibrated config (kk from f_p1, kv from the stable fc1 band).
+"""
+from __future__ import annotations
+
+import math
+
+from .cli_basic import add_config_arg
+from .config import config_hash, load_config, to_toml
+from .errors import InputError
+
+
+def register(sub) -> None:
+    p = sub.add_parser("analyze", help="closed-loop ENV analysis: the paper's figures, Table 1, "
+                                       "calibration, whirl (report folder)")
+    add_config_arg(p)
+    p.add_argument("--out", metavar="DIR", required=True, help="report folder to write")
+    p.add_argument("--quick", action="store_true", help="coarse grids (a quick look)")
+    p.set_defaults(func=_analyze)
+    p = sub.add_parser("calibrate", help="fit kk (from f_p1) and kv (from the stable fc1 band) "
+                                         "and write the calibrated config")
+    add_config_arg(p)
+    p.add_argument("--out", metavar="FILE", required=True, help="calibrated config (TOML)")
+    p.add_argument("--f-p1-hz", type=float, default=1140.0,
+                   help="measured un-notched ENV frequency at standstill, Hz (default 1140)")
+    p.add_argument("--band", default="1046,1120",
+                   help="measured stable fc1 band at standstill LO,HI in Hz (default 1046,1120)")
+    p.set_defaults(func=_calibrate)
+
+
+def _analyze(args) -> int:
+    from .report_analysis import build_report
+    cfg = load_config(args.config)
+    out = build_report(cfg, args.out, quick=args.quick)
+    print(f"wrote the analysis report to {out}/report.md (config {config_hash(cfg)})")
+    return 0
+
+
+def _parse_band(text: str) -> tuple[float, float]:
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise InputError(f"--band {text!r}: expected LO,HI in Hz, e.g. 1046,1120") from None
+    if not (0 < lo < hi and math.isfinite(hi)):
+        raise InputError(f"--band {text!r}: need 0 < LO < HI (Hz)")
+    return lo, hi
+
+
+def _calibrate(args) -> int:
+    from .analysis import calibrate
+    from .fileio import write_text_atomic
+    cfg = load_config(args.config)
+    band = _parse_band(args.band)
+    f = args.f_p1_hz
+    if not (0 < f < cfg.controller.fs_hz / 2) or not math.isfinite(f):
+        raise InputError(f"--f-p1-hz {f:g}: allowed (0, fs/2 = {cfg.controller.fs_hz / 2:g}) Hz")
+    try:
+        cal = calibrate(cfg, f, band)
+    except RuntimeError as exc:
+        raise InputError(f"calibration failed: {exc}") from None
+    write_text_atomic(args.out, to_toml(cal.config, header=(
+        f"amb-codesign calibrate: kk from f_p1 = {f:g} Hz, kv from the stable fc1 band "
+        f"{band[0]:g}-{band[1]:g} Hz (sampled-data loop, standstill)")))
+    print(f"kk = {cal.kk:.0f} Nm/rad (f_p1 residual {cal.residual_f_p1_hz:+.3f} Hz), "
+          f"kv = {cal.kv:.4f} Nms/rad (band {cal.band_model_hz[0]:.1f}-{cal.band_model_hz[1]:.1f}"
+          f" Hz, residuals {cal.residual_band_hz[0]:+.1f} / {cal.residual_band_hz[1]:+.2f} Hz); "
+          f"wrote {args.out}")
+    return 0
