@@ -1,0 +1,103 @@
+"""Cost of one ``amb_ctrl_step`` (all four channels), side by side with TI DCL's anchor.
+
+* host: instructions per step counted by ``valgrind --tool=callgrind`` (deterministic) on the
+  host build of the vector driver, collecting only inside ``amb_ctrl_step``;
+* Cortex-M4: the ``arm-none-eabi-gcc -mcpu=cortex-m4 -mthumb -O2`` image run in an
+  instruction-level emulator (Unicorn): exact instructions per step (min/mean/max over a
+  stress schedule) and a cycle estimate from the M4's cycle table (hil.cross._cycles: a model,
+  not a measurement on silicon; no wait states); the static size of amb_ctrl_step and of the
+  whole firmware (arm-none-eabi-size).
+
+Anchor: TI's DCL ~27 cycles per DF22 biquad and ~65 per PID, i.e. ~476 cycles for our four
+channels with two notch grades; the goal is well under half of that.
+"""
+from __future__ import annotations
+
+import re
+import shutil
+import struct
+import subprocess
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+DCL_ANCHOR_CYCLES = 4 * (2 * 27 + 65)      # four channels: two DF22 biquads + one PID each
+N_STEPS = 20000
+
+
+def _host_callgrind(gen: Path, tmp: Path) -> float | None:
+    from hil.build import build_executable
+    if shutil.which("valgrind") is None:
+        print("   host: valgrind not found, skipped")
+        return None
+    exe = build_executable(gen, cache_dir=tmp / "cache")
+    out = tmp / "callgrind.out"
+    cmd = ["valgrind", "--tool=callgrind", "--toggle-collect=amb_ctrl_step",
+           f"--callgrind-out-file={out}", str(exe)]
+    subprocess.run(cmd, input=struct.pack("<ii", 3, N_STEPS), capture_output=True, check=True)
+    m = re.search(r"^(?:summary|totals):\s+(\d+)", out.read_text(), re.M)
+    ir = int(m.group(1))
+    per = ir / N_STEPS
+    print(f"   host x86-64 gcc -O2: {per:.1f} instructions per amb_ctrl_step "
+          f"(callgrind, {N_STEPS} steps, {ir} Ir)")
+    return per
+
+
+def _m4(gen: Path, tmp: Path) -> None:
+    from hil.cross import CROSS_CC, M4Emulator, cross_compile, link_m4_image
+    if shutil.which(CROSS_CC) is None:
+        print(f"   cortex-m4: {CROSS_CC} not found, skipped")
+        return
+    cb = cross_compile(gen, tmp / "m4")
+    text, data, bss = cb.total
+    print(f"   cortex-m4 code size: text {text} B, data {data} B, bss {bss} B "
+          f"(notch + PID tables {cb.sizes['amb_tables.o'][0]} B, code "
+          f"{text - cb.sizes['amb_tables.o'][0]} B)")
+    elf = link_m4_image(gen, tmp / "m4l")
+    nm = subprocess.run([CROSS_CC.replace("gcc", "nm"), "-S", str(elf)], capture_output=True,
+                        text=True, check=True).stdout
+    for line in nm.splitlines():
+        p = line.split()
+        if len(p) == 4 and p[3] in ("amb_ctrl_step", "amb_channel_step"):
+            print(f"   cortex-m4 {p[3]}: {int(p[1], 16)} B of code")
+    try:
+        em = M4Emulator(elf)
+    except ImportError:
+        print("   cortex-m4 dynamic count: unicorn not installed, skipped")
+        return
+    rng = np.random.default_rng(0)
+    ins, cyc = [], []
+    for k in range(2000):
+        if k % 500 == 0:
+            em.set_notch(int(rng.integers(0, 51)))
+        kind = (k // 250) % 4
+        if kind == 0:
+            adc = rng.integers(-3000, 3000, 4)
+        elif kind == 1:
+            adc = rng.integers(-32768, 32768, 4)
+        elif kind == 2:
+            adc = rng.choice([-32768, 32767], 4)
+        else:
+            adc = np.zeros(4, int)
+        _, i, c = em.step(adc)
+        ins.append(i)
+        cyc.append(c)
+    ins, cyc = np.array(ins), np.array(cyc)
+    print(f"   cortex-m4 amb_ctrl_step: {ins.mean():.0f} instructions per step "
+          f"(min {ins.min()}, max {ins.max()}, emulated), ~{cyc.mean():.0f} cycles estimated "
+          f"(min {cyc.min()}, max {cyc.max()})")
+    print(f"   anchor TI DCL ~{DCL_ANCHOR_CYCLES} cycles for 4 channels: ratio ours/DCL = "
+          f"{cyc.mean() / DCL_ANCHOR_CYCLES:.2f} (goal < 0.5); per channel ~{cyc.mean() / 4:.0f} "
+          f"cycles vs DCL ~{DCL_ANCHOR_CYCLES / 4:.0f}")
+
+
+def run() -> None:
+    from codegen.config import default_config
+    from codegen.render import render_firmware
+    with tempfile.TemporaryDirectory() as td:
+        tmp = Path(td)
+        gen = tmp / "generated"
+        render_firmware(default_config(), gen)
+        _host_callgrind(gen, tmp)
+        _m4(gen, tmp)
