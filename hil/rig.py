@@ -193,7 +193,8 @@ def _csv_text(rec: _Record, fs_hz: float) -> str:
 def run_rig(true_cfg: Config, out_dir: str | Path, speeds_rpm=(0.0, 10000.0, 20000.0),
             duration_s: float = 2.0, seed: int = 0, excitation: str = "random",
             channels: str = "all", noise_m_rms: float = DEFAULT_NOISE_M_RMS,
-            design_cfg: Config | None = None, amplitude_A: float | None = None) -> Path:
+            design_cfg: Config | None = None, amplitude_A: float | None = None,
+            settle_s: float = SETTLE_S) -> Path:
     """Run the virtual rig and write a measurement set (interfaces.md section 5).
 
     Parameters
@@ -217,6 +218,9 @@ def run_rig(true_cfg: Config, out_dir: str | Path, speeds_rpm=(0.0, 10000.0, 200
         What the firmware is built from; default :func:`design_from_truth` (``[effects]`` absent).
     amplitude_A : float, optional
         Excitation, A rms per excited channel (default ``DEFAULT_AMPLITUDE_A[excitation]``).
+    settle_s : float
+        Run with the excitation on before logging, s (0: the log starts at ``amb_ctrl_init``
+        and a rotor at rest).
 
     Returns
     -------
@@ -239,7 +243,9 @@ def run_rig(true_cfg: Config, out_dir: str | Path, speeds_rpm=(0.0, 10000.0, 200
     if not speeds:
         raise InputError("speeds: at least one speed is needed")
     n = int(round(duration_s * fs))
-    n_settle = int(round(SETTLE_S * fs))
+    if not (math.isfinite(settle_s) and 0.0 <= settle_s <= 60.0):
+        raise InputError(f"settle time {settle_s:g} s: allowed 0 .. 60")
+    n_settle = int(round(settle_s * fs))
     design = design_from_truth(true_cfg) if design_cfg is None else design_cfg
     loop = SilLoop(true_cfg, design, speed_rpm=speeds[0])
     records = []
