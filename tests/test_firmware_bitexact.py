@@ -32,7 +32,6 @@ def test_bitexact_20k(firmware_build, schedule):
     _check_equal(firmware_build, schedule, 20000, seed=1)
 
 
-@pytest.mark.slow
 def test_bitexact_100k(firmware_build, schedule):
     _check_equal(firmware_build, schedule, 100000, seed=2)
 
