@@ -37,8 +37,11 @@ def save(fig, path: str | Path) -> Path:
 def shade_unstable(ax, label: bool = True) -> None:
     """Shade Re s > 0 (after the data limits are set)."""
     x0, x1 = ax.get_xlim()
-    if x1 <= 0:
+    if x1 <= 0:                         # keep the imaginary axis in view
         x1 = 0.05 * (x1 - x0)
+        ax.set_xlim(x0, x1)
+    elif x0 >= 0:
+        x0 = -0.05 * (x1 - x0)
         ax.set_xlim(x0, x1)
     ax.axvspan(0.0, max(x1, 1e-9), color="tab:red", alpha=0.10, lw=0,
                label="unstable (Re s > 0)" if label else None)

@@ -251,7 +251,7 @@ def _fig8(cfg: Config, cal_cfg: Config, g: Grids, path: Path) -> list[dict]:
     return rows
 
 
-def _loci_panel(ax, row, title):
+def _loci_panel(ax, row, title, symlog: bool = True):
     tr, names, col = row["tracked"], row["names"], row["flag_col"]
     cmap = matplotlib_colors(tr.shape[1])
     for k in range(tr.shape[1]):
@@ -267,8 +267,9 @@ def _loci_panel(ax, row, title):
         ax.plot([0.0], [row["fc1"]], "o", ms=7, mfc="white", mec="tab:purple",
                 label="notch zero (fc1)")
     ax.set_title(title, fontsize=9)
-    ax.set_xscale("symlog", linthresh=100.0)
-    ax.set_xlabel("real part  Re s  (1/s, symlog: linear within +-100)")
+    if symlog:
+        ax.set_xscale("symlog", linthresh=100.0)
+        ax.set_xlabel("real part  Re s  (1/s, symlog: linear within +-100)")
     plots.shade_unstable(ax, label=False)
     ax.legend(fontsize=6, ncol=2)
 
@@ -290,7 +291,7 @@ def _fig9(cfgs: dict[str, Config], g: Grids, path: Path) -> dict:
         tr, names, col, modes, sw = branch_history(c0, c0.notch.fc1_hz, speeds)
         row = dict(tracked=tr, names=names, flag_col=col, flag_s=sw.flag_s[0], fc1=math.nan)
         _loci_panel(ax, row, f"{name} (kk = {c.rotor.kk_Nm_per_rad:.0f}, "
-                             f"kv = {c.rotor.kv_Nms_per_rad:.3g})")
+                             f"kv = {c.rotor.kv_Nms_per_rad:.3g})", symlog=False)
         out[name] = dict(speeds=speeds, flag=[modes[j] for j in range(len(speeds))],
                          names=names, col=col)
     plots.save(fig, path)
@@ -379,19 +380,23 @@ def build_report(cfg: Config, out_dir: str | Path, quick: bool = False) -> Path:
           f"(upper edge).")
         lo_matched = abs(cal.residual_band_hz[0]) < 5.0
         if not lo_matched:
+            c_l = ccfg.replace(notch={"grades": 2})
+            m_l = an.flag_branch(c_l, 0.0, cal.band_target_hz[0] - 6.0)
+            w_l = TWO_PI * m_l.freq_hz
+            z_struct = ccfg.rotor.kv_Nms_per_rad * w_l / (2 * ccfg.rotor.kk_Nm_per_rad)
             P(f"* The lower edge cannot be matched by any kv in 0..20 Nms/rad, so kv is fitted "
               f"to the upper edge alone and the lower-edge mismatch "
-              f"({cal.residual_band_hz[0]:+.0f} Hz) is reported as is. Why: in this model a "
-              f"notch centred below the ENV leaves the loop nearly blind at the ENV frequency; "
-              f"the ENV then settles near its open-loop frequency (the rotor with the bearings' "
-              f"negative stiffness only) with its structural damping "
-              f"zeta = kv*w/(2 kk) > 0, i.e. still (weakly) stable, until the notch is so far "
-              f"below (~{cal.band_model_hz[0]:.0f} Hz) that the loop's destabilizing phase "
-              f"returns. On the real board the ENV was unstable below 1046 Hz: the real "
-              f"loop evidently keeps more destabilizing phase/gain at ~1.0-1.1 kHz than this "
-              f"model's notch/PID/amplifier chain (e.g. unmodelled sensor or amplifier "
-              f"dynamics, a second disk mode), or the lower edge was limited by the low "
-              f"structural damping (a barely damped ENV is easily driven to touchdown).")
+              f"({cal.residual_band_hz[0]:+.0f} Hz) is reported as is. Why: just below the "
+              f"measured edge (fc1 = {cal.band_target_hz[0] - 6:g} Hz) the calibrated model's "
+              f"flag is the ENV at {m_l.freq_hz:.1f} Hz with zeta = {m_l.damping_ratio:+.5f}, "
+              f"while the joint's structural damping alone is kv*w/(2 kk) = {z_struct:+.5f}: "
+              f"the notch leaves the loop nearly blind at the ENV, which keeps (almost) only its "
+              f"structural damping and stays weakly stable. Further down the notch turns into a "
+              f"phase lead at the ENV (section 4) and the ENV is damped more, until below "
+              f"~{cal.band_model_hz[0]:.0f} Hz that lead is gone. On the real board the ENV was "
+              f"unstable below 1046 Hz: the real loop keeps more destabilizing phase/gain near "
+              f"1 kHz than this model (unmodelled sensor/amplifier dynamics or a second mode "
+              f"would do it), or a barely damped ENV was already judged unstable on the rig.")
         P("")
         # side-by-side
         P("Both configs side by side (standstill):\n")
@@ -427,17 +432,18 @@ def build_report(cfg: Config, out_dir: str | Path, quick: bool = False) -> Path:
         P("")
         P(f"Un-notched ENV at standstill, default board: zeta = {d[1].damping_ratio:+.4f} "
           f"({'unstable, as measured' if d[1].damping_ratio < 0 else 'STABLE: disagrees with the measurement'}). "
-          f"The continuous loop at the same kk gives zeta = {d[2].damping_ratio:+.4f}: the DSP "
-          f"timing (ZOH + {cfg.controller.compute_delay_samples} sample compute delay) is what "
-          f"destabilizes the ENV here.\n")
+          f"The continuous loop at the same kk gives zeta = {d[2].damping_ratio:+.4f}" + (
+              f": the DSP timing (ZOH + {cfg.controller.compute_delay_samples} sample compute "
+              f"delay) is what destabilizes the ENV here.\n"
+              if d[2].damping_ratio > 0 > d[1].damping_ratio else ".\n"))
         P(f"No single kk reproduces both measured frequencies in this loop: with Table 2's kk the "
           f"notched ENV ({d[4].freq_hz:.0f} Hz) is close to the measured 1119 Hz but the "
           f"un-notched one ({d[1].freq_hz:.0f} Hz) is {d[1].freq_hz - 1140:+.0f} Hz off; the "
           f"calibrated kk fixes f_p1 and moves the notched ENV to {k[4].freq_hz:.0f} Hz "
           f"({k[4].freq_hz - 1119:+.0f} Hz). The model's loop stiffens the ENV by "
           f"{d[1].freq_hz - d[4].freq_hz:.0f} Hz (un-notched minus notched) where the board "
-          f"shows 21 Hz (1140 - 1119): the real controller has much less gain at 1.1 kHz than "
-          f"the Table 2 PID with a {cfg.controller.derivative_filter_hz:g} Hz derivative filter "
+          f"shows 21 Hz (1140 - 1119): this suggests the real controller has much less gain at "
+          f"1.1 kHz than the Table 2 PID with a {cfg.controller.derivative_filter_hz:g} Hz derivative filter "
           f"and a {cfg.bearing.amplifier_bandwidth_hz:g} Hz amplifier.\n")
 
         # --- 2. Figs 6, 7, 8

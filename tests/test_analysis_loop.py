@@ -141,3 +141,25 @@ def test_track_branches_keeps_whirl_sense():
         col = tr[1:, k]
         col = col[~np.isnan(col)]
         assert np.all(np.sign(col.imag) == np.sign(col.imag[0]))
+
+
+@pytest.mark.parametrize("fc1", [1040.0, 1140.0, 1240.0])
+def test_env_family_is_found_by_participation_across_speed(fc1):
+    """At every speed the family holds the 2 ENV whirls and the 8 notch poles (2 grades), one
+    forward and one backward ENV-dominated member, whatever their frequencies do."""
+    for v in (0.0, 6000.0, 12000.0, 18000.0, 24000.0):
+        lm = an.loop_modes(CFG, v, fc1)
+        fam = lm.env_family()
+        assert len(fam) == 10
+        env = lm.group("env")[fam]
+        s = lm.s[fam]
+        top2 = np.argsort(env)[-2:]
+        assert np.all(env[top2] > 0.5)
+        assert set(np.sign(s[top2].imag)) == {-1.0, 1.0}
+
+
+def test_no_notch_family_is_the_env_pair():
+    lm = an.loop_modes(NO_NOTCH, 12000.0)
+    fam = lm.env_family()
+    assert len(fam) == 2
+    assert set(np.sign(lm.s[fam].imag)) == {-1.0, 1.0}
