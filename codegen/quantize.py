@@ -25,9 +25,11 @@ The fixed-point contract (the same text is in ``firmware/runtime/amb_ctrl.h``)
   moved further in that direction, ``I'`` is discarded (I held) and ``u``/``out`` recomputed.
   ``out`` is saturated to ``+-dac_max = 2**(dac_bits-1) - 1`` and ``dac = -out`` (the firmware
   applies the feedback sign: positive displacement, negative command).
-* **Rounding** ``rround(v, f)``: round half away from zero of ``v / 2**f``; in C without
-  shifting negatives: ``floor((v + 2**(f-1) - (v < 0)) / 2**f)`` computed on ``uint64`` with a
-  ``2**63`` bias. **Saturation** ``sat32``: symmetric, ``+-(2**31 - 1)``.
+* **Rounding** ``rround(v, f)``: round half away from zero of ``v / 2**f``; in C
+  ``floor((v + 2**(f-1) - (v < 0)) / 2**f)``, the floor an arithmetic right shift where the
+  compiler defines ``>>`` of negatives so (GCC, Clang, ...), else computed on ``uint64`` with a
+  ``2**63`` bias (no shift of a negative value); both paths are tested bit-exact.
+  **Saturation** ``sat32``: symmetric, ``+-(2**31 - 1)``.
 
 Bounds that make every int64 sum safe are checked here (gains < 2**30, ``ilim <= 2**61``);
 a design that does not fit is refused with :class:`codegen.errors.InputError` naming the table

@@ -123,3 +123,15 @@ def test_notch_switch_keeps_states(firmware_build):
     assert dev_clear > 3 * dev_kept       # clearing restarts the filter: a large one
     # both settle to the new entry's response (the PID integrator keeps a small memory)
     assert np.abs(y_b[-500:, 0].astype(int) - y_ref0[-500:, 0]).max() <= 0.01 * amp + 2
+
+
+def test_portable_rounding_path_bitexact(firmware_build, schedule, tmp_path):
+    """The uint64-bias floor (no shift of a negative value) gives the same bits as the
+    arithmetic-shift path the host and the M4 compilers use."""
+    from hil.build import build_shared_library
+    lib = build_shared_library(firmware_build.generated_dir, cache_dir=tmp_path / "cache",
+                               extra_cflags=["-DAMB_ARITHMETIC_SHIFT=0"])
+    segs = schedule.make(firmware_build.qd, 8000, seed=41)
+    y_c, rc_c = schedule.run(CompiledController(lib), segs)
+    y_py, rc_py = schedule.run(FixedPointController(firmware_build.qd), segs)
+    assert rc_c == rc_py and np.array_equal(y_c, y_py)

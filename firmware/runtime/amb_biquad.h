@@ -22,14 +22,30 @@ typedef struct {
     int32_t na2;
 } amb_biquad_coef_t;
 
-/* Round half away from zero of v / 2^f, 1 <= f <= 62, without shifting a negative value:
- * floor((v + 2^(f-1) - (v < 0)) / 2^f), the floor taken on uint64 with a 2^63 bias.
+/* Round half away from zero of v / 2^f, 1 <= f <= 62:
+ *     rround(v, f) = floor((v + 2^(f-1) - (v < 0)) / 2^f).
+ * The floor is an arithmetic right shift where the compiler implements >> of a negative value
+ * that way (implementation-defined in C99, never undefined; GCC, Clang, IAR and Arm Compiler
+ * document it; detected below by the preprocessor, or forced with -DAMB_ARITHMETIC_SHIFT=0), else it is computed on uint64 with a 2^63
+ * bias, which never shifts a negative value. Both give the same result.
  * Requires |v| + 2^(f-1) < 2^63 (guaranteed by the formats chosen in codegen.quantize). */
+#ifndef AMB_ARITHMETIC_SHIFT
+#if ((-1) >> 1) == -1 && ((-8) >> 2) == -2
+#define AMB_ARITHMETIC_SHIFT 1
+#else
+#define AMB_ARITHMETIC_SHIFT 0
+#endif
+#endif
+
 static inline int64_t amb_rround(int64_t v, unsigned f)
 {
     const int64_t t = v + (INT64_C(1) << (f - 1u)) - (int64_t)(v < 0);
+#if AMB_ARITHMETIC_SHIFT
+    return t >> f;
+#else
     const uint64_t u = (uint64_t)t + UINT64_C(0x8000000000000000);
     return (int64_t)(u >> f) - (INT64_C(1) << (63u - f));
+#endif
 }
 
 /* Saturate to +-(2^31 - 1). */

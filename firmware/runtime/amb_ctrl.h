@@ -9,9 +9,11 @@
  *
  * Fixed-point contract (the Python model codegen.fixedpoint is the bit-exact reference)
  * -------------------------------------------------------------------------------------
- * Integers only; every product is int32 x int32 -> int64; no signed overflow and no shift of
- * a negative value can occur for any input (bounds chosen and checked by codegen.quantize).
- * rround(v, f): round half away from zero of v / 2^f (amb_rround). sat32: +-(2^31 - 1).
+ * Integers only; every product is int32 x int32 -> int64; no signed overflow and no left
+ * shift of a negative value can occur for any input (bounds chosen and checked by
+ * codegen.quantize). rround(v, f): round half away from zero of v / 2^f (amb_rround: an
+ * arithmetic right shift where the compiler defines one, else a uint64 computation; same
+ * bits). sat32: symmetric saturation to +-(2^31 - 1).
  *
  * 1. Input: a = clamp(adc[j], AMB_ADC_MIN, AMB_ADC_MAX); x = a * 2^AMB_INPUT_SHIFT (int32).
  *    AMB_INPUT_SHIFT leaves every internal node below 2^30 for a full-scale input (l1 norm).
