@@ -99,10 +99,11 @@ def _disassembly(elf: Path, cc: str) -> dict[int, tuple[str, str]]:
     return table
 
 
-def _cycles(mnem: str, ops: str, taken: bool) -> int:
+def _cycles(mnem: str, ops: str, taken: bool, after_load: bool = False) -> int:
     """Cortex-M4 cycle estimate of one executed instruction (ARM DDI 0439B, table 3-1):
-    ALU and 32x32->64 multiply(-accumulate) 1, load 2, store 1, LDRD/STRD 3, LDM/STM/PUSH/POP
-    1 + registers (+3 when POP loads pc), branch 1 not taken / 3 taken (pipeline refill)."""
+    ALU and 32x32->64 multiply(-accumulate) 1, load 2 (1 when it directly follows another
+    load: pipelined), store 1, LDRD/STRD 3, LDM/STM/PUSH/POP 1 + registers (+3 when POP loads
+    pc), branch 1 not taken / 3 taken (pipeline refill). Zero-wait-state memory assumed."""
     m = mnem.split(".")[0]
     if m in ("push", "pop", "ldmia", "stmia", "ldm", "stm", "stmdb", "ldmdb"):
         regs = ops[ops.find("{") + 1:ops.find("}")].split(",")
@@ -118,7 +119,7 @@ def _cycles(mnem: str, ops: str, taken: bool) -> int:
     if m in ("ldrd", "strd"):
         return 3
     if m.startswith("ldr"):
-        return 2
+        return 1 if after_load else 2
     if m.startswith("str"):
         return 1
     if m in ("b", "bl", "blx", "bx") or (m.startswith("b") and len(m) == 3 and m != "bic"):
@@ -187,6 +188,7 @@ class M4Emulator:
         dac = list(struct.unpack("<4i", bytes(self._uc.mem_read(self.dac, 16))))
         tr = self._trace
         cyc = 0
+        prev_load = False
         for k, addr in enumerate(tr):
             mnem, ops = self._dis.get(addr, ("?", ""))
             nxt = tr[k + 1] if k + 1 < len(tr) else None
@@ -194,7 +196,8 @@ class M4Emulator:
             taken = nxt is not None and nxt != addr + size
             if nxt is None and mnem.startswith(("pop", "bx")):
                 taken = True
-            cyc += _cycles(mnem, ops, taken)
+            cyc += _cycles(mnem, ops, taken, prev_load)
+            prev_load = mnem.startswith("ldr") and not mnem.startswith("ldrd")
         return dac, len(tr), cyc
 
 
