@@ -42,7 +42,7 @@ __all__ = ["matrix_pencil", "EnvFit", "env_impulse", "Sensitivity", "sensitivity
            "analysis_unstable_speeds"]
 
 ISO_ZONES = (("A", 3.0), ("B", 4.0), ("C", 5.0))
-BANDS_HZ = {"low": (0.5, 120.0), "nutation": (250.0, 900.0), "env": (900.0, 1600.0)}
+BANDS_HZ = {"low": (2.0, 120.0), "nutation": (250.0, 900.0), "env": (900.0, 1600.0)}
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -434,74 +434,183 @@ def speed_ramp(cfg: Config, fc1_hz: float | None = None, step_rpm: float = 1200.
 
 @dataclass(frozen=True)
 class Scan:
-    """Per speed (each a fresh start with a kick), per band: SIL growth ratio and analysis."""
+    """Per speed (each a fresh start with a kick) and per band of :data:`BANDS_HZ`: the growth
+    rate measured in SIL beside the analysis' largest real part in that band (1/s).
+
+    ``sil_rate[band][i]`` is NaN where the band could not be measured (record before saturation
+    too short, or no analysis mode in the band).
+    """
     fc1_hz: float | None
     speeds_rpm: np.ndarray
-    sil_growth: dict                   # band -> (n_speeds,) energy ratio late / early window
-    analysis_real_part: dict           # band -> (n_speeds,) largest real part, 1/s
-    growth_limit: float
+    sil_rate: dict                     # band -> (n_speeds,) 1/s
+    analysis_rate: dict                # band -> (n_speeds,) 1/s
+    analysis_freq_hz: dict             # band -> (n_speeds,) signed (forward > 0) frequency
+    record_s: np.ndarray               # usable record per speed (until DAC/ADC saturation)
 
     def sil_unstable(self, band: str) -> np.ndarray:
-        return self.sil_growth[band] > self.growth_limit
+        return self.sil_rate[band] > 0.0
 
     def analysis_unstable(self, band: str) -> np.ndarray:
-        return self.analysis_real_part[band] > 0.0
+        return self.analysis_rate[band] > 0.0
+
+    def judged(self, band: str) -> np.ndarray:
+        return np.isfinite(self.sil_rate[band])
 
     def disagreements(self, band: str) -> np.ndarray:
-        """Speeds where SIL and analysis disagree, except within one grid step of a change of
-        the analysis verdict (the boundary lies somewhere in that step)."""
+        """Measured speeds where SIL and analysis disagree on stability, except within one grid
+        step of a change of the analysis verdict (the boundary lies somewhere in that step)."""
         a = self.analysis_unstable(band)
         s = self.sil_unstable(band)
         near = np.zeros_like(a)
-        ch = np.flatnonzero(a[1:] != a[:-1])
-        for i in ch:
+        for i in np.flatnonzero(a[1:] != a[:-1]):
             near[i] = near[i + 1] = True
-        return self.speeds_rpm[(a != s) & ~near]
+        return self.speeds_rpm[(a != s) & ~near & self.judged(band)]
+
+
+def _log_slope(env: np.ndarray, fs: float, k1: int, k2: int, floor: float) -> float:
+    """Least-squares slope (1/s) of log(env) over [k1, k2), stopped where env falls below
+    ``floor`` (the loop's quantization floor) or 1e-4 of its value at k1; ``-inf`` if env is
+    already below the floor at k1 (the mode decayed before it could be measured)."""
+    if k2 - k1 < 10:
+        return math.nan
+    e = env[k1:k2]
+    if e[0] < floor:
+        return -math.inf
+    low = np.flatnonzero(e < max(floor, 1e-4 * e[0]))
+    if low.size:
+        e = e[: low[0]]
+    if len(e) < 10:
+        return -math.inf
+    t = np.arange(len(e)) / fs
+    return float(np.polyfit(t, np.log(e), 1)[0])
+
+
+def _band_targets(cfg: Config, rpm: float, fc1_hz: float | None):
+    """Per band: (largest real part, its signed whirl frequency in Hz) of the analysis modes."""
+    lm = analysis.loop_modes(cfg, float(rpm), fc1_hz)
+    s = lm.s[np.abs(lm.s) < 2 * np.pi * 4500]
+    f = s.imag / (2 * np.pi)
+    out = {}
+    for b, (lo, hi) in BANDS_HZ.items():
+        sel = (np.abs(f) <= hi) & ((np.abs(f) >= lo) if b != "low" else True)
+        if sel.any():
+            k = np.argmax(np.where(sel, s.real, -np.inf))
+            out[b] = (float(s.real[k]), float(f[k]))
+        else:
+            out[b] = (-math.inf, math.nan)
+    return out
+
+
+def _whirl_burst(n: int, fs: float, f_signed_hz: float, amp_A: float, cycles: float
+                 ) -> np.ndarray:
+    """A tilt current burst whirling at ``f_signed_hz`` (forward > 0): x plane ``cos``, y plane
+    ``sin``, opposite on bearing b; Hann-tapered, ``cycles`` periods long."""
+    u = np.zeros((n, 4))
+    m = min(n, int(round(cycles / abs(f_signed_hz) * fs)))
+    t = np.arange(m) / fs
+    w = np.hanning(m)
+    ph = 2 * np.pi * f_signed_hz * t
+    ux, uy = amp_A * w * np.cos(ph), amp_A * w * np.sin(ph)
+    u[:m, 0], u[:m, 1], u[:m, 2], u[:m, 3] = ux, -ux, uy, -uy
+    return u
 
 
 def speed_scan(cfg: Config, fc1_hz: float | None = None, step_rpm: float = 1200.0,
-               duration_s: float = 0.5, kick_A: float = 1.0, growth_limit: float = 1.5) -> Scan:
-    """At each speed of the grid: a fresh loop, a one-sample kick on all channels (tilt and
-    translation), no noise; per band the energy of the band-passed ADC readings in
-    ``[0.2, 0.3] T`` against ``[0.8, 0.9] T``, T = ``duration_s``, as a growth ratio."""
+               duration_s: float = 0.5, pulse_A: float = 0.02, pulse_s: float = 0.005,
+               burst_A: float = 0.1, burst_cycles: float = 8.0) -> Scan:
+    """At each speed of the grid and for each band, a fresh loop (no noise) with an excitation
+    aimed at that band; the usable record ends where the DAC saturates or the ADC clips. Growth
+    rates from the whirl signals (complex ``x-plane + j y-plane`` tilt and translation of the
+    true sensor displacements):
+
+    * ``low`` (precession, cylindrical, integrator): a ``pulse_s`` current pulse of ``pulse_A``
+      on all channels (different weights); the signals decimated to 500 Hz, slope of log|.|
+      after 50 ms, the larger of tilt and translation;
+    * ``nutation``, ``env``: a Hann-tapered tilt burst whirling at the analysis' least-damped
+      mode of the band (``burst_cycles`` periods of ``burst_A``); the tilt demodulated at that
+      frequency and low-passed (zero phase) at 20 % of it (40 % with a lower order when the
+      record before saturation is short), slope of log|.| after the burst.
+
+    Aiming the excitation keeps the other (possibly unstable) whirls small, so each band gets a
+    long linear record. A band whose envelope is already below the loop's quantization floor
+    when the window opens has decayed: rate ``-inf`` (stable)."""
     top = cfg.rotor.max_speed_rpm
     speeds = np.arange(0.0, top + 0.5 * step_rpm, step_rpm)
     speeds = speeds[speeds <= top + 1e-9]
     fs = cfg.controller.fs_hz
     n = int(round(duration_s * fs))
     loop = _loop(cfg, 0.0, fc1_hz)
-    sos = {b: signal.butter(4, (lo, hi), btype="bandpass", fs=fs, output="sos")
-           for b, (lo, hi) in BANDS_HZ.items()}
-    w1 = slice(int(0.2 * n), int(0.3 * n))
-    w2 = slice(int(0.8 * n), int(0.9 * n))
-    dac_max = (1 << (cfg.controller.dac_bits - 1)) - 1
-    growth = {b: [] for b in BANDS_HZ}
+    c = cfg.controller
+    dac_max = (1 << (c.dac_bits - 1)) - 1
+    adc_lo, adc_hi = -(1 << (c.adc_bits - 1)), (1 << (c.adc_bits - 1)) - 1
+    q = 20
+    rate = {b: [] for b in BANDS_HZ}
+    arate = {b: [] for b in BANDS_HZ}
+    afreq = {b: [] for b in BANDS_HZ}
+    rec = []
     idx = None if fc1_hz is None else notch_index(cfg, fc1_hz)
-    for rpm in speeds:
+    t = np.arange(n) / fs
+
+    def run(rpm, u):
         loop.init()
         if idx is not None:
             loop.set_notch(idx)
         loop.set_speed(rpm)
         loop.reset_plant()
-        u = np.zeros((n, 4))
-        u[0] = [kick_A, -0.5 * kick_A, 0.7 * kick_A, 0.2 * kick_A]
         try:
             blk = loop.run(n, u_A=u)
-            x = blk.x_m
-            bad = bool(np.any(np.abs(blk.dac) >= dac_max))
         except FloatingPointError:
-            x, bad = None, True
+            return None, 0
+        bad = (np.any(np.abs(blk.dac) >= dac_max, axis=1)
+               | np.any((blk.adc <= adc_lo) | (blk.adc >= adc_hi), axis=1))
+        return blk.y_m, (int(np.argmax(bad)) if bad.any() else n)
+
+    for rpm in speeds:
+        tg = _band_targets(cfg, rpm, fc1_hz)
         for b in BANDS_HZ:
-            if x is None:
-                growth[b].append(np.inf)
+            arate[b].append(tg[b][0])
+            afreq[b].append(tg[b][1])
+        # low band
+        u = np.zeros((n, 4))
+        u[: int(pulse_s * fs)] = [pulse_A, 0.3 * pulse_A, -0.8 * pulse_A, 0.5 * pulse_A]
+        y, L = run(rpm, u)
+        rec.append(L / fs)
+        if y is not None and L >= int(0.15 * fs):
+            r = []
+            for sgl in (0.5 * (y[:L, 0] - y[:L, 1]) + 0.5j * (y[:L, 2] - y[:L, 3]),
+                        0.5 * (y[:L, 0] + y[:L, 1]) + 0.5j * (y[:L, 2] + y[:L, 3])):
+                d = signal.decimate(sgl, q, ftype="fir", zero_phase=True)
+                r.append(_log_slope(np.abs(d), fs / q, int(0.05 * fs / q), len(d) - 5,
+                                    5.0 * c.adc_m_per_lsb))
+            rate["low"].append(max(r))
+        else:
+            rate["low"].append(math.nan)
+        for b in ("nutation", "env"):
+            fa = tg[b][1]
+            if not math.isfinite(fa):
+                rate[b].append(math.nan)
                 continue
-            xb = signal.sosfiltfilt(sos[b], x, axis=0)
-            e1 = np.mean(xb[w1] ** 2)
-            e2 = np.mean(xb[w2] ** 2)
-            g = e2 / max(e1, 1e-40)
-            growth[b].append(max(g, growth_limit * 10) if bad and g > growth_limit else g)
-    ana = analysis_unstable_speeds(cfg, fc1_hz, speeds)
-    return Scan(fc1_hz, speeds, {b: np.array(v) for b, v in growth.items()}, ana, growth_limit)
+            ub = _whirl_burst(n, fs, fa, burst_A, burst_cycles)
+            k_burst = int(round(burst_cycles / abs(fa) * fs))
+            y, L = run(rpm, ub)
+            r = math.nan
+            # narrow filter first; a wider, shorter one when the record is short (fast growth)
+            for rel_bw, order, edge in ((0.2, 8, 4.0), (0.4, 4, 2.0)):
+                bw = rel_bw * abs(fa)
+                k_edge = int(edge / bw * fs)
+                if y is None or L < k_burst + 3 * k_edge + 20:
+                    continue
+                tilt = 0.5 * (y[:L, 0] - y[:L, 1]) + 0.5j * (y[:L, 2] - y[:L, 3])
+                sos = signal.butter(order, bw, fs=fs, output="sos")
+                base = tilt * np.exp(-2j * np.pi * fa * t[:L])
+                env = np.abs(signal.sosfiltfilt(sos, base.real)
+                             + 1j * signal.sosfiltfilt(sos, base.imag))
+                r = _log_slope(env, fs, k_burst + k_edge, L - k_edge, 0.5 * c.adc_m_per_lsb)
+                break
+            rate[b].append(r)
+    return Scan(fc1_hz, speeds, {b: np.array(v) for b, v in rate.items()},
+                {b: np.array(v) for b, v in arate.items()},
+                {b: np.array(v) for b, v in afreq.items()}, np.array(rec))
 
 
 # ----------------------------------------------------------------------------- Fig. 13

@@ -144,3 +144,21 @@ def test_speed_ramp_loses_stability_where_the_analysis_says(fc1):
     # below the loss every segment stayed linear and bounded
     below = r.speeds_rpm < min(r.lost_rpm, r.analysis_lost_rpm) - 1e-9
     assert not r.saturated[below].any()
+
+
+@pytest.mark.parametrize("fc1", [1040.0, 1090.0, 1140.0, 1190.0])
+def test_speed_scan_growth_rates_per_branch_match_analysis(fc1):
+    """Per speed 0..24000 rpm (1200 rpm steps) and band (precession/cylindrical, nutation, ENV):
+    SIL's growth rate beside the analysis' largest real part. Stability verdicts agree wherever
+    SIL could measure (except within one step of an analysis boundary), and measured rates
+    agree closely for the lightly damped modes (real part above -50 1/s; a faster decay drops
+    below the quantization floor within a few ms)."""
+    sc = E.speed_scan(CFG, fc1)
+    for band in E.BANDS_HZ:
+        assert sc.disagreements(band).size == 0, (band, sc.disagreements(band))
+        got, ref = sc.sil_rate[band], sc.analysis_rate[band]
+        ok = np.isfinite(got) & np.isfinite(ref) & (ref > -50.0)
+        assert np.all(np.abs(got[ok] - ref[ok]) <= np.maximum(6.0, 0.2 * np.abs(ref[ok]))), band
+    # enough of the grid was measured: low band through the precession onset, ENV nearly all
+    assert sc.judged("low")[: 8].all()
+    assert sc.judged("env").sum() >= 17
