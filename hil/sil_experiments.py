@@ -631,7 +631,8 @@ def notch_table_scan(cfg: Config, hold_s: float = 0.4, measure_s: float = 0.1,
                      stride: int = 1) -> NotchScan:
     """Fig. 13 in SIL: step through the table (every ``stride``-th entry, ascending fc1), hold each
     entry ``hold_s`` under sensor noise and a small random current, record the ENV band rms over
-    the last ``measure_s`` of each hold."""
+    the last ``measure_s`` of each hold. Once the ADC clips (the saturated loop has lost the
+    rotor; the SIL has no touchdown bearings) the remaining entries are NaN."""
     loop = SilLoop(cfg)
     fs = loop.fs_hz
     grid = np.array(cfg.notch.table_fc1_hz())
@@ -640,16 +641,34 @@ def notch_table_scan(cfg: Config, hold_s: float = 0.4, measure_s: float = 0.1,
     m = int(round(measure_s * fs))
     rng = np.random.default_rng(seed)
     sos = signal.butter(4, BANDS_HZ["env"], btype="bandpass", fs=fs, output="sos")
-    dac_max = (1 << (cfg.controller.dac_bits - 1)) - 1
+    c = cfg.controller
+    dac_max = (1 << (c.dac_bits - 1)) - 1
+    adc_lo, adc_hi = -(1 << (c.adc_bits - 1)), (1 << (c.adc_bits - 1)) - 1
     rms, sat, xs = [], [], []
+    lost = False
     for i in idx:
+        u = u_rms_A * rng.standard_normal((n, 4))
+        nz = noise_m_rms * rng.standard_normal((n, 4))
+        if lost:
+            rms.append(math.nan)
+            sat.append(True)
+            xs.append(np.full(n, np.nan))
+            continue
         loop.set_notch(int(i))
-        blk = loop.run(n, u_A=u_rms_A * rng.standard_normal((n, 4)),
-                       noise_m=noise_m_rms * rng.standard_normal((n, 4)))
+        try:
+            blk = loop.run(n, u_A=u, noise_m=nz)
+        except FloatingPointError:          # the rotor was lost (no touchdown bearings here)
+            lost = True
+            rms.append(math.nan)
+            sat.append(True)
+            xs.append(np.full(n, np.nan))
+            continue
         xb = signal.sosfilt(sos, blk.x_m[:, 0])
         rms.append(float(np.sqrt(np.mean(xb[-m:] ** 2))))
         sat.append(bool(np.any(np.abs(blk.dac[-m:]) >= dac_max)))
         xs.append(blk.x_m[:, 0])
+        if np.any((blk.adc <= adc_lo) | (blk.adc >= adc_hi)):
+            lost = True                     # the ADC clipped: the saturated loop lost the rotor
     zeta = np.array([analysis.flag_branch(cfg, 0.0, float(grid[i])).damping_ratio for i in idx])
     x = np.concatenate(xs)
     return NotchScan(grid[idx], np.array(rms), np.array(sat), zeta, np.arange(len(x)) / fs, x)

@@ -162,3 +162,20 @@ def test_speed_scan_growth_rates_per_branch_match_analysis(fc1):
     # enough of the grid was measured: low band through the precession onset, ENV nearly all
     assert sc.judged("low")[: 8].all()
     assert sc.judged("env").sum() >= 17
+
+
+def test_notch_table_scan_follows_the_analysis_damping():
+    """Fig. 13 in SIL on a table that reaches past the stable band: one continuous run through
+    the entries with amb_ctrl_set_notch; the ENV band amplitude stays at the noise-driven level
+    where the analysis damps the ENV well and explodes where it does not."""
+    cfg = CFG.replace(notch={"table_fc1_min_hz": 1000.0, "table_fc1_max_hz": 1400.0,
+                             "table_fc1_step_hz": 20.0})
+    ns = E.notch_table_scan(cfg)
+    good = ns.analysis_zeta > 0.003
+    bad = ns.analysis_zeta < -0.002
+    assert good.sum() >= 10 and bad.any()
+    assert not ns.saturated[good].any()
+    assert np.nanmax(ns.env_rms_m[good]) < 1e-6
+    assert ns.saturated[bad].all()
+    k = np.flatnonzero(bad)[0]
+    assert ns.env_rms_m[k] > 1e-5
