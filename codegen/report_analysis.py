@@ -66,14 +66,14 @@ def _fmt_range(r: tuple[float, float], top: float) -> str:
     return f"0 - {hi:.0f} rpm"
 
 
-def branch_history(cfg: Config, fc1: float, speeds: np.ndarray):
+def branch_history(cfg: Config, fc1: float, speeds: np.ndarray, sampled: bool = True):
     """Track the ENV family over speed and name its branches.
 
     Branch names: ``F<k>``/``B<k>`` for forward/backward whirl, k the rank (1 = lowest) of the
     branch's frequency at standstill among the family. Returns ``(tracked (n_speed, n_branch),
     names, flag_column per speed, flag Mode per speed)``.
     """
-    sw = an.sweep(cfg, [fc1], speeds, keep_family=True)
+    sw = an.sweep(cfg, [fc1], speeds, sampled=sampled, keep_family=True)
     tr = an.track_branches(sw.family_s[0])
     ref = 1 if len(speeds) > 1 else 0
     names = []
@@ -84,19 +84,20 @@ def branch_history(cfg: Config, fc1: float, speeds: np.ndarray):
         rank = 1 + sum(f0[j] < f0[k] for j in same)
         names.append(("F" if sign[k] > 0 else "B") + str(rank))
     flag_col = [int(np.nanargmin(np.abs(tr[j] - sw.flag_s[0, j]))) for j in range(len(speeds))]
-    modes = [an.flag_branch(cfg, v, fc1) for v in speeds]
+    modes = [an.flag_branch(cfg, v, fc1, sampled) for v in speeds]
     return tr, names, flag_col, modes, sw
 
 
-def table1_rows(cfg: Config, fc1_list=TABLE1_FC1, step_rpm: float = 1200.0):
+def table1_rows(cfg: Config, fc1_list=TABLE1_FC1, step_rpm: float = 1200.0,
+                sampled: bool = True):
     """The Table 1 equivalent: per fc1 the flag branch (with jumps), f1 tendency, the ENV-stable
     and loop-stable speed ranges."""
     top = cfg.rotor.max_speed_rpm
     speeds = an.speed_grid(cfg, step_rpm)
-    fp1 = an.env_pole(cfg.replace(notch={"grades": 0}), 0.0).freq_hz
+    fp1 = an.env_pole(cfg.replace(notch={"grades": 0}), 0.0, sampled=sampled).freq_hz
     rows = []
     for fc1 in fc1_list:
-        tr, names, col, modes, sw = branch_history(cfg, fc1, speeds)
+        tr, names, col, modes, sw = branch_history(cfg, fc1, speeds, sampled)
         seq, jumps = [], []
         for j in range(1, len(speeds)):
             lab = f"{names[col[j]]} ({modes[j].kind})"
@@ -104,9 +105,10 @@ def table1_rows(cfg: Config, fc1_list=TABLE1_FC1, step_rpm: float = 1200.0):
                 if seq:
                     jumps.append(speeds[j])
                 seq.append(lab)
-        env_r = an.stable_speed_range(cfg, fc1, step_rpm=step_rpm, tol_rpm=10.0)
+        env_r = an.stable_speed_range(cfg, fc1, step_rpm=step_rpm, tol_rpm=10.0,
+                                      sampled=sampled)
         loop_r = an.stable_speed_range(cfg, fc1, step_rpm=step_rpm, tol_rpm=10.0,
-                                       criterion="loop")
+                                       sampled=sampled, criterion="loop")
         f1 = sw.flag_freq_hz[0]
         v_end = env_r[1] if not math.isnan(env_r[1]) else top
         j_end = max(1, int(np.searchsorted(speeds, v_end, side="right")) - 1)
@@ -492,6 +494,10 @@ def build_report(cfg: Config, out_dir: str | Path, quick: bool = False) -> Path:
             rows11 = table1_rows(c, TABLE1_FC1, g.fig11_step_rpm)
             _fig11(rows11, name, tmp / f"fig11_{slug}.png")
             P(f"![Fig. 11 {name}](fig11_{slug}.png)\n")
+        t1["Table 2, continuous loop"] = table1_rows(cfg, TABLE1_FC1, g.speed_step_rpm,
+                                                     sampled=False)
+        P("The third group of rows is the continuous loop (ideal PID and notch, no DSP timing: "
+          "the paper's simulation setup) with Table 2's values.\n")
         P("Branch names: F/B = forward/backward whirl, the number ranks the branch's "
           "standstill frequency within the ENV family (1 = lowest of five); (env)/(notch) is "
           "the dominant participation of the flag mode. The paper numbers its ten branches "
@@ -526,18 +532,32 @@ def build_report(cfg: Config, out_dir: str | Path, quick: bool = False) -> Path:
             P(f"| {fc1:.0f} | {paper_top[fc1]:.0f} | " + " | ".join(cells) + " |")
         P("")
         fp1s = {name: rows[0]["fp1"] for name, rows in t1.items()}
-        P("Why they differ: which branch is the flag, and how fast it loses damping, is set by "
-          "fc1 relative to the ENV and by the loop's phase at ~1.1 kHz. " +
-          "; ".join(f"{n}: fp1 = {v:.0f} Hz" for n, v in fp1s.items()) +
-          f" (paper: 1140 Hz). With Table 2's kk all four fc1 sit below fp1, so this loop "
-          f"behaves like the paper's 'fc1 < fp1' rows throughout. The calibrated loop has its "
-          f"standstill band's upper edge at the measured 1120 Hz, so 1140 and 1190 Hz are "
-          f"unstable already at standstill (as the measurement says, Fig. 13), whereas the "
-          f"paper's own model (band to 1150 Hz) kept 1140 stable to 8400 rpm. The paper's "
-          f"simulation used a continuous loop; ours includes the DSP's ZOH and compute delay "
-          f"(section 1: that alone turns the un-notched ENV from zeta "
-          f"{vals['Table 2 (default)'][2].damping_ratio:+.3f} to "
-          f"{vals['Table 2 (default)'][1].damping_ratio:+.3f}).\n")
+        why = ["Why they differ: which branch is the flag, and how fast it loses damping, is set "
+               "by fc1 relative to the ENV and by the loop's phase at ~1.1 kHz. " +
+               "; ".join(f"{n}: fp1 = {v:.0f} Hz" for n, v in fp1s.items()) +
+               " (paper: 1140 Hz)."]
+        for n, rows in t1.items():
+            below = [r["fc1"] for r in rows if r["fc1"] < r["fp1"]]
+            if len(below) == len(rows):
+                why.append(f"In '{n}' all four fc1 lie below fp1, so it can only show the "
+                           f"paper's 'fc1 < fp1' behaviour.")
+            unst0 = [f"{r['fc1']:.0f}" for r in rows if math.isnan(r["env_range"][0])]
+            if unst0:
+                why.append(f"In '{n}' fc1 = {', '.join(unst0)} Hz is ENV-unstable already at "
+                           f"standstill (its standstill band ends at "
+                           f"{vals.get(n, (None,) * 6)[5][1]:.0f} Hz)." if n in vals else
+                           f"In '{n}' fc1 = {', '.join(unst0)} Hz is ENV-unstable already at "
+                           f"standstill.")
+        dz = vals["Table 2 (default)"]
+        why.append(f"The continuous loop is no closer to the paper: without notch its ENV has "
+                   f"zeta = {dz[2].damping_ratio:+.4f} at standstill "
+                   f"({'stable, unlike the paper' if dz[2].damping_ratio > 0 else 'unstable, like the paper'}"
+                   f"'s Fig. 9), against {dz[1].damping_ratio:+.4f} in the DSP loop. The "
+                   f"paper's own model must have had more phase lag at the ENV than an ideal "
+                   f"continuous PID (its un-notched ENV was unstable); its controller details are not "
+                   f"given, so the speeds of Table 1 are not reproducible to the rpm from the "
+                   f"paper alone.")
+        P(" ".join(why) + "\n")
 
         # heat maps (the whole Table 1 sweep)
         fc1g = np.arange(1040.0, 1240.0 + 1e-9, 10.0 if not quick else 20.0)
