@@ -224,8 +224,8 @@ def _check_fc1(cfg: Config, fc1_hz: float) -> None:
 
 def _check_speed(cfg: Config, speed_rpm: float) -> None:
     if not (0.0 <= speed_rpm) or not math.isfinite(speed_rpm):
-        raise InputError(f"speed_rpm = {speed_rpm:g}: allowed 0 .. {cfg.rotor.max_speed_rpm:g} "
-                         f"(rotor.max_speed_rpm) and beyond, but not negative")
+        raise InputError(f"speed_rpm = {speed_rpm:g}: must be finite and >= 0 rpm (the analysed "
+                         f"range is 0 .. rotor.max_speed_rpm = {cfg.rotor.max_speed_rpm:g})")
 
 
 def _plant_for(cfg: Config, speed_rpm: float, sampled: bool) -> StateSpace:
@@ -463,16 +463,23 @@ def whirl_modes(cfg: Config, speed_rpm: float, fc1_hz: float | None = None,
 
 def free_rotor_env_pole(cfg: Config, speed_rpm: float = 0.0, kk: float | None = None,
                         kv: float | None = None) -> complex:
-    """The ENV pole of the free rotor (eq. 6 alone, no bearings), rad/s, upper half plane; at
-    speed the backward (lower) branch is returned with ``Im > 0`` sign convention dropped."""
+    """The ENV pole of the free rotor (eq. 6 alone, no bearings), rad/s, ``Im s > 0``.
+
+    At standstill the relative tilt obeys ``Jr d'' + kv d' + kk d = 0`` with
+    ``1/Jr = 1/J1e + 1/J2e``: ``s = -kv/(2 Jr) + j sqrt(kk/Jr - (kv/(2 Jr))^2)``; at speed
+    the eigenvalue nearest the standstill ENV is returned (one of the two whirl branches).
+    ``kk``/``kv`` override the config's (Nm/rad, Nms/rad).
+    """
     from .model import eq6_matrices
-    r = cfg.rotor
-    if kv is not None:
-        r = cfg.replace(rotor={"kv_Nms_per_rad": kv}).rotor
-    A, _, _, _ = eq6_matrices(r, speed_rpm, kk)
-    ev = np.linalg.eigvals(A)
-    ev = ev[ev.imag > 1.0]
-    return complex(ev[np.argmin(np.abs(ev.imag - np.median(ev.imag)))] if ev.size > 1 else ev[0])
+    r = cfg.rotor if kv is None else cfg.replace(rotor={"kv_Nms_per_rad": kv}).rotor
+    A0 = eq6_matrices(r, 0.0, kk)[0]
+    ev0 = np.linalg.eigvals(A0)
+    env0 = ev0[np.argmax(ev0.imag)]         # the rigid free-free modes sit at s = 0
+    if speed_rpm == 0.0:
+        return complex(env0)
+    ev = np.linalg.eigvals(eq6_matrices(r, speed_rpm, kk)[0])
+    ev = ev[ev.imag > 0]
+    return complex(ev[np.argmin(np.abs(ev - env0))])
 
 
 # --------------------------------------------------------------------------- sweeps

@@ -39,3 +39,11 @@ def test_calibration_round_trip_recovers_kk_and_kv(tmp_path):
     p.write_text(to_toml(cal.config))
     back = load_config(p)
     assert back.rotor.kk_Nm_per_rad == cal.kk and back.rotor.kv_Nms_per_rad == cal.kv
+
+
+def test_free_rotor_env_pole_closed_form():
+    r = CFG.rotor
+    inv_jr = 1 / r.J1e_kgm2 + 1 / r.J2e_kgm2
+    a = r.kv_Nms_per_rad * inv_jr / 2
+    expect = complex(-a, (r.kk_Nm_per_rad * inv_jr - a * a) ** 0.5)
+    assert abs(an.free_rotor_env_pole(CFG) - expect) < 1e-9 * abs(expect)
