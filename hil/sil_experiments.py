@@ -326,10 +326,17 @@ class Residual:
     """With the notch: noise-driven ENV peak, beside the limit cycle's."""
     fc1_hz: float
     freq_hz: float
-    amplitude_m: float
+    amplitude_m: float                 # largest line of the ADC reading (noise included)
     reference_amplitude_m: float       # LimitCycle.reference_amplitude_m
+    true_freq_hz: float                # the same for the true displacement (no sensor noise)
+    true_amplitude_m: float
     f_hz: np.ndarray = field(repr=False)
     spectrum_m: np.ndarray = field(repr=False)
+    true_spectrum_m: np.ndarray = field(repr=False)
+
+    @property
+    def true_ratio_db(self) -> float:
+        return 20 * math.log10(self.true_amplitude_m / self.reference_amplitude_m)
 
     @property
     def ratio_db(self) -> float:
@@ -348,8 +355,9 @@ def residual_env(cfg: Config, limit_cycle: LimitCycle, fc1_hz: float | None = No
     blk = loop.run(n, noise_m=noise)
     win = slice(n - int(window_s * fs), n)
     f_pk, a_pk, f, X = spectrum_peak(blk.x_m[win, 0], fs, BANDS_HZ["env"])
+    f_t, a_t, _, Xt = spectrum_peak(blk.y_m[win, 0], fs, BANDS_HZ["env"])
     fc1 = cfg.notch.fc1_hz if fc1_hz is None else fc1_hz
-    return Residual(fc1, f_pk, a_pk, limit_cycle.reference_amplitude_m, f, X)
+    return Residual(fc1, f_pk, a_pk, limit_cycle.reference_amplitude_m, f_t, a_t, f, X, Xt)
 
 
 # ----------------------------------------------------------------------------- speed

@@ -1,0 +1,284 @@
+"""The ``sil`` report: Markdown with PNG plots of every SIL experiment (hil.sil_experiments).
+
+``write_report(cfg, out_dir, quick=False)`` runs the experiments on the compiled firmware of
+``cfg`` and writes ``out_dir/sil_report.md`` plus ``*.png`` atomically (a failure leaves
+``out_dir`` as it was). Every number in the report is measured in SIL and printed beside the
+linear sampled-data analysis it is compared with.
+"""
+from __future__ import annotations
+
+import math
+import time
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from codegen.config import Config, config_hash  # noqa: E402
+from codegen.fileio import atomic_dir  # noqa: E402
+from codegen.model import CHANNELS  # noqa: E402
+
+from . import sil_experiments as E  # noqa: E402
+from .sil import SilLoop  # noqa: E402
+
+__all__ = ["write_report", "TABLE1_FC1_HZ"]
+
+TABLE1_FC1_HZ = (1040.0, 1090.0, 1140.0, 1190.0)
+
+
+def _fmt_rpm(v) -> str:
+    return "stable throughout" if v is None else f"{v:g} rpm"
+
+
+def _fig(path: Path):
+    fig = plt.gcf()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+def _rate(v: float, analysis: bool = False) -> str:
+    if math.isnan(v):
+        return "n/m"
+    if math.isinf(v):
+        return "no mode" if analysis else "decayed"
+    return f"{v:+.1f}"
+
+
+def write_report(cfg: Config, out_dir: str | Path, quick: bool = False) -> Path:
+    """Run the SIL experiments on ``cfg`` and write the report; returns the Markdown path."""
+    t_start = time.perf_counter()
+    step = 2400.0 if quick else 1200.0
+    fc1_list = (1090.0, 1190.0) if quick else TABLE1_FC1_HZ
+    fc1_list = tuple(f for f in fc1_list
+                     if cfg.notch.table_fc1_min_hz - 1e-9 <= f <= cfg.notch.table_fc1_max_hz + 1e-9)
+    lines: list[str] = []
+    add = lines.append
+    out = Path(out_dir)
+    with atomic_dir(out) as tmp:
+        loop = SilLoop(cfg)
+        add("# Software in the loop: the compiled firmware against the rig plant\n")
+        add(f"Config hash `{config_hash(cfg)}`; firmware library `{loop.lib_path.name}`; "
+            f"fs = {cfg.controller.fs_hz:g} Hz; notch fc1 = {cfg.notch.fc1_hz:g} Hz, "
+            f"{cfg.notch.grades} grades. Every experiment runs `amb_ctrl_step` of the gcc-built "
+            "firmware once per sample inside the C loop (`hil/csrc/sil_loop.c`), the plant "
+            "stepped exactly between samples (ZOH, compute delay, `effects.delay_s`). Signals "
+            "are the ADC readings unless said otherwise.\n")
+
+        # ---- ENV impulse
+        add("## 1. Small signal: ENV from a free decay\n")
+        add("| speed (rpm) | fc1 (Hz) | SIL f (Hz) | analysis f (Hz) | SIL zeta | analysis zeta |")
+        add("|---|---|---|---|---|---|")
+        fits = []
+        for rpm, fc1 in ((0.0, None), (0.0, 1190.0), (3000.0, None)):
+            if fc1 is not None and not (cfg.notch.table_fc1_min_hz <= fc1 <= cfg.notch.table_fc1_max_hz):
+                continue
+            try:
+                f = E.env_impulse(cfg, rpm, fc1)
+            except (RuntimeError, ValueError) as exc:
+                add(f"| {rpm:g} | {fc1} | failed: {exc} | | | |")
+                continue
+            fits.append(f)
+            add(f"| {rpm:g} | {cfg.notch.fc1_hz if fc1 is None else fc1:g} | {f.freq_hz:.2f} | "
+                f"{f.analysis_freq_hz:.2f} | {f.damping_ratio:.5f} | {f.analysis_damping_ratio:.5f} |")
+        if fits:
+            f = fits[0]
+            plt.figure(figsize=(7, 3))
+            plt.plot(f.t_s * 1e3, f.tilt_m * 1e6, lw=0.6)
+            plt.xlabel("t (ms)")
+            plt.ylabel("tilt reading (um)")
+            plt.title("ENV free decay after a tilt current kick, 0 rpm")
+            _fig(tmp / "env_impulse.png")
+            add("\n![ENV free decay](env_impulse.png)\n")
+
+        # ---- sensitivity / FRF
+        add("## 2. Frequency response: sensitivity of each channel (ISO 14839-3)\n")
+        add("Multisine (10 Hz .. 4 kHz, log-spaced lines) added at the sensor of one channel, "
+            "`S_jj = X_j / D_j`, against the analytic `(I + P K)^-1` of the sampled-data loop.\n")
+        add("| speed (rpm) | stable | max err (dB) | max err (deg) | peak per channel | "
+            "analytic peak | zone |")
+        add("|---|---|---|---|---|---|---|")
+        sens = []
+        for rpm in (0.0, cfg.rotor.rated_speed_rpm):
+            s = E.sensitivity(cfg, rpm, period_s=0.5 if quick else 1.0)
+            sens.append(s)
+            if s.stable:
+                add(f"| {rpm:g} | yes | {s.max_error_db:.3f} | {s.max_error_deg:.2f} | "
+                    f"{', '.join(f'{p:.2f}' for p in s.peak)} | "
+                    f"{', '.join(f'{p:.2f}' for p in s.analytic_peak)} | {', '.join(s.zones)} |")
+            else:
+                add(f"| {rpm:g} | **no**: the loop saturates (unstable at this speed) | | | | "
+                    f"{', '.join(f'{p:.2f}' for p in s.analytic_peak)} (linear, meaningless) | - |")
+        plt.figure(figsize=(7, 4.5))
+        ax1 = plt.subplot(2, 1, 1)
+        ax2 = plt.subplot(2, 1, 2, sharex=ax1)
+        for s in sens:
+            if not s.stable:
+                continue
+            for j in range(4):
+                ax1.semilogx(s.f_hz, 20 * np.log10(np.abs(s.measured[:, j])), ".", ms=3,
+                             label=f"SIL {CHANNELS[j]} {s.speed_rpm:g} rpm" if j == 0 else None)
+            ax1.semilogx(s.f_hz, 20 * np.log10(np.abs(s.analytic[:, 0])), "-", lw=0.8,
+                         label=f"analysis {s.speed_rpm:g} rpm")
+            ax2.semilogx(s.f_hz, np.degrees(np.angle(s.measured[:, 0])), ".", ms=3)
+            ax2.semilogx(s.f_hz, np.degrees(np.angle(s.analytic[:, 0])), "-", lw=0.8)
+        ax1.axhline(20 * math.log10(3.0), color="g", ls="--", lw=0.8, label="zone A limit")
+        ax1.set_ylabel("|S| (dB)")
+        ax1.legend(fontsize=7)
+        ax2.set_ylabel("phase (deg)")
+        ax2.set_xlabel("f (Hz)")
+        _fig(tmp / "sensitivity.png")
+        add("\n![sensitivity](sensitivity.png)\n")
+
+        # ---- no notch / residual
+        add("## 3. The paper in SIL: without notch (Fig. 2), with the notch (Fig. 14a)\n")
+        try:
+            lc = E.no_notch_limit_cycle(cfg)
+        except RuntimeError as exc:
+            lc = None
+            add(f"No-notch run: {exc}\n")
+        if lc is not None:
+            add(f"- Without notch (firmware built with `notch.grades = 0`), 0 rpm: the ENV grows at "
+                f"**{lc.growth_freq_hz:.2f} Hz, zeta {lc.growth_damping_ratio:+.4f}** (analysis "
+                f"{lc.analysis_freq_hz:.2f} Hz, {lc.analysis_damping_ratio:+.4f}); the DAC saturates "
+                f"at t = {lc.t_saturation_s * 1e3:.1f} ms with the ENV at "
+                f"{lc.amplitude_at_saturation_m * 1e6:.1f} um at the xa sensor.")
+            if lc.limit_cycle:
+                add(f"- Limit cycle: {lc.lc_freq_hz:.1f} Hz, amplitude {lc.lc_amplitude_m * 1e6:.1f} um, "
+                    f"DAC saturated {100 * lc.saturated_fraction:.0f} % of the samples.")
+            else:
+                add(f"- No bounded limit cycle in this plant: the ADC clips at t = "
+                    f"{lc.t_adc_clip_s * 1e3:.1f} ms and the saturated loop loses the rotor (the "
+                    "SIL has no touchdown bearings). Why: the ENV stays unstable down to about a "
+                    "tenth of the controller gain, while the rigid body needs about half of it, so "
+                    "the describing-function gain of the saturated DAC cannot stop the ENV and "
+                    "keep the rotor. The reference amplitude for Fig. 14a is therefore the ENV "
+                    "amplitude at the onset of saturation (conservative: a limit cycle would be "
+                    "larger).")
+            res = E.residual_env(cfg, lc)
+            add(f"- With the notch (fc1 = {res.fc1_hz:g} Hz), 0 rpm, sensor noise 20 nm rms: the "
+                f"largest spectral line of the reading in 900..1600 Hz is "
+                f"{res.amplitude_m * 1e9:.2f} nm at {res.freq_hz:.0f} Hz, **{res.ratio_db:.1f} dB** "
+                f"relative to the reference (paper: -57 dB, 0.1 %); that is the sensor-noise "
+                f"floor: the true rotor motion (no sensor noise) peaks at "
+                f"{res.true_amplitude_m * 1e9:.3f} nm at {res.true_freq_hz:.0f} Hz "
+                f"({res.true_ratio_db:.1f} dB), the noise-driven ENV.\n")
+            plt.figure(figsize=(7, 4.5))
+            plt.subplot(2, 1, 1)
+            k = int(min(len(lc.t_s), 0.04 * cfg.controller.fs_hz))
+            plt.plot(lc.t_s[:k] * 1e3, lc.x_m[:k, 0] * 1e6, lw=0.6)
+            plt.axvline(lc.t_saturation_s * 1e3, color="r", ls="--", lw=0.8, label="DAC saturates")
+            plt.xlabel("t (ms)")
+            plt.ylabel("x_xa (um)")
+            plt.legend(fontsize=7)
+            plt.title("no notch: ENV growth")
+            plt.subplot(2, 1, 2)
+            plt.semilogy(res.f_hz, np.maximum(res.spectrum_m, 1e-14), lw=0.6,
+                         label="with notch: reading")
+            plt.semilogy(res.f_hz, np.maximum(res.true_spectrum_m, 1e-14), lw=0.6,
+                         label="with notch: true motion")
+            plt.axhline(lc.reference_amplitude_m, color="r", ls="--", lw=0.8,
+                        label="reference (no notch)")
+            plt.xlim(0, 2000)
+            plt.xlabel("f (Hz)")
+            plt.ylabel("amplitude (m)")
+            plt.legend(fontsize=7)
+            _fig(tmp / "fig2_fig14a.png")
+            add("![Fig. 2 and 14a](fig2_fig14a.png)\n")
+
+        # ---- speed
+        add("## 4. Speed: where the loop loses stability\n")
+        add(f"Continuous ramp 0 -> {cfg.rotor.max_speed_rpm:g} rpm in {step:g} rpm steps "
+            "(0.5 s each, sensor noise and a small random current), notch switched with "
+            "`amb_ctrl_set_notch`; first segment whose rms grows 3x (or the DAC saturates), "
+            "beside the first grid speed where the analysis has a pole in the right half plane:\n")
+        add("| fc1 (Hz) | SIL loses stability at | analysis |")
+        add("|---|---|---|")
+        ramps, scans = [], []
+        for fc1 in fc1_list:
+            r = E.speed_ramp(cfg, fc1, step_rpm=step)
+            ramps.append(r)
+            add(f"| {fc1:g} | {_fmt_rpm(r.lost_rpm)} | {_fmt_rpm(r.analysis_lost_rpm)} |")
+        add("\nPer speed (fresh start each) and branch: SIL growth rate measured with an "
+            "excitation aimed at the branch, beside the analysis' largest real part in that band "
+            "(1/s; `n/m`: not measurable, the loop saturated first; `decayed`: below the "
+            "quantization floor before the window opened; `no mode`: the analysis has no mode "
+            "in the band). Bands: "
+            + ", ".join(f"{b} {lo:g}..{hi:g} Hz" for b, (lo, hi) in E.BANDS_HZ.items()) + ".\n")
+        for fc1 in fc1_list:
+            sc = E.speed_scan(cfg, fc1, step_rpm=step)
+            scans.append(sc)
+            add(f"\n**fc1 = {fc1:g} Hz** - disagreements (outside one step of a boundary): "
+                + "; ".join(f"{b}: {', '.join(f'{v:g}' for v in sc.disagreements(b)) or 'none'}"
+                            f" ({int(sc.judged(b).sum())}/{len(sc.speeds_rpm)} measured)"
+                            for b in E.BANDS_HZ) + "\n")
+            add("| rpm | " + " | ".join(f"{b} SIL | {b} analysis" for b in E.BANDS_HZ) + " |")
+            add("|---|" + "---|---|" * len(E.BANDS_HZ))
+            for i, rpm in enumerate(sc.speeds_rpm):
+                add(f"| {rpm:g} | " + " | ".join(
+                    f"{_rate(sc.sil_rate[b][i])} | {_rate(sc.analysis_rate[b][i], True)}"
+                    for b in E.BANDS_HZ) + " |")
+        plt.figure(figsize=(7, 2.2 * len(E.BANDS_HZ)))
+        for k, b in enumerate(E.BANDS_HZ):
+            ax = plt.subplot(len(E.BANDS_HZ), 1, k + 1)
+            for sc in scans:
+                line, = ax.plot(sc.speeds_rpm, sc.analysis_rate[b], "-", lw=0.8)
+                ax.plot(sc.speeds_rpm, sc.sil_rate[b], "o", ms=3, color=line.get_color(),
+                        label=f"fc1 {sc.fc1_hz:g}")
+            ax.axhline(0, color="k", lw=0.5)
+            ax.set_ylabel(f"{b}: Re s (1/s)")
+            ax.set_ylim(-120, 250)
+        ax.set_xlabel("speed (rpm)")
+        ax.legend(fontsize=7, ncol=4)
+        _fig(tmp / "speed_scan.png")
+        add("\n![speed scan: SIL dots, analysis lines](speed_scan.png)\n")
+
+        # ---- Fig. 13
+        add("## 5. Fig. 13 in SIL: one run through the notch table at standstill\n")
+        ns = E.notch_table_scan(cfg, stride=2 if quick else 1)
+        ok = np.isfinite(ns.env_rms_m)
+        add(f"{len(ns.fc1_hz)} entries held 0.4 s each (sensor noise 20 nm rms, random current "
+            f"0.01 A rms), ENV band (900..1600 Hz) rms of x_xa over the last 0.1 s. Lowest at "
+            f"fc1 = {ns.fc1_hz[ok][np.argmin(ns.env_rms_m[ok])]:g} Hz "
+            f"({np.nanmin(ns.env_rms_m) * 1e9:.1f} nm), highest "
+            f"{np.nanmax(ns.env_rms_m) * 1e9:.1f} nm; DAC saturated at "
+            f"{int(ns.saturated.sum())} entries. The analysis flag-branch damping is plotted "
+            f"beside it (in this model the ENV is stable over the whole table at standstill).\n")
+        fig, ax = plt.subplots(figsize=(7, 3.2))
+        ax.semilogy(ns.fc1_hz, ns.env_rms_m, "o-", ms=3, label="SIL ENV rms")
+        ax.set_xlabel("fc1 (Hz)")
+        ax.set_ylabel("ENV band rms (m)")
+        ax2 = ax.twinx()
+        ax2.plot(ns.fc1_hz, ns.analysis_zeta, "r--", lw=0.8, label="analysis zeta")
+        ax2.set_ylabel("flag-branch zeta", color="r")
+        ax.legend(fontsize=7, loc="upper left")
+        _fig(tmp / "fig13.png")
+        add("![Fig. 13](fig13.png)\n")
+
+        # ---- recovery
+        add("## 6. Recovery after DAC saturation\n")
+        rc = E.recovery(cfg)
+        add(f"A {rc.burst_m * 1e6:g} um, {rc.burst_s * 1e3:g} ms burst at the xa sensor summing "
+            f"point (0 rpm) saturates the DAC for {rc.saturated_samples} samples (ADC clipped "
+            f"{rc.adc_clipped_samples}); the rotor moves up to {rc.max_y_m * 1e6:.0f} um and is "
+            f"back within {rc.settle_band_m * 1e6:g} um after {rc.settle_s * 1e3:.1f} ms "
+            f"(the same burst scaled down to stay linear: {rc.linear_settle_s * 1e3:.1f} ms); "
+            f"mean current over the last 0.1 s {rc.final_current_A * 1e3:.3f} mA: no wind-up "
+            f"tail. (In this design a force on the rotor clips the ADC, +-250 um, long before it "
+            f"saturates the DAC, +-5 A = 1.1 mm through kp; only fast sensor-side events do.)\n")
+        plt.figure(figsize=(7, 3))
+        k = int(0.2 * cfg.controller.fs_hz)
+        plt.plot(rc.t_s[:k] * 1e3, rc.y_m[:k, 0] * 1e6, lw=0.7, label="large (saturating)")
+        plt.plot(rc.t_s[:k] * 1e3, rc.linear_y_m[:k, 0] * 1e6, "--", lw=0.7, label="linear x scale")
+        plt.xlabel("t (ms)")
+        plt.ylabel("y_xa (um)")
+        plt.legend(fontsize=7)
+        _fig(tmp / "recovery.png")
+        add("![recovery](recovery.png)\n")
+        add(f"\n_Report generated in {time.perf_counter() - t_start:.1f} s "
+            f"({'quick' if quick else 'full'} mode)._\n")
+        (tmp / "sil_report.md").write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return out / "sil_report.md"
