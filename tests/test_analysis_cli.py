@@ -59,3 +59,14 @@ def test_calibrate_command_and_bad_input(tmp_path, capsys):
     assert main(["calibrate", "--out", str(out), "--band", "1120,1046"]) == 2
     assert "--band" in capsys.readouterr().err
     assert main(["calibrate", "--out", str(out), "--f-p1-hz", "9000"]) == 2
+
+
+@pytest.mark.slow
+def test_full_report_grids(tmp_path):
+    """The full-resolution report (what `make analyze` writes)."""
+    from codegen.report_analysis import build_report
+    out = build_report(default_config(), tmp_path / "full")
+    text = (out / "report.md").read_text()
+    assert "Quick mode" not in text
+    for name in FIGS:
+        assert (out / name).stat().st_size > 10000
