@@ -239,6 +239,8 @@ def run_rig(true_cfg: Config, out_dir: str | Path, speeds_rpm=(0.0, 10000.0, 200
         raise InputError(f"noise {noise_m_rms:g} m rms: allowed 0 .. 1e-5")
     if not (math.isfinite(amplitude_A) and 0.0 < amplitude_A <= 5.0):
         raise InputError(f"excitation amplitude {amplitude_A:g} A rms: allowed (0, 5]")
+    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**63:
+        raise InputError(f"seed {seed!r}: allowed an integer 0 .. 2**63-1")
     speeds = [_check_speed(true_cfg, r) for r in speeds_rpm]
     if not speeds:
         raise InputError("speeds: at least one speed is needed")

@@ -188,7 +188,8 @@ def _cli(*args):
 @pytest.mark.parametrize("bad", [["--set", "effects.nope=1"], ["--set", "effects.delay_s=abc"],
                                  ["--set", "effects.delay_s=-1"], ["--speeds", "0,x"],
                                  ["--speeds", "99999"], ["--channels", "zz"],
-                                 ["--duration-s", "0"]])
+                                 ["--duration-s", "0"], ["--seed", "-1"],
+                                 ["--noise-m-rms", "-1e-9"], ["--amplitude-a", "0"]])
 def test_rig_command_bad_input_exit_2(tmp_path, bad):
     r = _cli("--out", str(tmp_path / "o"), *bad)
     assert r.returncode == 2, r.stderr
