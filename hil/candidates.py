@@ -87,6 +87,11 @@ def candidates(cfg: Config) -> tuple[Candidate, ...]:
             tx, fx = _log, _exp
         else:
             tx, fx = _lin, _lin
+        # the chi2 landscape is sharp near the nominal value (a lightly damped whirl or the ENV
+        # moves by many line widths): add a fine grid of +-25 % in 2.5 % steps around it
+        ref = nom if nom > 0 else grid[len(grid) // 2]
+        fine = [ref * (1.0 + 0.025 * k) for k in range(-10, 11)]
+        grid = sorted({float(g) for g in list(grid) + fine if lo <= g <= hi})
         out.append(Candidate(cause, (name,), (float(nom),), tx((lo,)), tx((hi,)),
                              tuple(tx((g,)) for g in grid), one_sided, _one(section, key), tx, fx))
 

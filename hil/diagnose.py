@@ -280,7 +280,7 @@ def _lr_threshold(cand: Candidate) -> float:
     return float(stats.chi2.ppf(0.95, cand.n_params))
 
 
-def fit_candidate(cand: Candidate, cache: _PlantCache, chi2_nom: float, n_starts: int = 2
+def fit_candidate(cand: Candidate, cache: _PlantCache, chi2_nom: float, n_starts: int = 3
                   ) -> CandidateFit:
     """Weighted least squares of one candidate from the best points of its starting grid."""
     cfg0 = cache.data.cfg

@@ -1,0 +1,135 @@
+"""Blind tests: a seeded generator hides one cause (or none) of interfaces.md section 5 in the
+true plant, the virtual rig (``hil.rig``, the compiled firmware in the loop) writes a measurement
+set, and only the directory goes to ``diagnose`` (with the design config the firmware was built
+from). The cause must be named and its parameter recovered within 10 % (a delay within 10 % or
+5 us).
+
+Sizes: each range sits clearly above the detection limit for 2 s records at three speeds with
+20 nm rms sensor noise and 0.2 A rms random excitation (the rig's defaults): at the lower end of
+every range the candidate's drop of chi2 is far above the selection thresholds (BIC, the 2.71
+likelihood-ratio boundary for one-sided parameters, and the 1 % systematic floor), although for
+local effects (env_damping at the ENV peak, negative_stiffness at low frequency)
+``error_nominal`` itself can stay near 1.1-1.4. The ranges also keep the loop stable at all three
+speeds (a J2z above 1.2x or a kk below 0.83x destabilizes the 12000 rpm whirl; the rig refuses
+unstable loops).
+
+Speeds: 0, 6000 and 12000 rpm with the design without integral action. The default design
+(5 Hz integral corner) is unstable at 10000 rpm (precession whirl near 12 Hz) and the 10 kHz
+board at 20000 rpm (nutation near 550 Hz), so the rig refuses those records.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from hil.candidates import CAUSES
+from hil.diagnose import diagnose_path
+from hil.rig import run_rig
+
+from test_diagnose_synth import SPEEDS, synth_config
+
+DESIGN = synth_config()
+ORDER = CAUSES + ("none",)
+
+
+def hidden_truth(seed: int):
+    """(cause, true parameters, true config) for a seed: the cause cycles through the list (so
+    every ten seeds cover each cause once and the null case), the size is random in its range."""
+    rng = np.random.default_rng(1000 + seed)
+    cause = ORDER[seed % len(ORDER)]
+    r, b = DESIGN.rotor, DESIGN.bearing
+    sign = rng.choice([-1.0, 1.0])
+
+    def factor(lo, hi):      # a relative change of size lo..hi, up or down
+        f = rng.uniform(lo, hi)
+        return 1.0 + f if sign > 0 else 1.0 / (1.0 + f)
+
+    if cause == "none":
+        return cause, {}, DESIGN
+    if cause == "delay":
+        p = {"delay_s": float(rng.uniform(15e-6, 60e-6))}
+        return cause, p, DESIGN.replace(effects=p)
+    if cause == "amplifier_bandwidth":
+        p = {"amplifier_bandwidth_hz": float(rng.uniform(1500.0, 3000.0))}
+        return cause, p, DESIGN.replace(bearing=p)
+    if cause == "env_stiffness":
+        p = {"kk_Nm_per_rad": r.kk_Nm_per_rad * factor(0.06, 0.12)}
+        return cause, p, DESIGN.replace(rotor=p)
+    if cause == "env_damping":
+        p = {"kv_Nms_per_rad": r.kv_Nms_per_rad * (float(rng.uniform(2.5, 6.0)) if sign > 0
+                                                   else float(rng.uniform(0.25, 0.4)))}
+        return cause, p, DESIGN.replace(rotor=p)
+    if cause == "disk_polar_inertia":
+        p = {"J2z_kgm2": r.J2z_kgm2 * (float(rng.uniform(1.1, 1.18)) if sign > 0
+                                       else float(rng.uniform(0.55, 0.8)))}
+        return cause, p, DESIGN.replace(rotor=p)
+    if cause == "speed_softening":
+        p = {"kk_drop_at_rated": float(rng.uniform(0.1, 0.3))}
+        return cause, p, DESIGN.replace(effects=p)
+    if cause == "negative_stiffness":
+        p = {"kx_N_per_m": b.kx_N_per_m * factor(0.1, 0.25)}
+        return cause, p, DESIGN.replace(bearing=p)
+    if cause == "current_gain":
+        p = {"ki_N_per_A": b.ki_N_per_A * factor(0.07, 0.2)}
+        return cause, p, DESIGN.replace(bearing=p)
+    if cause == "second_mode":
+        p = {"second_mode_hz": float(rng.uniform(300.0, 1800.0)),
+             "second_mode_damping_ratio": float(rng.uniform(0.01, 0.05)),
+             "second_mode_gain_per_kg": float(sign * rng.uniform(0.004, 0.01))}
+        return cause, p, DESIGN.replace(effects=p)
+    raise AssertionError(cause)
+
+
+def _check_recovered(cause, truth, got):
+    for k, v in truth.items():
+        assert k in got, (cause, k, got)
+        if k == "delay_s":
+            assert abs(got[k] - v) <= max(0.1 * v, 5e-6), (k, v, got[k])
+        else:
+            assert abs(got[k] - v) <= 0.1 * abs(v), (k, v, got[k])
+
+
+SEEDS = [pytest.param(s, marks=pytest.mark.slow) if s >= len(ORDER) else s for s in range(20)]
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_blind_cause_is_named_and_recovered(seed, tmp_path):
+    cause, truth, true_cfg = hidden_truth(seed)
+    d = run_rig(true_cfg, tmp_path / "set", speeds_rpm=SPEEDS, duration_s=2.0, seed=seed,
+                design_cfg=DESIGN)
+    dg = diagnose_path(d, DESIGN, with_design_effect=False)      # the directory only
+    assert dg.cause == cause, (seed, cause, truth, dg.cause, dg.parameters,
+                               [(c.cause, c.error, c.lr) for c in dg.candidates[:3]])
+    if cause == "none":
+        assert dg.parameters == {}
+        assert dg.error_nominal ** 2 < 1.25
+        return
+    _check_recovered(cause, truth, dg.parameters)
+    assert dg.error_extended ** 2 < 1.25 and dg.error_nominal > dg.error_extended
+    assert dg.gain == pytest.approx(dg.error_nominal / dg.error_extended)
+
+
+def test_combined_effects_are_not_a_confident_single_cause(tmp_path):
+    true_cfg = DESIGN.replace(effects={"delay_s": 40e-6},
+                              rotor={"kk_Nm_per_rad": 0.9 * DESIGN.rotor.kk_Nm_per_rad})
+    d = run_rig(true_cfg, tmp_path / "set", speeds_rpm=SPEEDS, seed=77, design_cfg=DESIGN)
+    dg = diagnose_path(d, DESIGN, with_design_effect=False)
+    assert dg.cause == "unexplained"
+    assert dg.best is not None and dg.best.cause in ("delay", "env_stiffness")
+    assert any("leaves error" in w for w in dg.warnings)
+    js = dg.to_json()
+    assert js["best_candidate"] == dg.best.cause
+    assert js["error_extended"] > math.sqrt(1.25)
+
+
+@pytest.mark.parametrize("f2_hz", [4800.0, 20000.0])
+def test_second_mode_outside_the_band_is_not_a_wrong_cause(f2_hz, tmp_path):
+    true_cfg = DESIGN.replace(effects={"second_mode_hz": f2_hz, "second_mode_damping_ratio": 0.02,
+                                       "second_mode_gain_per_kg": 0.005})
+    d = run_rig(true_cfg, tmp_path / "set", speeds_rpm=SPEEDS, seed=5, design_cfg=DESIGN)
+    dg = diagnose_path(d, DESIGN, with_design_effect=False)
+    assert dg.cause in ("none", "unexplained", "second_mode"), (dg.cause, dg.parameters)
+    if dg.cause == "second_mode":       # detected after all: then it must be the right mode
+        assert abs(dg.parameters["second_mode_hz"] - f2_hz) < 0.1 * f2_hz
