@@ -9,9 +9,10 @@ writes one CSV per speed plus ``measurement.toml`` (interfaces.md section 5), at
 Logged columns, row k = sample k (``t_s = k / fs``), channel order xa, xb, ya, yb:
 
 * ``x_*_m``: the board's sensor reading, i.e. the ADC code of sample k times ``adc_m_per_lsb``
-  (quantized, with the sensor noise: what the DSP saw and what a real board logs);
+  of the design config (quantized, with the sensor noise: what the DSP saw and what a real board
+  logs; the plant's ADC converts with the true config's scale);
 * ``i_*_A``: the total current command computed from sample k: the firmware's DAC code times
-  ``dac_A_per_lsb`` plus the excitation; it reaches the DAC at ``k + compute_delay_samples``;
+  the design ``dac_A_per_lsb`` plus the excitation; it reaches the DAC at ``k + compute_delay_samples``;
 * ``u_*_A``: the excitation part of ``i`` (analog summing at the current command).
 
 Extra columns (ignored by readers): ``y_*_m``, the true (noise-free, unquantized) sensor

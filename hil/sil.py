@@ -129,7 +129,9 @@ class SilBlock:
 
     ``y_m`` true sensor displacement; ``adc`` ADC codes (of y + noise); ``dac`` DAC codes;
     ``u_A`` the excitation added to the DAC current; ``x_m = adc * adc_m_per_lsb`` the reading
-    the board logs; ``i_A = dac * dac_A_per_lsb + u_A`` the total command.
+    the board logs; ``i_A = dac * dac_A_per_lsb + u_A`` the total command. The two scales are
+    the *design* config's (what the board believes its converters are); the plant converts with
+    the true config's, so a converter-scale error in the truth shows as a gain error in the log.
     """
     y_m: np.ndarray
     adc: np.ndarray
@@ -176,8 +178,10 @@ class SilLoop:
         self._lib = _load(str(path))
         self._ctrl = ctypes.create_string_buffer(int(self._lib.sil_ctrl_size()) + 16)
         c = true_cfg.controller
-        self.adc_m_per_lsb = c.adc_m_per_lsb
+        self.adc_m_per_lsb = c.adc_m_per_lsb          # the plant's converters (truth)
         self.dac_A_per_lsb = c.dac_A_per_lsb
+        self.log_adc_m_per_lsb = self.design_cfg.controller.adc_m_per_lsb   # the board's belief
+        self.log_dac_A_per_lsb = self.design_cfg.controller.dac_A_per_lsb
         self.adc_min = -(1 << (c.adc_bits - 1))
         self.adc_max = (1 << (c.adc_bits - 1)) - 1
         self.fs_hz = c.fs_hz
@@ -297,4 +301,4 @@ class SilLoop:
             y = np.empty((0, 4))
             adc = dac = np.empty((0, 4), dtype=np.int32)
         return SilBlock(y, adc, dac, np.zeros((n, 4)) if u is None else u,
-                        self.adc_m_per_lsb, self.dac_A_per_lsb, self.speed_rpm)
+                        self.log_adc_m_per_lsb, self.log_dac_A_per_lsb, self.speed_rpm)
