@@ -176,7 +176,9 @@ class SilLoop:
         path = Path(lib_path) if lib_path is not None else build_sil_library(self.design_cfg)
         self.lib_path = path
         self._lib = _load(str(path))
-        self._ctrl = ctypes.create_string_buffer(int(self._lib.sil_ctrl_size()) + 16)
+        # amb_ctrl_t storage, 8-byte aligned (int64 state inside); its size comes from the library
+        self._ctrl_mem = np.zeros(int(self._lib.sil_ctrl_size()) // 8 + 1, dtype=np.uint64)
+        self._ctrl = ctypes.c_void_p(self._ctrl_mem.ctypes.data)
         c = true_cfg.controller
         self.adc_m_per_lsb = c.adc_m_per_lsb          # the plant's converters (truth)
         self.dac_A_per_lsb = c.dac_A_per_lsb
