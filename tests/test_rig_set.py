@@ -203,3 +203,31 @@ def test_rig_command_writes_a_set(tmp_path):
     assert r.returncode == 0, r.stderr
     meta = tomllib.loads((tmp_path / "o" / "measurement.toml").read_text())
     assert [run["speed_rpm"] for run in meta["run"]] == [0.0, 2000.0]
+
+
+@pytest.mark.parametrize("sets", [
+    ["bearing.amplifier_bandwidth_hz=2000"],
+    ["rotor.kk_Nm_per_rad=480000"],
+    ["effects.second_mode_hz=1800", "effects.second_mode_damping_ratio=0.02",
+     "effects.second_mode_gain_per_kg=0.05"],
+    ["effects.kk_drop_at_rated=0.6"],
+    ["bearing.ki_N_per_A=215"],
+])
+def test_rig_plant_is_the_truth_not_the_design(tmp_path, sets):
+    """For each kind of hidden change the plant seen in the log (IV estimate) matches the true
+    sampled plant better than the design plant, at the frequencies where they differ."""
+    truth = with_overrides(DESIGN, sets)
+    rpm = 4000.0
+    out = run_rig(truth, tmp_path / "s", speeds_rpm=(rpm,), duration_s=4.0, seed=11,
+                  design_cfg=DESIGN)
+    _, d = _read(out / "run_4000rpm.csv")
+    fq = np.geomspace(60.0, 3000.0, 25)
+    f, P = _plant_estimate(d, fq)
+    Pt = freqresp(sampled_plant(truth, rpm), f)
+    Pd = freqresp(sampled_plant(DESIGN, rpm), f)
+    diff = np.array([abs(Pt[k, 0, 0] - Pd[k, 0, 0]) / abs(Pt[k, 0, 0]) for k in range(len(f))])
+    sel = diff > 0.05
+    assert sel.any()
+    e_t = np.median([abs(P[k, 0, 0] - Pt[k, 0, 0]) / abs(Pt[k, 0, 0]) for k in np.flatnonzero(sel)])
+    e_d = np.median([abs(P[k, 0, 0] - Pd[k, 0, 0]) / abs(Pd[k, 0, 0]) for k in np.flatnonzero(sel)])
+    assert e_t < 0.5 * e_d
