@@ -98,11 +98,24 @@ def write_report(cfg: Config, out_dir: str | Path, quick: bool = False) -> Path:
         add("## 2. Frequency response: sensitivity of each channel (ISO 14839-3)\n")
         add("Multisine (10 Hz .. 4 kHz, log-spaced lines) added at the sensor of one channel, "
             "`S_jj = X_j / D_j`, against the analytic `(I + P K)^-1` of the sampled-data loop.\n")
+        sens = []
+        from codegen import analysis
+        v_loss = analysis.stable_speed_range(cfg, criterion="loop")[1]
+        speeds_s = [0.0]
+        if math.isfinite(v_loss) and v_loss < cfg.rotor.rated_speed_rpm:
+            # a whole-1000 rpm speed well below the loss of loop stability (near the loss the
+            # precession is barely damped: a huge, slowly settling sensitivity peak)
+            v_ok = 1000.0 * math.floor((v_loss - 1500.0) / 1000.0)
+            if v_ok > 0:
+                speeds_s.append(v_ok)
+        speeds_s.append(cfg.rotor.rated_speed_rpm)
+        add(f"The analysis loses loop stability (any pole) at {v_loss:g} rpm"
+            f"{'' if v_loss < cfg.rotor.max_speed_rpm else ' (never)'}; measured at "
+            f"{', '.join(f'{v:g}' for v in speeds_s)} rpm.\n")
         add("| speed (rpm) | stable | max err (dB) | max err (deg) | peak per channel | "
             "analytic peak | zone |")
         add("|---|---|---|---|---|---|---|")
-        sens = []
-        for rpm in (0.0, cfg.rotor.rated_speed_rpm):
+        for rpm in speeds_s:
             s = E.sensitivity(cfg, rpm, period_s=0.5 if quick else 1.0)
             sens.append(s)
             if s.stable:

@@ -98,8 +98,9 @@ def test_env_frequency_and_damping_from_sil_impulse_match_analysis():
     assert abs(fit2.freq_hz - fit.freq_hz) > 1.0
 
 
-def test_sensitivity_matches_analytic_and_iso_zone_at_standstill():
-    s = E.sensitivity(CFG, 0.0)
+@pytest.mark.parametrize("rpm", [0.0, 3000.0])
+def test_sensitivity_matches_analytic_and_iso_zone(rpm):
+    s = E.sensitivity(CFG, rpm)
     assert s.stable
     assert s.f_hz.min() <= 10.5 and s.f_hz.max() >= 3990.0
     assert s.max_error_db < 0.5
@@ -108,6 +109,13 @@ def test_sensitivity_matches_analytic_and_iso_zone_at_standstill():
     assert np.all(s.peak <= s.analytic_peak * 1.01)
     assert np.all(s.peak >= s.analytic_peak * 0.95)
     assert all(z == E.iso_zone(p) for z, p in zip(s.zones, s.peak))
+    assert s.zones == ["A"] * 4
+
+
+def test_sensitivity_at_an_unstable_speed_is_refused():
+    """At rated speed the default loop is unstable (analysis: precession and nutation): SIL
+    saturates instead of returning numbers."""
+    assert not E.sensitivity(CFG, CFG.rotor.rated_speed_rpm, period_s=0.3).stable
 
 
 def test_iso_zone_limits():
