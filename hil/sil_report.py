@@ -215,6 +215,16 @@ def write_report(cfg: Config, out_dir: str | Path, quick: bool = False) -> Path:
             r = E.speed_ramp(cfg, fc1, step_rpm=step)
             ramps.append(r)
             add(f"| {fc1:g} | {_fmt_rpm(r.lost_rpm)} | {_fmt_rpm(r.analysis_lost_rpm)} |")
+        if cfg.controller.integral_corner_hz > 0:
+            cfg_pd = cfg.replace(controller={"integral_corner_hz": 0.0})
+            add(f"\nThe same ramps with the design **without integral action** "
+                f"(`controller.integral_corner_hz = 0`; the integral part is what destabilizes "
+                f"the precession):\n")
+            add("| fc1 (Hz) | SIL loses stability at | analysis |")
+            add("|---|---|---|")
+            for fc1 in fc1_list:
+                r = E.speed_ramp(cfg_pd, fc1, step_rpm=step)
+                add(f"| {fc1:g} | {_fmt_rpm(r.lost_rpm)} | {_fmt_rpm(r.analysis_lost_rpm)} |")
         add("\nPer speed (fresh start each) and branch: SIL growth rate measured with an "
             "excitation aimed at the branch, beside the analysis' largest real part in that band "
             "(1/s; `n/m`: not measurable, the loop saturated first; `decayed`: below the "

@@ -143,10 +143,14 @@ def test_recovery_after_dac_saturation_without_windup():
     assert r.final_current_A < 1e-3
 
 
+@pytest.mark.parametrize("integral_hz", [5.0, 0.0])
 @pytest.mark.parametrize("fc1", [1040.0, 1090.0, 1140.0, 1190.0])
-def test_speed_ramp_loses_stability_where_the_analysis_says(fc1):
-    r = E.speed_ramp(CFG, fc1)
-    assert r.analysis_lost_rpm is not None     # this plant: the precession at ~6000 rpm
+def test_speed_ramp_loses_stability_where_the_analysis_says(fc1, integral_hz):
+    """Default design: the precession whirl at ~6000 rpm; without integral action: the
+    nutation whirl at ~15000 rpm."""
+    cfg = CFG.replace(controller={"integral_corner_hz": integral_hz})
+    r = E.speed_ramp(cfg, fc1)
+    assert r.analysis_lost_rpm is not None
     assert r.lost_rpm is not None
     assert abs(r.lost_rpm - r.analysis_lost_rpm) <= 1200.0 + 1e-9
     # below the loss every segment stayed linear and bounded
