@@ -529,3 +529,275 @@ def diagnose_path(path, cfg: Config, resolution_hz: float = 5.0, **kw) -> Diagno
     nper = nperseg_for(float(fs), resolution_hz) if isinstance(fs, (int, float)) and fs > 0 else None
     ms = read_measurement(path, nperseg=nper, max_speed_rpm=max(cfg.rotor.max_speed_rpm, 1.0))
     return diagnose(ms, cfg, resolution_hz, **kw)
+
+
+# ============================================================================ summary form
+SUMMARY_WHATS = ("env_frequency_no_notch", "stable_fc1_band", "optimum_fc1_band", "flag_frequency",
+                 "flag_amplitude_rise_db")
+_SCAN_HZ = np.arange(700.0, 1400.0 + 1e-9, 5.0)     # fc1 scan for the bands (5 Hz, the table step)
+
+
+@dataclass(frozen=True)
+class Quantity:
+    name: str
+    what: str
+    value: float
+    sigma: float
+    unit: str
+    speed_rpm: float = 0.0
+    grades: int = 2
+    fc1_hz: float | None = None
+    edge: str = ""
+    speeds: tuple[float, ...] = ()
+    note: str = ""
+
+
+def read_summary(path) -> tuple[list[Quantity], dict[str, Any]]:
+    """Read a summary TOML (``kind = "summary"``; schema in ``hil/data/paper_measurements.toml``)."""
+    from codegen.errors import InputError
+    from .measurement import _load_toml, resolve_toml
+    p = resolve_toml(path)
+    data = _load_toml(p)
+    qs = data.get("quantity")
+    if not isinstance(qs, list) or not qs:
+        raise InputError(f"{p}: a summary needs [[quantity]] tables (name, what, value, sigma)")
+    out = []
+    for k, q in enumerate(qs):
+        where = f"{p}: quantity[{k}]"
+        for key in ("name", "what", "value", "sigma"):
+            if key not in q:
+                raise InputError(f"{where}: missing key {key}")
+        if q["what"] not in SUMMARY_WHATS:
+            raise InputError(f"{where}.what = {q['what']!r}: allowed {', '.join(SUMMARY_WHATS)}")
+        for key in ("value", "sigma"):
+            v = q[key]
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise InputError(f"{where}.{key} = {v!r}: expected a finite number")
+        if q["sigma"] <= 0:
+            raise InputError(f"{where}.sigma = {q['sigma']!r}: expected a number > 0")
+        edge = q.get("edge", "")
+        if q["what"] in ("stable_fc1_band", "optimum_fc1_band") and edge not in ("lo", "hi"):
+            raise InputError(f"{where}.edge = {edge!r}: allowed 'lo' or 'hi'")
+        speeds = tuple(float(s) for s in q.get("speeds", ()))
+        if q["what"] == "flag_amplitude_rise_db" and len(speeds) != 2:
+            raise InputError(f"{where}.speeds = {q.get('speeds')!r}: expected two speeds, rpm")
+        grades = q.get("grades", 2)
+        if not isinstance(grades, int) or not 0 <= grades <= 4:
+            raise InputError(f"{where}.grades = {grades!r}: allowed an integer 0..4")
+        out.append(Quantity(str(q["name"]), q["what"], float(q["value"]), float(q["sigma"]),
+                            str(q.get("unit", "")), float(q.get("speed_rpm", 0.0)), grades,
+                            float(q["fc1_hz"]) if "fc1_hz" in q else None, edge, speeds,
+                            str(q.get("note", ""))))
+    meta = {k: v for k, v in data.items() if k != "quantity"}
+    return out, meta
+
+
+class _SummaryModel:
+    """Every summary quantity for one config, on the board (sampled) or the ideal continuous
+    loop; results cached per call."""
+
+    def __init__(self, sampled: bool):
+        self.sampled = sampled
+
+    def predict(self, cfg: Config, qs: list[Quantity]) -> list[float]:
+        from codegen import analysis
+        cache: dict[tuple, Any] = {}
+
+        def band(grades: int, speed: float):
+            key = ("band", grades, speed)
+            if key not in cache:
+                c = cfg.replace(notch={"grades": grades})
+                sw = analysis.sweep(c, list(_SCAN_HZ), [speed], sampled=self.sampled)
+                z = np.asarray(sw.flag_damping)[:, 0]
+                cache[key] = (z, _edges(z, _SCAN_HZ))
+            return cache[key]
+
+        out = []
+        for q in qs:
+            try:
+                if q.what == "env_frequency_no_notch":
+                    c = cfg.replace(notch={"grades": 0})
+                    v = analysis.env_pole(c, q.speed_rpm, None, self.sampled).freq_hz
+                elif q.what == "stable_fc1_band":
+                    lo, hi = band(q.grades, q.speed_rpm)[1]
+                    v = lo if q.edge == "lo" else hi
+                elif q.what == "optimum_fc1_band":
+                    z, (lo, hi) = band(q.grades, q.speed_rpm)
+                    if math.isnan(lo):
+                        v = math.nan
+                    else:
+                        ok = (_SCAN_HZ >= lo) & (_SCAN_HZ <= hi)
+                        good = ok & (z >= 0.9 * z[ok].max())
+                        sel = _SCAN_HZ[good]
+                        v = float(sel.min() if q.edge == "lo" else sel.max())
+                elif q.what == "flag_frequency":
+                    c = cfg.replace(notch={"grades": q.grades})
+                    v = analysis.flag_branch(c, q.speed_rpm, q.fc1_hz, self.sampled).freq_hz
+                else:                                   # flag_amplitude_rise_db
+                    c = cfg.replace(notch={"grades": q.grades})
+                    z0 = analysis.flag_branch(c, q.speeds[0], q.fc1_hz, self.sampled).damping_ratio
+                    z1 = analysis.flag_branch(c, q.speeds[1], q.fc1_hz, self.sampled).damping_ratio
+                    v = 20 * math.log10(z0 / z1) if z0 > 0 and z1 > 0 else math.nan
+            except Exception:  # noqa: BLE001 - a model that cannot produce the number: NaN
+                v = math.nan
+            out.append(float(v))
+        return out
+
+
+def _edges(z: np.ndarray, f: np.ndarray) -> tuple[float, float]:
+    """Edges (Hz) of the stable run (z > 0) holding the best damping, linearly interpolated."""
+    if not (z > 0).any():
+        return math.nan, math.nan
+    k = int(np.argmax(z))
+    a = k
+    while a > 0 and z[a - 1] > 0:
+        a -= 1
+    b = k
+    while b < len(z) - 1 and z[b + 1] > 0:
+        b += 1
+    lo = f[a] if a == 0 else f[a - 1] + (f[a] - f[a - 1]) * (-z[a - 1]) / (z[a] - z[a - 1])
+    hi = f[b] if b == len(z) - 1 else f[b] + (f[b + 1] - f[b]) * z[b] / (z[b] - z[b + 1])
+    return float(lo), float(hi)
+
+
+NAN_PENALTY = 30.0       # residual (in sigma) of a number a model cannot produce (no stable fc1)
+
+
+def _z(pred: list[float], qs: list[Quantity]) -> np.ndarray:
+    return np.array([(p - q.value) / q.sigma if math.isfinite(p) else NAN_PENALTY
+                     for p, q in zip(pred, qs)])
+
+
+@dataclass
+class SummaryDiagnosis:
+    quantities: list[Quantity]
+    meta: dict[str, Any]
+    predictions: dict[str, list[float]]          # model name -> value per quantity
+    errors: dict[str, float]                     # model name -> sqrt(mean z^2)
+    candidates: list[dict[str, Any]]
+    cause: str
+    parameters: dict[str, float]
+    error_nominal: float
+    error_extended: float
+    extended: Config
+    notes: list[str] = field(default_factory=list)
+    fit_time_s: float = 0.0
+
+    def discrepancies(self, model: str = "board") -> list[tuple[str, float, float, float]]:
+        """(name, measured, predicted, z) sorted by |z|, largest first."""
+        rows = [(q.name, q.value, p, float(z)) for q, p, z in
+                zip(self.quantities, self.predictions[model], _z(self.predictions[model],
+                                                                  self.quantities))]
+        return sorted(rows, key=lambda r: -abs(r[3]))
+
+    def to_json(self) -> dict[str, Any]:
+        return {
+            "cause": self.cause, "parameters": self.parameters,
+            "error_nominal": self.error_nominal, "error_extended": self.error_extended,
+            "gain": self.error_nominal / self.error_extended if self.error_extended > 0 else None,
+            "metric": SUMMARY_METRIC,
+            "candidates": self.candidates,
+            "kind": "summary",
+            "quantities": [{"name": q.name, "what": q.what, "measured": q.value, "sigma": q.sigma,
+                            "unit": q.unit,
+                            **{f"predicted_{m}": self.predictions[m][i] for m in self.predictions}}
+                           for i, q in enumerate(self.quantities)],
+            "model_errors": self.errors,
+            "largest_discrepancies": [{"name": n, "measured": v, "predicted": p, "z": z}
+                                      for n, v, p, z in self.discrepancies()[:3]],
+            "notes": self.notes, "fit_time_s": self.fit_time_s,
+        }
+
+    def text(self) -> str:
+        L = [f"summary: {self.meta.get('source', '')}",
+             f"{'quantity':32s} {'measured':>9s} {'board':>9s} {'ideal':>9s} {'extended':>9s}"]
+        for i, q in enumerate(self.quantities):
+            L.append(f"{q.name:32s} {q.value:9.1f} {self.predictions['board'][i]:9.1f} "
+                     f"{self.predictions['continuous'][i]:9.1f} {self.predictions['extended'][i]:9.1f}"
+                     f"  {q.unit}")
+        L.append(f"error (rms z): board {self.errors['board']:.3g}, ideal continuous "
+                 f"{self.errors['continuous']:.3g}, extended {self.errors['extended']:.3g}")
+        p = ", ".join(f"{k} = {v:.5g}" for k, v in self.parameters.items())
+        L.append(f"cause: {self.cause}" + (f" ({p})" if p else "") +
+                 f"; gain {self.error_nominal / self.error_extended:.3g}")
+        for c in self.candidates:
+            pp = ", ".join(f"{k} = {v:.4g}" for k, v in c["parameters"].items())
+            L.append(f"  {c['cause']:20s} error {c['error']:8.3g}  {pp}")
+        L += [f"note: {n}" for n in self.notes]
+        return "\n".join(L) + "\n"
+
+
+SUMMARY_METRIC = ("sqrt(mean(z^2)), z = (predicted - measured) / sigma over the summary's numbers "
+                  f"(a number a model cannot produce counts as z = {NAN_PENALTY:g})")
+
+
+def diagnose_summary(path, cfg: Config) -> SummaryDiagnosis:
+    """The summary form: what the design model on the board and the same rotor under an ideal
+    continuous controller predict for every measured number; the one-parameter candidates
+    fitted on the board model (the second mode is not fitted: a summary of ENV numbers does not
+    constrain three mode parameters); the gain."""
+    with single_thread_blas():
+        return _diagnose_summary(path, cfg)
+
+
+def _diagnose_summary(path, cfg: Config) -> SummaryDiagnosis:
+    t0 = time.perf_counter()
+    qs, meta = read_summary(path)
+    board, cont = _SummaryModel(True), _SummaryModel(False)
+    preds = {"board": board.predict(cfg, qs), "continuous": cont.predict(cfg, qs)}
+    errs = {k: float(np.sqrt(np.mean(_z(v, qs) ** 2))) for k, v in preds.items()}
+    n = len(qs)
+    fits = []
+    for cand in candidates(cfg):
+        if cand.n_params != 1:
+            continue
+        lo, hi = cand.lo[0], cand.hi[0]
+
+        def cost(x, cand=cand):
+            x = min(max(x, lo), hi)
+            try:
+                c = cand.apply(cfg, cand.from_x((x,)))
+            except Exception:  # noqa: BLE001 - out of the config's range
+                return 1e9
+            return float(np.sum(_z(board.predict(c, qs), qs) ** 2))
+
+        grid = np.linspace(lo, hi, 9)
+        costs = [cost(g) for g in grid]
+        k = int(np.argmin(costs))
+        a, b = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
+        r = optimize.minimize_scalar(cost, bounds=(a, b), method="bounded",
+                                     options={"xatol": 1e-3 * (hi - lo), "maxiter": 14})
+        x, c2 = (r.x, r.fun) if r.fun <= costs[k] else (grid[k], costs[k])
+        vals = cand.from_x((x,))
+        fits.append({"cause": cand.cause, "parameters": {cand.names[0]: float(vals[0])},
+                     "error": math.sqrt(c2 / n), "chi2": c2,
+                     "score": c2 + math.log(n), "config": cand.apply(cfg, vals)})
+    fits.sort(key=lambda f: f["score"])
+    chi2_nom = float(np.sum(_z(preds["board"], qs) ** 2))
+    best = fits[0]
+    notes = []
+    # Significance for a handful of numbers: the likelihood-ratio test (chi2_1, 5 %: 3.84; 2.71
+    # for a one-sided parameter); "explains" = the remaining rms z is at most 2 (numbers read
+    # from figures).
+    lr = chi2_nom - best["chi2"]
+    if lr > 3.84 and best["error"] <= 2.0:
+        cause, params, ext, e_ext = best["cause"], best["parameters"], best["config"], best["error"]
+    elif errs["board"] <= 2.0:
+        cause, params, ext, e_ext = "none", {}, cfg, errs["board"]
+    else:
+        cause, params, ext, e_ext = "unexplained", {}, cfg, errs["board"]
+        if lr > 3.84:
+            params, ext, e_ext = best["parameters"], best["config"], best["error"]
+            notes.append(f"best single cause {best['cause']} ({_fmt_params(best['parameters'])}) "
+                         f"leaves rms z = {best['error']:.3g}: no single candidate explains all "
+                         f"the numbers")
+    ties = [f["cause"] for f in fits[1:] if f["score"] - best["score"] < 2.0]
+    for t in ties:
+        sep = SEPARATING_DATA.get(frozenset({best["cause"], t}), "more measured numbers")
+        notes.append(f"tie: {best['cause']} and {t} explain the numbers about equally; to "
+                     f"separate them: {sep}")
+    preds["extended"] = board.predict(ext, qs)
+    errs["extended"] = float(np.sqrt(np.mean(_z(preds["extended"], qs) ** 2)))
+    cands = [{k: v for k, v in f.items() if k != "config"} for f in fits]
+    return SummaryDiagnosis(qs, meta, preds, errs, cands, cause, params, errs["board"], e_ext,
+                            ext, notes, time.perf_counter() - t0)

@@ -193,3 +193,41 @@ def _clean(obj):
     if isinstance(obj, (np.floating, np.integer)):
         return _clean(obj.item())
     return obj
+
+
+def write_summary_report(res, out_dir: str | Path) -> Path:
+    """The summary form's report: ``diagnosis.md``, ``extended.toml``, ``diagnosis.json``."""
+    from .diagnose import SUMMARY_METRIC
+    out = Path(out_dir)
+    L = ["# Diagnosis of a summary of measured numbers", "",
+         f"Source: {res.meta.get('source', '')}", "",
+         f"**Cause: `{res.cause}`**" + (f" ({', '.join(f'{k} = {v:.5g}' for k, v in res.parameters.items())})"
+                                        if res.parameters else ""), "",
+         f"- error (design model on the board) = {res.error_nominal:.4g}, error (extended) = "
+         f"{res.error_extended:.4g}, gain = {res.error_nominal / res.error_extended:.4g}",
+         f"- error of the same rotor under an ideal continuous controller = "
+         f"{res.errors['continuous']:.4g}",
+         f"- metric: {SUMMARY_METRIC}", "",
+         "| quantity | measured | sigma | board (design model) | ideal continuous | extended | note |",
+         "|---|---|---|---|---|---|---|"]
+    for i, q in enumerate(res.quantities):
+        L.append(f"| {q.name} | {q.value:g} {q.unit} | {q.sigma:g} | {res.predictions['board'][i]:.1f} | "
+                 f"{res.predictions['continuous'][i]:.1f} | {res.predictions['extended'][i]:.1f} | "
+                 f"{q.note} |")
+    L += ["", "## Largest discrepancies (design model on the board)", ""]
+    for n, v, p, z in res.discrepancies()[:4]:
+        L.append(f"- {n}: measured {v:g}, predicted {p:.1f} ({z:+.1f} sigma)")
+    L += ["", "## Candidates (fitted on the board model)", "", "| cause | parameters | error |",
+          "|---|---|---|"]
+    for c in res.candidates:
+        L.append(f"| {c['cause']} | {', '.join(f'{k} = {v:.5g}' for k, v in c['parameters'].items())} "
+                 f"| {c['error']:.4g} |")
+    L += [""] + [f"> {n}" for n in res.notes] + [""]
+    with atomic_dir(out) as tmp:
+        (tmp / "diagnosis.md").write_text("\n".join(L), encoding="utf-8")
+        head = (f"extended config written by amb-codesign diagnose (summary form)\ncause: {res.cause}"
+                + "".join(f"\n{k} = {v:.6g}" for k, v in res.parameters.items()))
+        (tmp / "extended.toml").write_text(to_toml(res.extended, header=head), encoding="utf-8")
+        (tmp / "diagnosis.json").write_text(json.dumps(_clean(res.to_json()), indent=1) + "\n",
+                                            encoding="utf-8")
+    return out
