@@ -462,7 +462,9 @@ class Scan:
         return self.analysis_rate[band] > 0.0
 
     def judged(self, band: str) -> np.ndarray:
-        return np.isfinite(self.sil_rate[band])
+        """Speeds where SIL gave a verdict (a rate, or ``-inf``: decayed) and the analysis has
+        a mode in the band."""
+        return ~np.isnan(self.sil_rate[band]) & np.isfinite(self.analysis_rate[band])
 
     def disagreements(self, band: str) -> np.ndarray:
         """Measured speeds where SIL and analysis disagree on stability, except within one grid
