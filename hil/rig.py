@@ -168,14 +168,16 @@ def _record(loop: SilLoop, rpm: float, n: int, n_settle: int, kind: str, chans, 
     dac_max = (1 << (c.dac_bits - 1)) - 1
     adc_max = (1 << (c.adc_bits - 1)) - 1
     log = slice(n_settle, n_settle + n)
-    sat_dac = np.abs(blk.dac[log]) >= dac_max
-    sat_adc = np.abs(blk.adc[log]) >= adc_max
-    if sat_dac.any() or sat_adc.any():
-        k = int(np.argmax(sat_dac.any(axis=1) | sat_adc.any(axis=1)))
-        what = "DAC" if sat_dac.any() else "ADC"
+    sat_dac = np.any(np.abs(blk.dac) >= dac_max, axis=1)
+    sat_adc = np.any(np.abs(blk.adc) >= adc_max, axis=1)
+    bad = sat_dac | sat_adc
+    if bad[: n_settle + n].any():
+        k = int(np.argmax(bad))
+        what = "DAC" if sat_dac[k] else "ADC"
         raise RigUnstableError(
-            f"the loop saturates the {what} at {rpm:g} rpm (t = {k / fs:.3f} s into the record): "
-            f"unstable or excitation too large; no record written")
+            f"the loop saturates the {what} at {rpm:g} rpm, {k / fs:.3f} s after the start "
+            f"(settling {n_settle / fs:g} s + record): the closed loop is unstable at this speed "
+            f"or the excitation ({rms_A:g} A rms) is too large; no record written")
     return _Record(rpm, u_all[log], blk.i_A[log], blk.x_m[log], blk.y_m[log])
 
 
