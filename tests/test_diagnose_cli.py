@@ -1,0 +1,134 @@
+"""The diagnose command end to end: JSON on stdout exactly as interfaces.md section 5, the report
+and an extended.toml every command accepts; the summary form; the ENV local fit."""
+from __future__ import annotations
+
+import json
+import math
+
+import numpy as np
+import pytest
+
+from codegen.cli import main
+from codegen.config import load_config, to_toml
+from codegen.lti import feedback_closed_loop
+from codegen.model import sampled_plant
+from hil.diagnose import diagnose_summary, env_mode
+from hil.rig import run_rig
+
+from test_diagnose_synth import SPEEDS, synth_config
+
+DESIGN = synth_config()
+
+
+@pytest.fixture(scope="module")
+def delay_set(tmp_path_factory):
+    root = tmp_path_factory.mktemp("cli")
+    cfg_path = root / "design.toml"
+    cfg_path.write_text(to_toml(DESIGN))
+    d = run_rig(DESIGN.replace(effects={"delay_s": 35e-6}), root / "set", speeds_rpm=SPEEDS,
+                seed=11, design_cfg=DESIGN)
+    return d, cfg_path, root
+
+
+def test_json_report_and_extended_config(delay_set, capsys):
+    d, cfg_path, root = delay_set
+    out = root / "report"
+    assert main(["diagnose", str(d), "--config", str(cfg_path), "--json", "--out", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert text.count("\n") == 1
+    js = json.loads(text)
+    for key in ("cause", "parameters", "error_nominal", "error_extended", "gain", "metric",
+                "candidates"):
+        assert key in js
+    assert js["cause"] == "delay"
+    assert abs(js["parameters"]["delay_s"] - 35e-6) < 3.5e-6
+    assert js["gain"] == pytest.approx(js["error_nominal"] / js["error_extended"])
+    assert {c["cause"] for c in js["candidates"]} >= {"delay", "amplifier_bandwidth",
+                                                      "env_stiffness", "second_mode"}
+    for c in js["candidates"]:
+        assert set(c) >= {"cause", "parameters", "error", "score"}
+    assert all(cc["ok"] and cc["sign"] == 1 for cc in js["controller_check"])
+    # what the extension changes for the design (codegen.analysis on both models)
+    de = js["design_effect"]
+    assert len(de["nominal"]["flag_branch"]) == len(SPEEDS)
+    # the report and the extended config
+    md = (out / "diagnosis.md").read_text()
+    assert "Cause: `delay`" in md and "frf_0rpm.png" in md
+    assert (out / "frf_12000rpm.png").stat().st_size > 10000
+    ext = load_config(out / "extended.toml")
+    assert abs(ext.effects.delay_s - 35e-6) < 3.5e-6
+    assert ext.rotor == DESIGN.rotor
+    # accepted by the other commands
+    assert main(["config", "--config", str(out / "extended.toml")]) == 0
+    assert "delay_s = 3" in capsys.readouterr().out
+
+
+def test_text_output(delay_set, capsys):
+    d, cfg_path, _ = delay_set
+    assert main(["diagnose", str(d), "--config", str(cfg_path)]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith("cause: delay")
+
+
+def test_env_local_fit_recovers_a_known_pole():
+    """The local fit on the exact closed-loop response at 5 Hz lines returns the loop's pole."""
+    from codegen import analysis
+    from codegen.design import design_controller
+    from codegen.discretize import discrete_controller_ss, discretize
+    from codegen.lti import freqresp
+    f = np.arange(700.0, 1600.0, 5.0)
+    cl = feedback_closed_loop(sampled_plant(DESIGN, 0.0),
+                              discrete_controller_ss(discretize(design_controller(DESIGN))))
+    fm, zm = env_mode(f, freqresp(cl, f))
+    m = analysis.flag_branch(DESIGN, 0.0)
+    assert abs(fm - m.freq_hz) < 0.3
+    assert abs(zm - m.damping_ratio) < 0.1 * m.damping_ratio
+
+
+def test_summary_form_recovers_kk(tmp_path):
+    """A summary generated from a model with kk changed: env_stiffness is named and recovered."""
+    from codegen import analysis
+    cfg = DESIGN
+    true = cfg.replace(rotor={"kk_Nm_per_rad": 0.92 * cfg.rotor.kk_Nm_per_rad})
+    f0 = analysis.env_pole(true.replace(notch={"grades": 0}), 0.0).freq_hz
+    f_flag0 = analysis.flag_branch(true, 0.0).freq_hz
+    f_flag6 = analysis.flag_branch(true, 6000.0).freq_hz
+    text = f'''kind = "summary"
+source = "generated"
+[[quantity]]
+name = "f_p1"
+what = "env_frequency_no_notch"
+value = {f0}
+sigma = 2.0
+[[quantity]]
+name = "flag0"
+what = "flag_frequency"
+grades = 2
+fc1_hz = 1095.0
+value = {f_flag0}
+sigma = 2.0
+[[quantity]]
+name = "flag6"
+what = "flag_frequency"
+grades = 2
+fc1_hz = 1095.0
+speed_rpm = 6000.0
+value = {f_flag6}
+sigma = 2.0
+'''
+    p = tmp_path / "summary.toml"
+    p.write_text(text)
+    res = diagnose_summary(tmp_path, cfg)
+    assert res.cause == "env_stiffness", res.text()
+    assert abs(res.parameters["kk_Nm_per_rad"] / true.rotor.kk_Nm_per_rad - 1) < 0.01
+    assert res.error_extended < 0.5 < res.error_nominal
+    js = res.to_json()
+    assert js["kind"] == "summary" and len(js["quantities"]) == 3
+    assert math.isfinite(js["quantities"][0]["predicted_continuous"])
+
+
+def test_summary_schema_errors(tmp_path, capsys):
+    p = tmp_path / "s.toml"
+    p.write_text('kind = "summary"\n[[quantity]]\nname = "a"\nwhat = "wobble"\nvalue = 1\nsigma = 1\n')
+    assert main(["diagnose", str(p)]) == 2
+    assert "what = 'wobble'" in capsys.readouterr().err
