@@ -301,6 +301,54 @@ def write_report(cfg: Config, out_dir: str | Path, quick: bool = False) -> Path:
         plt.legend(fontsize=7)
         _fig(tmp / "recovery.png")
         add("![recovery](recovery.png)\n")
+        # ---- virtual rig
+        add("## 7. The virtual test rig (hil.rig): what a measurement set shows\n")
+        from codegen.lti import freqresp
+        from codegen.model import sampled_plant
+        from scipy import signal as _sig
+        from .rig import run_rig
+        truth = cfg.replace(effects={"delay_s": cfg.effects.delay_s + 50e-6})
+        rig_dir = tmp / "rig_set"
+        run_rig(truth, rig_dir, speeds_rpm=(0.0,), duration_s=2.0, seed=0, design_cfg=cfg)
+        data = np.loadtxt(rig_dir / "run_0rpm.csv", delimiter=",", skiprows=1)
+        u, i_, x = data[:, 1:5], data[:, 5:9], data[:, 9:13]
+        nper = 1000
+        fs = cfg.controller.fs_hz
+        Sxu = np.empty((nper // 2 + 1, 4, 4), complex)
+        Siu = np.empty_like(Sxu)
+        for cc in range(4):
+            for rr in range(4):
+                f_r, Sxu[:, rr, cc] = _sig.csd(u[:, cc], x[:, rr], fs=fs, nperseg=nper)
+                _, Siu[:, rr, cc] = _sig.csd(u[:, cc], i_[:, rr], fs=fs, nperseg=nper)
+        sel = (f_r >= 20) & (f_r <= 4000)
+        P_est = (Sxu[sel] @ np.linalg.inv(Siu[sel]))[:, 0, 0]
+        fr = f_r[sel]
+        P_true = freqresp(sampled_plant(truth, 0.0), fr)[:, 0, 0]
+        P_des = freqresp(sampled_plant(cfg, 0.0), fr)[:, 0, 0]
+        k2 = np.argmin(np.abs(fr - 2000.0))
+        add("`run_rig` with a hidden extra 50 us transport delay in the truth (firmware built "
+            "from this config), 0 rpm, 2 s, random excitation 0.2 A rms on all channels, 20 nm "
+            "sensor noise. The closed-loop plant estimate from the log, `P = S_xu S_iu^-1` "
+            "(excitation as instrument), against the design and the true sampled plant: at "
+            f"2 kHz the phase of P_xa,xa is {np.degrees(np.angle(P_est[k2])):.1f} deg measured, "
+            f"{np.degrees(np.angle(P_true[k2])):.1f} deg true, "
+            f"{np.degrees(np.angle(P_des[k2])):.1f} deg design. The set itself is written by "
+            "`amb-codesign rig` (interfaces.md section 5) and read by `diagnose`.\n")
+        plt.figure(figsize=(7, 4.5))
+        ax1 = plt.subplot(2, 1, 1)
+        ax2 = plt.subplot(2, 1, 2, sharex=ax1)
+        for P, st, lab in ((P_est, ".", "rig estimate"), (P_true, "-", "true plant"),
+                           (P_des, "--", "design plant")):
+            ax1.loglog(fr, np.abs(P), st, ms=2, lw=0.8, label=lab)
+            ax2.semilogx(fr, np.degrees(np.angle(P / P_des)), st, ms=2, lw=0.8)
+        ax1.set_ylabel("|P_xa,xa| (m/A)")
+        ax1.legend(fontsize=7)
+        ax2.set_ylabel("phase vs design (deg)")
+        ax2.set_xlabel("f (Hz)")
+        _fig(tmp / "rig_plant.png")
+        add("![rig plant estimate](rig_plant.png)\n")
+        import shutil as _sh
+        _sh.rmtree(rig_dir)
         add(f"\n_Report generated in {time.perf_counter() - t_start:.1f} s "
             f"({'quick' if quick else 'full'} mode)._\n")
         (tmp / "sil_report.md").write_text("\n".join(lines) + "\n", encoding="utf-8")

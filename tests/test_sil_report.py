@@ -10,7 +10,7 @@ def test_sil_command_quick_report(tmp_path):
     assert r.returncode == 0, r.stderr
     md = (out / "sil_report.md").read_text()
     for png in ("env_impulse.png", "sensitivity.png", "fig2_fig14a.png", "speed_scan.png",
-                "fig13.png", "recovery.png"):
+                "fig13.png", "recovery.png", "rig_plant.png"):
         assert (out / png).stat().st_size > 1000
         assert f"({png})" in md
     assert "1126" in md                      # the ENV of the default design, SIL and analysis
