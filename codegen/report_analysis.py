@@ -253,6 +253,30 @@ def _fig8(cfg: Config, cal_cfg: Config, g: Grids, path: Path) -> list[dict]:
     return rows
 
 
+def _fig13(cfgs: dict[str, Config], g: Grids, path: Path) -> None:
+    import matplotlib.pyplot as plt
+    fc1 = np.arange(900.0, 1300.0 + 1e-9, g.fc1_step_hz / 2)
+    fig, ax = plt.subplots(figsize=(8.0, 4.8))
+    ax.axvspan(*MEASURED["band_hz"], color="tab:green", alpha=0.15,
+               label="measured stable band 1046-1120 Hz")
+    ax.axhspan(-1.0, 0.0, color="tab:red", alpha=0.08, label="ENV unstable")
+    lo_all, hi_all = 0.0, 0.0
+    for name, c in cfgs.items():
+        sw = an.sweep(c, fc1, [0.0])
+        z = sw.flag_damping[:, 0]
+        lo_all, hi_all = min(lo_all, float(z.min())), max(hi_all, float(z.max()))
+        ax.plot(fc1, z, marker=".", label=f"{name} (kk {c.rotor.kk_Nm_per_rad:.0f}, "
+                                          f"kv {c.rotor.kv_Nms_per_rad:.3g})")
+    ax.axhline(0.0, color="tab:red", lw=0.8)
+    ax.set_ylim(1.1 * lo_all - 1e-4, 1.15 * hi_all + 1e-4)
+    ax.set_xlabel("notch centre  f_c1  (Hz)")
+    ax.set_ylabel("flag-branch damping ratio  \u03b6  at 0 rpm")
+    ax.set_title("ENV damping at standstill against the notch centre (2 grades)")
+    ax.grid(True, alpha=0.3)
+    ax.legend(fontsize=8)
+    plots.save(fig, path)
+
+
 def _loci_panel(ax, row, title, symlog: bool = True):
     tr, names, col = row["tracked"], row["names"], row["flag_col"]
     cmap = matplotlib_colors(tr.shape[1])
@@ -468,6 +492,10 @@ def build_report(cfg: Config, out_dir: str | Path, quick: bool = False) -> Path:
           f"{_f(f7['free'][-1]):.0f} Hz.\n")
         f8 = _fig8(cfg, ccfg, g, tmp / "fig8_fc1_locus.png")
         P("![Fig. 8](fig8_fc1_locus.png)\n")
+        _fig13(cfgs, g, tmp / "fig13_damping_vs_fc1.png")
+        P("![ENV damping vs fc1](fig13_damping_vs_fc1.png)\n")
+        P("Flag-branch damping against fc1 at standstill (the model's counterpart of the "
+          "measured Fig. 13 amplitude curve); the measured stable band is shaded green.\n")
         P("Fig. 8 stable fc1 bands at standstill (2 grades; paper: 1040-1150 Hz at kv = 0.8):\n")
         P("| kk (Nm/rad) | kv (Nms/rad) | stable fc1 band (Hz) |")
         P("|---:|---:|---:|")
