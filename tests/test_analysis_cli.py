@@ -8,7 +8,8 @@ from codegen import analysis as an
 from codegen.cli import main
 from codegen.config import default_config, load_config
 
-FIGS = ("fig6_kv_locus.png", "fig7_kk_locus.png", "fig8_fc1_locus.png", "fig13_damping_vs_fc1.png",
+FIGS = ("fig6_kv_locus.png", "fig7_kk_locus.png", "fig8_fc1_locus.png",
+        "fig13_damping_vs_fc1.png",
         "fig9_speed_no_notch.png", "fig11_default.png", "fig11_calibrated.png", "whirl.png")
 
 
