@@ -31,6 +31,7 @@ data from a saturated loop are not a linear measurement.
 """
 from __future__ import annotations
 
+import io
 import math
 from dataclasses import dataclass
 from pathlib import Path
@@ -187,7 +188,6 @@ def _csv_text(rec: _Record, fs_hz: float) -> str:
     cols = (["t_s"] + [f"u_{c}_A" for c in CHANNELS] + [f"i_{c}_A" for c in CHANNELS]
             + [f"x_{c}_m" for c in CHANNELS] + [f"y_{c}_m" for c in CHANNELS])
     data = np.column_stack([t, rec.u, rec.i, rec.x, rec.y])
-    import io
     buf = io.StringIO()
     np.savetxt(buf, data, delimiter=",", fmt="%.12g", header=",".join(cols), comments="")
     return buf.getvalue()

@@ -31,7 +31,7 @@ from codegen.config import Config
 from codegen.design import design_controller
 from codegen.discretize import discrete_controller_ss, discretize
 from codegen.lti import freqresp
-from codegen.model import CHANNELS, sampled_plant
+from codegen.model import sampled_plant
 
 from .sil import SilLoop
 
