@@ -500,7 +500,8 @@ def _diagnose(ms: MeasurementSet, cfg: Config, resolution_hz: float,
             sep = SEPARATING_DATA.get(frozenset({top.cause, t}), "data at more speeds and lines")
             notes.append(f"tie: {top.cause} and {t} fit equally well; to separate them: {sep}")
         best = top
-    if cause == "current_gain" or (best is not None and best.cause == "current_gain"):
+    if cause == "current_gain" or "current_gain" in ties or (
+            cause == "unexplained" and sig and best.cause == "current_gain"):
         notes.append("current_gain: a sensor-gain error scales the plant the same way; the two "
                      "cannot be told apart from this data")
     d = Diagnosis(cause, params, err_nom, err_ext, err_nom / err_ext if err_ext > 0 else math.inf,
@@ -797,6 +798,11 @@ def _diagnose_summary(path, cfg: Config) -> SummaryDiagnosis:
         notes.append(f"tie: {best['cause']} and {t} explain the numbers about equally; to "
                      f"separate them: {sep}")
     preds["extended"] = board.predict(ext, qs)
+    for model, vals in preds.items():
+        for q, v in zip(qs, vals):
+            if q.what in ("stable_fc1_band", "optimum_fc1_band") and v in (_SCAN_HZ[0], _SCAN_HZ[-1]):
+                notes.append(f"{model}: {q.name} = {v:g} Hz is the limit of the fc1 scan "
+                             f"({_SCAN_HZ[0]:g}-{_SCAN_HZ[-1]:g} Hz): the band extends beyond it")
     errs["extended"] = float(np.sqrt(np.mean(_z(preds["extended"], qs) ** 2)))
     cands = [{k: v for k, v in f.items() if k != "config"} for f in fits]
     return SummaryDiagnosis(qs, meta, preds, errs, cands, cause, params, errs["board"], e_ext,
