@@ -472,6 +472,16 @@ def build_report(cfg: Config, out_dir: str | Path, quick: bool = False) -> Path:
           f"1.1 kHz than the Table 2 PID with a {cfg.controller.derivative_filter_hz:g} Hz derivative filter "
           f"and a {cfg.bearing.amplifier_bandwidth_hz:g} Hz amplifier.\n")
 
+        verdict = []
+        for name, v in vals.items():
+            m10 = v[6]
+            ok = m10.damping_ratio > 0
+            verdict.append(f"'{name}' predicts the ENV at fc1 = {cfg.notch.fc1_hz:g} Hz and 10000 "
+                           f"rpm {'stable' if ok else 'UNSTABLE'} at {m10.freq_hz:.0f} Hz")
+        P("Check against the 10000 rpm measurement (Fig. 14b: stable, 1076 Hz): " +
+          "; ".join(verdict) + ". A config that contradicts a measured stable point is not a "
+          "trustworthy basis for speed predictions, whatever its standstill fit.\n")
+
         # --- 2. Figs 6, 7, 8
         P("## 2. Figs. 6, 7, 8 (standstill)\n")
         P("The paper calls these 'ENV poles'. We draw both: the ENV pole of the closed loop "
@@ -711,8 +721,8 @@ def build_report(cfg: Config, out_dir: str | Path, quick: bool = False) -> Path:
           f"velocity feedback.")
         P(f"* Precession: caused by the integral action (decentralized PID, corner "
           f"{cfg.controller.integral_corner_hz:g} Hz) acting on the slow backward whirl whose "
-          f"frequency falls as 1/Omega into the integrator's phase lag. '{best_p['name']}' gives"
-          f" precession unstable {fw_(best_p['precession'])}. Proposed fix: lower the integral "
+          f"frequency falls with speed (roughly as 1/Omega) into the integrator's phase lag. "
+          f"'{best_p['name']}' gives precession unstable {fw_(best_p['precession'])}. Proposed fix: lower the integral "
           f"corner (table above), or (not evaluated here) integrate only the translational "
           f"(a+b) channel combination or schedule the integral corner down with speed.")
         P("")
