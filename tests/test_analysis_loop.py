@@ -163,3 +163,33 @@ def test_no_notch_family_is_the_env_pair():
     fam = lm.env_family()
     assert len(fam) == 2
     assert set(np.sign(lm.s[fam].imag)) == {-1.0, 1.0}
+
+
+def test_optimum_fc1_beats_every_grid_point():
+    spd = an.speed_grid(CFG, 12000.0)
+    f, z, sw = an.optimum_fc1(CFG, lo_hz=1040.0, hi_hz=1200.0, step_hz=40.0,
+                              speed_step_rpm=12000.0)
+    assert 1040.0 <= f <= 1200.0
+    assert z >= sw.worst_damping().max() - 1e-12
+    assert z == pytest.approx(min(an.flag_branch(CFG, v, f).damping_ratio for v in spd),
+                              rel=1e-9)
+
+
+def test_notch_phase_lag_costs_nutation_damping():
+    """The notch lags the phase below fc1, where the nutation lives at speed: with the notch
+    the nutation is less damped than without it (same PID, same DSP timing)."""
+    with_n = an.whirl_modes(CFG, 20000.0)["nutation"]
+    without = an.whirl_modes(NO_NOTCH, 20000.0)["nutation"]
+    assert with_n.freq_hz < CFG.notch.fc1_hz
+    assert with_n.s.real > without.s.real
+
+
+def test_integral_action_drives_the_precession():
+    """The slow backward precession loses damping through the integrator's phase lag: without
+    integral action it is better damped at every speed tried."""
+    pd = CFG.replace(controller={"integral_corner_hz": 0.0})
+    for v in (6000.0, 18000.0):
+        p_pid = an.whirl_modes(CFG, v)["precession"]
+        p_pd = an.whirl_modes(pd, v)["precession"]
+        assert p_pd.s.real < p_pid.s.real
+        assert p_pd.s.real < 0
