@@ -282,8 +282,6 @@ def _loci_panel(ax, row, title, symlog: bool = True):
     cmap = matplotlib_colors(tr.shape[1])
     for k in range(tr.shape[1]):
         seg = tr[:, k]
-        if names[k].startswith("F") or tr.shape[1] <= 2:
-            pass
         plots.draw_locus(ax, seg, cmap[k], names[k], dashed=names[k].startswith("B"), arrows=2,
                          lw=1.0)
     fl = row["flag_s"]
@@ -456,8 +454,10 @@ def build_report(cfg: Config, out_dir: str | Path, quick: bool = False) -> Path:
         P(f"| stable fc1 band, 2 grades (Hz) | {d[5][0]:.1f} - {d[5][1]:.1f} | "
           f"{k[5][0]:.1f} - {k[5][1]:.1f} | 1046 - 1120 (measured) |")
         P("")
+        verdict0 = ("unstable, as measured" if d[1].damping_ratio < 0
+                    else "STABLE: disagrees with the measurement")
         P(f"Un-notched ENV at standstill, default board: zeta = {d[1].damping_ratio:+.4f} "
-          f"({'unstable, as measured' if d[1].damping_ratio < 0 else 'STABLE: disagrees with the measurement'}). "
+          f"({verdict0}). "
           f"The continuous loop at the same kk gives zeta = {d[2].damping_ratio:+.4f}" + (
               f": the DSP timing (ZOH + {cfg.controller.compute_delay_samples} sample compute "
               f"delay) is what destabilizes the ENV here.\n"
@@ -469,7 +469,8 @@ def build_report(cfg: Config, out_dir: str | Path, quick: bool = False) -> Path:
           f"({k[4].freq_hz - 1119:+.0f} Hz). The model's loop stiffens the ENV by "
           f"{d[1].freq_hz - d[4].freq_hz:.0f} Hz (un-notched minus notched) where the board "
           f"shows 21 Hz (1140 - 1119): this suggests the real controller has much less gain at "
-          f"1.1 kHz than the Table 2 PID with a {cfg.controller.derivative_filter_hz:g} Hz derivative filter "
+          f"1.1 kHz than the Table 2 PID with a {cfg.controller.derivative_filter_hz:g} Hz "
+          f"derivative filter "
           f"and a {cfg.bearing.amplifier_bandwidth_hz:g} Hz amplifier.\n")
 
         verdict = []
@@ -587,12 +588,14 @@ def build_report(cfg: Config, out_dir: str | Path, quick: bool = False) -> Path:
                            f"In '{n}' fc1 = {', '.join(unst0)} Hz is ENV-unstable already at "
                            f"standstill.")
         dz = vals["Table 2 (default)"]
+        like = "stable, unlike the paper" if dz[2].damping_ratio > 0 else "unstable, like the paper"
         why.append(f"The continuous loop is no closer to the paper: without notch its ENV has "
                    f"zeta = {dz[2].damping_ratio:+.4f} at standstill "
-                   f"({'stable, unlike the paper' if dz[2].damping_ratio > 0 else 'unstable, like the paper'}"
+                   f"({like}"
                    f"'s Fig. 9), against {dz[1].damping_ratio:+.4f} in the DSP loop. The "
                    f"paper's own model must have had more phase lag at the ENV than an ideal "
-                   f"continuous PID (its un-notched ENV was unstable); its controller details are not "
+                   f"continuous PID (its un-notched ENV was unstable); its controller details "
+                   f"are not "
                    f"given, so the speeds of Table 1 are not reproducible to the rpm from the "
                    f"paper alone.")
         P(" ".join(why) + "\n")
@@ -722,7 +725,8 @@ def build_report(cfg: Config, out_dir: str | Path, quick: bool = False) -> Path:
         P(f"* Precession: caused by the integral action (decentralized PID, corner "
           f"{cfg.controller.integral_corner_hz:g} Hz) acting on the slow backward whirl whose "
           f"frequency falls with speed (roughly as 1/Omega) into the integrator's phase lag. "
-          f"'{best_p['name']}' gives precession unstable {fw_(best_p['precession'])}. Proposed fix: lower the integral "
+          f"'{best_p['name']}' gives precession unstable {fw_(best_p['precession'])}. "
+          f"Proposed fix: lower the integral "
           f"corner (table above), or (not evaluated here) integrate only the translational "
           f"(a+b) channel combination or schedule the integral corner down with speed.")
         P("")
