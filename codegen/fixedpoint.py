@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .quantize import QuantizedDesign, rround
+from .quantize import NODE_MAX, NODE_MIN, QuantizedDesign
 
 __all__ = ["FixedPointController"]
 
@@ -27,7 +27,11 @@ _I64 = 2 ** 63
 
 
 def _sat32(v: int) -> int:
-    return _I32 if v > _I32 else (-_I32 if v < -_I32 else v)
+    return _I32 if v > _I32 else (-_I32 - 1 if v < -_I32 - 1 else v)
+
+
+def _satn(v: int) -> int:
+    return NODE_MAX if v > NODE_MAX else (NODE_MIN if v < NODE_MIN else v)
 
 
 def _chk(v: int) -> int:
@@ -105,10 +109,11 @@ class FixedPointController:
         v = a << qd.input_shift
         z = self._z[j]
         f = qd.notch_frac_bits
+        half = 1 << (f - 1)                 # rounding: the accumulator is pre-loaded with 2^(f-1)
         for k, (b0, b1, na1, na2) in enumerate(secs):
             hx, hy = z[k], z[k + 1]
-            acc = _chk(b0 * v + b1 * hx[0] + b0 * hx[1] + na1 * hy[0] + na2 * hy[1])
-            y = _sat32(rround(acc, f))
+            acc = _chk(half + b0 * v + b1 * hx[0] + b0 * hx[1] + na1 * hy[0] + na2 * hy[1])
+            y = _satn(acc >> f)
             hx[1] = hx[0]
             hx[0] = v
             v = y
@@ -124,19 +129,28 @@ class FixedPointController:
         kp, kd, ki, na1, ilim = self._pid[j]
         fw = qd.dfilt_frac_bits
         F = qd.pid_frac_bits
-        ish = qd.int_frac_bits - F
+        k_i = F + 32 - qd.int_frac_bits      # the integrator's high word, shifted into frame F
+        lim_hi = ilim >> 32
         umax = qd.dac_max
-        w = _sat32(rround(_chk((e - e1) * (1 << fw) + na1 * self._w1[j]), fw))
-        pd = _chk(kp * e + kd * w)
+        de = e - e1                          # int32: e, e1 in the node range
+        w = _chk((1 << (fw - 1)) + de * (1 << (fw - 1)) + na1 * self._w1[j]) >> fw
+        if fw < 32:
+            w = _sat32(w)
+        pd = _chk((1 << (F - 1)) + kp * e + kd * w)
         i_old = self._integ[j]
         i_new = _chk(i_old + ki * e)
-        i_new = ilim if i_new > ilim else (-ilim if i_new < -ilim else i_new)
-        out = rround(_chk(pd + (rround(i_new, ish) if ish else i_new)), F)
+        if i_new >> 32 >= lim_hi:
+            i_new = ilim
+        elif i_new >> 32 < -lim_hi:
+            i_new = -ilim
+        u = _chk(pd + ((i_new >> 32) << k_i))
+        out = u >> F
         if (out > umax and i_new > i_old) or (out < -umax and i_new < i_old):
             i_new = i_old
-            out = rround(_chk(pd + (rround(i_new, ish) if ish else i_new)), F)
+            u = _chk(pd + ((i_new >> 32) << k_i))
+            out = u >> F
         self._integ[j] = i_new
         self._w1[j] = w
         self.last_e[j] = e
-        self.last_u[j] = pd + (rround(i_new, ish) if ish else i_new)
+        self.last_u[j] = u - (1 << (F - 1))
         return umax if out > umax else (-umax if out < -umax else out)

@@ -2,36 +2,50 @@
 
 The fixed-point contract (the same text is in ``firmware/runtime/amb_ctrl.h``)
 ------------------------------------------------------------------------------
-* **Input.** ``adc[j]`` is clamped to the signed ``adc_bits`` range, then multiplied by
-  ``2**input_shift``: the 32-bit internal data format. ``input_shift`` is the largest shift for
-  which every internal node (each notch section output and the derivative-filter node ``w``)
-  stays within ``2**30`` for any full-scale input: ``L1 * 2**(adc_bits-1) * 2**input_shift <=
+* **Rounding** ``rround(v, f)``: round half up of ``v / 2**f``, i.e. ``floor((v + 2**(f-1)) /
+  2**f)``. In C the accumulator is *pre-loaded* with ``2**(f-1)`` and the products are added to
+  it, so the rounding costs one constant and the floor is one arithmetic right shift (where the
+  compiler defines ``>>`` of negatives so: GCC, Clang, ...; else a ``uint64`` computation with a
+  ``2**63`` bias, no shift of a negative value; both paths are tested bit-exact).
+* **Node saturation** ``satn``: every notch section output (and so the PID input ``e``) is
+  saturated to the node range ``[-2**NODE_BITS, 2**NODE_BITS - 1]``, ``NODE_BITS = 30``.
+  ``input_shift`` is the largest shift for which every internal node stays within
+  ``NODE_LIMIT = 2**30`` for any full-scale input: ``L1 * 2**(adc_bits-1) * 2**input_shift <=
   2**30``, ``L1`` the largest l1 norm (sum of |impulse response|) from the input to a node over
-  the whole notch table. One further bit (``2**30`` against ``2**31``) is kept for the transient
-  of a notch switch; outputs are saturated anyway.
-* **Notch sections.** Direct form 1, ``y = sat32(rround(b0 x + b1 x1 + b0 x2 - a1 y1 - a2 y2,
+  the whole notch table (the report's headroom is what is left, 0.75 bit for the default). A
+  notch switch has no l1 bound (a switched filter): its transient is saturated.
+* **Notch sections.** Direct form 1, ``y = satn(rround(b0 x + b1 x1 + b0 x2 - a1 y1 - a2 y2,
   f))``, products ``int32 x int32`` summed in ``int64``. One format ``f = notch_frac_bits`` for
   the whole table (switching entries never changes the scaling; the shift is a compile-time
   constant on the board): the largest ``f <= 30`` for which every coefficient fits in int32 and
   every section's ``2|b0| + |b1| + |a1| + |a2| < 2**32 / 2**f`` so that ``|acc| < 2**63`` for
   *any* int32 data (no overflow is possible, not merely unlikely). ``b0`` is quantized once
-  and used for ``b2`` (the zeros stay exactly on the unit circle).
-* **PID.** ``e`` is the notch output (int32), ``e1`` its previous sample.
-  Derivative filter (data domain, Q?.30 pole): ``w = sat32(rround((e - e1) 2**30 - d_a1 w1,
-  30))``; P and D: ``P = kp e``, ``D = kd w`` (int64, frame ``2**pid_frac_bits`` per DAC count);
-  integrator: its own wide int64 state in frame ``2**int_frac_bits`` per DAC count,
-  ``I' = clamp(I + ki e, +-ilim)``; ``u = P + D + rround(I', int_frac_bits - pid_frac_bits)``,
-  ``out = rround(u, pid_frac_bits)``. Anti-windup: if ``out`` exceeds ``+-dac_max`` and ``I'``
-  moved further in that direction, ``I'`` is discarded (I held) and ``u``/``out`` recomputed.
-  ``out`` is saturated to ``+-dac_max = 2**(dac_bits-1) - 1`` and ``dac = -out`` (the firmware
-  applies the feedback sign: positive displacement, negative command).
-* **Rounding** ``rround(v, f)``: round half away from zero of ``v / 2**f``; in C
-  ``floor((v + 2**(f-1) - (v < 0)) / 2**f)``, the floor an arithmetic right shift where the
-  compiler defines ``>>`` of negatives so (GCC, Clang, ...), else computed on ``uint64`` with a
-  ``2**63`` bias (no shift of a negative value); both paths are tested bit-exact.
-  **Saturation** ``sat32``: symmetric, ``+-(2**31 - 1)``.
+  and used for ``b2`` (the zeros stay exactly on the unit circle). The saturation test looks at
+  the accumulator's high word only (``y`` is in range iff ``acc`` is in ``[-2**(30+f),
+  2**(30+f))``).
+* **PID.** ``e`` is the notch output, ``e1`` its previous sample, both in the node range, so
+  ``e - e1`` fits in int32.
+  Derivative filter on the half difference, pole in ``fw = dfilt_frac_bits`` fraction bits (32
+  when ``|d_a1| < 1/2``, else 31): ``w = rround((e - e1) 2**(fw-1) - d_a1 w1 2**fw, fw)``, i.e.
+  ``w[n] = (e - e1)/2 - d_a1 w[n-1]`` (``kd`` carries the factor 2). With ``fw = 32`` ``w`` is
+  the high word of the accumulator and needs no saturation: ``|(e - e1) 2**31| <= 2**62 -
+  2**31`` and ``|na1 w1| < 2**62`` (``|na1| < 2**31``), so ``|acc| < 2**63`` and its high word
+  is an int32 (proved, not tested). With ``fw = 31`` ``w`` is saturated to int32.
+  P and D: ``kp e + kd w`` (frame ``2**pid_frac_bits = 2**F`` per DAC count, ``F >= 32``);
+  integrator: its own wide int64 state ``I`` in frame ``2**int_frac_bits = 2**FI`` per DAC
+  count (``F + 2 <= FI <= F + 32``), ``I' = clamp(I + ki e, +-ilim)`` with ``ilim`` a multiple of
+  ``2**32`` (so the clamp looks at the high word only: ``ilim_hi = ilim / 2**32``);
+  ``u = kp e + kd w + floor(I' / 2**32) 2**(F + 32 - FI)`` (the integrator enters through its
+  high word, truncated to ``2**(32 - FI)`` DAC counts, times the int32 ``i_scale = 2**(F + 32 -
+  FI)``: one more multiply-accumulate), ``out = rround(u, F)``: the high word of
+  the pre-loaded accumulator shifted by ``F - 32``. Anti-windup: if ``out`` exceeds
+  ``+-dac_max`` and ``I'`` moved further in that direction, ``I'`` is discarded (I held) and
+  ``out`` recomputed with ``I``. ``out`` is saturated to ``+-dac_max = 2**(dac_bits-1) - 1`` and
+  ``dac = -out`` (the firmware applies the feedback sign: positive displacement, negative
+  command).
 
-Bounds that make every int64 sum safe are checked here (gains < 2**30, ``ilim <= 2**61``);
+Bounds that make every int64 sum safe are checked here (kp, kd int32, ki < 2**30, ``ilim <=
+2**61``, ``F <= 60``);
 a design that does not fit is refused with :class:`codegen.errors.InputError` naming the table
 entry and the reason.
 """
@@ -51,21 +65,26 @@ from .errors import InputError
 
 __all__ = ["QSection", "QEntry", "QPid", "EntryReport", "QuantizedDesign", "quantize",
            "quantize_coefficient", "rround", "NOTCH_FRAC_MAX", "NOTCH_FRAC_MIN", "DFILT_FRAC_BITS",
-           "NODE_LIMIT"]
+           "NODE_LIMIT", "NODE_BITS", "NODE_MIN", "NODE_MAX"]
 
 NOTCH_FRAC_MAX = 30          # Q2.30 at best
 NOTCH_FRAC_MIN = 20          # below this the null moves by more than ~0.1 Hz: refuse
-DFILT_FRAC_BITS = 30         # derivative-filter pole
-NODE_LIMIT = 2 ** 30         # every internal node stays below this for full-scale input
+DFILT_FRAC_BITS = 32         # derivative-filter pole (31 when |d_a1| >= 1/2)
+NODE_BITS = 30               # node range [-2**30, 2**30 - 1]: e - e1 fits in int32
+NODE_MIN = -(2 ** NODE_BITS)
+NODE_MAX = 2 ** NODE_BITS - 1
+NODE_LIMIT = 2 ** NODE_BITS  # every internal node stays in range for any full-scale input
 INT32_MAX = 2 ** 31 - 1
-GAIN_LIMIT = 2 ** 30 - 1     # PID gains: |gain * int32| < 2**61
+GAIN_LIMIT = 2 ** 30 - 1     # integral gain: |ki e| < 2**60
+PD_GAIN_LIMIT = 2 ** 31 - 1  # kp, kd: any int32 (|kd w| <= 2**62, |kp e| <= 2**61, see quantize)
+PID_FRAC_MAX = 60            # rounding pre-load 2**(F-1) <= 2**59
 ILIM_LIMIT = 2 ** 61         # integrator clamp in its frame
 
 
 def rround(v: int, f: int) -> int:
-    """Round half away from zero of ``v / 2**f`` (``f >= 1``), on Python integers."""
-    h = 1 << (f - 1)
-    return (v + h) >> f if v >= 0 else -((-v + h) >> f)
+    """Round half up of ``v / 2**f`` (``f >= 1``): ``floor((v + 2**(f-1)) / 2**f)``, on Python
+    integers (the C pre-loads its accumulator with ``2**(f-1)`` and shifts)."""
+    return (v + (1 << (f - 1))) >> f
 
 
 def quantize_coefficient(c: float, f: int) -> int:
@@ -100,7 +119,8 @@ class EntryReport:
     null_hz: realized null of the quantized sections (Hz); null_shift_hz = null_hz - fc1_hz;
     null_depth_db: |H_q| of the quantized cascade at fc1 (dB; the float design has -inf);
     pole_radius: largest |pole| of the quantized sections; l1_gain: largest l1 norm from the
-    input to an internal node; headroom_bits: log2(2**31 / (l1_gain * full-scale input)).
+    input to an internal node; headroom_bits: log2(2**NODE_BITS / (l1_gain * full-scale
+    input)), the margin to the node saturation.
     """
     index: int
     fc1_hz: float
@@ -119,8 +139,8 @@ class QPid:
     kp_int: int
     kd_int: int
     ki_int: int
-    dfilt_na1_int: int          # -d_a1 * 2**DFILT_FRAC_BITS
-    ilim_int: int               # integrator clamp, frame 2**int_frac_bits per DAC count
+    dfilt_na1_int: int          # -d_a1 * 2**dfilt_frac_bits
+    ilim_int: int               # integrator clamp, frame 2**int_frac_bits, a multiple of 2**32
     kp_cpe: float
     kd_cpe: float
     ki_cpe: float
@@ -304,9 +324,12 @@ def quantize(dd: DiscreteDesign) -> QuantizedDesign:
     # derivative-filter pole, identical in every channel for a symmetric design but kept per channel
     d_a1s = [ch.pid.d_a1 for ch in dd.channels]
     for ch in dd.channels:
-        if not abs(ch.pid.d_a1) < 1.0 - 2.0 ** -DFILT_FRAC_BITS:
+        if not abs(ch.pid.d_a1) < 1.0 - 2.0 ** -31:
             raise InputError(f"channel {ch.name}: derivative filter pole d_a1 = {ch.pid.d_a1:g} must "
                              f"satisfy |d_a1| < 1 (controller.derivative_filter_hz below Nyquist)")
+    # Q0.32 pole (w is the accumulator's high word, no saturation) when every pole fits
+    fw = DFILT_FRAC_BITS if all(abs(quantize_coefficient(-a, DFILT_FRAC_BITS)) < 2 ** 31
+                                for a in d_a1s) else DFILT_FRAC_BITS - 1
     l1s = [max(_node_l1(q.sections, a)[0] for a in sorted(set(d_a1s))) for q in table]
     l1_max = max(l1s)
     x_fs = 2.0 ** (c.adc_bits - 1)
@@ -323,19 +346,22 @@ def quantize(dd: DiscreteDesign) -> QuantizedDesign:
 
     dac_max = 2 ** (c.dac_bits - 1) - 1
     to_counts = c.adc_m_per_lsb / c.dac_A_per_lsb / 2.0 ** s_shift
-    gains = [(ch.pid.kp_A_per_m * to_counts, ch.pid.d_b_A_per_m * to_counts,
+    gains = [(ch.pid.kp_A_per_m * to_counts, 2.0 * ch.pid.d_b_A_per_m * to_counts,
               ch.pid.ki_ts_A_per_m * to_counts, ch.pid.integrator_limit_A / c.dac_A_per_lsb)
              for ch in dd.channels]
     big = max(max(abs(g[0]), abs(g[1])) for g in gains)
     ilim_max = max(g[3] for g in gains)
-    F = min(62, math.floor(math.log2(GAIN_LIMIT / big)) if big > 0 else 62,
+    # |u| <= |kd w| + |kp e| + |I 2**(F-FI)| + 2**(F-1) <= 2**62 + 2**61 + 2**59 + 2**59 < 2**63
+    F = min(PID_FRAC_MAX, math.floor(math.log2(PD_GAIN_LIMIT / big)) if big > 0 else PID_FRAC_MAX,
             math.floor(math.log2(ILIM_LIMIT / ilim_max)))
-    while F > 1 and (big * 2.0 ** F > GAIN_LIMIT or ilim_max * 2.0 ** F > ILIM_LIMIT):
+    while F > 1 and (big * 2.0 ** F > PD_GAIN_LIMIT or ilim_max * 2.0 ** F > ILIM_LIMIT):
         F -= 1
-    if F < 1:
+    if F < 32:
         raise InputError(f"PID gains (largest {big:.4g} DAC counts per data LSB) or "
-                         f"controller.integrator_limit_A leave no fraction bits in the 64-bit "
-                         f"PID frame: not representable")
+                         f"controller.integrator_limit_A leave {F} < 32 fraction bits in the "
+                         f"64-bit PID frame (the output is the accumulator's high word): not "
+                         f"representable; allowed: gains below {PD_GAIN_LIMIT / 2.0 ** 32:.3g} "
+                         f"counts per LSB")
     ki_max = max(abs(g[2]) for g in gains)
     FI = F
     if ki_max > 0:
@@ -344,28 +370,37 @@ def quantize(dd: DiscreteDesign) -> QuantizedDesign:
         while FI > F and (ki_max * 2.0 ** FI > GAIN_LIMIT or ilim_max * 2.0 ** FI > ILIM_LIMIT):
             FI -= 1
         FI = max(FI, F)
+    FI = min(FI, F + 32)        # the integrator's high word enters the PID frame shifted left
+    if FI < F + 2:              # ... by 2**(F + 32 - FI), an int32 multiplier (one SMLAL)
+        F = FI - 2
+        if F < 32:
+            raise InputError(f"controller.integral_corner_hz: the integral gain (largest "
+                             f"{ki_max:.4g} DAC counts per data LSB per sample) leaves the "
+                             f"integrator frame 2^{FI} less than 2^34: not representable")
     pids = []
     for ch, (kp, kd, ki, il) in zip(dd.channels, gains):
         pids.append(QPid(quantize_coefficient(kp, F), quantize_coefficient(kd, F),
                          quantize_coefficient(ki, FI),
-                         quantize_coefficient(-ch.pid.d_a1, DFILT_FRAC_BITS),
-                         min(ILIM_LIMIT, quantize_coefficient(il, FI)), kp, kd, ki))
+                         quantize_coefficient(-ch.pid.d_a1, fw),
+                         min(ILIM_LIMIT >> 32, quantize_coefficient(il, FI - 32)) << 32,
+                         kp, kd, ki))
         p = pids[-1]
-        if max(abs(p.kp_int), abs(p.kd_int), abs(p.ki_int)) > GAIN_LIMIT:
-            raise InputError(f"channel {ch.name}: a PID gain overflows its 30-bit limit")
+        if max(abs(p.kp_int), abs(p.kd_int)) > PD_GAIN_LIMIT or abs(p.ki_int) > GAIN_LIMIT:
+            raise InputError(f"channel {ch.name}: a PID gain overflows its limit (kp, kd int32, "
+                             f"ki below 2^30)")
 
     reports = []
     for q, l1 in zip(table, l1s):
         null_hz, depth = _null_report(q.index, q.fc1_hz, q.sections, fs)
         radius = max([_pole_radius(s) for s in q.sections] + [0.0])
         reports.append(EntryReport(q.index, q.fc1_hz, null_hz, null_hz - q.fc1_hz, depth, radius,
-                                   l1, math.log2(2.0 ** 31 / (l1 * x_fs * 2.0 ** s_shift))))
+                                   l1, math.log2(2.0 ** NODE_BITS / (l1 * x_fs * 2.0 ** s_shift))))
 
     return QuantizedDesign(
         generator_version=__version__, config_hash=config_hash(cfg), fs_hz=float(fs),
         channels=tuple(ch.name for ch in dd.channels), adc_bits=c.adc_bits,
         adc_m_per_lsb=c.adc_m_per_lsb, dac_bits=c.dac_bits, dac_A_per_lsb=c.dac_A_per_lsb,
         dac_max=dac_max, input_shift=s_shift, n_sections=nsec, notch_frac_bits=f,
-        dfilt_frac_bits=DFILT_FRAC_BITS, pid_frac_bits=F, int_frac_bits=FI,
+        dfilt_frac_bits=fw, pid_frac_bits=F, int_frac_bits=FI,
         default_index=dd.default_index, notch_table=tuple(table), pid=tuple(pids),
         report=tuple(reports))

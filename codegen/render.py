@@ -28,7 +28,7 @@ from .config import Config
 from .design import design_controller
 from .discretize import discretize
 from .fileio import atomic_dir
-from .quantize import QuantizedDesign, quantize
+from .quantize import NODE_BITS, QuantizedDesign, quantize
 
 __all__ = ["render_firmware", "render_files", "TEMPLATE_DIR", "RUNTIME_DIR", "RUNTIME_ABI",
            "GENERATED_FILES"]
@@ -36,7 +36,7 @@ __all__ = ["render_firmware", "render_files", "TEMPLATE_DIR", "RUNTIME_DIR", "RU
 ROOT = Path(__file__).resolve().parent.parent
 TEMPLATE_DIR = ROOT / "firmware" / "templates"
 RUNTIME_DIR = ROOT / "firmware" / "runtime"
-RUNTIME_ABI = 1
+RUNTIME_ABI = 2
 GENERATED_FILES = ("amb_config.h", "amb_tables.c", "coefficients.json", "coefficients.csv",
                    "design.json", "quantization_report.csv")
 
@@ -60,7 +60,8 @@ def _context(qd: QuantizedDesign) -> dict:
                         "sections": [[str(s.b_int[0]), str(s.b_int[1]), str(-s.a_int[1]),
                                       str(-s.a_int[2])] for s in e.sections]})
     pids = [{"name": name, "kp": str(p.kp_int), "kd": str(p.kd_int), "ki": str(p.ki_int),
-             "na1": str(p.dfilt_na1_int), "ilim": str(p.ilim_int)}
+             "na1": str(p.dfilt_na1_int), "ilim_hi": str(p.ilim_int >> 32),
+             "i_scale": str(1 << (qd.pid_frac_bits + 32 - qd.int_frac_bits))}
             for name, p in zip(qd.channels, qd.pid)]
     return {"banner": _banner(qd), "abi": str(RUNTIME_ABI), "fs_hz": repr(qd.fs_hz),
             "adc_m_per_lsb": repr(qd.adc_m_per_lsb), "dac_A_per_lsb": repr(qd.dac_A_per_lsb),
@@ -70,7 +71,7 @@ def _context(qd: QuantizedDesign) -> dict:
             "dfilt_frac_bits": str(qd.dfilt_frac_bits), "pid_frac_bits": str(qd.pid_frac_bits),
             "int_frac_bits": str(qd.int_frac_bits), "table_len": str(len(qd.notch_table)),
             "default_index": str(qd.default_index), "entries": entries, "pids": pids,
-            "channels": list(qd.channels)}
+            "channels": list(qd.channels), "node_bits": str(NODE_BITS)}
 
 
 def _coefficients_csv(qd: QuantizedDesign) -> str:

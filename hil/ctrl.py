@@ -13,7 +13,7 @@ import numpy as np
 
 __all__ = ["CompiledController", "ABI"]
 
-ABI = 1
+ABI = 2
 N_CHANNELS = 4
 _I32P = ctypes.POINTER(ctypes.c_int32)
 

@@ -120,7 +120,8 @@ def test_zero_input_holds_integrator():
     qd = quantize(discretize(design_controller(default_config())))
     m, d = _transient_then_zeros(qd, seed=5)
     for j in range(4):
-        held = -rround(rround(m._integ[j], qd.int_frac_bits - qd.pid_frac_bits), qd.pid_frac_bits)
+        held = -rround((m._integ[j] >> 32) << (qd.pid_frac_bits + 32 - qd.int_frac_bits),
+                       qd.pid_frac_bits)
         assert held != 0                            # the transient did charge it
         assert np.all(d[-3000:, j] == held)
         for h, b in zip(m._z[j], _deadband_bounds(qd, qd.default_index)):

@@ -15,7 +15,7 @@ import pytest
 from codegen import __version__
 from codegen.cli import main as cli_main
 from codegen.config import config_hash, default_config
-from codegen.render import GENERATED_FILES, RUNTIME_DIR, render_firmware
+from codegen.render import GENERATED_FILES, RUNTIME_ABI, RUNTIME_DIR, render_firmware
 from hil.build import STRICT_FLAGS, BuildError, build_executable
 
 
@@ -123,7 +123,8 @@ def test_abi_guard(firmware_build, tmp_path):
     gen = tmp_path / "gen"
     shutil.copytree(firmware_build.generated_dir, gen)
     cfgh = gen / "amb_config.h"
-    cfgh.write_text(cfgh.read_text().replace("AMB_RUNTIME_ABI != 1", "AMB_RUNTIME_ABI != 2"))
+    cfgh.write_text(cfgh.read_text().replace(f"AMB_RUNTIME_ABI != {RUNTIME_ABI}",
+                                             f"AMB_RUNTIME_ABI != {RUNTIME_ABI + 1}"))
     p = _gcc([*STRICT_FLAGS, f"-I{RUNTIME_DIR}", f"-I{gen}", "-c", str(gen / "amb_tables.c"),
               "-o", str(tmp_path / "t.o")], tmp_path)
     assert p.returncode != 0 and "regenerate" in p.stderr

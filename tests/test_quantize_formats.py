@@ -14,7 +14,7 @@ from codegen.design import design_controller
 from codegen.discretize import Biquad, discretize
 from codegen.errors import InputError
 from codegen.fixedpoint import FixedPointController
-from codegen.quantize import (NODE_LIMIT, NOTCH_FRAC_MAX, quantize, quantize_coefficient,
+from codegen.quantize import (NODE_BITS, NODE_LIMIT, NOTCH_FRAC_MAX, quantize, quantize_coefficient,
                               rround)
 
 
@@ -29,13 +29,17 @@ def qd(dd):
 
 
 def _ref_round(fr: Fraction) -> int:
-    """Half away from zero on an exact rational."""
-    a = abs(fr)
-    r = math.floor(a + Fraction(1, 2))
+    """Half up on an exact rational (the firmware's data rounding)."""
+    return math.floor(fr + Fraction(1, 2))
+
+
+def _ref_round_away(fr: Fraction) -> int:
+    """Half away from zero on an exact rational (the coefficient rounding)."""
+    r = math.floor(abs(fr) + Fraction(1, 2))
     return r if fr >= 0 else -r
 
 
-def test_rround_is_half_away_from_zero():
+def test_rround_is_half_up():
     rng = np.random.default_rng(0)
     vals = [int(v) for v in rng.integers(-2 ** 62, 2 ** 62, 3000)]
     for f in (1, 2, 8, 29, 30, 40, 48):
@@ -43,8 +47,9 @@ def test_rround_is_half_away_from_zero():
         special = [h, -h, 3 * h, -3 * h, h - 1, -h + 1, h + 1, -h - 1, 0, 1, -1]
         for v in vals[:400] + special:
             assert rround(v, f) == _ref_round(Fraction(v, 1 << f)), (v, f)
-    assert rround(-(1 << 4), 5) == -1 and rround(1 << 4, 5) == 1     # -0.5 -> -1, 0.5 -> 1
-    assert rround(-v if (v := 3 << 3) else 0, 4) == -rround(3 << 3, 4)  # odd symmetry
+    assert rround(-(1 << 4), 5) == 0 and rround(1 << 4, 5) == 1      # -0.5 -> 0, 0.5 -> 1
+    assert rround(-(3 << 4), 5) == -1 and rround(3 << 4, 5) == 2     # -1.5 -> -1, 1.5 -> 2
+    assert rround(-(1 << 4) - 1, 5) == -1                             # below -0.5 -> -1
 
 
 def test_quantize_coefficient_explicit_rule():
@@ -54,7 +59,7 @@ def test_quantize_coefficient_explicit_rule():
     assert quantize_coefficient(1.49 / 2 ** f, f) == 1
     rng = np.random.default_rng(1)
     for c in rng.uniform(-1.99, 1.99, 500):
-        assert quantize_coefficient(float(c), 30) == _ref_round(Fraction(float(c)) * 2 ** 30)
+        assert quantize_coefficient(float(c), 30) == _ref_round_away(Fraction(float(c)) * 2 ** 30)
 
 
 def test_notch_format_bounds(dd, qd):
@@ -118,7 +123,7 @@ def test_l1_gain_and_headroom_by_worst_case_input(qd):
     assert max(nodes) <= rep.l1_gain * (1 + 1e-9)          # the report also covers the D node
     x_fs = 2 ** (qd.adc_bits - 1) * 2 ** qd.input_shift
     assert rep.l1_gain * x_fs <= NODE_LIMIT < 2 * rep.l1_gain * x_fs   # shift is the largest
-    assert rep.headroom_bits == pytest.approx(math.log2(2 ** 31 / (rep.l1_gain * x_fs)))
+    assert rep.headroom_bits == pytest.approx(math.log2(2 ** NODE_BITS / (rep.l1_gain * x_fs)))
     # drive the integer model with the worst-case sign sequence for the notch output
     m = FixedPointController(qd)
     seq = np.where(h[::-1] >= 0, qd.adc_max, qd.adc_min).astype(np.int32)
@@ -166,12 +171,15 @@ def test_pid_gains_precision(dd, qd):
     """Gains in counts keep >= 24 significant bits (relative error < 2^-24)."""
     p_int = qd.pid[0]
     F, FI = qd.pid_frac_bits, qd.int_frac_bits
-    for val, cpe, fb in ((p_int.kp_int, p_int.kp_cpe, F), (p_int.kd_int, p_int.kd_cpe, F),
-                         (p_int.ki_int, p_int.ki_cpe, FI)):
-        assert abs(val) < 2 ** 30
+    for val, cpe, fb, lim in ((p_int.kp_int, p_int.kp_cpe, F, 2 ** 31),
+                              (p_int.kd_int, p_int.kd_cpe, F, 2 ** 31),
+                              (p_int.ki_int, p_int.ki_cpe, FI, 2 ** 30)):
+        assert abs(val) < lim
         assert abs(val / 2 ** fb - cpe) <= 2.0 ** -(fb + 1)
         assert abs(val) >= 2 ** 24
     c = default_config().controller
     assert p_int.kp_cpe == pytest.approx(dd.channels[0].pid.kp_A_per_m * c.adc_m_per_lsb
                                          / c.dac_A_per_lsb / 2 ** qd.input_shift, rel=1e-15)
-    assert p_int.ilim_int / 2 ** FI == pytest.approx(1.0 / c.dac_A_per_lsb, rel=1e-12)
+    # the clamp is a multiple of 2^32 in the integrator frame (a high-word test), rounded there
+    assert p_int.ilim_int % 2 ** 32 == 0
+    assert abs(p_int.ilim_int / 2 ** FI - 1.0 / c.dac_A_per_lsb) <= 2.0 ** (31 - FI)

@@ -1,15 +1,19 @@
 /* amb_biquad: direct-form-1 second-order section, 32-bit data, 64-bit accumulator.
  *
- * The arithmetic contract is documented once, in amb_ctrl.h. This header holds the two
- * primitive operations (rounding shift and saturation) and the section kernel, as static
- * inline functions so that the controller step compiles to straight-line code.
+ * The arithmetic contract is documented once, in amb_ctrl.h. This header holds the primitive
+ * operations (floor shift, saturation) and the section kernel, as static inline functions so
+ * that the controller step compiles to straight-line code: on the Cortex-M4 each tap is one
+ * SMLAL into an accumulator pre-loaded with the rounding constant.
  */
 #ifndef AMB_BIQUAD_H
 #define AMB_BIQUAD_H
 
 #include <stdint.h>
 
-#define AMB_INT32_SAT INT32_C(2147483647) /* symmetric saturation: +-(2^31 - 1) */
+/* Node range of the 32-bit data (every notch section output): [-2^30, 2^30 - 1]. */
+#define AMB_NODE_BITS 30
+#define AMB_NODE_MAX ((INT32_C(1) << AMB_NODE_BITS) - 1)
+#define AMB_NODE_MIN (-(INT32_C(1) << AMB_NODE_BITS))
 
 /* Coefficients of one section. b2 is b0 by construction (symmetric notch numerator: b0 is
  * quantized once and used for both taps). The denominator is stored negated,
@@ -22,13 +26,12 @@ typedef struct {
     int32_t na2;
 } amb_biquad_coef_t;
 
-/* Round half away from zero of v / 2^f, 1 <= f <= 62:
- *     rround(v, f) = floor((v + 2^(f-1) - (v < 0)) / 2^f).
- * The floor is an arithmetic right shift where the compiler implements >> of a negative value
- * that way (implementation-defined in C99, never undefined; GCC, Clang, IAR and Arm Compiler
- * document it; detected below by the preprocessor, or forced with -DAMB_ARITHMETIC_SHIFT=0), else it is computed on uint64 with a 2^63
- * bias, which never shifts a negative value. Both give the same result.
- * Requires |v| + 2^(f-1) < 2^63 (guaranteed by the formats chosen in codegen.quantize). */
+/* floor(v / 2^f), 1 <= f <= 62. An arithmetic right shift where the compiler implements >> of
+ * a negative value that way (implementation-defined in C99, never undefined; GCC, Clang, IAR
+ * and Arm Compiler document it; detected below by the preprocessor, or forced with
+ * -DAMB_ARITHMETIC_SHIFT=0), else computed on uint64 with a 2^63 bias, which never shifts a
+ * negative value. Both give the same result. Rounding (half up) is the caller's pre-load of
+ * 2^(f-1) into the accumulator: amb_half(f). */
 #ifndef AMB_ARITHMETIC_SHIFT
 #if ((-1) >> 1) == -1 && ((-8) >> 2) == -2
 #define AMB_ARITHMETIC_SHIFT 1
@@ -37,27 +40,58 @@ typedef struct {
 #endif
 #endif
 
-static inline int64_t amb_rround(int64_t v, unsigned f)
+static inline int64_t amb_floor_shift(int64_t v, unsigned f)
 {
-    const int64_t t = v + (INT64_C(1) << (f - 1u)) - (int64_t)(v < 0);
 #if AMB_ARITHMETIC_SHIFT
-    return t >> f;
+    return v >> f;
 #else
-    const uint64_t u = (uint64_t)t + UINT64_C(0x8000000000000000);
+    const uint64_t u = (uint64_t)v + UINT64_C(0x8000000000000000);
     return (int64_t)(u >> f) - (INT64_C(1) << (63u - f));
 #endif
 }
 
-/* Saturate to +-(2^31 - 1). */
+/* The rounding pre-load 2^(f-1): floor((v + 2^(f-1)) / 2^f) is v / 2^f rounded half up. */
+static inline int64_t amb_half(unsigned f)
+{
+    return INT64_C(1) << (f - 1u);
+}
+
+/* Saturate to the int32 range [-2^31, 2^31 - 1]. */
 static inline int32_t amb_sat32(int64_t v)
 {
-    if (v > (int64_t)AMB_INT32_SAT) {
-        return AMB_INT32_SAT;
+    if (v > (int64_t)INT32_MAX) {
+        return INT32_MAX;
     }
-    if (v < -(int64_t)AMB_INT32_SAT) {
-        return -AMB_INT32_SAT;
+    if (v < (int64_t)INT32_MIN) {
+        return INT32_MIN;
     }
     return (int32_t)v;
+}
+
+/* uint32 bit pattern -> int32 (two's complement), portably: no implementation-defined
+ * conversion; compilers reduce it to nothing. */
+static inline int32_t amb_s32(uint32_t u)
+{
+    return (u <= (uint32_t)INT32_MAX) ? (int32_t)u : -(int32_t)(~u) - 1;
+}
+
+/* floor(acc / 2^f) saturated to the node range, 2 <= f <= 31. The range test reads the
+ * accumulator's high word h only (two's complement bits, taken on uint64: no signed
+ * conversion): the result is in range iff acc is in [-2^(AMB_NODE_BITS + f),
+ * 2^(AMB_NODE_BITS + f)), i.e. (for AMB_NODE_BITS + f >= 33) iff
+ * h + 2^(AMB_NODE_BITS + f - 32) < 2^(AMB_NODE_BITS + f - 31) modulo 2^32. In range, the
+ * result is bits f..f+31 of acc, assembled from the two words in 32-bit arithmetic (a floor
+ * without shifting a negative value). */
+static inline int32_t amb_node_out(int64_t acc, unsigned f)
+{
+    const uint64_t u = (uint64_t)acc;
+    const uint32_t h = (uint32_t)(u >> 32);
+    uint32_t r = (h << (32u - f)) + ((uint32_t)u >> f);                 /* in range */
+    if (h + (UINT32_C(1) << ((unsigned)AMB_NODE_BITS + f - 32u))
+            >= (UINT32_C(1) << ((unsigned)AMB_NODE_BITS + f - 31u))) {
+        r = (uint32_t)AMB_NODE_MAX ^ (0u - (h >> 31));                  /* MAX or MIN */
+    }
+    return amb_s32(r);
 }
 
 /* One DF1 section. xh: input history {x[n-1], x[n-2]} (updated here), yh: output history
@@ -66,14 +100,15 @@ static inline int32_t amb_sat32(int64_t v)
 static inline int32_t amb_biquad_step(const amb_biquad_coef_t *c, int32_t x, int32_t xh[2],
                                       const int32_t yh[2], unsigned f)
 {
-    int64_t acc = (int64_t)c->b0 * x;
+    int64_t acc = amb_half(f);
+    acc += (int64_t)c->b0 * x;
     acc += (int64_t)c->b1 * xh[0];
     acc += (int64_t)c->b0 * xh[1];
     acc += (int64_t)c->na1 * yh[0];
     acc += (int64_t)c->na2 * yh[1];
     xh[1] = xh[0];
     xh[0] = x;
-    return amb_sat32(amb_rround(acc, f));
+    return amb_node_out(acc, f);
 }
 
 /* Zero n node histories of a cascade. */

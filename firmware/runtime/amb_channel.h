@@ -31,28 +31,32 @@ static inline int32_t amb_channel_step(amb_channel_t *ch, const amb_biquad_coef_
     int32_t a = adc;
     int32_t v;
     int32_t e1;
-    if (a > AMB_ADC_MAX) {
-        a = AMB_ADC_MAX;
-    } else if (a < AMB_ADC_MIN) {
-        a = AMB_ADC_MIN;
-    }
+    a = (a > AMB_ADC_MAX) ? AMB_ADC_MAX : a;
+    a = (a < AMB_ADC_MIN) ? AMB_ADC_MIN : a;
     v = a * AMB_INPUT_SCALE;              /* = a * 2^AMB_INPUT_SHIFT, no overflow by design */
+    /* the cascade, unrolled (AMB_NOTCH_SECTIONS <= 4, checked in amb_ctrl.h) */
+#define AMB_SECTION_(k) v = amb_biquad_step(&notch[k], v, ch->z[k], ch->z[(k) + 1], \
+                                            (unsigned)AMB_NOTCH_FRAC_BITS)
 #if AMB_NOTCH_SECTIONS > 0
-    {
-        uint32_t k;
-        for (k = 0u; k < (uint32_t)AMB_NOTCH_SECTIONS; ++k) {
-            v = amb_biquad_step(&notch[k], v, ch->z[k], ch->z[k + 1u],
-                                (unsigned)AMB_NOTCH_FRAC_BITS);
-        }
-    }
+    AMB_SECTION_(0);
 #else
     (void)notch;
 #endif
+#if AMB_NOTCH_SECTIONS > 1
+    AMB_SECTION_(1);
+#endif
+#if AMB_NOTCH_SECTIONS > 2
+    AMB_SECTION_(2);
+#endif
+#if AMB_NOTCH_SECTIONS > 3
+    AMB_SECTION_(3);
+#endif
+#undef AMB_SECTION_
     e1 = ch->z[AMB_NOTCH_SECTIONS][0];
     ch->z[AMB_NOTCH_SECTIONS][1] = e1;
     ch->z[AMB_NOTCH_SECTIONS][0] = v;
     return -amb_pid_step(ch->pid_coef, &ch->pid, v, e1, (unsigned)AMB_DFILT_FRAC_BITS,
-                         (unsigned)AMB_PID_FRAC_BITS, (unsigned)AMB_INT_FRAC_BITS, AMB_DAC_MAX);
+                         (unsigned)AMB_PID_FRAC_BITS, AMB_DAC_MAX);
 }
 
 #endif /* AMB_CHANNEL_H */

@@ -30,8 +30,10 @@ void amb_ctrl_step(amb_ctrl_t *c, const int32_t adc[AMB_N_CHANNELS],
 #else
     notch = (const amb_biquad_coef_t *)0;
 #endif
-    dac[0] = amb_channel_step(&c->ch[0], notch, adc[0]);
-    dac[1] = amb_channel_step(&c->ch[1], notch, adc[1]);
-    dac[2] = amb_channel_step(&c->ch[2], notch, adc[2]);
-    dac[3] = amb_channel_step(&c->ch[3], notch, adc[3]);
+    {
+        uint32_t j;
+        for (j = 0u; j < (uint32_t)AMB_N_CHANNELS; ++j) {
+            dac[j] = amb_channel_step(&c->ch[j], notch, adc[j]);
+        }
+    }
 }

@@ -9,23 +9,31 @@
  *
  * Fixed-point contract (the Python model codegen.fixedpoint is the bit-exact reference)
  * -------------------------------------------------------------------------------------
- * Integers only; every product is int32 x int32 -> int64; no signed overflow and no left
- * shift of a negative value can occur for any input (bounds chosen and checked by
- * codegen.quantize). rround(v, f): round half away from zero of v / 2^f (amb_rround: an
+ * Integers only; every product is int32 x int32 -> int64 (one SMLAL on the Cortex-M4); no
+ * signed overflow and no left shift of a negative value can occur for any input (bounds
+ * chosen and checked by codegen.quantize).
+ * Rounding, everywhere: rround(v, f) = floor((v + 2^(f-1)) / 2^f), round half up: the
+ * accumulator is pre-loaded with 2^(f-1) (amb_half) and floored by amb_floor_shift (an
  * arithmetic right shift where the compiler defines one, else a uint64 computation; same
- * bits). sat32: symmetric saturation to +-(2^31 - 1).
+ * bits). satn: saturation to the node range [AMB_NODE_MIN, AMB_NODE_MAX] = [-2^30, 2^30 - 1].
  *
  * 1. Input: a = clamp(adc[j], AMB_ADC_MIN, AMB_ADC_MAX); x = a * 2^AMB_INPUT_SHIFT (int32).
- *    AMB_INPUT_SHIFT leaves every internal node below 2^30 for a full-scale input (l1 norm).
+ *    AMB_INPUT_SHIFT keeps every internal node in the node range for any full-scale input
+ *    (l1 norm); a notch-switch transient may saturate.
  * 2. Notch: AMB_NOTCH_SECTIONS direct-form-1 sections in series (0 = no notch), coefficients
- *    with AMB_NOTCH_FRAC_BITS fraction bits (Q2.30 or a wider integer part if a section's
+ *    with f = AMB_NOTCH_FRAC_BITS fraction bits (Q2.30 or a wider integer part if a section's
  *    coefficient sum needs it), b2 == b0, denominators stored negated:
- *        y = sat32(rround(b0 x + b1 x[n-1] + b0 x[n-2] + na1 y[n-1] + na2 y[n-2], f)).
- * 3. PID on the notch output e (e1 its previous sample):
- *        w   = sat32(rround((e - e1) 2^AMB_DFILT_FRAC_BITS + dfilt_na1 w[n-1], DFILT_FRAC_BITS))
- *        u   = kp e + kd w + rround(I', AMB_INT_FRAC_BITS - AMB_PID_FRAC_BITS)   (int64)
- *        I'  = clamp(I + ki e, +-ilim)            integrator, own int64 state
- *        out = rround(u, AMB_PID_FRAC_BITS)       DAC counts
+ *        y = satn(rround(b0 x + b1 x[n-1] + b0 x[n-2] + na1 y[n-1] + na2 y[n-2], f)),
+ *    the range test on the accumulator's high word.
+ * 3. PID on the notch output e (e1 its previous sample; e - e1 fits in int32):
+ *        w   = rround((e - e1) 2^(fw-1) + dfilt_na1 w[n-1], fw)  fw = AMB_DFILT_FRAC_BITS
+ *              (the filtered half difference: kd carries the factor 2)
+ *              (fw = 32: the accumulator's high word, an int32 by construction; fw = 31:
+ *              saturated to int32)
+ *        I'  = clamp(I + ki e, +-ilim_hi 2^32)      integrator, own int64 state, frame 2^FI
+ *        u   = kp e + kd w + floor(I' / 2^32) 2^(F + 32 - FI)     (int64, frame 2^F)
+ *        out = rround(u, F)                         DAC counts
+ *    with F = AMB_PID_FRAC_BITS >= 32, FI = AMB_INT_FRAC_BITS in [F, F + 32].
  *    anti-windup: if |out| > AMB_DAC_MAX and I' moved further in that direction, I is held
  *    (I' = I) and out recomputed. out is saturated to +-AMB_DAC_MAX.
  * 4. Output: dac[j] = -out (the firmware applies the feedback sign: a positive displacement
@@ -41,7 +49,7 @@
 #ifndef AMB_CTRL_H
 #define AMB_CTRL_H
 
-#define AMB_RUNTIME_ABI 1
+#define AMB_RUNTIME_ABI 2
 #define AMB_N_CHANNELS 4
 #define AMB_ERR_RANGE 1
 
@@ -49,7 +57,7 @@
 #include "amb_config.h"
 
 #if !defined(AMB_CONFIG_ABI) || AMB_CONFIG_ABI != AMB_RUNTIME_ABI
-#error "amb_config.h does not match runtime ABI 1: regenerate (make firmware)"
+#error "amb_config.h does not match runtime ABI 2: regenerate (make firmware)"
 #endif
 #if AMB_NOTCH_SECTIONS < 0 || AMB_NOTCH_SECTIONS > 4
 #error "AMB_NOTCH_SECTIONS must be 0..4"
