@@ -81,29 +81,35 @@ def _iv(Y: np.ndarray, I: np.ndarray, U: np.ndarray, M_eff: float):
     return H, var, G_yu, G_uu
 
 
-def estimate_frf(run: Run, fs_hz: float, nperseg: int) -> Frf:
-    """Plant, controller and closed-loop responses of one run (see the module doc).
+def estimate_frf(run: Run | list[Run], fs_hz: float, nperseg: int) -> Frf:
+    """Plant, controller and closed-loop responses at one speed (see the module doc).
 
     Parameters
     ----------
-    run : one record; its excitation must drive all four channels (several runs of single-
-        channel excitation are not combined here).
+    run : one record, or several records at the same speed; their segments are pooled, so
+        the excitation may be on one channel per record as long as together they excite all
+        four (a zero ``u`` column contributes nothing to that channel's instrument).
     fs_hz : sample rate, Hz.
     nperseg : samples per Hann segment (resolution ``fs_hz/nperseg`` Hz), 50 % overlap.
     """
+    runs = run if isinstance(run, (list, tuple)) else [run]
     win = np.hanning(nperseg + 1)[:-1]          # periodic Hann
-    U = _segments(run.u_A, nperseg, win)
-    I = _segments(run.i_A, nperseg, win)
-    X = _segments(run.x_m, nperseg, win)
+    U = np.concatenate([_segments(r.u_A, nperseg, win) for r in runs])
+    I = np.concatenate([_segments(r.i_A, nperseg, win) for r in runs])
+    X = np.concatenate([_segments(r.x_m, nperseg, win) for r in runs])
     M = U.shape[0]
     if M < MIN_SEGMENTS:
         raise ValueError(f"{M} segments of {nperseg}: at least {MIN_SEGMENTS} needed")
-    active = np.std(run.u_A, axis=0) > 0
+    active = np.zeros(4, bool)
+    for r in runs:
+        active |= np.std(r.u_A, axis=0) > 0
     if not active.all():
         from codegen.errors import InputError
         quiet = [f"u_{c}_A" for c, a in zip(("xa", "xb", "ya", "yb"), active) if not a]
-        raise InputError(f"{run.file}: {', '.join(quiet)} carry no excitation: the 4x4 plant "
-                         f"estimate needs all four channels excited at once in each run")
+        raise InputError(f"{', '.join(r.file for r in runs)} ({runs[0].speed_rpm:g} rpm): "
+                         f"{', '.join(quiet)} carry no excitation in any run at this speed: the "
+                         f"4x4 plant estimate needs all four channels excited (at once or in "
+                         f"separate runs at the same speed)")
     M_eff = M / HANN_OVERLAP_VAR
     f = np.fft.rfftfreq(nperseg, 1.0 / fs_hz)
     P, var_P, G_xu, G_uu = _iv(X, I, U, M_eff)
@@ -113,10 +119,14 @@ def estimate_frf(run: Run, fs_hz: float, nperseg: int) -> Frf:
     G_xx = np.real(np.einsum("mfa,mfa->fa", X, X.conj())) / M
     expl = np.real(np.einsum("fab,fbc,fac->fa", G_xu, np.linalg.inv(G_uu), G_xu.conj()))
     coh = np.clip(expl / np.maximum(G_xx, 1e-300), 0.0, 1.0)
-    return Frf(run.speed_rpm, f, P, var_P, -Kneg, var_K, T, coh, M, M - U.shape[2], fs_hz)
+    return Frf(runs[0].speed_rpm, f, P, var_P, -Kneg, var_K, T, coh, M, M - U.shape[2], fs_hz)
 
 
 def estimate_set(ms: MeasurementSet, resolution_hz: float = 5.0) -> list[Frf]:
-    """:func:`estimate_frf` for every run of a set, in the order of ``measurement.toml``."""
+    """:func:`estimate_frf` per speed (runs at the same speed pooled), in the order the speeds
+    first appear in ``measurement.toml``."""
     nper = nperseg_for(ms.fs_hz, resolution_hz)
-    return [estimate_frf(r, ms.fs_hz, nper) for r in ms.runs]
+    groups: dict[float, list[Run]] = {}
+    for r in ms.runs:
+        groups.setdefault(r.speed_rpm, []).append(r)
+    return [estimate_frf(g, ms.fs_hz, nper) for g in groups.values()]

@@ -93,3 +93,36 @@ def test_controller_estimate_matches_design(nominal_set):
     assert np.median(rel) < 0.05
     # the sign: the board's K is positive (v = -K y); a flipped estimate would be rel ~ 2
     assert np.median(np.real(fr.K[band][:, 0, 0] / Km[:, 0, 0])) > 0.9
+
+
+def test_single_channel_runs_at_one_speed_are_pooled(tmp_path):
+    """Four rig runs at standstill, each exciting one channel, give the full 4x4 plant."""
+    from hil.rig import run_rig
+    cfg = synth_config()
+    root = tmp_path / "set"
+    root.mkdir()
+    toml = ["fs_hz = 10000.0"]
+    for j, ch in enumerate(("xa", "xb", "ya", "yb")):
+        d = run_rig(cfg, tmp_path / f"r{j}", speeds_rpm=(0.0,), duration_s=1.0, seed=j,
+                    channels=ch, design_cfg=cfg)
+        (d / "run_0rpm.csv").rename(root / f"run_{ch}.csv")
+        toml += ["[[run]]", f'file = "run_{ch}.csv"', "speed_rpm = 0.0"]
+    (root / "measurement.toml").write_text("\n".join(toml) + "\n")
+    frfs = estimate_set(read_measurement(root), 5.0)
+    assert len(frfs) == 1 and frfs[0].n_segments == 4 * 9
+    fr = frfs[0]
+    band = (fr.f_hz > 50) & (fr.f_hz < 2000)
+    Pm = freqresp(sampled_plant(cfg, 0.0), fr.f_hz[band])
+    xx = [0, 1]                                  # the x plane (no x-y coupling at standstill)
+    z2 = np.abs(fr.P[band][:, :, xx][:, xx] - Pm[:, :, xx][:, xx]) ** 2 / fr.var_P[band][:, :, xx][:, xx]
+    assert 0.6 < z2.mean() < 1.6, z2.mean()
+
+
+def test_a_channel_never_excited_is_an_input_error(tmp_path):
+    from codegen.errors import InputError
+    from hil.rig import run_rig
+    cfg = synth_config()
+    d = run_rig(cfg, tmp_path / "s", speeds_rpm=(0.0,), duration_s=1.0, channels="xa,xb,ya",
+                design_cfg=cfg)
+    with pytest.raises(InputError, match="u_yb_A carry no excitation"):
+        estimate_set(read_measurement(d), 5.0)
