@@ -409,7 +409,12 @@ def _closed_loop(P: np.ndarray, K: np.ndarray) -> np.ndarray:
 
 def env_comparison(data: FitData, cfgs: dict[str, Config]) -> list[dict[str, Any]]:
     """Closed-loop ENV resonance per speed: measured (measured P with the measured K) against
-    the models (model P with the designed K), the same local fit on the same lines."""
+    the models (model P with the designed K), the same local fit on the same lines.
+
+    The frequency agrees with the loop's pole to a fraction of a line; the measured damping
+    reads about 25 % high on rig data where the model is right (0.0067 against 0.0053 at
+    standstill): ``(I + P K)^-1`` amplifies the estimation noise of P at the lightly damped peak.
+    The decision uses the weighted complex fit, not this number."""
     K = discrete_controller_ss(discretize(design_controller(data.cfg)))
     out = []
     for s in data.speeds:

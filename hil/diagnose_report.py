@@ -41,9 +41,13 @@ def extended_toml_text(d: Diagnosis) -> str:
     return to_toml(d.extended, header=head)
 
 
-def pair_table(d: Diagnosis) -> list[tuple[float, str, str, float, float, float, float, float]]:
+def pair_table(d: Diagnosis) -> list[tuple]:
     """Per speed and channel pair: (speed, out, in, rms magnitude error dB nominal, extended,
-    rms phase error deg nominal, extended, weighted residual nominal / extended ratio)."""
+    rms phase error deg nominal, extended, weighted residual nominal, extended).
+
+    Magnitude and phase errors are taken over the lines where the measured response stands
+    3 sigma above its uncertainty (None where fewer than 20 % of the lines do: a pair that is
+    only noise, such as x -> y at standstill); the weighted residual over every used line."""
     rows = []
     for s in d.data.speeds:
         Pn = plant_freqresp(sampled_plant(d.data.cfg, s.speed_rpm), s.f_hz)
@@ -51,18 +55,26 @@ def pair_table(d: Diagnosis) -> list[tuple[float, str, str, float, float, float,
         for o in range(4):
             for i in range(4):
                 m = s.P[:, o, i]
-                if np.median(np.abs(m)) < 1e-3 * np.median(np.abs(s.P[:, i, i])):
-                    continue            # x-y pairs at standstill: nothing to compare
+                w = s.w[:, o, i]
+                good = np.abs(m) * w / math.sqrt(2.0) > 3.0
+                if good.sum() < max(5, 0.2 * len(m)):
+                    good[:] = False        # a handful of noise lines: not a comparison
                 row = [s.speed_rpm, CHANNELS[o], CHANNELS[i]]
                 for Pm in (Pn, Pe):
-                    row.append(float(np.sqrt(np.mean((20 * np.log10(np.abs(m) / np.abs(Pm[:, o, i]))) ** 2))))
+                    row.append(float(np.sqrt(np.mean((20 * np.log10(np.abs(m[good]) /
+                                                                     np.abs(Pm[good, o, i]))) ** 2)))
+                               if good.any() else None)
                 for Pm in (Pn, Pe):
-                    row.append(float(np.sqrt(np.mean(np.degrees(np.angle(m / Pm[:, o, i])) ** 2))))
+                    row.append(float(np.sqrt(np.mean(np.degrees(np.angle(m[good] / Pm[good, o, i])) ** 2)))
+                               if good.any() else None)
                 for Pm in (Pn, Pe):
-                    w = s.w[:, o, i]
                     row.append(float(np.sqrt(np.mean(np.abs((m - Pm[:, o, i]) * w) ** 2) / 2.0)))
                 rows.append(tuple(row))
     return rows
+
+
+def _f(v, fmt):
+    return "-" if v is None else format(v, fmt)
 
 
 def _figure(d: Diagnosis, s) -> bytes:
@@ -121,14 +133,16 @@ def _markdown(d: Diagnosis, source: str, figs: list[str]) -> str:
         L.append(f"| {c.cause} | {p} | {c.error:.4g} | {c.bic:.6g} | {c.lr:.4g} | "
                  f"{'yes' if c.significant else 'no'} |")
     L += ["", "## Discrepancy per channel pair and speed", "",
-          "RMS over the used lines of the magnitude error (dB) and phase error (deg) of the measured "
-          "plant against each model, and the weighted residual (1 = within the uncertainty).", "",
+          "RMS magnitude error (dB) and phase error (deg) of the measured plant against each model "
+          "over the lines where the measurement stands 3 sigma above its noise ('-': the pair is "
+          "noise only), and the weighted residual over all used lines (1 = within the "
+          "uncertainty).", "",
           "| speed (rpm) | pair (cmd -> sensor) | mag nominal (dB) | mag extended (dB) | "
           "phase nominal (deg) | phase extended (deg) | resid nominal | resid extended |",
           "|---|---|---|---|---|---|---|---|"]
     for r in pair_table(d):
-        L.append(f"| {r[0]:g} | {r[2]} -> {r[1]} | {r[3]:.3f} | {r[4]:.3f} | {r[5]:.2f} | "
-                 f"{r[6]:.2f} | {r[7]:.3g} | {r[8]:.3g} |")
+        L.append(f"| {r[0]:g} | {r[2]} -> {r[1]} | {_f(r[3], '.3f')} | {_f(r[4], '.3f')} | "
+                 f"{_f(r[5], '.2f')} | {_f(r[6], '.2f')} | {r[7]:.3g} | {r[8]:.3g} |")
     L += ["", "## ENV resonance (closed loop), measured against predicted", "",
           "Local one-pole-pair fit around the largest closed-loop peak in 800-1500 Hz "
           "(measured: measured plant with the measured controller).", "",
