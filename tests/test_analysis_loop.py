@@ -127,10 +127,12 @@ def test_stable_band_edges_are_sign_changes_of_the_flag_damping():
 
 
 def test_stable_speed_range_ends_where_the_flag_damping_crosses_zero():
-    lo, hi = an.stable_speed_range(CFG, 1190.0, step_rpm=2400.0, tol_rpm=5.0)
+    lo, hi = an.stable_speed_range(CFG, 1140.0, step_rpm=2400.0, tol_rpm=5.0)
     assert lo == 0.0 and hi < CFG.rotor.max_speed_rpm
-    assert an.flag_branch(CFG, hi - 50.0, 1190.0).damping_ratio > 0
-    assert an.flag_branch(CFG, hi + 50.0, 1190.0).damping_ratio < 0
+    assert an.flag_branch(CFG, hi - 50.0, 1140.0).damping_ratio > 0
+    assert an.flag_branch(CFG, hi + 50.0, 1140.0).damping_ratio < 0
+    # the paper's fc1 = 1190 Hz: unstable already at standstill
+    assert np.isnan(an.stable_speed_range(CFG, 1190.0, step_rpm=2400.0)[0])
 
 
 def test_track_branches_keeps_whirl_sense():
@@ -145,17 +147,20 @@ def test_track_branches_keeps_whirl_sense():
 
 @pytest.mark.parametrize("fc1", [1040.0, 1140.0, 1240.0])
 def test_env_family_is_found_by_participation_across_speed(fc1):
-    """At every speed the family holds the 2 ENV whirls and the 8 notch poles (2 grades), one
-    forward and one backward ENV-dominated member, whatever their frequencies do."""
+    """At every speed the family holds the 2 ENV whirls and the 8 notch poles (2 grades): it
+    carries most of the loop's ENV participation, with ENV-dominated members of both whirl
+    senses, whatever their frequencies do (with the default pole Q of 2.5 the ENV veers with
+    the notch poles, so its share is spread over several members)."""
     for v in (0.0, 6000.0, 12000.0, 18000.0, 24000.0):
         lm = an.loop_modes(CFG, v, fc1)
         fam = lm.env_family()
         assert len(fam) == 10
-        env = lm.group("env")[fam]
+        env_all = lm.group("env")
+        env = env_all[fam]
         s = lm.s[fam]
-        top2 = np.argsort(env)[-2:]
-        assert np.all(env[top2] > 0.5)
-        assert set(np.sign(s[top2].imag)) == {-1.0, 1.0}
+        assert env.sum() > 0.75 * env_all.sum()     # the rest: rigid tilt modes it couples to
+        for sense in (-1.0, 1.0):
+            assert env[np.sign(s.imag) == sense].max() > 0.35
 
 
 def test_no_notch_family_is_the_env_pair():

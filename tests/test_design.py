@@ -40,9 +40,11 @@ def test_translational_mode_has_the_design_stiffness_and_damping():
 def test_notch_is_eq7():
     n = design_controller(CFG).channels[0].notch
     num, den = notch_tf(n)
-    w1, w2 = 2 * math.pi * 1095.0, 1.05 * 2 * math.pi * 1095.0
+    c = CFG.notch
+    w1 = 2 * math.pi * c.fc1_hz
+    w2 = c.omega2_ratio * w1
     np.testing.assert_allclose(num, [1, 0, w1 ** 2])
-    np.testing.assert_allclose(den, [1, w2 / 0.25 * (1 - 0.8), w2 ** 2])
+    np.testing.assert_allclose(den, [1, w2 / c.q_factor * (1 - c.feedback_k), w2 ** 2])
     s = 1j * np.array([0.0, w1, 1e9])
     h = np.polyval(num, s) / np.polyval(den, s)
     assert abs(h[0]) == pytest.approx((w1 / w2) ** 2)
