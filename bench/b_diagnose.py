@@ -15,7 +15,9 @@ def run() -> None:
     from hil.measurement import read_measurement
     from hil.rig import run_rig
 
-    design = default_config().replace(controller={"integral_corner_hz": 0.0})
+    design = default_config().replace(controller={"integral_corner_hz": 0.0,
+                                                  "derivative_filter_hz": 1500.0},
+                                      notch={"q_factor": 0.25, "feedback_k": 0.8})
     speeds = (0.0, 6000.0, 12000.0)
     with tempfile.TemporaryDirectory() as tmp:
         t0 = time.perf_counter()

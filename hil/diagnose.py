@@ -30,9 +30,11 @@ sets the detection limit at a 1 % drop of error^2. The decision:
 * the best significant candidate, when it fits within the noise (``error^2 <= FIT_TOL``).
 * ``unexplained`` otherwise: no candidate is significant but the nominal model misfits, or the
   best candidate still leaves a residual beyond the noise (two effects at once, an effect not in
-  the list). The JSON then carries ``best_candidate`` and a ``warnings`` entry with the residual;
-  the ``parameters`` are those of the best candidate, and ``extended.toml`` applies it (a better
-  model than the nominal one, flagged as incomplete).
+  the list). The JSON then carries ``best_candidate`` and a ``warnings`` entry with the residual.
+  A forward step then fits the best cause jointly with each other significant one-parameter
+  cause; the best pair is reported under ``combination``. If it fits within the noise, ``parameters``,
+  ``error_extended`` and ``extended.toml`` are the pair's (a warning says so); otherwise they are
+  the best single candidate's (a better model than the nominal one, flagged as incomplete).
 
 Candidates within ``TIE_MARGIN`` of the best BIC are reported as ties, with the data that would
 separate them (:data:`hil.candidates.SEPARATING_DATA`).
@@ -122,6 +124,7 @@ class Diagnosis:
     controller_check: list[dict[str, Any]] = field(default_factory=list)
     env: list[dict[str, Any]] = field(default_factory=list)
     design_effect: dict[str, Any] = field(default_factory=dict)
+    combination: CandidateFit | None = None
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -134,6 +137,10 @@ class Diagnosis:
         }
         if self.best is not None and self.cause == "unexplained":
             out["best_candidate"] = self.best.cause
+        if self.combination is not None:
+            out["combination"] = {"causes": self.combination.cause.split("+"),
+                                  "parameters": self.combination.parameters,
+                                  "error": self.combination.error, "score": self.combination.bic}
         if self.ties:
             out["ties"] = self.ties
         if self.warnings:
@@ -345,6 +352,47 @@ def _second_mode_starts(cand: Candidate, cache: _PlantCache) -> list[np.ndarray]
     return [np.array(cand.to_x((f2, z, g))) for _, f2, z, g in best[:2]]
 
 
+def fit_combination(cands: list[Candidate], singles: list[CandidateFit], cache: _PlantCache,
+                    chi2_nom: float) -> CandidateFit:
+    """Two (or more) causes at once, all parameters jointly, from the single-cause fits."""
+    cfg0 = cache.data.cfg
+    n0 = cache.n_evals
+    sizes = [c.n_params for c in cands]
+    lo = np.concatenate([c.lo for c in cands])
+    hi = np.concatenate([c.hi for c in cands])
+    x0 = np.concatenate([np.array(c.to_x(tuple(f.parameters[n] for n in c.names)))
+                         for c, f in zip(cands, singles)])
+    span = hi - lo
+
+    def split(x):
+        out, k = [], 0
+        for n in sizes:
+            out.append(tuple(np.clip(x[k:k + n], lo[k:k + n], hi[k:k + n])))
+            k += n
+        return out
+
+    def cfg_at(x) -> Config:
+        c = cfg0
+        for cand, xs in zip(cands, split(np.asarray(x, float))):
+            c = cand.apply(c, cand.from_x(xs))
+        return c
+
+    x0 = np.clip(x0, lo + 1e-9 * span, hi - 1e-9 * span)
+    res = optimize.least_squares(lambda x: cache.residual(cfg_at(x)), x0, bounds=(lo, hi),
+                                 x_scale=np.maximum(span / 20.0, 1e-12), diff_step=1e-4,
+                                 xtol=1e-6, ftol=1e-7, max_nfev=80)
+    c2 = float(res.fun @ res.fun)
+    params: dict[str, float] = {}
+    for cand, xs in zip(cands, split(res.x)):
+        params.update({n: float(v) for n, v in zip(cand.names, cand.from_x(xs))})
+    N = cache.data.n_real
+    k = sum(sizes)
+    bic = c2 + k * math.log(N)
+    return CandidateFit("+".join(c.cause for c in cands), params, c2, k, math.sqrt(c2 / N), bic,
+                        chi2_nom - c2, bool(chi2_nom - bic > BIC_MARGIN), cache.n_evals - n0,
+                        cfg_at(res.x))
+
+
 # ---------------------------------------------------------------------------- checks
 def controller_check(data: FitData) -> list[dict[str, Any]]:
     """The controller the board runs (from the same data) against the discrete design."""
@@ -483,6 +531,7 @@ def _diagnose(ms: MeasurementSet, cfg: Config, resolution_hz: float,
     warnings: list[str] = []
     notes: list[str] = []
     ties: list[str] = []
+    combination: CandidateFit | None = None
     if not sig:
         if err_nom ** 2 <= FIT_TOL:
             cause, params, ext, err_ext = "none", {}, cfg, err_nom
@@ -501,6 +550,17 @@ def _diagnose(ms: MeasurementSet, cfg: Config, resolution_hz: float,
             warnings.append(f"best single cause {top.cause} ({_fmt_params(top.parameters)}) "
                             f"leaves error {top.error:.3g} (> {math.sqrt(FIT_TOL):.3g}, noise level "
                             f"1): more than one effect, or one not in the list")
+            combo = _best_combination(sig, cache, chi2_nom, cfg)
+            if combo is not None:
+                combination = combo
+                if combo.error ** 2 <= FIT_TOL:
+                    params, ext, err_ext = combo.parameters, combo.config, combo.error
+                    warnings.append(f"two causes at once, {combo.cause.replace('+', ' and ')} "
+                                    f"({_fmt_params(combo.parameters)}), fit within the noise "
+                                    f"(error {combo.error:.3g}); extended.toml applies both")
+                else:
+                    warnings.append(f"no pair of causes fits either (best "
+                                    f"{combo.cause.replace('+', ' and ')}: error {combo.error:.3g})")
         for t in ties:
             sep = SEPARATING_DATA.get(frozenset({top.cause, t}), "data at more speeds and lines")
             notes.append(f"tie: {top.cause} and {t} fit equally well; to separate them: {sep}")
@@ -511,6 +571,8 @@ def _diagnose(ms: MeasurementSet, cfg: Config, resolution_hz: float,
                      "cannot be told apart from this data")
     d = Diagnosis(cause, params, err_nom, err_ext, err_nom / err_ext if err_ext > 0 else math.inf,
                   fits, ext, data, ties, warnings, notes, fit_time, best)
+    d.combination = combination
+    d.fit_time_s = time.perf_counter() - t0
     d.controller_check = controller_check(data)
     for cc in d.controller_check:
         if not cc["ok"]:
@@ -521,6 +583,41 @@ def _diagnose(ms: MeasurementSet, cfg: Config, resolution_hz: float,
     if with_design_effect:
         d.design_effect = design_effect(cfg, ext, [s.speed_rpm for s in data.speeds])
     return d
+
+
+def _best_combination(sig: list[CandidateFit], cache: _PlantCache, chi2_nom: float,
+                      cfg: Config) -> CandidateFit | None:
+    """Forward step: the best single cause plus each other significant one-parameter cause.
+
+    The second cause's start is the best point of its grid with the first cause applied (its
+    single-cause fit is no start: alone it compensates the first effect); then both are fitted
+    jointly. The pair with the best BIC is returned."""
+    by_name = {c.cause: c for c in candidates(cfg)}
+    top = sig[0]
+    ca = by_name[top.cause]
+    best = None
+    for fb in sig[1:]:
+        cb = by_name[fb.cause]
+        if cb.n_params != 1 and ca.n_params != 1:
+            continue
+        if cb.cause == "second_mode":
+            continue                        # three more parameters: not in the forward step
+        scored = []
+        for g in cb.grid:
+            try:
+                c2 = chi2_of(cache, cb.apply(top.config, cb.from_x(g)))
+            except Exception:  # noqa: BLE001 - a grid point outside the config's range
+                continue
+            scored.append((c2, g))
+        if not scored:
+            continue
+        g = min(scored)[1]
+        start = CandidateFit(cb.cause, {n: v for n, v in zip(cb.names, cb.from_x(g))}, 0.0,
+                             cb.n_params, 0.0, 0.0, 0.0, False, 0, top.config)
+        cf = fit_combination([ca, cb], [top, start], cache, chi2_nom)
+        if best is None or cf.bic < best.bic:
+            best = cf
+    return best
 
 
 def _fmt_params(p: dict[str, float]) -> str:

@@ -116,12 +116,20 @@ def test_combined_effects_are_not_a_confident_single_cause(tmp_path):
                               rotor={"kk_Nm_per_rad": 0.9 * DESIGN.rotor.kk_Nm_per_rad})
     d = run_rig(true_cfg, tmp_path / "set", speeds_rpm=SPEEDS, seed=77, design_cfg=DESIGN)
     dg = diagnose_path(d, DESIGN, with_design_effect=False)
+    # not a confident single cause: "unexplained", the best single cause and its residual ...
     assert dg.cause == "unexplained"
     assert dg.best is not None and dg.best.cause in ("delay", "env_stiffness")
+    assert dg.best.error > math.sqrt(1.25)
     assert any("leaves error" in w for w in dg.warnings)
     js = dg.to_json()
     assert js["best_candidate"] == dg.best.cause
-    assert js["error_extended"] > math.sqrt(1.25)
+    # ... and the pair fitted jointly, which explains the data; extended.toml applies both
+    assert sorted(js["combination"]["causes"]) == ["delay", "env_stiffness"]
+    p = js["parameters"]
+    assert abs(p["delay_s"] - 40e-6) < 4e-6
+    assert abs(p["kk_Nm_per_rad"] / (0.9 * DESIGN.rotor.kk_Nm_per_rad) - 1) < 0.1
+    assert js["error_extended"] ** 2 < 1.25
+    assert dg.extended.effects.delay_s == pytest.approx(p["delay_s"])
 
 
 @pytest.mark.parametrize("f2_hz", [4800.0, 20000.0])

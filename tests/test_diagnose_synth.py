@@ -27,7 +27,11 @@ SPEEDS = (0.0, 6000.0, 12000.0)
 
 
 def synth_config():
-    return default_config().replace(controller={"integral_corner_hz": 0.0})
+    """The design of these tests, pinned (independent of later tuning of the built-in default):
+    PID without integral action, derivative roll-off 1.5 kHz, notch Q 0.25, k 0.8."""
+    return default_config().replace(controller={"integral_corner_hz": 0.0,
+                                                "derivative_filter_hz": 1500.0},
+                                    notch={"q_factor": 0.25, "feedback_k": 0.8})
 
 
 def simulate_set(true_cfg, out_dir, speeds_rpm=SPEEDS, duration_s=2.0, seed=0,
