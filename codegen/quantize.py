@@ -45,7 +45,7 @@ The fixed-point contract (the same text is in ``firmware/runtime/amb_ctrl.h``)
   command).
 
 Bounds that make every int64 sum safe are checked here (kp, kd int32, ki < 2**30, ``ilim <=
-2**61``, ``F <= 60``);
+2**62``, ``F <= 60``);
 a design that does not fit is refused with :class:`codegen.errors.InputError` naming the table
 entry and the reason.
 """
@@ -78,7 +78,7 @@ INT32_MAX = 2 ** 31 - 1
 GAIN_LIMIT = 2 ** 30 - 1     # integral gain: |ki e| < 2**60
 PD_GAIN_LIMIT = 2 ** 31 - 1  # kp, kd: any int32 (|kd w| <= 2**62, |kp e| <= 2**61, see quantize)
 PID_FRAC_MAX = 60            # rounding pre-load 2**(F-1) <= 2**59
-ILIM_LIMIT = 2 ** 61         # integrator clamp in its frame
+ILIM_LIMIT = 2 ** 62         # integrator clamp in its frame: |I + ki e| <= 2**62 + 2**60
 
 
 def rround(v: int, f: int) -> int:
@@ -351,7 +351,7 @@ def quantize(dd: DiscreteDesign) -> QuantizedDesign:
              for ch in dd.channels]
     big = max(max(abs(g[0]), abs(g[1])) for g in gains)
     ilim_max = max(g[3] for g in gains)
-    # |u| <= |kd w| + |kp e| + |I 2**(F-FI)| + 2**(F-1) <= 2**62 + 2**61 + 2**59 + 2**59 < 2**63
+    # |u| <= |kd w| + |kp e| + |I 2**(F-FI)| + 2**(F-1) <= 2**62 + 2**61 + 2**60 + 2**59 < 2**63
     F = min(PID_FRAC_MAX, math.floor(math.log2(PD_GAIN_LIMIT / big)) if big > 0 else PID_FRAC_MAX,
             math.floor(math.log2(ILIM_LIMIT / ilim_max)))
     while F > 1 and (big * 2.0 ** F > PD_GAIN_LIMIT or ilim_max * 2.0 ** F > ILIM_LIMIT):

@@ -5,13 +5,13 @@ output and on the PID sum before its final rounding to DAC counts (that rounding
 any controller to ~6 dB per DAC bit; it is reported, not gated). The Python model equals the
 compiled C bit for bit (test_firmware_bitexact.py), so this holds for the firmware.
 
-Zero input after a transient (no limit cycle, stated bound): the notch nodes settle to a
-constant inside the rounding dead band of DF1 at DC, node k within
-``floor((0.5 + |2 b0 + b1| |v_(k-1)|) / (1 + a1 + a2))`` LSB of the internal data format
-(for the default notch 1, 2, 3, 4 LSB after 1..4 sections, each LSB 2**-input_shift of an ADC
-count), the derivative-filter node at exactly 0 (it sees a constant), so P and D round to 0 DAC
-counts: the output is exactly 0 without integral action and exactly the held integrator value
-with it.
+Zero input after a transient (stated bound): the output is exactly 0 DAC counts without
+integral action and exactly the held integrator value with it. Inside, DF1 with one rounding
+per section (error in (-1/2, 1/2]) may keep a zero-input limit cycle of a few LSB of the 32-bit
+data (each LSB 2**-input_shift of an ADC count; the default's Q 2.5 poles do, period 8, 3 LSB),
+bounded by ``|v_k| <= ||B_k/A_k||_1 |v_(k-1)| + ||1/A_k||_1 / 2`` (l1 norms of the quantized
+sections, the input node at 0) and for the derivative-filter node ``|w| <= (|e| + 1/2) /
+(1 - |d_a1|)``; P and D of that round to 0 DAC counts.
 """
 from __future__ import annotations
 
@@ -80,24 +80,48 @@ def test_snr_against_float_design(grades, entry):
         assert snr_dac > 20 * math.log10(rms / 0.2887) - 1.0
 
 
-def _deadband_bounds(qd, entry):
-    """Largest |DC value| each node can hold under zero input (rounding dead band)."""
-    bounds, prev = [0], 0
+def _l1(b, a, n=20000):
+    """l1 norm of the impulse response of b/a (direct recursion, independent of lfilter)."""
+    y = np.zeros(n)
+    for k in range(n):
+        acc = b[k] if k < len(b) else 0.0
+        for i in range(1, len(a)):
+            if k >= i:
+                acc -= a[i] * y[k - i]
+        y[k] = acc
+    return float(np.sum(np.abs(y)))
+
+
+def _zero_input_bounds(qd, entry):
+    """Largest |value| each notch node, then w, can keep under zero input (see the module doc)."""
+    bounds, prev = [0], 0.0
     for s in qd.notch_table[entry].sections:
         f = 2.0 ** -s.frac_bits
-        num = abs(2 * s.b_int[0] + s.b_int[1]) * f
-        den = 1.0 + (s.a_int[1] + s.a_int[2]) * f
-        prev = math.floor((0.5 + num * prev) / den)
-        bounds.append(prev)
+        b = [v * f for v in s.b_int]
+        a = [v * f for v in s.a_int]
+        prev = _l1(b, a) * prev + 0.5 * _l1([1.0], a)
+        bounds.append(math.floor(prev))
+    a_d = abs(qd.pid[0].dfilt_na1_int) / 2.0 ** qd.dfilt_frac_bits
+    bounds.append(math.floor((bounds[-1] + 0.5) / (1.0 - a_d)))
     return bounds
 
 
 def _transient_then_zeros(qd, seed=0):
+    """A random transient, then zeros; returns the model, the dac block of the zeros and the
+    largest |node| (notch nodes, then w) per channel over the last 3000 zero samples."""
     rng = np.random.default_rng(seed)
     r = np.round(rng.normal(0, 5000, (2000, 4))).astype(np.int32)
     m = FixedPointController(qd)
     m.run(r)
-    return m, m.run(np.zeros((6000, 4), np.int32))
+    d = m.run(np.zeros((3000, 4), np.int32))
+    peak = np.zeros((4, qd.n_sections + 2), dtype=np.int64)
+    tail = []
+    for _ in range(3000):
+        tail.append(m.step([0, 0, 0, 0]))
+        for j in range(4):
+            v = [abs(z[0]) for z in m._z[j]] + [abs(m._w1[j])]
+            peak[j] = np.maximum(peak[j], v)
+    return m, np.vstack([d, np.array(tail, np.int32)]), peak
 
 
 @pytest.mark.parametrize("grades", [0, 2, 4])
@@ -105,27 +129,24 @@ def test_zero_input_decays_without_integral(grades):
     cfg = default_config().replace(notch={"grades": grades},
                                    controller={"integral_corner_hz": 0.0})
     qd = quantize(discretize(design_controller(cfg)))
-    m, d = _transient_then_zeros(qd, seed=grades)
+    m, d, peak = _transient_then_zeros(qd, seed=grades)
     assert np.all(d[-3000:] == 0)
-    bounds = _deadband_bounds(qd, qd.default_index)
-    if grades == 2:
-        assert bounds == [0, 1, 2]
+    bounds = _zero_input_bounds(qd, qd.default_index)
+    assert bounds[-2] * 2.0 ** -qd.input_shift < 0.01    # below 1/100 of an ADC count
     for j in range(4):
-        for h, b in zip(m._z[j], bounds):
-            assert h[0] == h[1] and abs(h[0]) <= b       # constant, inside the dead band
-        assert m._w1[j] == 0
+        assert np.all(peak[j] <= bounds), (peak[j], bounds)
 
 
 def test_zero_input_holds_integrator():
     qd = quantize(discretize(design_controller(default_config())))
-    m, d = _transient_then_zeros(qd, seed=5)
+    m, d, peak = _transient_then_zeros(qd, seed=5)
+    bounds = _zero_input_bounds(qd, qd.default_index)
     for j in range(4):
         held = -rround((m._integ[j] >> 32) << (qd.pid_frac_bits + 32 - qd.int_frac_bits),
                        qd.pid_frac_bits)
         assert held != 0                            # the transient did charge it
         assert np.all(d[-3000:, j] == held)
-        for h, b in zip(m._z[j], _deadband_bounds(qd, qd.default_index)):
-            assert h[0] == h[1] and abs(h[0]) <= b
+        assert np.all(peak[j] <= bounds), (peak[j], bounds)
 
 
 def test_sign_and_static_gain():

@@ -168,15 +168,21 @@ def test_refuses_no_headroom():
 
 
 def test_pid_gains_precision(dd, qd):
-    """Gains in counts keep >= 24 significant bits (relative error < 2^-24)."""
+    """kp and kd keep >= 24 significant bits (relative error < 2^-24). ki is as fine as the
+    64-bit integrator allows: its frame must also hold the clamp (|ilim| <= 2^62), so
+    ki_int = ki * 2^FI with FI = floor(log2(2^62 / ilim)); checked as exactly that (the
+    default's ki, 4.3e-9 DAC counts per data LSB per sample against a 6554-count clamp, keeps
+    21 bits: a relative gain error below 3e-7)."""
     p_int = qd.pid[0]
     F, FI = qd.pid_frac_bits, qd.int_frac_bits
-    for val, cpe, fb, lim in ((p_int.kp_int, p_int.kp_cpe, F, 2 ** 31),
-                              (p_int.kd_int, p_int.kd_cpe, F, 2 ** 31),
-                              (p_int.ki_int, p_int.ki_cpe, FI, 2 ** 30)):
+    for val, cpe, fb, lim, bits in ((p_int.kp_int, p_int.kp_cpe, F, 2 ** 31, 24),
+                                    (p_int.kd_int, p_int.kd_cpe, F, 2 ** 31, 24),
+                                    (p_int.ki_int, p_int.ki_cpe, FI, 2 ** 30, 20)):
         assert abs(val) < lim
         assert abs(val / 2 ** fb - cpe) <= 2.0 ** -(fb + 1)
-        assert abs(val) >= 2 ** 24
+        assert abs(val) >= 2 ** bits
+    ilim_counts = dd.channels[0].pid.integrator_limit_A / default_config().controller.dac_A_per_lsb
+    assert FI == min(F + 32, math.floor(math.log2(2 ** 62 / ilim_counts)))
     c = default_config().controller
     assert p_int.kp_cpe == pytest.approx(dd.channels[0].pid.kp_A_per_m * c.adc_m_per_lsb
                                          / c.dac_A_per_lsb / 2 ** qd.input_shift, rel=1e-15)

@@ -15,6 +15,15 @@
 #define AMB_NODE_MAX ((INT32_C(1) << AMB_NODE_BITS) - 1)
 #define AMB_NODE_MIN (-(INT32_C(1) << AMB_NODE_BITS))
 
+/* Branch hint for the rare paths (saturation), where the compiler has one. */
+#if defined(__GNUC__)
+#define AMB_UNLIKELY(x) __builtin_expect(!!(x), 0)
+#define AMB_INLINE static inline __attribute__((always_inline))
+#else
+#define AMB_UNLIKELY(x) (x)
+#define AMB_INLINE static inline
+#endif
+
 /* Coefficients of one section. b2 is b0 by construction (symmetric notch numerator: b0 is
  * quantized once and used for both taps). The denominator is stored negated,
  * na1 = -a1, na2 = -a2 (scipy's sign: H = (b0 + b1 z^-1 + b0 z^-2) / (1 + a1 z^-1 + a2 z^-2)),

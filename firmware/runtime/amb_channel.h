@@ -12,7 +12,6 @@
 #include "amb_pid.h"
 
 typedef struct {
-    const amb_pid_coef_t *pid_coef;   /* const, in flash */
     amb_pid_state_t pid;
     /* node histories of the DF1 cascade: z[k] = {v_k[n-1], v_k[n-2]}, node 0 the scaled
      * input, node k the output of section k; the output history of section k is the input
@@ -20,42 +19,40 @@ typedef struct {
     int32_t z[AMB_NOTCH_SECTIONS + 1][2];
 } amb_channel_t;
 
-void amb_channel_init(amb_channel_t *ch, const amb_pid_coef_t *pid_coef);
 void amb_channel_reset(amb_channel_t *ch);
 
-/* One sample: adc count in, dac count out (feedback sign applied: positive displacement
- * gives a negative command). notch: the active entry's sections (unused without notch). */
-static inline int32_t amb_channel_step(amb_channel_t *ch, const amb_biquad_coef_t *notch,
-                                       int32_t adc)
+/* A channel's step in three parts (composed in amb_ctrl.c):
+ *   x = amb_channel_input(adc);  v = amb_channel_section(ch, &notch[k], k, v) for k = 0..;
+ *   dac = amb_channel_output(ch, pid_coef, v).
+ * Feedback sign applied: a positive displacement gives a negative command. */
+AMB_INLINE int32_t amb_channel_input(int32_t adc)
 {
     int32_t a = adc;
-    int32_t v;
-    int32_t e1;
-    a = (a > AMB_ADC_MAX) ? AMB_ADC_MAX : a;
-    a = (a < AMB_ADC_MIN) ? AMB_ADC_MIN : a;
-    v = a * AMB_INPUT_SCALE;              /* = a * 2^AMB_INPUT_SHIFT, no overflow by design */
-    /* the cascade, unrolled (AMB_NOTCH_SECTIONS <= 4, checked in amb_ctrl.h) */
-#define AMB_SECTION_(k) v = amb_biquad_step(&notch[k], v, ch->z[k], ch->z[(k) + 1], \
-                                            (unsigned)AMB_NOTCH_FRAC_BITS)
+    if (a < AMB_ADC_MIN) {                /* clamp (SSAT on the Cortex-M4) */
+        a = AMB_ADC_MIN;
+    } else if (a > AMB_ADC_MAX) {
+        a = AMB_ADC_MAX;
+    }
+    return a * AMB_INPUT_SCALE;           /* = a * 2^AMB_INPUT_SHIFT, no overflow by design */
+}
+
 #if AMB_NOTCH_SECTIONS > 0
-    AMB_SECTION_(0);
-#else
-    (void)notch;
+/* Section k of the cascade: input v (node k), returns node k + 1. */
+AMB_INLINE int32_t amb_channel_section(amb_channel_t *ch, const amb_biquad_coef_t *sec,
+                                       uint32_t k, int32_t v)
+{
+    return amb_biquad_step(sec, v, ch->z[k], ch->z[k + 1u], (unsigned)AMB_NOTCH_FRAC_BITS);
+}
 #endif
-#if AMB_NOTCH_SECTIONS > 1
-    AMB_SECTION_(1);
-#endif
-#if AMB_NOTCH_SECTIONS > 2
-    AMB_SECTION_(2);
-#endif
-#if AMB_NOTCH_SECTIONS > 3
-    AMB_SECTION_(3);
-#endif
-#undef AMB_SECTION_
-    e1 = ch->z[AMB_NOTCH_SECTIONS][0];
+
+/* The last node e (the notch output) -> its history -> PID -> dac count. */
+AMB_INLINE int32_t amb_channel_output(amb_channel_t *ch, const amb_pid_coef_t *pid_coef,
+                                      int32_t e)
+{
+    const int32_t e1 = ch->z[AMB_NOTCH_SECTIONS][0];
     ch->z[AMB_NOTCH_SECTIONS][1] = e1;
-    ch->z[AMB_NOTCH_SECTIONS][0] = v;
-    return -amb_pid_step(ch->pid_coef, &ch->pid, v, e1, (unsigned)AMB_DFILT_FRAC_BITS,
+    ch->z[AMB_NOTCH_SECTIONS][0] = e;
+    return -amb_pid_step(pid_coef, &ch->pid, e, e1, (unsigned)AMB_DFILT_FRAC_BITS,
                          (unsigned)AMB_PID_FRAC_BITS, AMB_DAC_MAX);
 }
 

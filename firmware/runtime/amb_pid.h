@@ -45,26 +45,26 @@ static inline int32_t amb_pid_step(const amb_pid_coef_t *p, amb_pid_state_t *s, 
     const int64_t pd = amb_half(fp) + (int64_t)p->kp * e + (int64_t)p->kd * w;
     const int64_t i_old = s->integ;
     int64_t i_new = i_old + (int64_t)p->ki * e;
+    int32_t ihi = amb_hi32(i_new);
+    int64_t u = pd + (int64_t)ihi * p->i_scale;
     int32_t out;
-    if (amb_hi32(i_new) >= p->ilim_hi) {          /* clamp to +-ilim_hi * 2^32 */
-        i_new = (int64_t)p->ilim_hi * (INT64_C(1) << 32);
-    } else if (amb_hi32(i_new) < -p->ilim_hi) {
-        i_new = -(int64_t)p->ilim_hi * (INT64_C(1) << 32);
+    /* clamp to +-ilim_hi 2^32: in range iff the high word is in [-ilim_hi, ilim_hi) */
+    if (AMB_UNLIKELY((uint32_t)ihi + (uint32_t)p->ilim_hi >= 2u * (uint32_t)p->ilim_hi)) {
+        ihi = (ihi >= 0) ? p->ilim_hi : -p->ilim_hi;
+        i_new = (int64_t)ihi * (INT64_C(1) << 32);
+        u = pd + (int64_t)ihi * p->i_scale;
     }
-    out = (int32_t)amb_floor_shift(pd + (int64_t)amb_hi32(i_new) * p->i_scale, fp);
-    /* anti-windup: no integration further into output saturation (rare path) */
-    if ((out > umax && i_new > i_old) || (out < -umax && i_new < i_old)) {
-        i_new = i_old;
-        out = (int32_t)amb_floor_shift(pd + (int64_t)amb_hi32(i_new) * p->i_scale, fp);
+    out = (int32_t)amb_floor_shift(u, fp);
+    if (AMB_UNLIKELY((uint32_t)out + (uint32_t)umax > 2u * (uint32_t)umax)) {   /* |out| > umax */
+        /* anti-windup: no integration further into output saturation */
+        if ((out > 0 && i_new > i_old) || (out < 0 && i_new < i_old)) {
+            i_new = i_old;
+            out = (int32_t)amb_floor_shift(pd + (int64_t)amb_hi32(i_old) * p->i_scale, fp);
+        }
+        out = (out > umax) ? umax : ((out < -umax) ? -umax : out);
     }
     s->integ = i_new;
     s->w1 = w;
-    if (out > umax) {
-        return umax;
-    }
-    if (out < -umax) {
-        return -umax;
-    }
     return out;
 }
 
