@@ -39,9 +39,12 @@ __all__ = ["matrix_pencil", "EnvFit", "env_impulse", "Sensitivity", "sensitivity
            "iso_zone", "LimitCycle", "no_notch_limit_cycle", "Residual", "residual_env",
            "spectrum_peak", "Ramp", "speed_ramp", "Scan", "speed_scan", "BANDS_HZ",
            "NotchScan", "notch_table_scan", "Recovery", "recovery", "notch_index",
+           "RATE_RESOLUTION_PER_S",
            "analysis_unstable_speeds"]
 
 ISO_ZONES = (("A", 3.0), ("B", 4.0), ("C", 5.0))
+# growth-rate resolution of the scan's records (~1/record length): |rate| below it is no verdict
+RATE_RESOLUTION_PER_S = 2.0
 BANDS_HZ = {"low": (2.0, 120.0), "nutation": (250.0, 900.0), "env": (900.0, 1600.0)}
 
 
@@ -269,6 +272,8 @@ class LimitCycle:
     lc_freq_hz: float
     lc_amplitude_m: float                # spectral peak amplitude of x_xa, 900..1600 Hz
     saturated_fraction: float            # of the samples in the last window, any channel
+    env_stable_below_gain: float         # controller gain factor below which the ENV is stable
+    rigid_stable_above_gain: float       # ... above which every other mode is stable
     t_s: np.ndarray = field(repr=False)
     x_m: np.ndarray = field(repr=False)
     dac: np.ndarray = field(repr=False)
@@ -315,10 +320,33 @@ def no_notch_limit_cycle(cfg: Config, duration_s: float = 1.0, kick_A: float = 0
         f_lc, a_lc, _, _ = spectrum_peak(blk.x_m[win, 0], fs, BANDS_HZ["env"])
     else:
         f_lc = a_lc = math.nan
+    g_env, g_rigid = gain_margins(cfg0)
     return LimitCycle(float(best.imag / (2 * np.pi)), float(-best.real / abs(best)),
                       float(abs(ref.imag) / (2 * np.pi)), float(-ref.real / abs(ref)),
                       k_sat / fs, a_sat, t_clip, is_lc, f_lc, a_lc, float(np.mean(sat[win])),
-                      np.arange(n) / fs, blk.x_m, blk.dac)
+                      g_env, g_rigid, np.arange(n) / fs, blk.x_m, blk.dac)
+
+
+def gain_margins(cfg: Config, speed_rpm: float = 0.0) -> tuple[float, float]:
+    """Why a saturated DAC does or does not give a bounded limit cycle (describing-function view):
+    scale the linear controller by g < 1 (what saturation does to the loop gain) and find the
+    largest g at which the ENV-band modes (900..1600 Hz) are stable, and the smallest g at which
+    all other modes are. A limit cycle that keeps the rotor needs the first above the second."""
+    from codegen.lti import StateSpace, feedback_closed_loop
+    P = sampled_plant(cfg, speed_rpm)
+    K = _controller(cfg, None)
+    lo, hi = 2 * np.pi * BANDS_HZ["env"][0], 2 * np.pi * BANDS_HZ["env"][1]
+    g_env, g_rigid = 0.0, math.inf
+    for g in np.geomspace(1.0, 0.01, 120):
+        Kg = StateSpace(K.A, K.B, g * K.C, g * K.D, K.states, K.inputs, K.outputs, K.dt_s)
+        z = np.linalg.eigvals(feedback_closed_loop(P, Kg).A)
+        sp = np.log(z[np.abs(z) > 1e-12].astype(complex)) * cfg.controller.fs_hz
+        env = (np.abs(sp.imag) >= lo) & (np.abs(sp.imag) <= hi)
+        if g_env == 0.0 and np.all(sp.real[env] < 0):
+            g_env = float(g)
+        if np.all(sp.real[~env] < 0):
+            g_rigid = float(g)
+    return g_env, g_rigid
 
 
 @dataclass(frozen=True)
@@ -345,17 +373,19 @@ class Residual:
 
 def residual_env(cfg: Config, limit_cycle: LimitCycle, fc1_hz: float | None = None,
                  noise_m_rms: float = 20e-9, duration_s: float = 1.5, window_s: float = 0.5,
-                 seed: int = 0) -> Residual:
+                 seed: int = 0, band_half_hz: float = 80.0) -> Residual:
     """Fig. 14a in SIL: at standstill with the notch, sensor noise only; the spectral peak of
-    ``x_xa`` in 900..1600 Hz over the last ``window_s`` (same window length as the limit cycle's)."""
+    ``x_xa`` within ``band_half_hz`` of the analysis' ENV frequency, over the last ``window_s``."""
     loop = _loop(cfg, 0.0, fc1_hz)
     fs = loop.fs_hz
     n = int(round(duration_s * fs))
     noise = noise_m_rms * np.random.default_rng(seed).standard_normal((n, 4))
     blk = loop.run(n, noise_m=noise)
     win = slice(n - int(window_s * fs), n)
-    f_pk, a_pk, f, X = spectrum_peak(blk.x_m[win, 0], fs, BANDS_HZ["env"])
-    f_t, a_t, _, Xt = spectrum_peak(blk.y_m[win, 0], fs, BANDS_HZ["env"])
+    f_env = analysis.flag_branch(cfg, 0.0, fc1_hz).freq_hz
+    band = (f_env - band_half_hz, f_env + band_half_hz)
+    f_pk, a_pk, f, X = spectrum_peak(blk.x_m[win, 0], fs, band)
+    f_t, a_t, _, Xt = spectrum_peak(blk.y_m[win, 0], fs, band)
     fc1 = cfg.notch.fc1_hz if fc1_hz is None else fc1_hz
     return Residual(fc1, f_pk, a_pk, limit_cycle.reference_amplitude_m, f_t, a_t, f, X, Xt)
 
@@ -456,7 +486,12 @@ class Scan:
     record_s: np.ndarray               # usable record per speed (until DAC/ADC saturation)
 
     def sil_unstable(self, band: str) -> np.ndarray:
-        return self.sil_rate[band] > 0.0
+        """SIL verdict "growing": rate above the resolution ``RATE_RESOLUTION_PER_S``."""
+        return self.sil_rate[band] > RATE_RESOLUTION_PER_S
+
+    def sil_stable(self, band: str) -> np.ndarray:
+        """SIL verdict "decaying": rate below minus the resolution (or decayed)."""
+        return self.sil_rate[band] < -RATE_RESOLUTION_PER_S
 
     def analysis_unstable(self, band: str) -> np.ndarray:
         return self.analysis_rate[band] > 0.0
@@ -467,14 +502,16 @@ class Scan:
         return ~np.isnan(self.sil_rate[band]) & np.isfinite(self.analysis_rate[band])
 
     def disagreements(self, band: str) -> np.ndarray:
-        """Measured speeds where SIL and analysis disagree on stability, except within one grid
-        step of a change of the analysis verdict (the boundary lies somewhere in that step)."""
+        """Speeds where SIL and analysis disagree on stability: SIL sees growth where the
+        analysis is stable or decay where it is unstable. Not counted: within one grid step of a
+        change of the analysis verdict (the boundary lies somewhere in that step), and SIL rates
+        within the resolution of zero (no verdict)."""
         a = self.analysis_unstable(band)
-        s = self.sil_unstable(band)
         near = np.zeros_like(a)
         for i in np.flatnonzero(a[1:] != a[:-1]):
             near[i] = near[i + 1] = True
-        return self.speeds_rpm[(a != s) & ~near & self.judged(band)]
+        bad = (self.sil_unstable(band) & ~a) | (self.sil_stable(band) & a)
+        return self.speeds_rpm[bad & ~near & self.judged(band)]
 
 
 def _log_slope(env: np.ndarray, fs: float, k1: int, k2: int, floor: float) -> float:
@@ -526,16 +563,18 @@ def _whirl_burst(n: int, fs: float, f_signed_hz: float, amp_A: float, cycles: fl
 
 
 def speed_scan(cfg: Config, fc1_hz: float | None = None, step_rpm: float = 1200.0,
-               duration_s: float = 0.5, pulse_A: float = 0.02, pulse_s: float = 0.005,
-               burst_A: float = 0.1, burst_cycles: float = 8.0) -> Scan:
+               duration_s: float = 0.5, low_duration_s: float = 2.0, pulse_A: float = 0.05,
+               pulse_s: float = 0.02, burst_A: float = 0.1, burst_cycles: float = 8.0) -> Scan:
     """At each speed of the grid and for each band, a fresh loop (no noise) with an excitation
     aimed at that band; the usable record ends where the DAC saturates or the ADC clips. Growth
     rates from the whirl signals (complex ``x-plane + j y-plane`` tilt and translation of the
     true sensor displacements):
 
-    * ``low`` (precession, cylindrical, integrator): a ``pulse_s`` current pulse of ``pulse_A``
-      on all channels (different weights); the signals decimated to 500 Hz, slope of log|.|
-      after 50 ms, the larger of tilt and translation;
+    * ``low`` (precession, cylindrical, integrator): a Hann current pulse (``pulse_s`` long,
+      peak ``pulse_A``) on all channels (different weights), a ``low_duration_s`` record; the
+      signals low-passed at 150 Hz (8th order, zero
+      phase) and decimated to 500 Hz, slope of log|.| after 50 ms, the larger of tilt and
+      translation;
     * ``nutation``, ``env``: a Hann-tapered tilt burst whirling at the analysis' least-damped
       mode of the band (``burst_cycles`` periods of ``burst_A``); the tilt demodulated at that
       frequency and low-passed (zero phase) at 20 % of it (40 % with a lower order when the
@@ -568,7 +607,7 @@ def speed_scan(cfg: Config, fc1_hz: float | None = None, step_rpm: float = 1200.
         loop.set_speed(rpm)
         loop.reset_plant()
         try:
-            blk = loop.run(n, u_A=u)
+            blk = loop.run(u.shape[0], u_A=u)
         except FloatingPointError:
             return None, 0
         bad = (np.any(np.abs(blk.dac) >= dac_max, axis=1)
@@ -580,16 +619,22 @@ def speed_scan(cfg: Config, fc1_hz: float | None = None, step_rpm: float = 1200.
         for b in BANDS_HZ:
             arate[b].append(tg[b][0])
             afreq[b].append(tg[b][1])
-        # low band
-        u = np.zeros((n, 4))
-        u[: int(pulse_s * fs)] = [pulse_A, 0.3 * pulse_A, -0.8 * pulse_A, 0.5 * pulse_A]
+        # low band: a smooth (Hann) pulse, so the fast whirls are hardly excited, and a long
+        # record (the slowest poles, e.g. the integrator's, decay at a few 1/s)
+        nl = int(round(low_duration_s * fs))
+        u = np.zeros((nl, 4))
+        m = int(pulse_s * fs)
+        u[:m] = np.outer(np.hanning(m), [pulse_A, 0.3 * pulse_A, -0.8 * pulse_A, 0.5 * pulse_A])
         y, L = run(rpm, u)
         rec.append(L / fs)
         if y is not None and L >= int(0.15 * fs):
             r = []
+            lp = signal.butter(8, 150.0, fs=fs, output="sos")
             for sgl in (0.5 * (y[:L, 0] - y[:L, 1]) + 0.5j * (y[:L, 2] - y[:L, 3]),
                         0.5 * (y[:L, 0] + y[:L, 1]) + 0.5j * (y[:L, 2] + y[:L, 3])):
-                d = signal.decimate(sgl, q, ftype="fir", zero_phase=True)
+                # keep fast (possibly growing) whirls out: 8th-order 150 Hz low-pass, zero phase
+                sgl = signal.sosfiltfilt(lp, sgl.real) + 1j * signal.sosfiltfilt(lp, sgl.imag)
+                d = sgl[::q]
                 r.append(_log_slope(np.abs(d), fs / q, int(0.05 * fs / q), len(d) - 5,
                                     5.0 * c.adc_m_per_lsb))
             rate["low"].append(max(r))
@@ -691,11 +736,13 @@ class Recovery:
     """A large sensor-side disturbance that saturates the DAC, and the way back.
 
     In this design the ADC range (+-250 um) is reached by slow motion long before the DAC
-    (+-5 A = 1.1 mm through kp), so a force on the rotor clips the ADC first; what saturates the
-    DAC is a fast disturbance through the derivative path: a burst at the sensor summing point
-    (a probe glitch or a shock seen by the sensor). ``linear_*`` is the same burst scaled down
-    by ``scale`` (no saturation) and the response scaled back up: without wind-up the large
-    response settles about as fast as the linear one.
+    (+-5 A through kp), so a force on the rotor clips the ADC first; what saturates the DAC is a
+    fast disturbance through the derivative path: a burst at the sensor summing point (a probe
+    glitch or a shock seen by the sensor). ``linear_*`` is the same burst scaled down by
+    ``scale`` (no saturation) and the response scaled back up. Wind-up would show in the
+    rigid-body motion (below ``rigid_cutoff_hz``): a slow overshoot, a late return. The ENV,
+    rung by the saturated (square-wave) current, decays at its own damping afterwards:
+    ``settle_s`` (all of it) is reported beside ``rigid_settle_s``.
     """
     burst_m: float
     burst_s: float
@@ -703,7 +750,8 @@ class Recovery:
     adc_clipped_samples: int
     max_y_m: float                   # true sensor displacement, largest
     settle_s: float                  # after the burst, until |y| stays below settle_band_m
-    linear_settle_s: float
+    rigid_settle_s: float            # the same for the rigid-body motion (low-passed)
+    linear_rigid_settle_s: float
     settle_band_m: float
     final_current_A: float           # mean |i| over the last 0.1 s
     t_s: np.ndarray = field(repr=False)
@@ -713,8 +761,8 @@ class Recovery:
 
 
 def recovery(cfg: Config, burst_m: float = 200e-6, burst_s: float = 0.002,
-             duration_s: float = 1.0, settle_band_m: float = 2e-6, scale: float = 20.0
-             ) -> Recovery:
+             duration_s: float = 1.0, settle_band_m: float = 2e-6, scale: float = 20.0,
+             rigid_cutoff_hz: float = 300.0) -> Recovery:
     """At standstill: ``burst_m`` added to the xa sensor for ``burst_s`` from 0.05 s."""
     loop = SilLoop(cfg)
     fs = loop.fs_hz
@@ -736,13 +784,16 @@ def recovery(cfg: Config, burst_m: float = 200e-6, burst_s: float = 0.002,
     adc_lo, adc_hi = -(1 << (c.adc_bits - 1)), (1 << (c.adc_bits - 1)) - 1
     sat = int(np.sum(np.any(np.abs(big.dac) >= dac_max, axis=1)))
     clip = int(np.sum(np.any((big.adc <= adc_lo) | (big.adc >= adc_hi), axis=1)))
+    lp = signal.butter(4, rigid_cutoff_hz, fs=fs, output="sos")
 
     def settle(y):
         out = np.flatnonzero(np.max(np.abs(y[k1:]), axis=1) > settle_band_m)
         return float((out[-1] + 1) / fs) if out.size else 0.0
 
+    y_lin = scale * lin.y_m
     last = slice(n - int(0.1 * fs), n)
-    return Recovery(burst_m, burst_s, sat, clip, float(np.max(np.abs(big.y_m))), settle(big.y_m),
-                    settle(scale * lin.y_m), settle_band_m,
+    return Recovery(burst_m, burst_s, sat, clip, float(np.max(np.abs(big.y_m))),
+                    settle(big.y_m), settle(signal.sosfiltfilt(lp, big.y_m, axis=0)),
+                    settle(signal.sosfiltfilt(lp, y_lin, axis=0)), settle_band_m,
                     float(np.mean(np.abs(big.i_A[last]))), np.arange(n) / fs, big.y_m,
-                    scale * lin.y_m, big.i_A)
+                    y_lin, big.i_A)

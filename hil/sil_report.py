@@ -165,15 +165,16 @@ def write_report(cfg: Config, out_dir: str | Path, quick: bool = False) -> Path:
             else:
                 add(f"- No bounded limit cycle in this plant: the ADC clips at t = "
                     f"{lc.t_adc_clip_s * 1e3:.1f} ms and the saturated loop loses the rotor (the "
-                    "SIL has no touchdown bearings). Why: the ENV stays unstable down to about a "
-                    "tenth of the controller gain, while the rigid body needs about half of it, so "
-                    "the describing-function gain of the saturated DAC cannot stop the ENV and "
-                    "keep the rotor. The reference amplitude for Fig. 14a is therefore the ENV "
-                    "amplitude at the onset of saturation (conservative: a limit cycle would be "
-                    "larger).")
+                    f"SIL has no touchdown bearings). Why (describing-function view, the linear "
+                    f"loop with its controller scaled by g): the ENV becomes stable only below "
+                    f"g = {lc.env_stable_below_gain:.2f}, the rigid body needs g > "
+                    f"{lc.rigid_stable_above_gain:.2f}, so the saturated DAC cannot stop the ENV "
+                    f"and keep the rotor. The reference amplitude for Fig. 14a is therefore the "
+                    f"ENV amplitude at the onset of saturation (conservative: a limit cycle would "
+                    f"be larger).")
             res = E.residual_env(cfg, lc)
             add(f"- With the notch (fc1 = {res.fc1_hz:g} Hz), 0 rpm, sensor noise 20 nm rms: the "
-                f"largest spectral line of the reading in 900..1600 Hz is "
+                f"largest spectral line of the reading within 80 Hz of the analysis' ENV is "
                 f"{res.amplitude_m * 1e9:.2f} nm at {res.freq_hz:.0f} Hz, **{res.ratio_db:.1f} dB** "
                 f"relative to the reference (paper: -57 dB, 0.1 %); that is the sensor-noise "
                 f"floor: the true rotor motion (no sensor noise) peaks at "
@@ -217,9 +218,8 @@ def write_report(cfg: Config, out_dir: str | Path, quick: bool = False) -> Path:
             add(f"| {fc1:g} | {_fmt_rpm(r.lost_rpm)} | {_fmt_rpm(r.analysis_lost_rpm)} |")
         if cfg.controller.integral_corner_hz > 0:
             cfg_pd = cfg.replace(controller={"integral_corner_hz": 0.0})
-            add(f"\nThe same ramps with the design **without integral action** "
-                f"(`controller.integral_corner_hz = 0`; the integral part is what destabilizes "
-                f"the precession):\n")
+            add("\nThe same ramps with the design **without integral action** "
+                "(`controller.integral_corner_hz = 0`):\n")
             add("| fc1 (Hz) | SIL loses stability at | analysis |")
             add("|---|---|---|")
             for fc1 in fc1_list:
@@ -268,8 +268,14 @@ def write_report(cfg: Config, out_dir: str | Path, quick: bool = False) -> Path:
             f"fc1 = {ns.fc1_hz[ok][np.argmin(ns.env_rms_m[ok])]:g} Hz "
             f"({np.nanmin(ns.env_rms_m) * 1e9:.1f} nm), highest "
             f"{np.nanmax(ns.env_rms_m) * 1e9:.1f} nm; DAC saturated at "
-            f"{int(ns.saturated.sum())} entries. The analysis flag-branch damping is plotted "
-            f"beside it (in this model the ENV is stable over the whole table at standstill).\n")
+            f"{int(ns.saturated.sum())} entries"
+            + (f" (from fc1 = {ns.fc1_hz[ns.saturated][0]:g} Hz on; once the ADC clips the "
+               "rotor is lost and the rest of the run is void)" if ns.saturated.any() else "")
+            + ". The analysis' flag-branch damping is negative at "
+            + (f"fc1 = {', '.join(f'{v:g}' for v in ns.fc1_hz[ns.analysis_zeta < 0][:1])} Hz "
+               f"and {int(np.sum(ns.analysis_zeta < 0)) - 1} further entries"
+               if (ns.analysis_zeta < 0).any() else "no entry")
+            + " (plotted beside it).\n")
         fig, ax = plt.subplots(figsize=(7, 3.2))
         ax.semilogy(ns.fc1_hz, ns.env_rms_m, "o-", ms=3, label="SIL ENV rms")
         ax.set_xlabel("fc1 (Hz)")
@@ -286,12 +292,15 @@ def write_report(cfg: Config, out_dir: str | Path, quick: bool = False) -> Path:
         rc = E.recovery(cfg)
         add(f"A {rc.burst_m * 1e6:g} um, {rc.burst_s * 1e3:g} ms burst at the xa sensor summing "
             f"point (0 rpm) saturates the DAC for {rc.saturated_samples} samples (ADC clipped "
-            f"{rc.adc_clipped_samples}); the rotor moves up to {rc.max_y_m * 1e6:.0f} um and is "
-            f"back within {rc.settle_band_m * 1e6:g} um after {rc.settle_s * 1e3:.1f} ms "
-            f"(the same burst scaled down to stay linear: {rc.linear_settle_s * 1e3:.1f} ms); "
-            f"mean current over the last 0.1 s {rc.final_current_A * 1e3:.3f} mA: no wind-up "
-            f"tail. (In this design a force on the rotor clips the ADC, +-250 um, long before it "
-            f"saturates the DAC, +-5 A = 1.1 mm through kp; only fast sensor-side events do.)\n")
+            f"{rc.adc_clipped_samples}); the rotor moves up to {rc.max_y_m * 1e6:.0f} um. Its "
+            f"rigid-body motion (below 300 Hz) is back within {rc.settle_band_m * 1e6:g} um after "
+            f"**{rc.rigid_settle_s * 1e3:.1f} ms**, the same burst scaled down to stay linear "
+            f"after {rc.linear_rigid_settle_s * 1e3:.1f} ms: no wind-up. The ENV, rung by the "
+            f"saturated current, has decayed below {rc.settle_band_m * 1e6:g} um after "
+            f"{rc.settle_s * 1e3:.1f} ms. Mean current over the last 0.1 s "
+            f"{rc.final_current_A * 1e3:.3f} mA. (In this design a force on the rotor clips the "
+            f"ADC, +-250 um, long before it saturates the DAC through kp; only fast sensor-side "
+            f"events do.)\n")
         plt.figure(figsize=(7, 3))
         k = int(0.2 * cfg.controller.fs_hz)
         plt.plot(rc.t_s[:k] * 1e3, rc.y_m[:k, 0] * 1e6, lw=0.7, label="large (saturating)")

@@ -171,11 +171,14 @@ def test_multisine_channels_use_disjoint_lines():
 
 
 def test_unstable_speed_writes_nothing(tmp_path):
-    """In this design the precession whirl is unstable above ~5500 rpm (analysis): the rig
+    """At the top speed the default design's nutation whirl is unstable (analysis): the rig
     refuses, and the target directory is not created."""
+    from codegen import analysis
+    top = DESIGN.rotor.max_speed_rpm
+    assert np.max(analysis.closed_loop_poles(DESIGN, top).real) > 0
     out = tmp_path / "never"
-    with pytest.raises(RigUnstableError, match="10000 rpm"):
-        run_rig(DESIGN, out, speeds_rpm=(0.0, 10000.0), duration_s=0.5)
+    with pytest.raises(RigUnstableError, match=f"{top:g} rpm"):
+        run_rig(DESIGN, out, speeds_rpm=(0.0, top), duration_s=0.5)
     assert not out.exists()
     assert list(tmp_path.iterdir()) == []
 
@@ -207,7 +210,7 @@ def test_rig_command_writes_a_set(tmp_path):
 
 @pytest.mark.parametrize("sets", [
     ["bearing.amplifier_bandwidth_hz=2000"],
-    ["rotor.kk_Nm_per_rad=480000"],
+    ["rotor.kk_Nm_per_rad=580000"],
     ["effects.second_mode_hz=1800", "effects.second_mode_damping_ratio=0.02",
      "effects.second_mode_gain_per_kg=0.05"],
     ["effects.kk_drop_at_rated=0.6"],

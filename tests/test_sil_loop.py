@@ -90,11 +90,13 @@ def test_blocks_and_speed_reinstall_carry_the_state(loop):
 def test_env_frequency_and_damping_from_sil_impulse_match_analysis():
     fit = E.env_impulse(CFG, 0.0)
     assert abs(fit.freq_hz - fit.analysis_freq_hz) < 0.5
-    assert abs(fit.damping_ratio - fit.analysis_damping_ratio) < 0.05 * fit.analysis_damping_ratio
+    assert abs(fit.damping_ratio - fit.analysis_damping_ratio) < \
+        0.05 * abs(fit.analysis_damping_ratio)
     # a different notch entry moves the ENV: the SIL follows it
     fit2 = E.env_impulse(CFG, 0.0, fc1_hz=1190.0)
     assert abs(fit2.freq_hz - fit2.analysis_freq_hz) < 0.5
-    assert abs(fit2.damping_ratio - fit2.analysis_damping_ratio) < 0.05 * fit2.analysis_damping_ratio
+    assert abs(fit2.damping_ratio - fit2.analysis_damping_ratio) < \
+        0.05 * abs(fit2.analysis_damping_ratio)
     assert abs(fit2.freq_hz - fit.freq_hz) > 1.0
 
 
@@ -113,9 +115,12 @@ def test_sensitivity_matches_analytic_and_iso_zone(rpm):
 
 
 def test_sensitivity_at_an_unstable_speed_is_refused():
-    """At rated speed the default loop is unstable (analysis: precession and nutation): SIL
-    saturates instead of returning numbers."""
-    assert not E.sensitivity(CFG, CFG.rotor.rated_speed_rpm, period_s=0.3).stable
+    """Where the analysis says the loop is unstable, SIL saturates instead of returning numbers
+    (default design at its top speed: the nutation whirl)."""
+    from codegen import analysis
+    top = CFG.rotor.max_speed_rpm
+    assert np.max(analysis.closed_loop_poles(CFG, top).real) > 0
+    assert not E.sensitivity(CFG, top, period_s=0.3).stable
 
 
 def test_iso_zone_limits():
@@ -130,6 +135,8 @@ def test_without_notch_env_grows_at_analysis_pole_until_dac_saturates():
     assert abs(lc.growth_damping_ratio - lc.analysis_damping_ratio) < \
         0.05 * abs(lc.analysis_damping_ratio)
     assert 0.0 < lc.t_saturation_s < 0.2
+    # the describing-function argument agrees with what the saturated loop did
+    assert lc.limit_cycle == (lc.env_stable_below_gain > lc.rigid_stable_above_gain)
     # with the notch the noise-driven ENV residual is far below the unstable ENV's amplitude
     res = E.residual_env(CFG, lc)
     assert res.ratio_db < -60.0
@@ -139,7 +146,8 @@ def test_recovery_after_dac_saturation_without_windup():
     r = E.recovery(CFG)
     assert r.saturated_samples > 0
     assert r.adc_clipped_samples == 0
-    assert r.settle_s < 1.5 * r.linear_settle_s + 0.01
+    assert r.rigid_settle_s < 1.5 * r.linear_rigid_settle_s + 0.01
+    assert r.settle_s < 0.5                       # the rung ENV decays too
     assert r.final_current_A < 1e-3
 
 
@@ -163,13 +171,13 @@ def test_speed_scan_growth_rates_per_branch_match_analysis(fc1):
     """Per speed 0..24000 rpm (1200 rpm steps) and band (precession/cylindrical, nutation, ENV):
     SIL's growth rate beside the analysis' largest real part. Stability verdicts agree wherever
     SIL could measure (except within one step of an analysis boundary), and measured rates
-    agree closely for the lightly damped modes (real part above -50 1/s; a faster decay drops
-    below the quantization floor within a few ms)."""
+    agree closely for the lightly damped modes (real part above -30 1/s; a faster decay drops
+    below the quantization floor, or under a slower mode of the band, within a few ms)."""
     sc = E.speed_scan(CFG, fc1)
     for band in E.BANDS_HZ:
         assert sc.disagreements(band).size == 0, (band, sc.disagreements(band))
         got, ref = sc.sil_rate[band], sc.analysis_rate[band]
-        ok = np.isfinite(got) & np.isfinite(ref) & (ref > -50.0)
+        ok = np.isfinite(got) & np.isfinite(ref) & (ref > -30.0)
         assert np.all(np.abs(got[ok] - ref[ok]) <= np.maximum(6.0, 0.2 * np.abs(ref[ok]))), band
     # enough of the grid was measured: low band through the precession onset, ENV nearly all
     assert sc.judged("low")[: 8].all()
@@ -183,11 +191,12 @@ def test_notch_table_scan_follows_the_analysis_damping():
     cfg = CFG.replace(notch={"table_fc1_min_hz": 1000.0, "table_fc1_max_hz": 1400.0,
                              "table_fc1_step_hz": 20.0})
     ns = E.notch_table_scan(cfg)
-    good = ns.analysis_zeta > 0.003
-    bad = ns.analysis_zeta < -0.002
-    assert good.sum() >= 10 and bad.any()
+    good = ns.analysis_zeta > 0.001
+    assert good.sum() >= 5 and (ns.analysis_zeta < 0).any()
     assert not ns.saturated[good].any()
     assert np.nanmax(ns.env_rms_m[good]) < 1e-6
-    assert ns.saturated[bad].all()
-    k = np.flatnonzero(bad)[0]
-    assert ns.env_rms_m[k] > 1e-5
+    # the run saturates (and then loses the rotor) within one entry of where the analysis
+    # damping changes sign
+    k_sat = int(np.flatnonzero(ns.saturated)[0])
+    k_neg = int(np.flatnonzero(ns.analysis_zeta < 0)[0])
+    assert abs(k_sat - k_neg) <= 1

@@ -13,7 +13,10 @@ def test_sil_command_quick_report(tmp_path):
                 "fig13.png", "recovery.png", "rig_plant.png"):
         assert (out / png).stat().st_size > 1000
         assert f"({png})" in md
-    assert "1126" in md                      # the ENV of the default design, SIL and analysis
+    from codegen import analysis
+    from codegen.config import default_config
+    f_env = analysis.flag_branch(default_config(), 0.0).freq_hz
+    assert md.count(f"{f_env:.2f}") >= 2     # the ENV of the default design, SIL and analysis
     assert sorted(p.name for p in out.iterdir() if p.name.startswith(".")) == []
 
 
