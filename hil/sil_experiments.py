@@ -204,11 +204,21 @@ def sensitivity(cfg: Config, speed_rpm: float = 0.0, fc1_hz: float | None = None
     """Measure ``S_jj`` channel by channel: a multisine ``d`` added at the sensor (before the
     ADC) of channel j, ``S_jj = X_j / D_j`` at the lines, from one period after settling.
 
-    ``line_m`` is the amplitude of each line (m); the lines are log-spaced on the period's grid.
+    ``line_m`` is the amplitude of each line (m); the lines are log-spaced on the period's grid,
+    plus the 25 grid lines around the analytic peak of ``|S|`` (a narrow peak between log-spaced
+    lines would otherwise be missed).
     """
     fs = cfg.controller.fs_hz
     P = int(round(period_s * fs))
     k = _multisine_lines(P, fs, f_lo_hz, f_hi_hz, n_lines)
+    # the sensitivity peak can be narrow: add the grid lines around the analytic peak
+    ff = np.geomspace(f_lo_hz, f_hi_hz, 4000)
+    Sf = analytic_sensitivity(cfg, speed_rpm, fc1_hz, ff)
+    apk = np.array([np.max(np.abs(Sf[:, j, j])) for j in range(4)])
+    f_pk = ff[np.argmax(np.abs(Sf[:, 0, 0]))]
+    df = fs / P
+    k_pk = int(round(f_pk / df))
+    k = np.unique(np.concatenate([k, np.arange(max(k_pk - 12, 1), k_pk + 13)]))
     f = k * fs / P
     rng = np.random.default_rng(12345)
     t = np.arange(P)
@@ -235,9 +245,6 @@ def sensitivity(cfg: Config, speed_rpm: float = 0.0, fc1_hz: float | None = None
         meas[:, j] = X / D
     S = analytic_sensitivity(cfg, speed_rpm, fc1_hz, f)
     ana = np.stack([S[:, j, j] for j in range(4)], axis=1)
-    ff = np.geomspace(f_lo_hz, f_hi_hz, 4000)
-    Sf = analytic_sensitivity(cfg, speed_rpm, fc1_hz, ff)
-    apk = np.array([np.max(np.abs(Sf[:, j, j])) for j in range(4)])
     if stable:
         mag = np.abs(meas)
         pk = mag.max(axis=0)

@@ -100,7 +100,7 @@ def test_env_frequency_and_damping_from_sil_impulse_match_analysis():
     assert abs(fit2.freq_hz - fit.freq_hz) > 1.0
 
 
-@pytest.mark.parametrize("rpm", [0.0, 3000.0])
+@pytest.mark.parametrize("rpm", [0.0, 3000.0, CFG.rotor.rated_speed_rpm])
 def test_sensitivity_matches_analytic_and_iso_zone(rpm):
     s = E.sensitivity(CFG, rpm)
     assert s.stable
