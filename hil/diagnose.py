@@ -785,6 +785,7 @@ class SummaryDiagnosis:
     extended: Config
     notes: list[str] = field(default_factory=list)
     fit_time_s: float = 0.0
+    combination: dict[str, Any] | None = None
 
     def discrepancies(self, model: str = "board") -> list[tuple[str, float, float, float]]:
         """(name, measured, predicted, z) sorted by |z|, largest first."""
@@ -809,6 +810,7 @@ class SummaryDiagnosis:
             "largest_discrepancies": [{"name": n, "measured": v, "predicted": p, "z": z}
                                       for n, v, p, z in self.discrepancies()[:3]],
             "notes": self.notes, "fit_time_s": self.fit_time_s,
+            **({"combination": self.combination} if self.combination else {}),
         }
 
     def text(self) -> str:
@@ -879,6 +881,7 @@ def _diagnose_summary(path, cfg: Config) -> SummaryDiagnosis:
     chi2_nom = float(np.sum(_z(preds["board"], qs) ** 2))
     best = fits[0]
     notes = []
+    combination = None
     # Significance for a handful of numbers: the likelihood-ratio test (chi2_1, 5 %: 3.84; 2.71
     # for a one-sided parameter); "explains" = the remaining rms z is at most 2 (numbers read
     # from figures).
@@ -894,6 +897,15 @@ def _diagnose_summary(path, cfg: Config) -> SummaryDiagnosis:
             notes.append(f"best single cause {best['cause']} ({_fmt_params(best['parameters'])}) "
                          f"leaves rms z = {best['error']:.3g}: no single candidate explains all "
                          f"the numbers")
+            combo = _summary_pair(best, fits, cfg, board, qs)
+            if combo is not None:
+                combination = combo
+                notes.append(f"forward step: {combo['cause'].replace('+', ' and ')} "
+                             f"({_fmt_params(combo['parameters'])}) leave rms z = "
+                             f"{combo['error']:.3g}" + (" (within 2: extended.toml applies both)"
+                                                         if combo["error"] <= 2.0 else ""))
+                if combo["error"] <= 2.0 or combo["error"] < e_ext:
+                    params, ext, e_ext = combo["parameters"], combo["config"], combo["error"]
     ties = [f["cause"] for f in fits[1:] if f["score"] - best["score"] < 2.0]
     for t in ties:
         sep = SEPARATING_DATA.get(frozenset({best["cause"], t}), "more measured numbers")
@@ -902,10 +914,61 @@ def _diagnose_summary(path, cfg: Config) -> SummaryDiagnosis:
     preds["extended"] = board.predict(ext, qs)
     for model, vals in preds.items():
         for q, v in zip(qs, vals):
+            if not math.isfinite(v):
+                notes.append(f"{model}: cannot produce {q.name} (no stable fc1, or the flag branch "
+                             f"is unstable at that speed: zeta <= 0)")
+    for model, vals in preds.items():
+        for q, v in zip(qs, vals):
             if q.what in ("stable_fc1_band", "optimum_fc1_band") and v in (_SCAN_HZ[0], _SCAN_HZ[-1]):
                 notes.append(f"{model}: {q.name} = {v:g} Hz is the limit of the fc1 scan "
                              f"({_SCAN_HZ[0]:g}-{_SCAN_HZ[-1]:g} Hz): the band extends beyond it")
     errs["extended"] = float(np.sqrt(np.mean(_z(preds["extended"], qs) ** 2)))
     cands = [{k: v for k, v in f.items() if k != "config"} for f in fits]
-    return SummaryDiagnosis(qs, meta, preds, errs, cands, cause, params, errs["board"], e_ext,
-                            ext, notes, time.perf_counter() - t0)
+    res = SummaryDiagnosis(qs, meta, preds, errs, cands, cause, params, errs["board"], e_ext,
+                           ext, notes, time.perf_counter() - t0)
+    if combination is not None:
+        res.combination = {k: v for k, v in combination.items() if k != "config"}
+    return res
+
+
+def _summary_pair(best: dict, fits: list[dict], cfg: Config, board: "_SummaryModel",
+                  qs: list[Quantity]) -> dict | None:
+    """Forward step on the summary: the best single cause plus each other one-parameter cause
+    (a 7-point grid of the second with the first applied), the best pair refined jointly."""
+    by_name = {c.cause: c for c in candidates(cfg)}
+    ca = by_name[best["cause"]]
+    xa = ca.to_x(tuple(best["parameters"][n] for n in ca.names))[0]
+    n = len(qs)
+
+    def cost(cands, xs):
+        c = cfg
+        try:
+            for cand, x in zip(cands, xs):
+                x = min(max(x, cand.lo[0]), cand.hi[0])
+                c = cand.apply(c, cand.from_x((x,)))
+        except Exception:  # noqa: BLE001 - outside the config's range
+            return 1e9, None
+        return float(np.sum(_z(board.predict(c, qs), qs) ** 2)), c
+
+    top = None
+    for f in fits:
+        if f["cause"] == best["cause"]:
+            continue
+        cb = by_name[f["cause"]]
+        for xb in np.linspace(cb.lo[0], cb.hi[0], 7):
+            c2, _ = cost((ca, cb), (xa, xb))
+            if top is None or c2 < top[0]:
+                top = (c2, cb, xb)
+    if top is None:
+        return None
+    _, cb, xb = top
+    r = optimize.minimize(lambda v: cost((ca, cb), v)[0], [xa, xb], method="Nelder-Mead",
+                          options={"maxfev": 40, "xatol": 1e-3, "fatol": 1e-2,
+                                   "initial_simplex": [[xa, xb],
+                                                       [xa + 0.05 * (ca.hi[0] - ca.lo[0]), xb],
+                                                       [xa, xb + 0.05 * (cb.hi[0] - cb.lo[0])]]})
+    c2, c = cost((ca, cb), r.x)
+    params = {ca.names[0]: float(ca.from_x((min(max(r.x[0], ca.lo[0]), ca.hi[0]),))[0]),
+              cb.names[0]: float(cb.from_x((min(max(r.x[1], cb.lo[0]), cb.hi[0]),))[0])}
+    return {"cause": f"{ca.cause}+{cb.cause}", "parameters": params, "error": math.sqrt(c2 / n),
+            "chi2": c2, "score": c2 + 2 * math.log(n), "config": c}

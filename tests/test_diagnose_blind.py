@@ -141,3 +141,57 @@ def test_second_mode_outside_the_band_is_not_a_wrong_cause(f2_hz, tmp_path):
     assert dg.cause in ("none", "unexplained", "second_mode"), (dg.cause, dg.parameters)
     if dg.cause == "second_mode":       # detected after all: then it must be the right mode
         assert abs(dg.parameters["second_mode_hz"] - f2_hz) < 0.1 * f2_hz
+
+
+# ---------------------------------------------------------------------------------------------
+# The built-in default design (retuned so that the loop is stable to about 22000 rpm) at the
+# default speeds 0, 10000, 20000 rpm. Its stability margin at 20000 rpm is small (a kk 7 % low,
+# an amplifier corner of 1.5 kHz or a delay of 60 us already destabilize it), so the generator
+# draws from the causes and ranges that keep all three speeds stable (checked against
+# codegen.analysis when the ranges were chosen).
+DEFAULT_SPEEDS = (0.0, 10000.0, 20000.0)
+DEFAULT_ORDER = ("none", "delay", "current_gain", "env_stiffness", "negative_stiffness",
+                 "env_damping", "amplifier_bandwidth")
+
+
+def hidden_truth_default(seed: int):
+    from codegen.config import default_config
+    D = default_config()
+    rng = np.random.default_rng(5000 + seed)
+    cause = DEFAULT_ORDER[seed % len(DEFAULT_ORDER)]
+    if cause == "none":
+        return cause, {}, D, D
+    if cause == "delay":
+        p = {"delay_s": float(rng.uniform(15e-6, 35e-6))}
+        return cause, p, D.replace(effects=p), D
+    if cause == "current_gain":
+        p = {"ki_N_per_A": D.bearing.ki_N_per_A * float(rng.choice([rng.uniform(0.85, 0.93),
+                                                                    rng.uniform(1.07, 1.2)]))}
+        return cause, p, D.replace(bearing=p), D
+    if cause == "env_stiffness":
+        p = {"kk_Nm_per_rad": D.rotor.kk_Nm_per_rad * float(rng.uniform(1.06, 1.12))}
+        return cause, p, D.replace(rotor=p), D
+    if cause == "negative_stiffness":
+        p = {"kx_N_per_m": D.bearing.kx_N_per_m * float(rng.choice([rng.uniform(0.8, 0.9),
+                                                                    rng.uniform(1.1, 1.2)]))}
+        return cause, p, D.replace(bearing=p), D
+    if cause == "env_damping":
+        p = {"kv_Nms_per_rad": D.rotor.kv_Nms_per_rad * float(rng.uniform(2.5, 6.0))}
+        return cause, p, D.replace(rotor=p), D
+    p = {"amplifier_bandwidth_hz": float(rng.uniform(2500.0, 3200.0))}
+    return cause, p, D.replace(bearing=p), D
+
+
+DEFAULT_SEEDS = [s if s < 3 else pytest.param(s, marks=pytest.mark.slow) for s in range(7)]
+
+
+@pytest.mark.parametrize("seed", DEFAULT_SEEDS)
+def test_blind_default_board_at_default_speeds(seed, tmp_path):
+    cause, truth, true_cfg, design = hidden_truth_default(seed)
+    d = run_rig(true_cfg, tmp_path / "set", speeds_rpm=DEFAULT_SPEEDS, seed=seed,
+                design_cfg=design)
+    dg = diagnose_path(d, design, with_design_effect=False)
+    assert dg.cause == cause, (seed, cause, truth, dg.cause, dg.parameters)
+    if cause != "none":
+        _check_recovered(cause, truth, dg.parameters)
+        assert dg.error_extended ** 2 < 1.25
