@@ -9,7 +9,11 @@
   whole firmware (arm-none-eabi-size).
 
 Anchor: TI's DCL ~27 cycles per DF22 biquad and ~65 per PID, i.e. ~476 cycles for our four
-channels with two notch grades; the goal is well under half of that.
+channels with two notch grades; the goal is well under half of that (238).
+
+Where the cycles go: the same step is emulated for the default design with 0, 2 and 4 notch
+grades (typical, non-saturating input); the increments give the cost of one DF1 section per
+channel, and the 0-grade step the PID + input/output + call overhead.
 """
 from __future__ import annotations
 
@@ -23,6 +27,7 @@ from pathlib import Path
 import numpy as np
 
 DCL_ANCHOR_CYCLES = 4 * (2 * 27 + 65)      # four channels: two DF22 biquads + one PID each
+GOAL_CYCLES = DCL_ANCHOR_CYCLES // 2       # "well under half of that"
 N_STEPS = 20000
 
 
@@ -88,8 +93,44 @@ def _m4(gen: Path, tmp: Path) -> None:
           f"(min {ins.min()}, max {ins.max()}, emulated), ~{cyc.mean():.0f} cycles estimated "
           f"(min {cyc.min()}, max {cyc.max()})")
     print(f"   anchor TI DCL ~{DCL_ANCHOR_CYCLES} cycles for 4 channels: ratio ours/DCL = "
-          f"{cyc.mean() / DCL_ANCHOR_CYCLES:.2f} (goal < 0.5); per channel ~{cyc.mean() / 4:.0f} "
-          f"cycles vs DCL ~{DCL_ANCHOR_CYCLES / 4:.0f}")
+          f"{cyc.mean() / DCL_ANCHOR_CYCLES:.2f} (goal < 0.5); ours/goal {GOAL_CYCLES} = "
+          f"{cyc.mean() / GOAL_CYCLES:.2f}; per channel ~{cyc.mean() / 4:.0f} cycles vs DCL "
+          f"~{DCL_ANCHOR_CYCLES / 4:.0f}")
+
+
+def _m4_typical(cfg, tmp: Path) -> tuple[float, float]:
+    """Mean (instructions, cycles) of amb_ctrl_step for typical non-saturating input."""
+    from codegen.render import render_firmware
+    from hil.cross import M4Emulator, link_m4_image
+    render_firmware(cfg, tmp / "g")
+    em = M4Emulator(link_m4_image(tmp / "g", tmp / "o"))
+    rng = np.random.default_rng(1)
+    ins, cyc = [], []
+    for _ in range(300):
+        _, i, c = em.step(rng.integers(-3000, 3000, 4))
+        ins.append(i)
+        cyc.append(c)
+    return float(np.mean(ins)), float(np.mean(cyc))
+
+
+def _m4_breakdown(tmp: Path) -> None:
+    from codegen.config import default_config
+    from hil.cross import CROSS_CC
+    if shutil.which(CROSS_CC) is None:
+        return
+    try:
+        import unicorn  # noqa: F401
+    except ImportError:
+        return
+    base = default_config()
+    r = {g: _m4_typical(base.replace(notch={"grades": g}), tmp / f"g{g}") for g in (0, 2, 4)}
+    per_sec = [(r[4][k] - r[0][k]) / (4 * 4) for k in (0, 1)]
+    print(f"   cortex-m4 typical step (|adc| < 3000): 0 grades {r[0][1]:.0f} cycles, 2 grades "
+          f"{r[2][1]:.0f}, 4 grades {r[4][1]:.0f} ({r[0][0]:.0f}/{r[2][0]:.0f}/{r[4][0]:.0f} "
+          f"instructions)")
+    print(f"   where they go: one DF1 section ~{per_sec[1]:.1f} cycles ({per_sec[0]:.1f} "
+          f"instructions) per channel (DCL ~27); PID + input/output + call ~{r[0][1] / 4:.1f} "
+          f"cycles per channel (DCL ~65 for the PID alone)")
 
 
 def run() -> None:
@@ -101,3 +142,4 @@ def run() -> None:
         render_firmware(default_config(), gen)
         _host_callgrind(gen, tmp)
         _m4(gen, tmp)
+        _m4_breakdown(tmp)

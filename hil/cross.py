@@ -23,6 +23,11 @@ __all__ = ["CROSS_CC", "CROSS_FLAGS", "CrossBuild", "cross_compile", "link_m4_im
            "M4Emulator", "main"]
 
 CROSS_CC = "arm-none-eabi-gcc"
+# -O2, measured against the alternatives on the emulated step (typical input, GCC 12.2): -O3
+# emits the same amb_ctrl_step (~490 cycles); -Os ~816 cycles (it keeps amb_biquad_step and
+# amb_pid_step out of line: 12 calls per step, each saving and restoring registers);
+# -fno-schedule-insns, -fsched-pressure and other -mtune choices move it by under 3 % either
+# way. No floating point is used in the step, so the float ABI does not matter.
 CROSS_FLAGS = ("-mcpu=cortex-m4", "-mthumb", "-O2", "-ffreestanding")
 
 
