@@ -904,7 +904,10 @@ def _diagnose_summary(path, cfg: Config) -> SummaryDiagnosis:
                              f"({_fmt_params(combo['parameters'])}) leave rms z = "
                              f"{combo['error']:.3g}" + (" (within 2: extended.toml applies both)"
                                                          if combo["error"] <= 2.0 else ""))
-                if combo["error"] <= 2.0 or combo["error"] < e_ext:
+                if combo["at_bound"]:
+                    notes.append(f"the pair's {combo['at_bound']} sits on its fit bound: not "
+                                 f"adopted (extended.toml keeps the single cause)")
+                elif combo["error"] <= 2.0 or combo["error"] ** 2 * n < best["chi2"] - 3.84:
                     params, ext, e_ext = combo["parameters"], combo["config"], combo["error"]
     ties = [f["cause"] for f in fits[1:] if f["score"] - best["score"] < 2.0]
     for t in ties:
@@ -970,5 +973,8 @@ def _summary_pair(best: dict, fits: list[dict], cfg: Config, board: "_SummaryMod
     c2, c = cost((ca, cb), r.x)
     params = {ca.names[0]: float(ca.from_x((min(max(r.x[0], ca.lo[0]), ca.hi[0]),))[0]),
               cb.names[0]: float(cb.from_x((min(max(r.x[1], cb.lo[0]), cb.hi[0]),))[0])}
+    at_bound = [cand.names[0] for cand, x in zip((ca, cb), r.x)
+                if min(x - cand.lo[0], cand.hi[0] - x) <= 1e-4 * (cand.hi[0] - cand.lo[0])]
     return {"cause": f"{ca.cause}+{cb.cause}", "parameters": params, "error": math.sqrt(c2 / n),
-            "chi2": c2, "score": c2 + 2 * math.log(n), "config": c}
+            "chi2": c2, "score": c2 + 2 * math.log(n), "config": c,
+            "at_bound": ", ".join(at_bound)}

@@ -13,9 +13,9 @@ local effects (env_damping at the ENV peak, negative_stiffness at low frequency)
 speeds (a J2z above 1.2x or a kk below 0.83x destabilizes the 12000 rpm whirl; the rig refuses
 unstable loops).
 
-Speeds: 0, 6000 and 12000 rpm with the design without integral action. The default design
-(5 Hz integral corner) is unstable at 10000 rpm (precession whirl near 12 Hz) and the 10 kHz
-board at 20000 rpm (nutation near 550 Hz), so the rig refuses those records.
+Speeds: the main set runs 0, 6000 and 12000 rpm with the pinned test design
+(``synth_config``: no integral action, stable to ~12500 rpm); the second set runs the built-in
+default design at 0, 10000 and 20000 rpm with the causes and sizes that keep it stable there.
 """
 from __future__ import annotations
 

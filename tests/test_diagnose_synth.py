@@ -19,10 +19,12 @@ from hil.frf import estimate_set
 from hil.measurement import read_measurement, write_measurement
 
 
-# The default design (5 Hz integral corner) has an unstable precession whirl near 10000 rpm and
-# an unstable nutation at 20000 rpm on the 10 kHz board (closed-loop poles, see the report), so
-# no bench could record there. These tests use the design without integral action, stable up to
-# about 12500 rpm, at three speeds inside that range.
+# The design of most diagnose tests is pinned here (the first built-in default with the integral
+# action removed: no integral, derivative roll-off 1.5 kHz, notch Q 0.25), stable up to about
+# 12500 rpm on the 10 kHz board, and the tests run it at three speeds inside that range. (That
+# first default, with a 5 Hz integral corner, was unstable near 10000 rpm; the retuned built-in
+# default is stable to ~22000 rpm and has its own blind tests at 0/10000/20000 rpm in
+# test_diagnose_blind.py.)
 SPEEDS = (0.0, 6000.0, 12000.0)
 
 
