@@ -31,9 +31,13 @@
  *              (fw = 32: the accumulator's high word, an int32 by construction; fw = 31:
  *              saturated to int32)
  *        I'  = clamp(I + ki e, +-ilim_hi 2^32)      integrator, own int64 state, frame 2^FI
- *        u   = kp e + kd w + floor(I' / 2^32) 2^(F + 32 - FI)     (int64, frame 2^F)
- *        out = rround(u, F)                         DAC counts
- *    with F = AMB_PID_FRAC_BITS >= 32, FI = AMB_INT_FRAC_BITS in [F, F + 32].
+ *        u   = kp e + kd w + floor(I' / 2^32) i_scale,  i_scale = 2^(F + 32 - FI)
+ *                                                   (int64, frame 2^F; the integrator enters
+ *                                                   through its high word: one SMLAL)
+ *        out = rround(u, F)                         DAC counts (F >= 32: a high-word shift)
+ *    with F = AMB_PID_FRAC_BITS, FI = AMB_INT_FRAC_BITS in [F + 2, F + 32].
+ *    The clamp, the anti-windup and the output saturation are tested on the common path
+ *    with one unsigned range compare each; their work is on a rare branch.
  *    anti-windup: if |out| > AMB_DAC_MAX and I' moved further in that direction, I is held
  *    (I' = I) and out recomputed. out is saturated to +-AMB_DAC_MAX.
  * 4. Output: dac[j] = -out (the firmware applies the feedback sign: a positive displacement
