@@ -135,3 +135,16 @@ def test_portable_rounding_path_bitexact(firmware_build, schedule, tmp_path):
     y_c, rc_c = schedule.run(CompiledController(lib), segs)
     y_py, rc_py = schedule.run(FixedPointController(firmware_build.qd), segs)
     assert rc_c == rc_py and np.array_equal(y_c, y_py)
+
+
+@pytest.mark.parametrize("dfilt_hz,integral_hz", [(500.0, 0.0), (250.0, 5.0)])
+def test_bitexact_q131_derivative_pole_and_no_integral(firmware_factory, schedule, dfilt_hz,
+                                                      integral_hz):
+    """|d_a1| >= 1/2: the derivative pole in Q1.31 and w saturated (fw = 31); without integral
+    action the integrator frame is F + 2 (the i_scale multiplier stays an int32)."""
+    from codegen.config import default_config
+    fb = firmware_factory(default_config().replace(
+        controller={"derivative_filter_hz": dfilt_hz, "integral_corner_hz": integral_hz}))
+    assert fb.qd.dfilt_frac_bits == 31
+    assert fb.qd.pid_frac_bits + 2 <= fb.qd.int_frac_bits <= fb.qd.pid_frac_bits + 32
+    _check_equal(fb, schedule, 6000, seed=int(dfilt_hz))
