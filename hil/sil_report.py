@@ -282,6 +282,7 @@ def write_report(cfg: Config, out_dir: str | Path, quick: bool = False) -> Path:
         ax.set_ylabel("ENV band rms (m)")
         ax2 = ax.twinx()
         ax2.plot(ns.fc1_hz, ns.analysis_zeta, "r--", lw=0.8, label="analysis zeta")
+        ax2.axhline(0.0, color="r", lw=0.4)
         ax2.set_ylabel("flag-branch zeta", color="r")
         ax.legend(fontsize=7, loc="upper left")
         _fig(tmp / "fig13.png")
