@@ -9,9 +9,10 @@ standard uncertainty (:mod:`hil.frf`), ``chi2 = sum 2 |d|^2 / var``, ``dof`` = n
 residuals (2 per complex value). The variance estimated from ``nu = 2 (M - 4)`` real degrees of
 freedom is inflated by ``nu / (nu - 2)`` so that a model that is right gives ``E[error^2] = 1``.
 
-Lines used: every line of the plant estimate between ``f_lo`` and ``f_hi`` whose median relative
-uncertainty over the 16 pairs is below ``max_rel_sigma`` (the informative band; with the default
-board and excitation about 20 Hz to 2 kHz; above that the plant falls into the sensor noise).
+Lines used: the lines of the plant estimate between ``f_lo`` and ``f_hi`` whose median relative
+uncertainty over the 16 pairs is below ``max_rel_sigma`` (the informative band: from 15 Hz to
+2-4.5 kHz with the rig's default excitation); all of them around the ENV (700-1600 Hz), every
+second one elsewhere (:func:`prepare`).
 
 Selection
 ---------
@@ -260,8 +261,13 @@ def chi2_of(cache: _PlantCache, cfg: Config) -> float:
 
 # ---------------------------------------------------------------------------- data preparation
 def prepare(ms: MeasurementSet, cfg: Config, resolution_hz: float = 5.0, f_lo: float = 15.0,
-            f_hi: float | None = None, max_rel_sigma: float = 0.35) -> FitData:
-    """FRF of every run and the informative lines (see the module doc)."""
+            f_hi: float | None = None, max_rel_sigma: float = 0.35, decimate: int = 2,
+            dense_band_hz: tuple[float, float] = (700.0, 1600.0)) -> FitData:
+    """FRF of every run and the informative lines (see the module doc).
+
+    Every line inside ``dense_band_hz`` (the ENV, where the lines are 1-2 per half-power width)
+    is kept; outside it every ``decimate``-th line (the response is smooth there: the fit loses
+    little and runs twice as fast)."""
     frfs = estimate_set(ms, resolution_hz)
     f_hi = 0.9 * ms.fs_hz / 2.0 if f_hi is None else f_hi
     speeds = []
@@ -270,6 +276,8 @@ def prepare(ms: MeasurementSet, cfg: Config, resolution_hz: float = 5.0, f_lo: f
         var = fr.var_P * (nu / (nu - 2.0))
         rel = np.sqrt(np.median(var, axis=(1, 2))) / np.median(np.abs(fr.P), axis=(1, 2))
         use = (fr.f_hz >= f_lo) & (fr.f_hz <= f_hi) & (rel < max_rel_sigma)
+        dense = (fr.f_hz >= dense_band_hz[0]) & (fr.f_hz <= dense_band_hz[1])
+        use &= dense | (np.arange(len(fr.f_hz)) % max(int(decimate), 1) == 0)
         if use.sum() < 10:
             from codegen.errors import InputError
             raise InputError(f"{ms.path}: run at {fr.speed_rpm:g} rpm has only {int(use.sum())} "
@@ -332,7 +340,7 @@ def _second_mode_starts(cand: Candidate, cache: _PlantCache) -> list[np.ndarray]
     cfg0 = cache.data.cfg
     nom = cache.responses(cfg0)
     fmax = math.exp(cand.hi[0])
-    freqs = np.geomspace(60.0, fmax, 70)
+    freqs = np.geomspace(60.0, fmax, 50)
     best = []
     for f2 in freqs:
         for z in (0.003, 0.02, 0.08):
