@@ -30,6 +30,9 @@ def register(sub) -> None:
                    help="measured un-notched ENV frequency at standstill, Hz (default 1140)")
     p.add_argument("--band", default="1046,1120",
                    help="measured stable fc1 band at standstill LO,HI in Hz (default 1046,1120)")
+    p.add_argument("--band-grades", type=int, default=2,
+                   help="notch grades in series when the band was measured (default 2, as the "
+                        "issue states; the paper's text says one grade was used)")
     p.set_defaults(func=_calibrate)
 
 
@@ -59,13 +62,16 @@ def _calibrate(args) -> int:
     f = args.f_p1_hz
     if not (0 < f < cfg.controller.fs_hz / 2) or not math.isfinite(f):
         raise InputError(f"--f-p1-hz {f:g}: allowed (0, fs/2 = {cfg.controller.fs_hz / 2:g}) Hz")
+    if not 1 <= args.band_grades <= 4:
+        raise InputError(f"--band-grades {args.band_grades}: allowed 1..4")
     try:
-        cal = calibrate(cfg, f, band)
+        cal = calibrate(cfg, f, band, grades=args.band_grades)
     except RuntimeError as exc:
         raise InputError(f"calibration failed: {exc}") from None
     write_text_atomic(args.out, to_toml(cal.config, header=(
         f"amb-codesign calibrate: kk from f_p1 = {f:g} Hz, kv from the stable fc1 band "
-        f"{band[0]:g}-{band[1]:g} Hz (sampled-data loop, standstill)")))
+        f"{band[0]:g}-{band[1]:g} Hz with {args.band_grades} notch grade(s) (sampled-data loop, "
+        f"standstill)")))
     print(f"kk = {cal.kk:.0f} Nm/rad (f_p1 residual {cal.residual_f_p1_hz:+.3f} Hz), "
           f"kv = {cal.kv:.4f} Nms/rad (band {cal.band_model_hz[0]:.1f}-{cal.band_model_hz[1]:.1f}"
           f" Hz, residuals {cal.residual_band_hz[0]:+.1f} / {cal.residual_band_hz[1]:+.2f} Hz); "
