@@ -3,10 +3,14 @@ candidate cause, select, and measure the gain.
 
 Metric (``metric`` in the JSON)
 -------------------------------
-``error = sqrt(chi2 / dof)``: the weighted RMS of the complex plant residual
-``P_meas - P_model`` over every used line, channel pair and speed, each normalized by its
-standard uncertainty (:mod:`hil.frf`), ``chi2 = sum 2 |d|^2 / var``, ``dof`` = number of real
-residuals (2 per complex value). The variance estimated from ``nu = 2 (M - 4)`` real degrees of
+``error = sqrt(chi2 / dof)``: the weighted RMS of the complex residual of the closed-loop
+response from the excitation to the sensors, ``T = (I + P K)^-1 P`` with the design controller
+K, computed from the plant estimate as ``S_meas (P_meas - P_model) Si_model`` (an identity), over
+every used line, channel pair and speed, each normalized by its standard uncertainty (the plant
+variance of :mod:`hil.frf` propagated to first order), ``chi2 = sum 2 |d|^2 / var``, ``dof`` =
+number of real residuals (2 per complex value). The plant residual alone is not used: the
+open-loop plant has undamped poles (the free rotor's whirl at speed), and where a model pole
+sweeps across a line the plant residual spikes, which makes the fit's landscape rugged. The variance estimated from ``nu = 2 (M - 4)`` real degrees of
 freedom is inflated by ``nu / (nu - 2)`` so that a model that is right gives ``E[error^2] = 1``.
 
 Lines used: the lines of the plant estimate between ``f_lo`` and ``f_hi`` whose median relative
@@ -65,9 +69,10 @@ from .measurement import MeasurementSet, read_measurement
 __all__ = ["FitData", "CandidateFit", "Diagnosis", "prepare", "fit_candidate", "diagnose",
            "diagnose_path", "env_mode", "METRIC", "FIT_TOL", "BIC_MARGIN", "TIE_MARGIN"]
 
-METRIC = ("sqrt(chi2/dof) of the complex plant residual P_meas - P_model (current command -> "
-          "sensor, all 16 channel pairs, all speeds, informative lines) normalized by its standard "
-          "uncertainty; 1 = within the noise")
+METRIC = ("sqrt(chi2/dof) of the complex closed-loop residual S_meas (P_meas - P_model) "
+          "Si_model = T_meas - T_model (excitation -> sensor with the design controller, from the "
+          "plant estimate current command -> sensor; all 16 channel pairs, all speeds, informative "
+          "lines) normalized by its standard uncertainty; 1 = within the noise")
 FIT_TOL = 1.25          # error^2 up to this counts as "within the noise"
 BIC_MARGIN = 10.0       # "very strong" evidence (Kass & Raftery) beyond the parameter penalty
 TIE_MARGIN = 10.0
@@ -79,8 +84,10 @@ class SpeedData:
     speed_rpm: float
     f_hz: np.ndarray            # used lines
     P: np.ndarray               # (nf, 4, 4) measured plant
-    w: np.ndarray               # (nf, 4, 4) sqrt(2/var): real residual weight
+    w: np.ndarray               # (nf, 4, 4) sqrt(2/var_T): real residual weight (closed loop)
     frf: Frf                    # the full estimate (all lines)
+    K: np.ndarray               # (nf, 4, 4) the design controller (v = -K y)
+    S: np.ndarray               # (nf, 4, 4) measured output sensitivity (I + P K)^-1
 
 
 @dataclass(frozen=True)
@@ -241,9 +248,14 @@ class _PlantCache:
         return hit
 
     def residual(self, cfg: Config) -> np.ndarray:
+        """Weighted closed-loop residual ``S_meas (P_meas - P_model) Si_model``, which is
+        exactly ``T_meas - T_model`` for ``T = (I + P K)^-1 P`` (excitation -> sensor) with the
+        design controller K: bounded where the open-loop plant has undamped poles (the free
+        rotor's whirl modes), so the fit's landscape stays smooth in the parameters."""
         parts = []
         for s, Pm in zip(self.data.speeds, self.responses(cfg)):
-            d = (s.P - Pm) * s.w
+            Si = np.linalg.inv(np.eye(Pm.shape[1]) + s.K @ Pm)
+            d = (s.S @ (s.P - Pm) @ Si) * s.w
             parts.append(d.real.ravel())
             parts.append(d.imag.ravel())
         return np.concatenate(parts)
@@ -269,6 +281,7 @@ def prepare(ms: MeasurementSet, cfg: Config, resolution_hz: float = 5.0, f_lo: f
     is kept; outside it every ``decimate``-th line (the response is smooth there: the fit loses
     little and runs twice as fast)."""
     frfs = estimate_set(ms, resolution_hz)
+    ctrl = discrete_controller_ss(discretize(design_controller(cfg)))
     f_hi = 0.9 * ms.fs_hz / 2.0 if f_hi is None else f_hi
     speeds = []
     for fr in frfs:
@@ -283,8 +296,14 @@ def prepare(ms: MeasurementSet, cfg: Config, resolution_hz: float = 5.0, f_lo: f
             raise InputError(f"{ms.path}: run at {fr.speed_rpm:g} rpm has only {int(use.sum())} "
                              f"frequency lines with a relative uncertainty below "
                              f"{max_rel_sigma:g}: excitation too weak for a diagnosis")
-        speeds.append(SpeedData(fr.speed_rpm, fr.f_hz[use], fr.P[use],
-                                np.sqrt(2.0 / var[use]), fr))
+        f, P, var_u = fr.f_hz[use], fr.P[use], var[use]
+        K = freqresp(ctrl, f)
+        eye = np.eye(P.shape[1])
+        S = np.linalg.inv(eye + P @ K)
+        Si = np.linalg.inv(eye + K @ P)
+        # first-order propagation of the plant variance into dT = S dP Si (pairs independent)
+        var_T = (np.abs(S) ** 2) @ var_u @ (np.abs(Si) ** 2)
+        speeds.append(SpeedData(fr.speed_rpm, f, P, np.sqrt(2.0 / var_T), fr, K, S))
     return FitData(cfg, tuple(speeds))
 
 

@@ -13,9 +13,10 @@ local effects (env_damping at the ENV peak, negative_stiffness at low frequency)
 speeds (a J2z above 1.2x or a kk below 0.83x destabilizes the 12000 rpm whirl; the rig refuses
 unstable loops).
 
-Speeds: the main set runs 0, 6000 and 12000 rpm with the pinned test design
-(``synth_config``: no integral action, stable to ~12500 rpm); the second set runs the built-in
-default design at 0, 10000 and 20000 rpm with the causes and sizes that keep it stable there.
+Two sets, each covering every cause twice and the null case twice: the built-in default design
+at the issue's speeds 0, 10000 and 20000 rpm (``test_blind_default_board_at_default_speeds``),
+and a pinned test design (``synth_config``: no integral action, stable to ~12500 rpm) at 0, 6000
+and 12000 rpm, where larger effect sizes stay stable.
 """
 from __future__ import annotations
 
@@ -144,45 +145,61 @@ def test_second_mode_outside_the_band_is_not_a_wrong_cause(f2_hz, tmp_path):
 
 
 # ---------------------------------------------------------------------------------------------
-# The built-in default design (retuned so that the loop is stable to about 22000 rpm) at the
-# default speeds 0, 10000, 20000 rpm. Its stability margin at 20000 rpm is small (a kk 7 % low,
-# an amplifier corner of 1.5 kHz or a delay of 60 us already destabilize it), so the generator
-# draws from the causes and ranges that keep all three speeds stable (checked against
-# codegen.analysis when the ranges were chosen).
+# The built-in default design at the default speeds 0, 10000, 20000 rpm (the issue's setting):
+# every cause twice and the null case twice. The default's stability margin at 20000 rpm is
+# small (the backward ENV branch has zeta ~0.003 there), so each range is chosen inside the band
+# that keeps all three speeds loop-stable (a kk 7 % low, an amplifier corner of 1.5 kHz, a delay
+# of 45 us, a speed softening of 0.02, a J2z 20 % high or a kv below 0.3 Nms/rad destabilize it:
+# codegen.analysis.closed_loop_poles), and every drawn truth is checked to be stable before the
+# rig runs (a generator bug fails loudly instead of being skipped).
 DEFAULT_SPEEDS = (0.0, 10000.0, 20000.0)
-DEFAULT_ORDER = ("none", "delay", "current_gain", "env_stiffness", "negative_stiffness",
-                 "env_damping", "amplifier_bandwidth")
 
 
 def hidden_truth_default(seed: int):
     from codegen.config import default_config
     D = default_config()
+    r, b = D.rotor, D.bearing
     rng = np.random.default_rng(5000 + seed)
-    cause = DEFAULT_ORDER[seed % len(DEFAULT_ORDER)]
+    cause = ORDER[seed % len(ORDER)]
+    up = bool(rng.integers(2))
+
+    def pick(lo_down, hi_down, lo_up, hi_up):
+        return float(rng.uniform(lo_up, hi_up) if up else rng.uniform(lo_down, hi_down))
+
     if cause == "none":
-        return cause, {}, D, D
-    if cause == "delay":
-        p = {"delay_s": float(rng.uniform(15e-6, 35e-6))}
-        return cause, p, D.replace(effects=p), D
-    if cause == "current_gain":
-        p = {"ki_N_per_A": D.bearing.ki_N_per_A * float(rng.choice([rng.uniform(0.85, 0.93),
-                                                                    rng.uniform(1.07, 1.2)]))}
-        return cause, p, D.replace(bearing=p), D
-    if cause == "env_stiffness":
-        p = {"kk_Nm_per_rad": D.rotor.kk_Nm_per_rad * float(rng.uniform(1.06, 1.12))}
-        return cause, p, D.replace(rotor=p), D
-    if cause == "negative_stiffness":
-        p = {"kx_N_per_m": D.bearing.kx_N_per_m * float(rng.choice([rng.uniform(0.8, 0.9),
-                                                                    rng.uniform(1.1, 1.2)]))}
-        return cause, p, D.replace(bearing=p), D
-    if cause == "env_damping":
-        p = {"kv_Nms_per_rad": D.rotor.kv_Nms_per_rad * float(rng.uniform(2.5, 6.0))}
-        return cause, p, D.replace(rotor=p), D
-    p = {"amplifier_bandwidth_hz": float(rng.uniform(2500.0, 3200.0))}
-    return cause, p, D.replace(bearing=p), D
+        p, sec = {}, None
+    elif cause == "delay":
+        p, sec = {"delay_s": float(rng.uniform(10e-6, 35e-6))}, "effects"
+    elif cause == "amplifier_bandwidth":
+        p, sec = {"amplifier_bandwidth_hz": float(rng.uniform(2200.0, 3400.0))}, "bearing"
+    elif cause == "env_stiffness":
+        p, sec = {"kk_Nm_per_rad": r.kk_Nm_per_rad * float(rng.uniform(1.05, 1.15))}, "rotor"
+    elif cause == "env_damping":
+        p, sec = {"kv_Nms_per_rad": r.kv_Nms_per_rad * pick(0.6, 0.75, 2.5, 6.0)}, "rotor"
+    elif cause == "disk_polar_inertia":
+        p, sec = {"J2z_kgm2": r.J2z_kgm2 * pick(0.6, 0.85, 1.04, 1.08)}, "rotor"
+    elif cause == "speed_softening":
+        p, sec = {"kk_drop_at_rated": float(rng.uniform(0.006, 0.015))}, "effects"
+    elif cause == "negative_stiffness":
+        p, sec = {"kx_N_per_m": b.kx_N_per_m * pick(0.8, 0.9, 1.1, 1.25)}, "bearing"
+    elif cause == "current_gain":
+        p, sec = {"ki_N_per_A": b.ki_N_per_A * pick(0.85, 0.93, 1.07, 1.2)}, "bearing"
+    elif cause == "second_mode":
+        p = {"second_mode_hz": float(rng.uniform(300.0, 1800.0)),
+             "second_mode_damping_ratio": float(rng.uniform(0.01, 0.05)),
+             "second_mode_gain_per_kg": float((1 if up else -1) * rng.uniform(0.004, 0.01))}
+        sec = "effects"
+    else:
+        raise AssertionError(cause)
+    true_cfg = D.replace(**{sec: p}) if sec else D
+    from codegen.analysis import closed_loop_poles
+    worst = max(closed_loop_poles(true_cfg, v).real.max() for v in DEFAULT_SPEEDS)
+    assert worst < 0, f"generator bug: seed {seed} ({cause} {p}) is unstable: Re s = {worst:.2f}"
+    return cause, p, true_cfg, D
 
 
-DEFAULT_SEEDS = [s if s < 3 else pytest.param(s, marks=pytest.mark.slow) for s in range(7)]
+DEFAULT_SEEDS = [s if s < len(ORDER) else pytest.param(s, marks=pytest.mark.slow)
+                 for s in range(2 * len(ORDER))]
 
 
 @pytest.mark.parametrize("seed", DEFAULT_SEEDS)
@@ -190,8 +207,12 @@ def test_blind_default_board_at_default_speeds(seed, tmp_path):
     cause, truth, true_cfg, design = hidden_truth_default(seed)
     d = run_rig(true_cfg, tmp_path / "set", speeds_rpm=DEFAULT_SPEEDS, seed=seed,
                 design_cfg=design)
-    dg = diagnose_path(d, design, with_design_effect=False)
-    assert dg.cause == cause, (seed, cause, truth, dg.cause, dg.parameters)
-    if cause != "none":
-        _check_recovered(cause, truth, dg.parameters)
-        assert dg.error_extended ** 2 < 1.25
+    dg = diagnose_path(d, design, with_design_effect=False)      # the directory only
+    assert dg.cause == cause, (seed, cause, truth, dg.cause, dg.parameters,
+                               [(c.cause, c.error, c.lr) for c in dg.candidates[:3]])
+    if cause == "none":
+        assert dg.parameters == {}
+        assert dg.error_nominal ** 2 < 1.25
+        return
+    _check_recovered(cause, truth, dg.parameters)
+    assert dg.error_extended ** 2 < 1.25 and dg.error_nominal > dg.error_extended
