@@ -54,7 +54,7 @@ __all__ = [
     "closed_loop", "closed_loop_poles", "loop_modes", "env_family", "flag_branch",
     "env_pole", "whirl_modes", "sweep", "stable_fc1_band", "stable_speed_range",
     "optimum_fc1", "calibrate", "kk_for_env_frequency", "free_rotor_env_pole",
-    "track_branches", "speed_grid", "first_unstable_speed",
+    "track_branches", "speed_grid", "first_unstable_speed", "stable_run",
 ]
 
 GROUPS = ("env", "tilt", "translation", "notch", "pid", "amplifier", "delay", "second_mode")
@@ -624,6 +624,18 @@ def _flag_zeta(eng: _SweepEngine, speed_rpm: float, fc1_hz: float) -> float:
     return float(_zeta(lm.s[[lm.flag_index()]])[0])
 
 
+def stable_run(z: np.ndarray) -> tuple[int, int]:
+    """First and last index of the run of positive values of ``z`` that holds its maximum
+    (the stable stretch of a damping scan around its best point). ``z`` must have a positive
+    value."""
+    a = b = int(np.argmax(z))
+    while a > 0 and z[a - 1] > 0:
+        a -= 1
+    while b < len(z) - 1 and z[b + 1] > 0:
+        b += 1
+    return a, b
+
+
 def stable_fc1_band(cfg: Config, speed_rpm: float = 0.0, lo_hz: float = 200.0,
                     hi_hz: float = 1600.0, step_hz: float = 10.0, tol_hz: float = 0.05,
                     sampled: bool = True, engine: _SweepEngine | None = None
@@ -640,13 +652,7 @@ def stable_fc1_band(cfg: Config, speed_rpm: float = 0.0, lo_hz: float = 200.0,
     z = np.array([_flag_zeta(eng, speed_rpm, f) for f in grid])
     if not (z > 0).any():
         return (math.nan, math.nan)
-    k = int(np.argmax(z))
-    a = k
-    while a > 0 and z[a - 1] > 0:
-        a -= 1
-    b = k
-    while b < len(grid) - 1 and z[b + 1] > 0:
-        b += 1
+    a, b = stable_run(z)
     g = lambda f: _flag_zeta(eng, speed_rpm, f)
     lo = grid[a] if a == 0 else brentq(g, grid[a - 1], grid[a], xtol=tol_hz)
     hi = grid[b] if b == len(grid) - 1 else brentq(g, grid[b], grid[b + 1], xtol=tol_hz)

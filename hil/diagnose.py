@@ -56,6 +56,7 @@ from typing import Any
 import numpy as np
 from scipy import optimize, stats
 
+from codegen.analysis import stable_run
 from codegen.config import Config
 from codegen.design import design_controller
 from codegen.discretize import discrete_controller_ss, discretize
@@ -778,13 +779,7 @@ def _edges(z: np.ndarray, f: np.ndarray) -> tuple[float, float]:
     """Edges (Hz) of the stable run (z > 0) holding the best damping, linearly interpolated."""
     if not (z > 0).any():
         return math.nan, math.nan
-    k = int(np.argmax(z))
-    a = k
-    while a > 0 and z[a - 1] > 0:
-        a -= 1
-    b = k
-    while b < len(z) - 1 and z[b + 1] > 0:
-        b += 1
+    a, b = stable_run(z)
     lo = f[a] if a == 0 else f[a - 1] + (f[a] - f[a - 1]) * (-z[a - 1]) / (z[a] - z[a - 1])
     hi = f[b] if b == len(z) - 1 else f[b] + (f[b + 1] - f[b]) * z[b] / (z[b] - z[b + 1])
     return float(lo), float(hi)

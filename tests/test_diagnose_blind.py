@@ -92,15 +92,8 @@ def _check_recovered(cause, truth, got):
             assert abs(got[k] - v) <= 0.1 * abs(v), (k, v, got[k])
 
 
-SEEDS = [pytest.param(s, marks=pytest.mark.slow) if s >= len(ORDER) else s for s in range(20)]
-
-
-@pytest.mark.parametrize("seed", SEEDS)
-def test_blind_cause_is_named_and_recovered(seed, tmp_path):
-    cause, truth, true_cfg = hidden_truth(seed)
-    d = run_rig(true_cfg, tmp_path / "set", speeds_rpm=SPEEDS, duration_s=2.0, seed=seed,
-                design_cfg=DESIGN)
-    dg = diagnose_path(d, DESIGN, with_design_effect=False)      # the directory only
+def _check_diagnosis(seed, cause, truth, dg):
+    """The hidden cause is named, its parameters recovered, and the gain is consistent."""
     assert dg.cause == cause, (seed, cause, truth, dg.cause, dg.parameters,
                                [(c.cause, c.error, c.lr) for c in dg.candidates[:3]])
     if cause == "none":
@@ -110,6 +103,18 @@ def test_blind_cause_is_named_and_recovered(seed, tmp_path):
     _check_recovered(cause, truth, dg.parameters)
     assert dg.error_extended ** 2 < 1.25 and dg.error_nominal > dg.error_extended
     assert dg.gain == pytest.approx(dg.error_nominal / dg.error_extended)
+
+
+SEEDS = [pytest.param(s, marks=pytest.mark.slow) if s >= len(ORDER) else s for s in range(20)]
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_blind_cause_is_named_and_recovered(seed, tmp_path):
+    cause, truth, true_cfg = hidden_truth(seed)
+    d = run_rig(true_cfg, tmp_path / "set", speeds_rpm=SPEEDS, duration_s=2.0, seed=seed,
+                design_cfg=DESIGN)
+    dg = diagnose_path(d, DESIGN, with_design_effect=False)      # the directory only
+    _check_diagnosis(seed, cause, truth, dg)
 
 
 def test_combined_effects_are_not_a_confident_single_cause(tmp_path):
@@ -208,11 +213,4 @@ def test_blind_default_board_at_default_speeds(seed, tmp_path):
     d = run_rig(true_cfg, tmp_path / "set", speeds_rpm=DEFAULT_SPEEDS, seed=seed,
                 design_cfg=design)
     dg = diagnose_path(d, design, with_design_effect=False)      # the directory only
-    assert dg.cause == cause, (seed, cause, truth, dg.cause, dg.parameters,
-                               [(c.cause, c.error, c.lr) for c in dg.candidates[:3]])
-    if cause == "none":
-        assert dg.parameters == {}
-        assert dg.error_nominal ** 2 < 1.25
-        return
-    _check_recovered(cause, truth, dg.parameters)
-    assert dg.error_extended ** 2 < 1.25 and dg.error_nominal > dg.error_extended
+    _check_diagnosis(seed, cause, truth, dg)
