@@ -18,6 +18,16 @@ integrator at z = 1) the dense form is kept instead (``modal = False``). Everyth
 
 The C loop (``hil/csrc/sil_loop.c``) and the pure-numpy reference :func:`step_linear` use the
 same arrays.
+
+Touchdown (backup) bearings, optional (:class:`Touchdown`, :func:`prepare_touchdown`): at each
+of the four magnetic bearings, per axis (x and y separately, no friction, no x-y coupling), a
+radial clearance ``c``. With ``d_j`` the rotor displacement at bearing j (``Cb`` of
+``codegen.model.rotor_model``) and ``w_j`` its velocity (``Cb A``: ``Cb`` only reads position
+states, whose derivatives are velocity states), the contact force while ``|d_j| > c`` is
+``F_j = -k (|d_j| - c) sign(d_j) - d_c w_j``, clipped to zero when it would pull (a bearing
+pushes, never sticks); it adds to the bearing-force input. Samples in which a contact is
+possible are recomputed in ``M`` sub-steps of ``h = Ts / M`` (exact ZOH over each sub-step,
+the contact force held from the sub-step's start); all other samples keep the exact step.
 """
 from __future__ import annotations
 
@@ -30,7 +40,8 @@ from scipy.linalg import cdf2rdf, expm
 from codegen.config import Config
 from codegen.model import continuous_plant, loop_delay_s, rotor_model, sampled_plant
 
-__all__ = ["SteppedPlant", "prepare_plant", "step_linear", "MODAL_COND_LIMIT"]
+__all__ = ["SteppedPlant", "prepare_plant", "step_linear", "MODAL_COND_LIMIT", "Touchdown",
+           "TouchdownArrays", "prepare_touchdown"]
 
 MODAL_COND_LIMIT = 1e7     # largest cond(T) accepted for the modal form (float64 keeps ~1e-9)
 
@@ -226,3 +237,111 @@ def step_linear(plant: SteppedPlant, ctrl_ss, n_steps: int, u: np.ndarray | None
         y[k] = yk
         v[k] = vk
     return y, v
+
+
+# ----------------------------------------------------------------------------- touchdown
+
+@dataclass(frozen=True)
+class Touchdown:
+    """Touchdown (backup) bearings at the four magnetic bearings (module doc).
+
+    Parameters
+    ----------
+    clearance_m : float
+        Radial clearance per axis, m (e.g. half of a 300 um air gap).
+    stiffness_N_per_m : float
+        Contact stiffness, N/m.
+    damping_Ns_per_m : float
+        Contact damping while in contact, N s/m.
+    substeps : int or None
+        Sub-steps per sample in a contact sample; None: the smallest number with
+        ``omega_c h <= 0.01`` (the limit cycle's amplitude then moves < 0.5 % from M to 4M) (``omega_c = sqrt(k / m_eff)``, ``m_eff`` the smallest effective
+        mass at a bearing), at least 4.
+    """
+    clearance_m: float
+    stiffness_N_per_m: float = 5e7
+    damping_Ns_per_m: float = 2e3
+    substeps: int | None = None
+
+    def __post_init__(self):
+        from codegen.errors import InputError
+        if not (self.clearance_m > 0 and math.isfinite(self.clearance_m)):
+            raise InputError(f"touchdown clearance_m = {self.clearance_m!r}: must be > 0 (m)")
+        if not (self.stiffness_N_per_m > 0 and math.isfinite(self.stiffness_N_per_m)):
+            raise InputError(f"touchdown stiffness_N_per_m = {self.stiffness_N_per_m!r}: "
+                             "must be > 0 (N/m)")
+        if not (self.damping_Ns_per_m >= 0 and math.isfinite(self.damping_Ns_per_m)):
+            raise InputError(f"touchdown damping_Ns_per_m = {self.damping_Ns_per_m!r}: "
+                             "must be >= 0 (N s/m)")
+        if self.substeps is not None and not (1 <= int(self.substeps) <= 10000):
+            raise InputError(f"touchdown substeps = {self.substeps!r}: must be 1..10000")
+
+
+@dataclass(frozen=True)
+class TouchdownArrays:
+    """The arrays of ``sil_touchdown_t`` (sil_loop.h) for one :class:`SteppedPlant`, in its
+    stepping coordinates ``z``. ``g0_h, g1_h`` are (M, n, 4); ``cb, cbv`` (4, n)."""
+    touchdown: Touchdown
+    substeps: int
+    ts_s: float
+    phi_h: np.ndarray
+    g0_h: np.ndarray
+    g1_h: np.ndarray
+    gf_h: np.ndarray
+    cb: np.ndarray
+    cbv: np.ndarray
+
+
+def _hold(A: np.ndarray, B: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+    n, m = B.shape
+    M = np.zeros((n + m, n + m))
+    M[:n, :n] = A * t
+    M[:n, n:] = B * t
+    E = expm(M)
+    return E[:n, :n], E[:n, n:]
+
+
+def prepare_touchdown(cfg: Config, plant: SteppedPlant, td: Touchdown) -> TouchdownArrays:
+    """Sub-step matrices and bearing maps of ``td`` for ``plant`` (the plant of ``cfg`` at
+    ``plant.speed_rpm``)."""
+    cont = continuous_plant(cfg, plant.speed_rpm)
+    rot, Cb_rot = rotor_model(cfg, plant.speed_rpm)
+    n = plant.n
+    if cont.n_states != n:
+        raise RuntimeError("touchdown: plant structure differs from continuous_plant")
+    A, B = cont.A, cont.B
+    Cb = np.zeros((4, n))
+    Cb[:, :rot.n_states] = Cb_rot
+    Cbv = Cb @ A
+    Bf = np.zeros((n, 4))
+    Bf[:rot.n_states] = rot.B
+    ts = 1.0 / plant.fs_hz
+    if td.substeps is None:
+        inv_m = float(np.max(np.diag(Cbv @ Bf)))          # 1 / smallest effective mass, 1/kg
+        w_c = math.sqrt(td.stiffness_N_per_m * inv_m)
+        M = max(4, int(math.ceil(w_c * ts / 0.01)))
+    else:
+        M = int(td.substeps)
+    h = ts / M
+    tau = loop_delay_s(cfg)
+    theta = tau - plant.delay_samples * ts if plant.has_g1 else 0.0
+    Phi_h, _ = _hold(A, B, h)
+    g0 = np.zeros((M, n, 4))
+    g1 = np.zeros((M, n, 4))
+    for i in range(M):
+        a, b = i * h, (i + 1) * h
+        if theta > a:                       # v[k-N-1] acts over [a, min(b, theta))
+            e = min(b, theta)
+            _, G = _hold(A, B, e - a)
+            Pr, _ = _hold(A, B, b - e)
+            g1[i] = Pr @ G
+        s0 = max(a, theta)
+        if b > s0:                          # v[k-N] acts over [max(a, theta), b)
+            g0[i] = _hold(A, B, b - s0)[1]
+    _, Gf = _hold(A, Bf, h)
+    T, Ti = plant.T, plant.T_inv
+    c = np.ascontiguousarray
+    return TouchdownArrays(
+        touchdown=td, substeps=M, ts_s=ts, phi_h=c(Ti @ Phi_h @ T),
+        g0_h=c(np.einsum("ij,mjk->mik", Ti, g0)), g1_h=c(np.einsum("ij,mjk->mik", Ti, g1)),
+        gf_h=c(Ti @ Gf), cb=c(Cb @ T), cbv=c(Cbv @ T))

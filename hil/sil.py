@@ -31,12 +31,21 @@ import numpy as np
 from codegen.config import Config, config_hash
 from codegen.errors import InputError
 
-from .plant_step import SteppedPlant, prepare_plant
+from .plant_step import SteppedPlant, Touchdown, TouchdownArrays, prepare_plant, prepare_touchdown
 
-__all__ = ["SilLoop", "SilBlock", "build_sil_library", "CSRC_DIR", "cached_plant"]
+__all__ = ["SilLoop", "SilBlock", "build_sil_library", "CSRC_DIR", "cached_plant", "Touchdown",
+           "cached_touchdown"]
 
 CSRC_DIR = Path(__file__).resolve().parent / "csrc"
 _SOURCES = ("sil_loop.c",)
+
+
+class _Touchdown(ctypes.Structure):
+    _fields_ = [("substeps", ctypes.c_int32), ("reserved", ctypes.c_int32),
+                ("ts_s", ctypes.c_double), ("clearance_m", ctypes.c_double),
+                ("k_N_per_m", ctypes.c_double), ("d_Ns_per_m", ctypes.c_double)] + [
+        (name, ctypes.POINTER(ctypes.c_double))
+        for name in ("phi_h", "g0_h", "g1_h", "gf_h", "cb", "cbv")]
 
 
 class _Plant(ctypes.Structure):
@@ -45,15 +54,19 @@ class _Plant(ctypes.Structure):
                 ("adc_max", ctypes.c_int32), ("adc_m_per_lsb", ctypes.c_double),
                 ("dac_A_per_lsb", ctypes.c_double)] + [
         (name, ctypes.POINTER(ctypes.c_double))
-        for name in ("a_dense", "a_lo", "a_d", "a_up", "g0", "g1", "gf", "c")]
+        for name in ("a_dense", "a_lo", "a_d", "a_up", "g0", "g1", "gf", "c")] + [
+        ("td", ctypes.POINTER(_Touchdown))]
 
 
 class _State(ctypes.Structure):
     _fields_ = [("z", ctypes.POINTER(ctypes.c_double)), ("hist", ctypes.POINTER(ctypes.c_double)),
-                ("work", ctypes.POINTER(ctypes.c_double)), ("hist_len", ctypes.c_int32),
-                ("hist_pos", ctypes.c_int32)]
+                ("work", ctypes.POINTER(ctypes.c_double)),
+                ("work2", ctypes.POINTER(ctypes.c_double)), ("hist_len", ctypes.c_int32),
+                ("hist_pos", ctypes.c_int32), ("td_substep_samples", ctypes.c_int64),
+                ("td_contact_substeps", ctypes.c_int64)]
 
 
+_ABI = 2
 _DP = ctypes.POINTER(ctypes.c_double)
 _IP = ctypes.POINTER(ctypes.c_int32)
 
@@ -102,6 +115,16 @@ def cached_plant(cfg: Config, speed_rpm: float) -> SteppedPlant:
     return _plant_cached(config_hash(cfg), float(speed_rpm), cfg)
 
 
+@functools.lru_cache(maxsize=64)
+def _touchdown_cached(key: str, speed_rpm: float, cfg: Config, td: Touchdown) -> TouchdownArrays:
+    return prepare_touchdown(cfg, cached_plant(cfg, speed_rpm), td)
+
+
+def cached_touchdown(cfg: Config, speed_rpm: float, td: Touchdown) -> TouchdownArrays:
+    """:func:`hil.plant_step.prepare_touchdown` for :func:`cached_plant`, memoized."""
+    return _touchdown_cached(config_hash(cfg), float(speed_rpm), cfg, td)
+
+
 @functools.lru_cache(maxsize=16)
 def _load(lib_path: str):
     lib = ctypes.CDLL(lib_path)
@@ -109,8 +132,8 @@ def _load(lib_path: str):
     lib.sil_ctrl_size.restype = ctypes.c_uint32
     lib.sil_plant_size.restype = ctypes.c_uint32
     lib.sil_state_size.restype = ctypes.c_uint32
-    if lib.sil_abi() != 1:
-        raise RuntimeError(f"{lib_path}: SIL ABI {lib.sil_abi()} != 1 (rebuild)")
+    if lib.sil_abi() != _ABI:
+        raise RuntimeError(f"{lib_path}: SIL ABI {lib.sil_abi()} != {_ABI} (rebuild)")
     if lib.sil_plant_size() != ctypes.sizeof(_Plant) or lib.sil_state_size() != ctypes.sizeof(_State):
         raise RuntimeError(f"{lib_path}: sil_plant_t/sil_state_t size differs from the binding")
     lib.amb_ctrl_init.argtypes = [ctypes.c_void_p]
@@ -163,10 +186,17 @@ class SilLoop:
         Initial rotor speed, rpm.
     lib_path : path, optional
         A prebuilt library holding the firmware and ``sil_loop.c`` (default: built and cached).
+    touchdown : Touchdown, optional
+        Touchdown (backup) bearings in the plant (:mod:`hil.plant_step`); default None: none
+        (the loop is then exactly the linear sampled-data plant between the converters).
     """
 
     def __init__(self, true_cfg: Config, design_cfg: Config | None = None, speed_rpm: float = 0.0,
-                 lib_path: str | Path | None = None):
+                 lib_path: str | Path | None = None, touchdown: Touchdown | None = None):
+        if touchdown is not None and not isinstance(touchdown, Touchdown):
+            raise InputError(f"touchdown must be a hil.plant_step.Touchdown or None, "
+                             f"got {type(touchdown).__name__}")
+        self.touchdown = touchdown
         self.true_cfg = true_cfg
         self.design_cfg = true_cfg if design_cfg is None else design_cfg
         if abs(self.design_cfg.controller.fs_hz - true_cfg.controller.fs_hz) > 0:
@@ -242,9 +272,15 @@ class SilLoop:
         self._z = np.ascontiguousarray(z, dtype=float)
         self._hist = np.ascontiguousarray(hist, dtype=float)
         self._work = np.zeros(p.n)
+        self._work2 = np.zeros(p.n)
+        old = getattr(self, "_state", None)
         st = _State()
         st.z, st.hist, st.work = _ptr(self._z), _ptr(self._hist), _ptr(self._work)
+        st.work2 = _ptr(self._work2)
         st.hist_len, st.hist_pos = p.hist_len, pos
+        if old is not None:
+            st.td_substep_samples = old.td_substep_samples
+            st.td_contact_substeps = old.td_contact_substeps
         self._state = st
         pl = _Plant()
         pl.n, pl.dense, pl.delay_n, pl.has_g1 = p.n, 0 if p.modal else 1, p.delay_samples, int(p.has_g1)
@@ -252,7 +288,28 @@ class SilLoop:
         pl.adc_m_per_lsb, pl.dac_A_per_lsb = self.adc_m_per_lsb, self.dac_A_per_lsb
         for name in ("a_dense", "a_lo", "a_d", "a_up", "g0", "g1", "gf", "c"):
             setattr(pl, name, _ptr(getattr(p, name)))
+        if self.touchdown is not None:
+            ta = cached_touchdown(self.true_cfg, p.speed_rpm, self.touchdown)
+            td = _Touchdown()
+            td.substeps, td.reserved, td.ts_s = ta.substeps, 0, ta.ts_s
+            td.clearance_m = self.touchdown.clearance_m
+            td.k_N_per_m = self.touchdown.stiffness_N_per_m
+            td.d_Ns_per_m = self.touchdown.damping_Ns_per_m
+            for name in ("phi_h", "g0_h", "g1_h", "gf_h", "cb", "cbv"):
+                setattr(td, name, _ptr(getattr(ta, name)))
+            self._td_arrays, self._td = ta, td      # keep the arrays alive
+            pl.td = ctypes.pointer(td)
         self._pl = pl
+
+    @property
+    def touchdown_substep_samples(self) -> int:
+        """Samples recomputed in sub-steps because a touchdown contact was possible."""
+        return int(self._state.td_substep_samples)
+
+    @property
+    def touchdown_contact_substeps(self) -> int:
+        """Sub-steps with at least one bearing axis in touchdown contact."""
+        return int(self._state.td_contact_substeps)
 
     # ---- run
     def run(self, n_steps: int, u_A: np.ndarray | None = None, noise_m: np.ndarray | None = None,

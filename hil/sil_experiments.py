@@ -8,7 +8,10 @@ Signals are what the board sees: ADC readings ``x = adc * adc_m_per_lsb``.
 * :func:`sensitivity` - the sensitivity function of each channel (multisine at the sensor
   summing point), analytic ``S = (I + P K)^-1`` beside it, ISO 14839-3 peak and zone.
 * :func:`no_notch_limit_cycle` - Fig. 2: without notch the ENV grows at about f_p1 until the DAC
-  saturates; then either a limit cycle, or (in this plant) the saturated loop loses the rotor.
+  saturates; then either a limit cycle, or the saturated loop loses the rotor. The paper's rig
+  has touchdown (backup) bearings that hold the rotor ("causes rotor to impact touchdown bearing
+  violently"): with ``touchdown_clearance_m`` (e.g. :data:`TOUCHDOWN_CLEARANCE_M`) the SIL plant
+  has them too and the saturated loop settles into a bounded limit cycle.
 * :func:`residual_env` - Fig. 14a: the noise-driven ENV amplitude with the notch, relative to
   the limit cycle.
 * :func:`speed_ramp` - one continuous run through a piecewise-constant speed ramp: the first
@@ -21,6 +24,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from types import SimpleNamespace
 
 import numpy as np
 from scipy import signal
@@ -33,19 +37,24 @@ from codegen.discretize import discrete_controller_ss, discretize
 from codegen.lti import freqresp
 from codegen.model import sampled_plant
 
+from .plant_step import Touchdown
 from .sil import SilLoop
 
 __all__ = ["matrix_pencil", "EnvFit", "env_impulse", "Sensitivity", "sensitivity",
            "iso_zone", "LimitCycle", "no_notch_limit_cycle", "Residual", "residual_env",
            "spectrum_peak", "Ramp", "speed_ramp", "Scan", "speed_scan", "BANDS_HZ",
            "NotchScan", "notch_table_scan", "Recovery", "recovery", "notch_index",
-           "RATE_RESOLUTION_PER_S",
+           "RATE_RESOLUTION_PER_S", "TOUCHDOWN_CLEARANCE_M",
            "analysis_unstable_speeds"]
 
 ISO_ZONES = (("A", 3.0), ("B", 4.0), ("C", 5.0))
 # growth-rate resolution of the scan's records (~1/record length): |rate| below it is no verdict
 RATE_RESOLUTION_PER_S = 2.0
 BANDS_HZ = {"low": (2.0, 120.0), "nutation": (250.0, 900.0), "env": (900.0, 1600.0)}
+# Touchdown clearance of the Fig. 2 experiment, m: below half of a typical 300 um air gap, and
+# small enough that the sensor reading of a tilt against it (ls/lm = 1.5 times the bearing
+# displacement, plus the contact penetration) stays inside the ADC's +-250 um.
+TOUCHDOWN_CLEARANCE_M = 125e-6
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -263,7 +272,10 @@ class LimitCycle:
 
     ``limit_cycle`` is True if the DAC saturates while the ADC never clips over the last
     ``window_s`` (a bounded oscillation: Fig. 2); then ``lc_*`` describe it. If the ADC clips the
-    saturated loop has lost the rotor (the SIL has no touchdown bearings), ``lc_*`` are NaN.
+    saturated loop has lost the rotor (without touchdown bearings), ``lc_*`` are NaN.
+    ``touchdown_clearance_m`` is NaN without touchdown bearings; ``contact_fraction`` is the
+    share of the last window's time with a bearing axis in touchdown contact (contact sub-steps
+    over all sub-steps of the window; 0 without touchdown).
     ``reference_amplitude_m`` is the paper's "original amplitude" for Fig. 14a: the limit
     cycle's amplitude, or else the ENV amplitude at the onset of DAC saturation (the largest
     amplitude of the linear growth, a conservative reference).
@@ -284,6 +296,10 @@ class LimitCycle:
     t_s: np.ndarray = field(repr=False)
     x_m: np.ndarray = field(repr=False)
     dac: np.ndarray = field(repr=False)
+    touchdown_clearance_m: float = math.nan
+    lc_max_abs_m: float = math.nan       # max |x_xa| over the last window (NaN: no limit cycle)
+    contact_fraction: float = 0.0
+    y_m: np.ndarray | None = field(default=None, repr=False)   # true sensor displacement
 
     @property
     def reference_amplitude_m(self) -> float:
@@ -291,19 +307,32 @@ class LimitCycle:
 
 
 def no_notch_limit_cycle(cfg: Config, duration_s: float = 1.0, kick_A: float = 0.05,
-                         window_s: float = 0.5) -> LimitCycle:
+                         window_s: float = 0.5, touchdown_clearance_m: float | None = None,
+                         touchdown_stiffness_N_per_m: float = 5e7,
+                         touchdown_damping_Ns_per_m: float = 2e3) -> LimitCycle:
     """Fig. 2 in SIL: the firmware built with ``notch.grades = 0`` at standstill, a small tilt
-    kick, ``duration_s`` of free run."""
+    kick, ``duration_s`` of free run; with ``touchdown_clearance_m`` (m) the plant has touchdown
+    bearings of that clearance, stiffness and damping (:class:`hil.plant_step.Touchdown`)."""
     cfg0 = cfg.replace(notch={"grades": 0})
-    loop = SilLoop(cfg0)
+    td = None if touchdown_clearance_m is None else Touchdown(
+        float(touchdown_clearance_m), float(touchdown_stiffness_N_per_m),
+        float(touchdown_damping_Ns_per_m))
+    loop = SilLoop(cfg0, touchdown=td)
     fs = loop.fs_hz
     n = int(round(duration_s * fs))
+    n_win = int(window_s * fs)
     u = np.zeros((n, 4))
     u[0] = [kick_A, -kick_A, 0.0, 0.0]
     try:
-        blk = loop.run(n, u_A=u)
+        blk1 = loop.run(n - n_win, u_A=u[:n - n_win])
+        c0 = loop.touchdown_contact_substeps if td is not None else 0
+        blk2 = loop.run(n_win, u_A=u[n - n_win:])
+        c1 = loop.touchdown_contact_substeps if td is not None else 0
     except FloatingPointError:
         raise RuntimeError("the loop without notch diverged to non-finite values")
+    contact = (c1 - c0) / (n_win * loop._td_arrays.substeps) if td is not None else 0.0
+    blk = SimpleNamespace(**{k: np.concatenate([getattr(blk1, k), getattr(blk2, k)])
+                             for k in ("y_m", "x_m", "adc", "dac")})
     c = cfg.controller
     dac_max = (1 << (c.dac_bits - 1)) - 1
     adc_lo, adc_hi = -(1 << (c.adc_bits - 1)), (1 << (c.adc_bits - 1)) - 1
@@ -325,13 +354,15 @@ def no_notch_limit_cycle(cfg: Config, duration_s: float = 1.0, kick_A: float = 0
     is_lc = not clip[win].any()
     if is_lc:
         f_lc, a_lc, _, _ = spectrum_peak(blk.x_m[win, 0], fs, BANDS_HZ["env"])
+        m_lc = float(np.max(np.abs(blk.x_m[win, 0])))
     else:
-        f_lc = a_lc = math.nan
+        f_lc = a_lc = m_lc = math.nan
     g_env, g_rigid = gain_margins(cfg0)
     return LimitCycle(float(best.imag / (2 * np.pi)), float(-best.real / abs(best)),
                       float(abs(ref.imag) / (2 * np.pi)), float(-ref.real / abs(ref)),
                       k_sat / fs, a_sat, t_clip, is_lc, f_lc, a_lc, float(np.mean(sat[win])),
-                      g_env, g_rigid, np.arange(n) / fs, blk.x_m, blk.dac)
+                      g_env, g_rigid, np.arange(n) / fs, blk.x_m, blk.dac,
+                      math.nan if td is None else td.clearance_m, m_lc, float(contact), blk.y_m)
 
 
 def gain_margins(cfg: Config, speed_rpm: float = 0.0) -> tuple[float, float]:

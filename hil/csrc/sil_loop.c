@@ -17,6 +17,72 @@ static int32_t adc_code(double x_m, const sil_plant_t *p)
     return (int32_t)q;
 }
 
+static double dot4n(const double *row, const double *z, int n)
+{
+    double acc = 0.0;
+    int i;
+    for (i = 0; i < n; ++i) acc += row[i] * z[i];
+    return acc;
+}
+
+/* contact possible within the sample starting at z (or ending at zn)? */
+static int td_near(const sil_touchdown_t *td, const double *z, const double *zn, int n)
+{
+    int j;
+    for (j = 0; j < 4; ++j) {
+        const double *cb = td->cb + (int64_t)j * n;
+        const double *cv = td->cbv + (int64_t)j * n;
+        double half = 0.5 * td->ts_s;
+        if (fabs(dot4n(cb, z, n)) + half * fabs(dot4n(cv, z, n)) > td->clearance_m) return 1;
+        if (fabs(dot4n(cb, zn, n)) + half * fabs(dot4n(cv, zn, n)) > td->clearance_m) return 1;
+    }
+    return 0;
+}
+
+/* one sample in M sub-steps with the explicit contact force; z[k] -> out (out may not alias z) */
+static void td_substeps(const sil_touchdown_t *td, int n, const double *z, const double *vN,
+                        const double *vN1, const double *fext, double *a, double *b,
+                        double *out, int64_t *contact_steps)
+{
+    const int M = td->substeps;
+    const double *cur = z;
+    int i, j, r, m;
+    for (m = 0; m < M; ++m) {
+        double f[4];
+        int touching = 0;
+        double *nxt = (m == M - 1) ? out : ((m % 2 == 0) ? a : b);
+        const double *g0 = td->g0_h + (int64_t)m * n * 4;
+        const double *g1 = td->g1_h + (int64_t)m * n * 4;
+        for (j = 0; j < 4; ++j) {
+            double d = dot4n(td->cb + (int64_t)j * n, cur, n);
+            f[j] = fext ? fext[j] : 0.0;
+            if (fabs(d) > td->clearance_m) {
+                double w = dot4n(td->cbv + (int64_t)j * n, cur, n);
+                double sg = d > 0.0 ? 1.0 : -1.0;
+                double fc = -td->k_N_per_m * (fabs(d) - td->clearance_m) * sg
+                            - td->d_Ns_per_m * w;
+                if (fc * sg > 0.0) fc = 0.0;      /* a touchdown bearing pushes, never pulls */
+                f[j] += fc;
+                touching = 1;
+            }
+        }
+        if (touching) ++*contact_steps;
+        for (r = 0; r < n; ++r) {
+            const double *pr = td->phi_h + (int64_t)r * n;
+            const double *gr = g0 + 4 * r;
+            const double *hr = g1 + 4 * r;
+            const double *fr = td->gf_h + 4 * r;
+            double acc = 0.0;
+            for (i = 0; i < n; ++i) acc += pr[i] * cur[i];
+            acc += gr[0] * vN[0] + gr[1] * vN[1] + gr[2] * vN[2] + gr[3] * vN[3];
+            if (vN1) acc += hr[0] * vN1[0] + hr[1] * vN1[1] + hr[2] * vN1[2] + hr[3] * vN1[3];
+            acc += fr[0] * f[0] + fr[1] * f[1] + fr[2] * f[2] + fr[3] * f[3];
+            nxt[r] = acc;
+        }
+        cur = nxt;
+    }
+}
+
 int64_t sil_run(amb_ctrl_t *ctrl, const sil_plant_t *p, sil_state_t *s, int64_t n_steps,
                 const double *u, const double *noise, const double *force,
                 double *y_out, int32_t *adc_out, int32_t *dac_out)
@@ -87,8 +153,14 @@ int64_t sil_run(amb_ctrl_t *ctrl, const sil_plant_t *p, sil_state_t *s, int64_t 
                 const double *f = force + 4 * k;
                 acc += gf[0] * f[0] + gf[1] * f[1] + gf[2] * f[2] + gf[3] * f[3];
             }
-            z[i] = zn[i] + acc;
+            zn[i] += acc;
         }
+        if (p->td && td_near(p->td, z, zn, n)) {
+            td_substeps(p->td, n, z, vN, vN1, force ? force + 4 * k : 0, s->work2, z, zn,
+                        &s->td_contact_substeps);
+            ++s->td_substep_samples;
+        }
+        memcpy(z, zn, sizeof(double) * (size_t)n);
         if (H > 0) {
             memcpy(s->hist + 4 * s->hist_pos, v, sizeof v);
             s->hist_pos = (s->hist_pos + 1 == H) ? 0 : s->hist_pos + 1;

@@ -9,6 +9,17 @@
  *   z[k+1]  = A z[k] + G0 v[k-N] + G1 v[k-N-1] + Gf f[k]
  * A is tridiagonal with 1x1 / 2x2 blocks (real modal form) or dense. Past commands live in a
  * ring buffer (hist_len = N, or N + 1 with a fractional delay).
+ *
+ * Optional touchdown (backup) bearings (p->td != NULL; hil/plant_step.py prepare_touchdown):
+ * at each of the four bearings, per axis, a radial clearance c. With the bearing displacement
+ * d_j = cb_j . z and velocity w_j = cbv_j . z, the contact force while |d_j| > c is
+ *   F_j = -k (|d_j| - c) sign(d_j) - d_c w_j,   set to 0 when it would pull (no adhesion),
+ * and it adds to the bearing-force input f. After the exact step above, if for any j at either
+ * end of the sample |d_j| + Ts/2 |w_j| > c (contact possible inside the sample), the sample is
+ * recomputed from z[k] in M sub-steps of h = Ts/M, exact ZOH over each sub-step for the
+ * commands (g0_h[i], g1_h[i]: the fractional delay split per sub-step) and the disturbance
+ * force, the contact force held over each sub-step from the sub-step's start state (explicit).
+ * Otherwise the exact step is kept, bit for bit the same as without touchdown.
  */
 #ifndef SIL_LOOP_H
 #define SIL_LOOP_H
@@ -16,7 +27,7 @@
 #include <stdint.h>
 #include "amb_ctrl.h"
 
-#define SIL_ABI 1
+#define SIL_ABI 2
 
 typedef struct {
     int32_t n;              /* physical states */
@@ -34,14 +45,33 @@ typedef struct {
     const double *g1;       /* n x 4 */
     const double *gf;       /* n x 4 */
     const double *c;        /* 4 x n */
+    const struct sil_touchdown *td;   /* NULL: no touchdown bearings */
 } sil_plant_t;
+
+typedef struct sil_touchdown {
+    int32_t substeps;       /* M */
+    int32_t reserved;       /* 0 */
+    double ts_s;            /* sample interval Ts */
+    double clearance_m;     /* c */
+    double k_N_per_m;       /* contact stiffness */
+    double d_Ns_per_m;      /* contact damping */
+    const double *phi_h;    /* n x n, row-major: exp(A h) in stepping coordinates */
+    const double *g0_h;     /* M x n x 4: sub-step i, command v[k-N] */
+    const double *g1_h;     /* M x n x 4: sub-step i, command v[k-N-1] (zeros if has_g1 == 0) */
+    const double *gf_h;     /* n x 4: force held over one sub-step */
+    const double *cb;       /* 4 x n: bearing displacements (m) */
+    const double *cbv;      /* 4 x n: bearing velocities (m/s) */
+} sil_touchdown_t;
 
 typedef struct {
     double *z;              /* n, stepping coordinates */
     double *hist;           /* hist_len x 4 past commands (A) */
     double *work;           /* n scratch */
+    double *work2;          /* n scratch (only used with touchdown) */
     int32_t hist_len;
     int32_t hist_pos;       /* next slot to write */
+    int64_t td_substep_samples;   /* samples recomputed in sub-steps (counter, never reset) */
+    int64_t td_contact_substeps;  /* sub-steps with at least one bearing in contact */
 } sil_state_t;
 
 /* Returns the number of steps run (n_steps), or -(k+1) if the plant state became non-finite
