@@ -149,47 +149,80 @@ def write_report(cfg: Config, out_dir: str | Path, quick: bool = False) -> Path:
         # ---- no notch / residual
         add("## 3. The paper in SIL: without notch (Fig. 2), with the notch (Fig. 14a)\n")
         try:
-            lc = E.no_notch_limit_cycle(cfg)
+            bare = E.no_notch_limit_cycle(cfg)
+        except RuntimeError as exc:
+            bare = None
+            add(f"No-notch run without touchdown bearings: {exc}\n")
+        try:
+            lc = E.no_notch_limit_cycle(cfg, touchdown_clearance_m=E.TOUCHDOWN_CLEARANCE_M)
         except RuntimeError as exc:
             lc = None
-            add(f"No-notch run: {exc}\n")
+            add(f"No-notch run with touchdown bearings: {exc}\n")
         if lc is not None:
             add(f"- Without notch (firmware built with `notch.grades = 0`), 0 rpm: the ENV grows at "
                 f"**{lc.growth_freq_hz:.2f} Hz, zeta {lc.growth_damping_ratio:+.4f}** (analysis "
                 f"{lc.analysis_freq_hz:.2f} Hz, {lc.analysis_damping_ratio:+.4f}); the DAC saturates "
                 f"at t = {lc.t_saturation_s * 1e3:.1f} ms with the ENV at "
                 f"{lc.amplitude_at_saturation_m * 1e6:.1f} um at the xa sensor.")
+            if bare is not None and not bare.limit_cycle:
+                add(f"- Without touchdown bearings the saturated loop loses the rotor: the ADC "
+                    f"clips at t = {bare.t_adc_clip_s * 1e3:.1f} ms. Why (describing-function "
+                    f"view, the linear loop with its controller scaled by g): the ENV becomes "
+                    f"stable only below g = {bare.env_stable_below_gain:.2f}, the rigid body "
+                    f"needs g > {bare.rigid_stable_above_gain:.2f}, so the saturated DAC alone "
+                    f"cannot stop the ENV and keep the rotor.")
+            elif bare is not None:
+                add(f"- Without touchdown bearings: a limit cycle at {bare.lc_freq_hz:.1f} Hz, "
+                    f"{bare.lc_amplitude_m * 1e6:.1f} um.")
+            td_txt = (f"touchdown bearings (clearance {lc.touchdown_clearance_m * 1e6:.0f} um per "
+                      f"axis at each bearing, contact 5e7 N/m, 2000 N s/m; the paper: the ENV "
+                      f"\"causes rotor to impact touchdown bearing violently\")")
             if lc.limit_cycle:
-                add(f"- Limit cycle: {lc.lc_freq_hz:.1f} Hz, amplitude {lc.lc_amplitude_m * 1e6:.1f} um, "
-                    f"DAC saturated {100 * lc.saturated_fraction:.0f} % of the samples.")
+                add(f"- With {td_txt}: a **bounded limit cycle at {lc.lc_freq_hz:.1f} Hz, "
+                    f"amplitude {lc.lc_amplitude_m * 1e6:.1f} um** at the xa sensor (spectral "
+                    f"line; peak |x| {lc.lc_max_abs_m * 1e6:.1f} um, the ADC never clips), DAC "
+                    f"saturated {100 * lc.saturated_fraction:.0f} % of the samples, a bearing in "
+                    f"touchdown contact {100 * lc.contact_fraction:.0f} % of the time (last "
+                    f"0.5 s of 1 s).")
             else:
-                add(f"- No bounded limit cycle in this plant: the ADC clips at t = "
-                    f"{lc.t_adc_clip_s * 1e3:.1f} ms and the saturated loop loses the rotor (the "
-                    f"SIL has no touchdown bearings). Why (describing-function view, the linear "
-                    f"loop with its controller scaled by g): the ENV becomes stable only below "
-                    f"g = {lc.env_stable_below_gain:.2f}, the rigid body needs g > "
-                    f"{lc.rigid_stable_above_gain:.2f}, so the saturated DAC cannot stop the ENV "
-                    f"and keep the rotor. The reference amplitude for Fig. 14a is therefore the "
-                    f"ENV amplitude at the onset of saturation (conservative: a limit cycle would "
-                    f"be larger).")
+                add(f"- With {td_txt}: no bounded limit cycle (the ADC clips at t = "
+                    f"{lc.t_adc_clip_s * 1e3:.1f} ms); the reference amplitude for Fig. 14a is "
+                    f"the ENV amplitude at the onset of saturation.")
             res = E.residual_env(cfg, lc)
+            ref_txt = "the limit cycle's" if lc.limit_cycle else "the saturation-onset"
             add(f"- With the notch (fc1 = {res.fc1_hz:g} Hz), 0 rpm, sensor noise 20 nm rms: the "
                 f"largest spectral line of the reading within 80 Hz of the analysis' ENV is "
                 f"{res.amplitude_m * 1e9:.2f} nm at {res.freq_hz:.0f} Hz, **{res.ratio_db:.1f} dB** "
-                f"relative to the reference (paper: -57 dB, 0.1 %); that is the sensor-noise "
-                f"floor: the true rotor motion (no sensor noise) peaks at "
+                f"relative to {ref_txt} amplitude (paper: -57 dB, 0.1 %); that is the "
+                f"sensor-noise floor: the true rotor motion (no sensor noise) peaks at "
                 f"{res.true_amplitude_m * 1e9:.3f} nm at {res.true_freq_hz:.0f} Hz "
                 f"({res.true_ratio_db:.1f} dB), the noise-driven ENV.\n")
-            plt.figure(figsize=(7, 4.5))
-            plt.subplot(2, 1, 1)
-            k = int(min(len(lc.t_s), 0.04 * cfg.controller.fs_hz))
-            plt.plot(lc.t_s[:k] * 1e3, lc.x_m[:k, 0] * 1e6, lw=0.6)
+            fs = cfg.controller.fs_hz
+            plt.figure(figsize=(7, 7))
+            plt.subplot(3, 1, 1)
+            k = int(min(len(lc.t_s), 0.08 * fs))
+            plt.plot(lc.t_s[:k] * 1e3, lc.x_m[:k, 0] * 1e6, lw=0.6, label="with touchdown")
+            if bare is not None:
+                kb = k if math.isinf(bare.t_adc_clip_s) else min(k, int(bare.t_adc_clip_s * fs) + 1)
+                plt.plot(bare.t_s[:kb] * 1e3, bare.x_m[:kb, 0] * 1e6, lw=0.6, alpha=0.7,
+                         label="without touchdown (to the ADC clip)")
             plt.axvline(lc.t_saturation_s * 1e3, color="r", ls="--", lw=0.8, label="DAC saturates")
             plt.xlabel("t (ms)")
             plt.ylabel("x_xa (um)")
             plt.legend(fontsize=7)
-            plt.title("no notch: ENV growth")
-            plt.subplot(2, 1, 2)
+            plt.title("no notch: ENV growth, DAC saturation, touchdown")
+            plt.subplot(3, 1, 2)
+            k0 = len(lc.t_s) - int(0.01 * fs)
+            plt.plot(lc.t_s[k0:] * 1e3, lc.x_m[k0:, 0] * 1e6, ".-", lw=0.6, ms=2)
+            if lc.limit_cycle:
+                clr = lc.touchdown_clearance_m * cfg.rotor.ls_m / cfg.rotor.lm_m * 1e6
+                for sgn in (1, -1):
+                    plt.axhline(sgn * clr, color="k", ls=":", lw=0.8)
+            plt.xlabel("t (ms)")
+            plt.ylabel("x_xa (um)")
+            plt.title("limit cycle (dotted: the clearance seen at the sensor, pure tilt)",
+                      fontsize=9)
+            plt.subplot(3, 1, 3)
             plt.semilogy(res.f_hz, np.maximum(res.spectrum_m, 1e-14), lw=0.6,
                          label="with notch: reading")
             plt.semilogy(res.f_hz, np.maximum(res.true_spectrum_m, 1e-14), lw=0.6,
