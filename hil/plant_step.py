@@ -27,7 +27,11 @@ states, whose derivatives are velocity states), the contact force while ``|d_j| 
 ``F_j = -k (|d_j| - c) sign(d_j) - d_c w_j``, clipped to zero when it would pull (a bearing
 pushes, never sticks); it adds to the bearing-force input. Samples in which a contact is
 possible are recomputed in ``M`` sub-steps of ``h = Ts / M`` (exact ZOH over each sub-step,
-the contact force held from the sub-step's start); all other samples keep the exact step.
+the contact force held from the sub-step's start); all other samples keep the exact step, so a
+run that never comes near the clearance is bit for bit the run without touchdown. "Possible":
+``|d_j| + Ts/2 |w_j| > c`` at either end of the sample; for a sinusoid of amplitude ``a`` the
+left side is at least ``a`` at the end nearer its peak (``cos p + (w Ts/2) sin p >= 1`` for
+``0 <= p <= w Ts/2 <= 1.1``, i.e. up to ~3.5 kHz at fs = 10 kHz), so no contact is missed.
 """
 from __future__ import annotations
 
