@@ -156,3 +156,59 @@ def test_touchdown_rejects_bad_parameters():
         Touchdown(1e-4, substeps=0)
     with pytest.raises(InputError, match="touchdown"):
         SilLoop(CFG, touchdown=1e-4)
+
+
+def test_contact_trajectory_matches_an_independent_ode_integration():
+    """In the limit cycle (contact on and off), the C loop's sub-stepped samples follow a
+    fine adaptive integration (scipy RK45) of the continuous plant with the same contact law,
+    driven by the DAC codes the firmware produced."""
+    from scipy.integrate import solve_ivp
+    from codegen.model import continuous_plant, loop_delay_s, rotor_model
+    cfg0 = CFG.replace(notch={"grades": 0})
+    td = Touchdown(E.TOUCHDOWN_CLEARANCE_M)
+    loop = SilLoop(cfg0, touchdown=td)
+    fs = CFG.controller.fs_hz
+    ts = 1.0 / fs
+    n0, n1 = int(0.3 * fs), 30
+    u = np.zeros((n0, 4))
+    u[0] = [0.05, -0.05, 0.0, 0.0]
+    b0 = loop.run(n0, u_A=u)
+    x0 = loop.physical_state()
+    c0 = loop.touchdown_contact_substeps
+    b1 = loop.run(n1)
+    assert loop.touchdown_contact_substeps > c0            # the window has contacts
+    cont = continuous_plant(cfg0, 0.0)
+    rot, Cb_r = rotor_model(cfg0, 0.0)
+    n = cont.n_states
+    Cb = np.zeros((4, n))
+    Cb[:, :rot.n_states] = Cb_r
+    Cbv = Cb @ cont.A
+    Bf = np.zeros((n, 4))
+    Bf[:rot.n_states] = rot.B
+    N = int(round(loop_delay_s(cfg0) * fs))
+    assert abs(loop_delay_s(cfg0) - N * ts) < 1e-15       # integer delay in the default
+    dac = np.concatenate([b0.dac, b1.dac]) * CFG.controller.dac_A_per_lsb
+
+    def rhs(t, x, k):
+        """``k``: the window's sample interval; the command acting in it is v[n0 + k - N]."""
+        d, w = Cb @ x, Cbv @ x
+        f = np.zeros(4)
+        pen = np.abs(d) - td.clearance_m
+        on = pen > 0
+        f[on] = -td.stiffness_N_per_m * pen[on] * np.sign(d[on]) - td.damping_Ns_per_m * w[on]
+        f[on & (f * np.sign(d) > 0)] = 0.0
+        return cont.A @ x + cont.B @ dac[n0 + k - N] + Bf @ f
+
+    x = x0
+    y_ode = []
+    for k in range(n1 - 1):
+        sol = solve_ivp(rhs, (k * ts, (k + 1) * ts), x, method="RK45", rtol=1e-10,
+                        atol=1e-14, max_step=ts / 50, args=(k,))
+        x = sol.y[:, -1]
+        y_ode.append(cont.C @ x)
+    y_ode = np.array(y_ode)
+    y_sil = b1.y_m[1:]
+    err = np.max(np.abs(y_sil - y_ode))
+    print(f"max |y_sil - y_ode| = {err * 1e6:.4f} um of {np.max(np.abs(y_sil)) * 1e6:.1f} um")
+    assert np.max(np.abs(y_sil)) > E.TOUCHDOWN_CLEARANCE_M  # large motion
+    assert err < 0.01 * np.max(np.abs(y_sil))
