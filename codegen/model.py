@@ -30,7 +30,7 @@ from .lti import StateSpace
 __all__ = [
     "CHANNELS", "ROTOR_STATES", "SENSOR_OUTPUTS", "FORCE_INPUTS", "StateSpace",
     "rpm_to_rad_s", "kk_at_speed", "rotor_model", "eq6_matrices", "continuous_plant",
-    "sampled_plant", "loop_delay_s",
+    "sampled_plant", "loop_delay_s", "hold_integrals",
 ]
 
 CHANNELS = ("xa", "xb", "ya", "yb")
@@ -166,7 +166,7 @@ def loop_delay_s(cfg: Config, effects: bool = True) -> float:
     return c.compute_delay_samples / c.fs_hz + extra
 
 
-def _hold_integrals(A: np.ndarray, B: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+def hold_integrals(A: np.ndarray, B: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
     """``(exp(A t), int_0^t exp(A s) ds B)`` from one block exponential."""
     n, m = B.shape
     M = np.zeros((n + m, n + m))
@@ -195,12 +195,12 @@ def sampled_plant(cfg: Config, speed_rpm: float, effects: bool = True,
     A, B = cont.A, cont.B
     n, m = B.shape
     if theta == 0.0:
-        Phi, G0 = _hold_integrals(A, B, ts)
+        Phi, G0 = hold_integrals(A, B, ts)
         G1 = None
         L = N
     else:
-        Phi_a, G0 = _hold_integrals(A, B, ts - theta)
-        Phi_b, Gb = _hold_integrals(A, B, theta)
+        Phi_a, G0 = hold_integrals(A, B, ts - theta)
+        Phi_b, Gb = hold_integrals(A, B, theta)
         Phi = Phi_a @ Phi_b
         G1 = Phi_a @ Gb
         L = N + 1

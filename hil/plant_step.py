@@ -39,10 +39,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.linalg import cdf2rdf, expm
+from scipy.linalg import cdf2rdf
 
 from codegen.config import Config
-from codegen.model import continuous_plant, loop_delay_s, rotor_model, sampled_plant
+from codegen.model import (continuous_plant, hold_integrals, loop_delay_s, rotor_model,
+                           sampled_plant)
 
 __all__ = ["SteppedPlant", "prepare_plant", "step_linear", "MODAL_COND_LIMIT", "Touchdown",
            "TouchdownArrays", "prepare_touchdown"]
@@ -113,14 +114,6 @@ class SteppedPlant:
         return self.T @ np.asarray(z, float)
 
 
-def _force_hold(A: np.ndarray, Bf: np.ndarray, ts: float) -> np.ndarray:
-    n, m = Bf.shape
-    M = np.zeros((n + m, n + m))
-    M[:n, :n] = A * ts
-    M[:n, n:] = Bf * ts
-    return expm(M)[:n, n:]
-
-
 def _real_modal(Phi: np.ndarray):
     """Real block-diagonal form ``T^-1 Phi T`` with 1x1 and 2x2 blocks, or None."""
     w, V = np.linalg.eig(Phi)
@@ -175,7 +168,7 @@ def prepare_plant(cfg: Config, speed_rpm: float, force_dense: bool = False) -> S
     rot, _ = rotor_model(cfg, speed_rpm)
     Bf = np.zeros((n, m))
     Bf[:rot.n_states] = rot.B
-    Gf = _force_hold(cont.A, Bf, ts)
+    Gf = hold_integrals(cont.A, Bf, ts)[1]
     C = sp.C[:, :n].copy()
     modal = None if force_dense else _real_modal(Phi)
     if modal is None:
@@ -296,15 +289,6 @@ class TouchdownArrays:
     cbv: np.ndarray
 
 
-def _hold(A: np.ndarray, B: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
-    n, m = B.shape
-    M = np.zeros((n + m, n + m))
-    M[:n, :n] = A * t
-    M[:n, n:] = B * t
-    E = expm(M)
-    return E[:n, :n], E[:n, n:]
-
-
 def prepare_touchdown(cfg: Config, plant: SteppedPlant, td: Touchdown) -> TouchdownArrays:
     """Sub-step matrices and bearing maps of ``td`` for ``plant`` (the plant of ``cfg`` at
     ``plant.speed_rpm``)."""
@@ -329,20 +313,20 @@ def prepare_touchdown(cfg: Config, plant: SteppedPlant, td: Touchdown) -> Touchd
     h = ts / M
     tau = loop_delay_s(cfg)
     theta = tau - plant.delay_samples * ts if plant.has_g1 else 0.0
-    Phi_h, _ = _hold(A, B, h)
+    Phi_h, _ = hold_integrals(A, B, h)
     g0 = np.zeros((M, n, 4))
     g1 = np.zeros((M, n, 4))
     for i in range(M):
         a, b = i * h, (i + 1) * h
         if theta > a:                       # v[k-N-1] acts over [a, min(b, theta))
             e = min(b, theta)
-            _, G = _hold(A, B, e - a)
-            Pr, _ = _hold(A, B, b - e)
+            _, G = hold_integrals(A, B, e - a)
+            Pr, _ = hold_integrals(A, B, b - e)
             g1[i] = Pr @ G
         s0 = max(a, theta)
         if b > s0:                          # v[k-N] acts over [max(a, theta), b)
-            g0[i] = _hold(A, B, b - s0)[1]
-    _, Gf = _hold(A, Bf, h)
+            g0[i] = hold_integrals(A, B, b - s0)[1]
+    _, Gf = hold_integrals(A, Bf, h)
     T, Ti = plant.T, plant.T_inv
     c = np.ascontiguousarray
     return TouchdownArrays(
