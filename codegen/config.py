@@ -141,10 +141,6 @@ class Controller:
     derivative_filter_hz: float
     integrator_limit_A: float
 
-    @property
-    def ts_s(self) -> float:
-        return 1.0 / self.fs_hz
-
 
 @dataclass(frozen=True)
 class Notch:
@@ -243,6 +239,11 @@ def config_from_dict(data: Mapping[str, Any], source: str = "", base: Config | N
                 merged[sec][key] = _check_value(sec, key, data[sec][key], source)
             else:
                 merged[sec][key] = base_d[sec][key]
+    return _build(merged, where)
+
+
+def _build(merged: Mapping[str, Mapping[str, Any]], where: str) -> Config:
+    """Validated values per section -> a Config, after the checks across keys."""
     cfg = Config(**{sec: SECTION_TYPES[sec](**merged[sec]) for sec in SCHEMA})
     _cross_check(cfg, where)
     return cfg
@@ -307,9 +308,7 @@ def _strict_from_dict(data: Mapping[str, Any], source: str) -> Config:
                 raise ConfigError(f"{source}: missing key {sec}.{key}")
     merged = {sec: {k: _check_value(sec, k, data[sec][k], source) for k in keys}
               for sec, keys in SCHEMA.items()}
-    cfg = Config(**{sec: SECTION_TYPES[sec](**merged[sec]) for sec in SCHEMA})
-    _cross_check(cfg, f"{source}: ")
-    return cfg
+    return _build(merged, f"{source}: ")
 
 
 def load_config(path: str | Path | None) -> Config:

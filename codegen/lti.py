@@ -10,7 +10,7 @@ import numpy as np
 from scipy import signal
 
 __all__ = ["StateSpace", "feedback_closed_loop", "freqresp", "series", "block_diag",
-           "tf2ss_small", "poles"]
+           "tf2ss_small"]
 
 
 @dataclass(frozen=True)
@@ -63,11 +63,6 @@ def block_diag(systems: list[StateSpace], prefixes: list[str]) -> StateSpace:
     inputs = tuple(f"{p}.{x}" for s, p in zip(systems, prefixes) for x in s.inputs)
     outputs = tuple(f"{p}.{x}" for s, p in zip(systems, prefixes) for x in s.outputs)
     return StateSpace(A, B, C, D, states, inputs, outputs, systems[0].dt_s)
-
-
-def poles(ss: StateSpace) -> np.ndarray:
-    """Eigenvalues of A (s-plane, or z-plane for a discrete system)."""
-    return np.linalg.eigvals(ss.A)
 
 
 def feedback_closed_loop(plant: StateSpace, ctrl: StateSpace) -> StateSpace:
