@@ -26,6 +26,8 @@ from pathlib import Path
 
 import numpy as np
 
+from hil.m4_floor import step_floor_cycles
+
 DCL_ANCHOR_CYCLES = 4 * (2 * 27 + 65)      # four channels: two DF22 biquads + one PID each
 GOAL_CYCLES = DCL_ANCHOR_CYCLES // 2       # "well under half of that"
 N_STEPS = 20000
@@ -49,7 +51,7 @@ def _host_callgrind(gen: Path, tmp: Path) -> float | None:
     return per
 
 
-def _m4(gen: Path, tmp: Path) -> None:
+def _m4(gen: Path, tmp: Path, n_sections: int) -> None:
     from hil.cross import CROSS_CC, M4Emulator, cross_compile, link_m4_image
     if shutil.which(CROSS_CC) is None:
         print(f"   cortex-m4: {CROSS_CC} not found, skipped")
@@ -96,6 +98,16 @@ def _m4(gen: Path, tmp: Path) -> None:
           f"{cyc.mean() / DCL_ANCHOR_CYCLES:.2f} (goal < 0.5); ours/goal {GOAL_CYCLES} = "
           f"{cyc.mean() / GOAL_CYCLES:.2f}; per channel ~{cyc.mean() / 4:.0f} cycles vs DCL "
           f"~{DCL_ANCHOR_CYCLES / 4:.0f}")
+    fl = step_floor_cycles(n_sections)
+    print(f"   contract floor (hil.m4_floor: perfect code, only the operations the fixed-point "
+          f"contract requires) {fl.total} cycles = arithmetic {fl.arithmetic} + memory "
+          f"{fl.memory} + coefficients {fl.coefficients} + entry/exit {fl.entry_exit}; ours/floor "
+          f"= {cyc.mean() / fl.total:.2f}; goal/floor = {GOAL_CYCLES / fl.total:.2f}")
+    if GOAL_CYCLES < fl.total:
+        below = [s for s in range(5) if step_floor_cycles(s).total <= GOAL_CYCLES]
+        print(f"   the goal {GOAL_CYCLES} is below the floor: no code meets it under this "
+              f"contract; the floor first fits it with {max(below)} notch sections per channel"
+              if below else f"   the goal {GOAL_CYCLES} is below the floor of any notch count")
 
 
 def _m4_typical(cfg, tmp: Path) -> tuple[float, float]:
@@ -131,6 +143,12 @@ def _m4_breakdown(tmp: Path) -> None:
     print(f"   where they go: one DF1 section ~{per_sec[1]:.1f} cycles ({per_sec[0]:.1f} "
           f"instructions) per channel (DCL ~27); PID + input/output + call ~{r[0][1] / 4:.1f} "
           f"cycles per channel (DCL ~65 for the PID alone)")
+    fl = {g: step_floor_cycles(g) for g in r}
+    sec_floor = (fl[4].total - fl[0].total) / (4 * 4)
+    print(f"   against the contract floor: 0/2/4 grades {r[0][1] / fl[0].total:.2f}x/"
+          f"{r[2][1] / fl[2].total:.2f}x/{r[4][1] / fl[4].total:.2f}x (floors {fl[0].total}/"
+          f"{fl[2].total}/{fl[4].total}); one section {per_sec[1]:.1f} vs floor {sec_floor:.1f} "
+          f"cycles per channel")
 
 
 def run() -> None:
@@ -141,5 +159,5 @@ def run() -> None:
         gen = tmp / "generated"
         render_firmware(default_config(), gen)
         _host_callgrind(gen, tmp)
-        _m4(gen, tmp)
+        _m4(gen, tmp, default_config().notch.grades)
         _m4_breakdown(tmp)

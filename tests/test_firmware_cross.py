@@ -69,3 +69,25 @@ def test_m4_image_bitexact_in_emulator(firmware_build, schedule, tmp_path):
             d, n_instr, cycles = em.step(row)
             assert d == py.step(row)
             assert 0 < n_instr <= cycles
+
+
+@pytest.mark.parametrize("grades", [0, 2, 4])
+def test_m4_step_costs_at_least_the_contract_floor(grades, tmp_path):
+    """hil.m4_floor is a lower bound: no emulated step of real code beats it (if one did, the
+    floor would count an operation the contract does not need, and the bench's verdict on the
+    speed goal would be wrong)."""
+    _need_cross()
+    pytest.importorskip("unicorn", reason="unicorn (CPU emulator) not installed")
+    from codegen.config import default_config
+    from codegen.render import render_firmware
+    from hil.cross import M4Emulator
+    from hil.m4_floor import step_floor_cycles
+    render_firmware(default_config().replace(notch={"grades": grades}), tmp_path / "g")
+    em = M4Emulator(link_m4_image(tmp_path / "g", tmp_path / "o"))
+    floor = step_floor_cycles(grades)
+    rng = np.random.default_rng(5)
+    for k in range(200):
+        adc = rng.integers(-3000, 3000, 4) if k % 2 else np.zeros(4, int)
+        _, n_instr, cycles = em.step(adc)
+        assert cycles >= floor.total
+        assert n_instr >= floor.arithmetic        # every counted instruction is one

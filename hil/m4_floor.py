@@ -1,0 +1,102 @@
+"""The least a Cortex-M4 can spend on one ``amb_ctrl_step`` under the fixed-point contract.
+
+A lower bound, not an estimate of our code: it counts only the operations the arithmetic
+contract of ``firmware/runtime/amb_ctrl.h`` itself requires, each at its Cortex-M4 cost (ARM DDI
+0439B table 3-1, the same table as :func:`hil.cross._cycles`: ALU and 32x32->64 multiply-accumulate
+1 cycle, LDM/STM 1 + words, a branch not taken 1, POP with pc 1 + words + 3), and assumes perfect
+code: no register moves, no spills, every instruction useful, every memory block moved by one
+LDM/STM. Real code cannot reach it (the step's coefficients and states need far more than the
+M4's 13 free registers), so the ratio measured/floor says how much a compiler or a
+hand-scheduler could still win, and a goal below the floor cannot be met without changing the
+contract.
+
+Per DF1 section and channel (contract step 2)
+    1 rounding pre-load (the accumulator must start at 2^(f-1); favourably one instruction,
+      real code needs two: both accumulator words) + 5 SMLAL (the taps; the symmetric b0 pre-add
+      trades one SMLAL for one ADD) + 2 to assemble bits f..f+31 from the two words + 3 for the
+      node-range test (add, compare, branch not taken)                                  = 11
+PID per channel (contract step 3)
+    1 (e - e1) + 1 pre-load + 2 SMLAL (derivative filter, result = the high word)
+    + 1 pre-load + 2 SMLAL (kp e, kd w) + 1 SMLAL (integrator, into its own state words)
+    + 3 clamp test + 1 SMLAL (integrator high word * i_scale) + 1 shift to DAC counts
+    + 3 output-range test (sign folded away, favourably)                                = 17
+Input/output per channel: 1 SSAT (clamp and scale favourably in one) + 2 words of the LDM/STM
+    that move adc[] and dac[].
+State, per channel, read once and written once with one LDM and one STM each: the (S + 1) node
+    histories (2 words each), the derivative node (1) and the 64-bit integrator (2); every word
+    changes every sample.
+Coefficients: the notch entry (4 words per section, shared by the four channels) loaded once per
+    step; each channel's PID gains (kp, kd, ki, dfilt_na1, ilim_hi: i_scale favourably an
+    immediate) once per channel.
+Entry/exit: PUSH/POP of r4-r11 (the step needs more than the four scratch registers) and the
+    pending -> active store of the notch switch.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["StepFloor", "step_floor_cycles"]
+
+SECTION_ARITH = 1 + 5 + 2 + 3        # pre-load, taps, assemble, range test
+PID_ARITH = 1 + 1 + 2 + 1 + 2 + 1 + 3 + 1 + 1 + 3
+INPUT_ARITH = 1                      # SSAT (clamp and scale favourably one instruction)
+PID_COEF_WORDS = 5
+NOTCH_COEF_WORDS = 4                 # b0 (= b2), b1, na1, na2
+CALLEE_SAVED = 8                     # r4-r11
+POP_PC_REFILL = 3
+NOTCH_SWITCH = 2 + 1                 # LDR pending, STR active
+
+
+def _block(words: int) -> int:
+    """Cycles of one LDM/STM of ``words`` words (1 + words)."""
+    return 1 + words if words else 0
+
+
+@dataclass(frozen=True)
+class StepFloor:
+    """Lower bound of one controller step on the Cortex-M4, in cycles, by part."""
+    n_sections: int
+    n_channels: int
+    arithmetic: int          # sections + PID + input clamp
+    memory: int              # the persistent state read and written once; adc in, dac out
+    coefficients: int        # each coefficient word loaded once
+    entry_exit: int          # register save/restore, the notch-switch store
+
+    @property
+    def total(self) -> int:
+        return self.arithmetic + self.memory + self.coefficients + self.entry_exit
+
+    @property
+    def unavoidable(self) -> int:
+        """Arithmetic + memory: what no register allocation or scheduling can remove."""
+        return self.arithmetic + self.memory
+
+
+def step_floor_cycles(n_sections: int, n_channels: int = 4) -> StepFloor:
+    """Contract floor of ``amb_ctrl_step`` for ``n_sections`` notch sections per channel.
+
+    Parameters
+    ----------
+    n_sections : int
+        DF1 notch sections per channel (``AMB_NOTCH_SECTIONS``, 0..4).
+    n_channels : int
+        Bearing channels (4: xa, xb, ya, yb).
+
+    Returns
+    -------
+    StepFloor
+        The floor in cycles by part (``total``, ``unavoidable``).
+    """
+    if not 0 <= n_sections <= 4:
+        raise ValueError(f"n_sections = {n_sections}: allowed 0..4")
+    if n_channels < 1:
+        raise ValueError(f"n_channels = {n_channels}: allowed >= 1")
+    state_words = 2 * (n_sections + 1) + 1 + 2      # node histories, w1, integrator
+    return StepFloor(
+        n_sections=n_sections,
+        n_channels=n_channels,
+        arithmetic=n_channels * (n_sections * SECTION_ARITH + PID_ARITH + INPUT_ARITH),
+        memory=n_channels * 2 * _block(state_words) + 2 * _block(n_channels),
+        coefficients=_block(NOTCH_COEF_WORDS * n_sections) + n_channels * _block(PID_COEF_WORDS),
+        entry_exit=2 * _block(CALLEE_SAVED + 1) + POP_PC_REFILL + NOTCH_SWITCH,
+    )
