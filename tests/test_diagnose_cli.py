@@ -132,3 +132,36 @@ def test_summary_schema_errors(tmp_path, capsys):
     p.write_text('kind = "summary"\n[[quantity]]\nname = "a"\nwhat = "wobble"\nvalue = 1\nsigma = 1\n')
     assert main(["diagnose", str(p)]) == 2
     assert "what = 'wobble'" in capsys.readouterr().err
+
+
+def test_tie_is_reported_with_the_data_that_separates_it(tmp_path, capsys):
+    """At one speed, a lower disk-axis stiffness and speed softening are the same model
+    (kk (1 - s (Omega/Omega_rated)^2)): the two fit equally, the JSON says so under ``ties`` and a
+    note names the data that would separate them. Adding standstill separates them."""
+    truth = DESIGN.replace(rotor={"kk_Nm_per_rad": 0.88 * DESIGN.rotor.kk_Nm_per_rad})
+    cfg_path = tmp_path / "design.toml"
+    cfg_path.write_text(to_toml(DESIGN))
+    one = run_rig(truth, tmp_path / "one", speeds_rpm=[12000.0], seed=4, design_cfg=DESIGN)
+    rep = tmp_path / "report"
+    assert main(["diagnose", str(one), "--config", str(cfg_path), "--json", "--out", str(rep)]) == 0
+    js = json.loads(capsys.readouterr().out)
+    pair = {"env_stiffness", "speed_softening"}
+    assert js["cause"] in pair and js["ties"] == sorted(pair - {js["cause"]})
+    fits = {c["cause"]: c for c in js["candidates"]}
+    assert fits["env_stiffness"]["score"] == pytest.approx(fits["speed_softening"]["score"],
+                                                           rel=1e-4)
+    # the two fitted parameters describe the same stiffness at 12000 rpm, 0.88 kk
+    ratio = 12000.0 / DESIGN.rotor.rated_speed_rpm
+    s = fits["speed_softening"]["parameters"]["kk_drop_at_rated"]
+    kk = fits["env_stiffness"]["parameters"]["kk_Nm_per_rad"]
+    assert 1.0 - s * ratio ** 2 == pytest.approx(0.88, rel=0.02)
+    assert kk / DESIGN.rotor.kk_Nm_per_rad == pytest.approx(1.0 - s * ratio ** 2, rel=1e-3)
+    note = [ln for ln in (rep / "diagnosis.md").read_text().splitlines() if "tie:" in ln]
+    assert len(note) == 1 and "several speeds, including standstill" in note[0]
+    # with standstill in the set the tie is gone and the cause is the stiffness
+    two = run_rig(truth, tmp_path / "two", speeds_rpm=[0.0, 12000.0], seed=4, design_cfg=DESIGN)
+    assert main(["diagnose", str(two), "--config", str(cfg_path), "--json"]) == 0
+    js = json.loads(capsys.readouterr().out)
+    assert js["cause"] == "env_stiffness" and "ties" not in js
+    assert js["parameters"]["kk_Nm_per_rad"] == pytest.approx(truth.rotor.kk_Nm_per_rad,
+                                                              rel=0.02)
