@@ -132,15 +132,20 @@ def build_shared_library(generated_dir: str | Path, runtime_dir: str | Path | No
 def build_executable(generated_dir: str | Path, main_source: str | Path | None = None,
                      runtime_dir: str | Path | None = None, cache_dir: str | Path | None = None,
                      sanitize: bool = False, extra_cflags: Sequence[str] = (),
-                     cc: str = "gcc") -> Path:
+                     cc: str = "gcc", extra_sources: Sequence[str | Path] = (),
+                     extra_include_dirs: Sequence[str | Path] = ()) -> Path:
     """Compile the firmware with a host ``main`` (default: the vector driver) to an executable;
-    ``sanitize=True`` adds :data:`SANITIZE_FLAGS` (UBSan + ASan, no recovery)."""
+    ``sanitize=True`` adds :data:`SANITIZE_FLAGS` (UBSan + ASan, no recovery).
+    ``extra_sources`` / ``extra_include_dirs`` are linked and searched as in
+    :func:`build_shared_library` (e.g. ``hil/csrc/sil_loop.c`` with ``sil_san_driver.c`` as main)."""
     rt = Path(runtime_dir) if runtime_dir is not None else RUNTIME_DIR
     gen = Path(generated_dir)
     main = Path(main_source) if main_source is not None else VECTOR_DRIVER
     flags = list(STRICT_FLAGS) + (list(SANITIZE_FLAGS) if sanitize else []) + list(extra_cflags)
     name = "amb_driver_san" if sanitize else "amb_driver"
-    return _build("exe", firmware_sources(gen, rt) + [main], [rt, gen, HOST_DIR], flags,
+    srcs = firmware_sources(gen, rt) + [main] + [Path(s) for s in extra_sources]
+    incs = [rt, gen, HOST_DIR] + [Path(d) for d in extra_include_dirs]
+    return _build("exe", srcs, incs, flags,
                   Path(cache_dir) if cache_dir is not None else DEFAULT_CACHE, name, cc)
 
 

@@ -106,23 +106,25 @@ def build_sil_library(design_cfg: Config) -> Path:
 
 
 @functools.lru_cache(maxsize=256)
-def _plant_cached(key: str, speed_rpm: float, cfg: Config) -> SteppedPlant:
-    return prepare_plant(cfg, speed_rpm)
+def _plant_cached(key: str, speed_rpm: float, cfg: Config, force_dense: bool) -> SteppedPlant:
+    return prepare_plant(cfg, speed_rpm, force_dense=force_dense)
 
 
-def cached_plant(cfg: Config, speed_rpm: float) -> SteppedPlant:
-    """:func:`hil.plant_step.prepare_plant`, memoized per (config, speed)."""
-    return _plant_cached(config_hash(cfg), float(speed_rpm), cfg)
+def cached_plant(cfg: Config, speed_rpm: float, force_dense: bool = False) -> SteppedPlant:
+    """:func:`hil.plant_step.prepare_plant`, memoized per (config, speed, force_dense)."""
+    return _plant_cached(config_hash(cfg), float(speed_rpm), cfg, bool(force_dense))
 
 
 @functools.lru_cache(maxsize=64)
-def _touchdown_cached(key: str, speed_rpm: float, cfg: Config, td: Touchdown) -> TouchdownArrays:
-    return prepare_touchdown(cfg, cached_plant(cfg, speed_rpm), td)
+def _touchdown_cached(key: str, speed_rpm: float, cfg: Config, td: Touchdown,
+                      force_dense: bool) -> TouchdownArrays:
+    return prepare_touchdown(cfg, cached_plant(cfg, speed_rpm, force_dense), td)
 
 
-def cached_touchdown(cfg: Config, speed_rpm: float, td: Touchdown) -> TouchdownArrays:
+def cached_touchdown(cfg: Config, speed_rpm: float, td: Touchdown,
+                     force_dense: bool = False) -> TouchdownArrays:
     """:func:`hil.plant_step.prepare_touchdown` for :func:`cached_plant`, memoized."""
-    return _touchdown_cached(config_hash(cfg), float(speed_rpm), cfg, td)
+    return _touchdown_cached(config_hash(cfg), float(speed_rpm), cfg, td, bool(force_dense))
 
 
 @functools.lru_cache(maxsize=16)
@@ -189,14 +191,19 @@ class SilLoop:
     touchdown : Touchdown, optional
         Touchdown (backup) bearings in the plant (:mod:`hil.plant_step`); default None: none
         (the loop is then exactly the linear sampled-data plant between the converters).
+    force_dense : bool
+        Step the plant with its dense state matrix instead of the real modal (tridiagonal)
+        form (``prepare_plant(..., force_dense=True)``), e.g. to cross-check the two.
     """
 
     def __init__(self, true_cfg: Config, design_cfg: Config | None = None, speed_rpm: float = 0.0,
-                 lib_path: str | Path | None = None, touchdown: Touchdown | None = None):
+                 lib_path: str | Path | None = None, touchdown: Touchdown | None = None,
+                 force_dense: bool = False):
         if touchdown is not None and not isinstance(touchdown, Touchdown):
             raise InputError(f"touchdown must be a hil.plant_step.Touchdown or None, "
                              f"got {type(touchdown).__name__}")
         self.touchdown = touchdown
+        self.force_dense = bool(force_dense)
         self.true_cfg = true_cfg
         self.design_cfg = true_cfg if design_cfg is None else design_cfg
         if abs(self.design_cfg.controller.fs_hz - true_cfg.controller.fs_hz) > 0:
@@ -248,7 +255,7 @@ class SilLoop:
 
     def set_speed(self, speed_rpm: float) -> None:
         """Change the (constant) speed: the physical state and the command delay line carry over."""
-        new = cached_plant(self.true_cfg, speed_rpm)
+        new = cached_plant(self.true_cfg, speed_rpm, self.force_dense)
         if self._plant is None:
             z = np.zeros(new.n)
             hist = np.zeros((max(new.hist_len, 1), 4))
@@ -289,7 +296,7 @@ class SilLoop:
         for name in ("a_dense", "a_lo", "a_d", "a_up", "g0", "g1", "gf", "c"):
             setattr(pl, name, _ptr(getattr(p, name)))
         if self.touchdown is not None:
-            ta = cached_touchdown(self.true_cfg, p.speed_rpm, self.touchdown)
+            ta = cached_touchdown(self.true_cfg, p.speed_rpm, self.touchdown, self.force_dense)
             td = _Touchdown()
             td.substeps, td.reserved, td.ts_s = ta.substeps, 0, ta.ts_s
             td.clearance_m = self.touchdown.clearance_m
