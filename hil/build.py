@@ -137,7 +137,8 @@ def build_executable(generated_dir: str | Path, main_source: str | Path | None =
     """Compile the firmware with a host ``main`` (default: the vector driver) to an executable;
     ``sanitize=True`` adds :data:`SANITIZE_FLAGS` (UBSan + ASan, no recovery).
     ``extra_sources`` / ``extra_include_dirs`` are linked and searched as in
-    :func:`build_shared_library` (e.g. ``hil/csrc/sil_loop.c`` with ``sil_san_driver.c`` as main)."""
+    :func:`build_shared_library` (e.g. ``hil/csrc/sil_loop.c``, with ``sil_san_driver.c`` as
+    ``main_source``)."""
     rt = Path(runtime_dir) if runtime_dir is not None else RUNTIME_DIR
     gen = Path(generated_dir)
     main = Path(main_source) if main_source is not None else VECTOR_DRIVER

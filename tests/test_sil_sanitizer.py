@@ -247,7 +247,7 @@ def test_sanitized_sil_equals_ctypes_sil(driver_for, true_overrides, rpm, dense)
     true_cfg = with_overrides(CFG, true_overrides)
     exe = driver_for(CFG)
     rng = np.random.default_rng(int(rpm) + 7 * len(true_overrides) + int(dense))
-    n1, n2, n3, n4 = 1500, 1000, 400, 600
+    n1, n2, n3, n4 = 3000, 2000, 400, 600
     n_table = len(CFG.notch.table_fc1_hz())
     script = [
         Run(n1, u=_rng_block(rng, n1, 0.1), noise=_rng_block(rng, n1, 30e-9)),
@@ -313,7 +313,11 @@ def test_sanitized_touchdown_limit_cycle_equals_ctypes(driver_for, true_override
     td = Touchdown(E.TOUCHDOWN_CLEARANCE_M)
     drv, ref = check_equal(exe, lambda: SilLoop(true_cfg, design_cfg=CFG0, touchdown=td,
                                                 force_dense=dense), script)
-    assert drv[-1]["td_contacts"] > 0 and drv[-1]["td_samples"] > drv[-1]["td_contacts"] / 1000
+    m = cached_touchdown(true_cfg, 0.0, td, dense).substeps
+    last = drv[-1]
+    assert 0 < last["td_samples"] < n                     # some samples sub-stepped, not all
+    assert 0 < last["td_contacts"] <= m * last["td_samples"]
+    assert drv[0]["td_samples"] < last["td_samples"]      # contact in the second chunk too
     dac_max = (1 << (CFG.controller.dac_bits - 1)) - 1
     assert np.any(np.abs(drv[-1]["dac"]) >= dac_max)
 
