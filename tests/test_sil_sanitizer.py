@@ -407,3 +407,20 @@ def test_driver_rejects_malformed_input(driver_for):
         p = subprocess.run([str(exe)], input=blob, capture_output=True, timeout=60)
         assert p.returncode == code, (code, p.stderr[-2000:])
         assert p.stderr == b""
+
+
+def test_driver_reads_a_file_argument_like_stdin(driver_for, tmp_path):
+    exe = driver_for(CFG)
+    loop = SilLoop(CFG)
+    rng = np.random.default_rng(5)
+    script = [Run(300, u=_rng_block(rng, 300, 0.1)), Notch(3), Run(200)]
+    blob = plant_header(loop) + encode(script)
+    f = tmp_path / "in.bin"
+    f.write_bytes(blob)
+    a = subprocess.run([str(exe)], input=blob, capture_output=True, timeout=60)
+    b = subprocess.run([str(exe), str(f)], capture_output=True, timeout=60)
+    assert_clean(a)
+    assert_clean(b)
+    assert a.stdout == b.stdout and len(a.stdout) > 0
+    c = subprocess.run([str(exe), str(tmp_path / "missing.bin")], capture_output=True, timeout=60)
+    assert c.returncode == 7 and c.stderr == b""
