@@ -64,6 +64,7 @@ from codegen.lti import freqresp
 from codegen.model import sampled_plant
 
 from .candidates import SEPARATING_DATA, Candidate, candidates
+from .excitation_check import BURST_MAX, KERNEL_LINES, SPREAD_MIN
 from .frf import Frf, estimate_set
 from .measurement import MeasurementSet, read_measurement
 
@@ -289,7 +290,9 @@ def prepare(ms: MeasurementSet, cfg: Config, resolution_hz: float = 5.0, f_lo: f
         nu = 2.0 * fr.dof
         var = fr.var_P * (nu / (nu - 2.0))
         rel = np.sqrt(np.median(var, axis=(1, 2))) / np.median(np.abs(fr.P), axis=(1, 2))
-        use = (fr.f_hz >= f_lo) & (fr.f_hz <= f_hi) & (rel < max_rel_sigma)
+        band = (fr.f_hz >= f_lo) & (fr.f_hz <= f_hi)
+        _check_excitation_fit(ms, fr, band)
+        use = band & (rel < max_rel_sigma) & fr.excitation.ok
         dense = (fr.f_hz >= dense_band_hz[0]) & (fr.f_hz <= dense_band_hz[1])
         use &= dense | (np.arange(len(fr.f_hz)) % max(int(decimate), 1) == 0)
         if use.sum() < 10:
@@ -306,6 +309,40 @@ def prepare(ms: MeasurementSet, cfg: Config, resolution_hz: float = 5.0, f_lo: f
         var_T = (np.abs(S) ** 2) @ var_u @ (np.abs(Si) ** 2)
         speeds.append(SpeedData(fr.speed_rpm, f, P, np.sqrt(2.0 / var_T), fr, K, S))
     return FitData(cfg, tuple(speeds))
+
+
+_EXCITATION_WHY = {
+    "lines": "is a line spectrum (a multisine?): within +-{k:g} Hz of an analysis line, under "
+             f"{SPREAD_MIN:.0%} of the record's DFT bins hold 90 % of its energy, so the estimate "
+             "there is the plant at the nearest excited frequency",
+    "burst": "is not stationary (a sweep or a burst?): over "
+             f"{BURST_MAX:.0%} of each line's energy falls in 2 of the {{m}} segments, so the "
+             "estimate there is a windowed transient, not an average",
+}
+EXCITATION_FAIL_MAX = 0.2      # fraction of the band's lines the excitation check may drop
+
+
+def _check_excitation_fit(ms: MeasurementSet, fr: Frf, band: np.ndarray) -> None:
+    """Refuse a speed whose excitation biases the Welch estimate (hil.excitation_check) on more
+    than EXCITATION_FAIL_MAX of the band's lines: that bias is invisible to the variance, so
+    the fit would misread it as a cause. Fewer such lines are dropped (as are unexcited ones)."""
+    ex = fr.excitation
+    bad = band & ex.biased
+    if bad.sum() <= EXCITATION_FAIL_MAX * band.sum():
+        return
+    why = "lines" if (band & ex.lines).sum() >= (band & ex.burst).sum() else "burst"
+    sel = band & getattr(ex, why)
+    wh, wc = np.unique(ex.where[sel], return_counts=True)
+    f = fr.f_hz[sel]
+    from codegen.errors import InputError
+    k = (KERNEL_LINES + 0.5) * (fr.f_hz[1] - fr.f_hz[0])
+    raise InputError(
+        f"{ms.path}: {wh[np.argmax(wc)]} ({fr.speed_rpm:g} rpm) "
+        f"{_EXCITATION_WHY[why].format(k=k, m=fr.n_segments)}; {bad.sum()} of {band.sum()} lines "
+        f"in {fr.f_hz[band][0]:g}-{fr.f_hz[band][-1]:g} Hz fail ({f.min():g}-{f.max():g} Hz), "
+        f"over the {EXCITATION_FAIL_MAX:.0%} allowed: the 4x4 Welch estimate needs stationary "
+        f"broadband excitation on every channel, e.g. random noise (amb-codesign rig "
+        f"--excitation random)")
 
 
 # ---------------------------------------------------------------------------- fitting

@@ -23,11 +23,17 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from .excitation_check import ExcitationCheck, check_excitation
 from .measurement import MIN_SEGMENTS, MeasurementSet, Run
 
 __all__ = ["Frf", "estimate_frf", "estimate_set", "nperseg_for"]
 
 HANN_OVERLAP_VAR = 1.0 + 2.0 * 0.167 ** 2     # variance inflation, Hann window, 50 % overlap
+
+
+def EXCITATION_BAND_HZ(fs_hz: float) -> tuple[float, float]:
+    """The band that sets each channel's reference excitation level (hil.excitation_check)."""
+    return 15.0, 0.45 * fs_hz
 
 
 @dataclass(frozen=True)
@@ -47,6 +53,7 @@ class Frf:
     n_segments: int
     dof: int
     fs_hz: float
+    excitation: ExcitationCheck | None = None   # does the excitation suit this estimate, per line
 
 
 def nperseg_for(fs_hz: float, resolution_hz: float) -> int:
@@ -94,7 +101,8 @@ def estimate_frf(run: Run | list[Run], fs_hz: float, nperseg: int) -> Frf:
     """
     runs = run if isinstance(run, (list, tuple)) else [run]
     win = np.hanning(nperseg + 1)[:-1]          # periodic Hann
-    U = np.concatenate([_segments(r.u_A, nperseg, win) for r in runs])
+    U_runs = [_segments(r.u_A, nperseg, win) for r in runs]
+    U = np.concatenate(U_runs)
     I = np.concatenate([_segments(r.i_A, nperseg, win) for r in runs])
     X = np.concatenate([_segments(r.x_m, nperseg, win) for r in runs])
     M = U.shape[0]
@@ -119,7 +127,9 @@ def estimate_frf(run: Run | list[Run], fs_hz: float, nperseg: int) -> Frf:
     G_xx = np.real(np.einsum("mfa,mfa->fa", X, X.conj())) / M
     expl = np.real(np.einsum("fab,fbc,fac->fa", G_xu, np.linalg.inv(G_uu), G_xu.conj()))
     coh = np.clip(expl / np.maximum(G_xx, 1e-300), 0.0, 1.0)
-    return Frf(runs[0].speed_rpm, f, P, var_P, -Kneg, var_K, T, coh, M, M - U.shape[2], fs_hz)
+    exc = check_excitation(runs, U_runs, fs_hz, f, EXCITATION_BAND_HZ(fs_hz))
+    return Frf(runs[0].speed_rpm, f, P, var_P, -Kneg, var_K, T, coh, M, M - U.shape[2], fs_hz,
+               exc)
 
 
 def estimate_set(ms: MeasurementSet, resolution_hz: float = 5.0) -> list[Frf]:

@@ -1,0 +1,126 @@
+"""The excitation check (hil.excitation_check): diagnose accepts what the Welch 4x4 estimate can
+average (stationary broadband excitation) and refuses, with a message that says why and what to
+log instead, line spectra and sweeps, whose bias the variance cannot see."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from scipy import signal
+
+from codegen.cli import main
+from codegen.config import to_toml
+from hil.excitation_check import BURST_MAX, SPREAD_MIN, check_excitation
+from hil.frf import _segments, nperseg_for
+from hil.measurement import Run
+from hil.rig import run_rig
+
+from test_diagnose_synth import synth_config
+
+FS = 10000.0
+N = 20000
+DESIGN = synth_config()
+
+
+def _check(u):
+    nper = nperseg_for(FS, 5.0)
+    run = Run("r.csv", 0.0, np.arange(N) / FS, u, u, u)
+    U = _segments(u, nper, np.hanning(nper + 1)[:-1])
+    f = np.fft.rfftfreq(nper, 1.0 / FS)
+    band = (f >= 15.0) & (f <= 4500.0)
+    return f, band, check_excitation([run], [U], FS, f, (15.0, 4500.0))
+
+
+def test_random_noise_passes_everywhere():
+    rng = np.random.default_rng(0)
+    f, band, ex = _check(rng.standard_normal((N, 4)))
+    assert ex.ok[band].all()
+
+
+def test_full_grid_multisine_passes_sparse_multisine_does_not():
+    """A random-phase multisine on every DFT bin of the record is as spread as noise; one with
+    a line every 28 Hz per channel (the 240-line log multisine near the ENV) is a line spectrum."""
+    rng = np.random.default_rng(1)
+    t = np.arange(N)
+    k = np.arange(3, 9000)
+    full = np.zeros((N, 4))
+    for j in range(4):
+        spec = np.zeros(N // 2 + 1, complex)
+        spec[k] = np.exp(2j * np.pi * rng.uniform(size=k.size))
+        full[:, j] = np.fft.irfft(spec, N)
+    f, band, ex = _check(full)
+    assert ex.ok[band].all()
+    sparse = np.zeros((N, 4))
+    for j in range(4):
+        for kk in range(2000 + 14 * j, 2600, 56):          # 1000-1300 Hz, 28 Hz apart
+            sparse[:, j] += np.cos(2 * np.pi * kk * t / N + rng.uniform(0, 2 * np.pi))
+    f, band, ex = _check(sparse)
+    env = (f >= 1020) & (f <= 1280)
+    assert not ex.ok[env].any() and ex.lines[env].all()
+    assert ex.unexcited[(f > 2000) & band].all() and not ex.biased[(f > 2000) & band].any()
+    assert all(w.startswith("r.csv u_") for w in ex.where[env])
+
+
+def test_sweep_is_a_burst_and_band_limited_noise_leaves_lines_unexcited():
+    t = np.arange(N) / FS
+    sweep = np.column_stack([signal.chirp((t + j * 0.5) % 2.0, 10, 2.0, 4000, method="logarithmic")
+                             for j in range(4)])
+    f, band, ex = _check(sweep)
+    mid = (f >= 100) & (f <= 3500)
+    assert ex.burst[mid].all() and not ex.lines[mid].any()
+    rng = np.random.default_rng(2)
+    low = signal.sosfilt(signal.butter(8, 500.0, fs=FS, output="sos"),
+                         rng.standard_normal((N + 2000, 4)), axis=0)[2000:]
+    f, band, ex = _check(low)
+    assert ex.ok[(f >= 15) & (f <= 400)].all()
+    assert ex.unexcited[(f >= 1500) & band].all() and not ex.biased[band].any()
+
+
+@pytest.mark.parametrize("seed", range(5))
+def test_rig_excitations_at_the_shortest_record(seed):
+    """0.9 s: the fewest segments (8) the estimate accepts, where noise comes closest to both
+    thresholds: random passes every line, the multisine is a line spectrum, the sweep a burst."""
+    from hil.excitation_check import _fine_stats, _kernel_sum
+    from hil.rig import make_excitation
+    n = 9000
+    for kind in ("random", "multisine", "chirp"):
+        u = make_excitation(kind, n, FS, (0, 1, 2, 3), 0.1, np.random.default_rng(seed))
+        nper = nperseg_for(FS, 5.0)
+        run = Run("r.csv", 0.0, np.arange(n) / FS, u, u, u)
+        U = _segments(u, nper, np.hanning(nper + 1)[:-1])
+        f = np.fft.rfftfreq(nper, 1.0 / FS)
+        band = (f >= 15.0) & (f <= 4500.0)
+        ex = check_excitation([run], [U], FS, f, (15.0, 4500.0))
+        if kind == "random":
+            assert ex.ok[band].all()
+            tot, spread = _fine_stats(u, FS, f, 12.5)
+            ks = _kernel_sum(np.abs(U) ** 2, 2)
+            burst = -np.sort(-ks, axis=0)[:2].sum(axis=0) / ks.sum(axis=0)
+            assert spread[band].min() > 1.5 * SPREAD_MIN      # margins, not just a pass
+            assert burst[band].max() < BURST_MAX - 0.1
+        elif kind == "multisine":
+            assert ex.lines[band].mean() > 0.4 and not ex.burst[band].any()
+        else:
+            assert ex.burst[band].mean() > 0.9 and not ex.lines[band].any()
+
+
+@pytest.mark.parametrize("kind, why", [("multisine", "line spectrum"), ("chirp", "not stationary")])
+def test_diagnose_refuses_what_it_cannot_average(tmp_path, capsys, kind, why):
+    cfg = tmp_path / "design.toml"
+    cfg.write_text(to_toml(DESIGN))
+    d = run_rig(DESIGN, tmp_path / kind, speeds_rpm=[0.0], duration_s=1.0, seed=1,
+                design_cfg=DESIGN, excitation=kind)
+    out = tmp_path / "report"
+    assert main(["diagnose", str(d), "--config", str(cfg), "--json", "--out", str(out)]) == 2
+    cap = capsys.readouterr()
+    assert cap.out == ""
+    msg = cap.err.strip()
+    assert msg.count("\n") == 0
+    assert "run_0rpm.csv u_" in msg and why in msg and "--excitation random" in msg
+    assert not out.exists()
+    # the same loop with random excitation is diagnosed (nothing hidden: cause none)
+    r = run_rig(DESIGN, tmp_path / "random", speeds_rpm=[0.0], duration_s=1.0, seed=1,
+                design_cfg=DESIGN)
+    assert main(["diagnose", str(r), "--config", str(cfg), "--json"]) == 0
+    assert json.loads(capsys.readouterr().out)["cause"] == "none"
