@@ -65,7 +65,7 @@ from codegen.model import sampled_plant
 
 from .candidates import SEPARATING_DATA, Candidate, candidates
 from .excitation_check import BURST_MAX, KERNEL_LINES, SPREAD_MIN
-from .frf import Frf, estimate_set
+from .frf import Frf, estimate_set, spectral_kernel
 from .measurement import MeasurementSet, read_measurement
 
 __all__ = ["FitData", "CandidateFit", "Diagnosis", "prepare", "fit_candidate", "diagnose",
@@ -478,13 +478,16 @@ def controller_check(data: FitData) -> list[dict[str, Any]]:
     return out
 
 
-def env_mode(f_hz: np.ndarray, H: np.ndarray, band=(800.0, 1500.0), half_width_hz: float = 30.0
-             ) -> tuple[float, float]:
+def env_mode(f_hz: np.ndarray, H: np.ndarray, band=(800.0, 1500.0), half_width_hz: float = 30.0,
+             kernel: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[float, float]:
     """ENV resonance (frequency Hz, damping ratio) from a local fit of the closed-loop response.
 
     Around the largest peak of ``sum_j |H_jj|`` in ``band`` one pole pair ``p`` is fitted to the
     four diagonal elements, ``H_jj(s) = r_j / (s - p) + a_j + b_j s`` (residues and background
-    linear, solved inside; ``p`` by least squares)."""
+    linear, solved inside; ``p`` by least squares). ``kernel`` (offsets Hz, weights:
+    :func:`hil.frf.spectral_kernel`): ``H`` is a Welch estimate, so the pole term is fitted
+    smoothed by the same kernel (the linear background is unchanged by a symmetric one); without
+    it a peak 12 Hz wide read through 5 Hz Hann lines comes out ~30 % too damped."""
     diag = np.arange(4)
     Hd = H[:, diag, diag]
     inb = (f_hz >= band[0]) & (f_hz <= band[1])
@@ -497,9 +500,15 @@ def env_mode(f_hz: np.ndarray, H: np.ndarray, band=(800.0, 1500.0), half_width_h
     s = 2j * np.pi * f_hz[sel]
     Y = Hd[sel]
 
+    def pole_term(p: complex) -> np.ndarray:
+        if kernel is None:
+            return 1.0 / (s - p)
+        nu, w = kernel
+        return (1.0 / (s[:, None] - 2j * np.pi * nu[None, :] - p)) @ w
+
     def resid(v):
         p = complex(v[0], v[1])
-        A = np.column_stack([1.0 / (s - p), np.ones_like(s), s / (2 * np.pi * fpk)])
+        A = np.column_stack([pole_term(p), np.ones_like(s), s / (2 * np.pi * fpk)])
         coef, *_ = np.linalg.lstsq(A, Y, rcond=None)
         e = (A @ coef - Y) / np.abs(Y).max()
         return np.concatenate([e.real.ravel(), e.imag.ravel()])
@@ -521,13 +530,15 @@ def _closed_loop(P: np.ndarray, K: np.ndarray) -> np.ndarray:
 
 
 def env_comparison(data: FitData, cfgs: dict[str, Config]) -> list[dict[str, Any]]:
-    """Closed-loop ENV resonance per speed: measured (measured P with the measured K) against
-    the models (model P with the designed K), the same local fit on the same lines.
+    """Closed-loop ENV resonance per speed: measured (the loop as it ran: the closed-loop
+    estimate excitation -> sensor) against the models (model P with the designed K), the same
+    local fit on the same lines.
 
-    The frequency agrees with the loop's pole to a fraction of a line; the measured damping
-    reads about 25 % high on rig data where the model is right (0.0067 against 0.0053 at
-    standstill): ``(I + P K)^-1`` amplifies the estimation noise of P at the lightly damped peak.
-    The decision uses the weighted complex fit, not this number."""
+    The measured response is a Welch estimate: the fit reads it through the estimate's own
+    spectral kernel (:func:`hil.frf.spectral_kernel`), without which the damping came out 28 %
+    high at 5 Hz lines on rig data where the model is right (0.0068 against 0.0053 at
+    standstill; 7 % at 2.5 Hz, 0.2 % at 0.625 Hz: window smoothing, not noise). The decision
+    uses the weighted complex fit, not this number."""
     K = discrete_controller_ss(discretize(design_controller(data.cfg)))
     out = []
     for s in data.speeds:
@@ -535,7 +546,8 @@ def env_comparison(data: FitData, cfgs: dict[str, Config]) -> list[dict[str, Any
         band = (fr.f_hz >= 700) & (fr.f_hz <= 1600)
         f = fr.f_hz[band]
         Km = freqresp(K, f)
-        f_m, z_m = env_mode(f, _closed_loop(fr.P[band], Km))
+        kern = spectral_kernel(int(round(fr.fs_hz / (fr.f_hz[1] - fr.f_hz[0]))), fr.fs_hz)
+        f_m, z_m = env_mode(f, fr.T[band], kernel=kern)
         row = {"speed_rpm": s.speed_rpm, "measured_hz": f_m, "measured_damping": z_m}
         for name, c in cfgs.items():
             fp, zp = env_mode(f, _closed_loop(plant_freqresp(sampled_plant(c, s.speed_rpm), f), Km))

@@ -145,7 +145,9 @@ def _markdown(d: Diagnosis, source: str, figs: list[str]) -> str:
                  f"{_f(r[5], '.2f')} | {_f(r[6], '.2f')} | {r[7]:.3g} | {r[8]:.3g} |")
     L += ["", "## ENV resonance (closed loop), measured against predicted", "",
           "Local one-pole-pair fit around the largest closed-loop peak in 800-1500 Hz "
-          "(measured: measured plant with the measured controller).", "",
+          "(measured: the closed-loop estimate excitation -> sensor, fitted through the Welch "
+          "window's spectral kernel so that its smoothing does not read as damping; predicted: "
+          "the model plant with the designed controller).", "",
           "| speed (rpm) | measured (Hz) | nominal (Hz) | extended (Hz) | measured zeta | "
           "nominal zeta | extended zeta |", "|---|---|---|---|---|---|---|"]
     for e in d.env:

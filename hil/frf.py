@@ -26,7 +26,7 @@ import numpy as np
 from .excitation_check import ExcitationCheck, check_excitation
 from .measurement import MIN_SEGMENTS, MeasurementSet, Run
 
-__all__ = ["Frf", "estimate_frf", "estimate_set", "nperseg_for"]
+__all__ = ["Frf", "estimate_frf", "estimate_set", "nperseg_for", "spectral_kernel"]
 
 HANN_OVERLAP_VAR = 1.0 + 2.0 * 0.167 ** 2     # variance inflation, Hann window, 50 % overlap
 
@@ -59,6 +59,20 @@ class Frf:
 def nperseg_for(fs_hz: float, resolution_hz: float) -> int:
     """Samples per Welch segment for a frequency resolution (Hz)."""
     return int(round(fs_hz / resolution_hz))
+
+
+def spectral_kernel(nperseg: int, fs_hz: float, per_line: int = 16, half_lines: int = 4
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """The smoothing a Welch estimate applies to a response: ``|W(nu)|^2`` of the periodic Hann
+    window of ``nperseg`` samples, normalized to sum 1, at offsets ``nu`` (Hz) of ``per_line``
+    points per line over +-``half_lines`` lines (the main lobe is +-2 lines; beyond 4 the
+    kernel is below -100 dB). For excitation with a spectrum flat over the kernel,
+    ``E[T_hat](f) = sum_k w_k T(f - nu_k)``: a lightly damped peak comes out wider and lower."""
+    win = np.hanning(nperseg + 1)[:-1]
+    nu = np.arange(-half_lines * per_line, half_lines * per_line + 1) * (fs_hz / nperseg / per_line)
+    W = win @ np.exp(-2j * np.pi * np.outer(np.arange(nperseg), nu) / fs_hz)
+    k = np.abs(W) ** 2
+    return nu, k / k.sum()
 
 
 def _segments(a: np.ndarray, nperseg: int, win: np.ndarray) -> np.ndarray:

@@ -165,3 +165,30 @@ def test_tie_is_reported_with_the_data_that_separates_it(tmp_path, capsys):
     assert js["cause"] == "env_stiffness" and "ties" not in js
     assert js["parameters"]["kk_Nm_per_rad"] == pytest.approx(truth.rotor.kk_Nm_per_rad,
                                                               rel=0.02)
+
+
+def test_measured_env_damping_reads_through_the_welch_kernel(tmp_path):
+    """Rig data with a correct model: the measured ENV damping agrees with the loop's pole once
+    the fit reads the Welch estimate through its own spectral kernel; the plain pole fit on the
+    same estimate reads ~28 % high (window smoothing of a 12 Hz wide peak at 5 Hz lines)."""
+    from codegen import analysis
+    from hil.diagnose import env_comparison, prepare
+    from hil.frf import spectral_kernel
+    from hil.measurement import read_measurement
+    m = analysis.flag_branch(DESIGN, 0.0)
+    with_k, without = [], []
+    for seed in range(3):
+        ms = read_measurement(run_rig(DESIGN, tmp_path / f"s{seed}", speeds_rpm=[0.0], seed=seed,
+                                      design_cfg=DESIGN))
+        data = prepare(ms, DESIGN)
+        row = env_comparison(data, {"design": DESIGN})[0]
+        assert abs(row["measured_hz"] - m.freq_hz) < 1.0
+        assert row["design_damping"] == pytest.approx(m.damping_ratio, rel=0.01)
+        with_k.append(row["measured_damping"])
+        fr = data.speeds[0].frf
+        band = (fr.f_hz >= 700) & (fr.f_hz <= 1600)
+        without.append(env_mode(fr.f_hz[band], fr.T[band])[1])
+        nu, w = spectral_kernel(2000, 1e4)
+        assert w.sum() == pytest.approx(1.0) and np.all(w >= 0) and nu[np.argmax(w)] == 0.0
+    assert np.mean(with_k) / m.damping_ratio == pytest.approx(1.0, abs=0.08)
+    assert np.mean(without) / m.damping_ratio > 1.15
