@@ -10,8 +10,16 @@ every used line, channel pair and speed, each normalized by its standard uncerta
 variance of :mod:`hil.frf` propagated to first order), ``chi2 = sum 2 |d|^2 / var``, ``dof`` =
 number of real residuals (2 per complex value). The plant residual alone is not used: the
 open-loop plant has undamped poles (the free rotor's whirl at speed), and where a model pole
-sweeps across a line the plant residual spikes, which makes the fit's landscape rugged. The variance estimated from ``nu = 2 (M - 4)`` real degrees of
-freedom is inflated by ``nu / (nu - 2)`` so that a model that is right gives ``E[error^2] = 1``.
+sweeps across a line the plant residual spikes, which makes the fit's landscape rugged. The
+variance estimated from ``nu = 2 (M - 4)`` real degrees of freedom is inflated by
+``nu / (nu - 2)`` so that a model that is right gives ``E[error^2] = 1``. Around the ENV
+``P_model`` is the model as the estimate forms it (:func:`model_estimate`: the Welch image of
+its closed loop, smoothed by the window's kernel like the data), so the smoothing of the 12 Hz
+wide peak is not a residual: it grew with the record length and was named ``env_damping`` for
+a correct model at 64 s per speed.
+
+The data must suit the estimate: :mod:`hil.excitation_check` refuses line spectra and sweeps
+(their bias is invisible to the variance).
 
 Lines used: the lines of the plant estimate between ``f_lo`` and ``f_hi`` whose median relative
 uncertainty over the 16 pairs is below ``max_rel_sigma`` (the informative band: from 15 Hz to
@@ -26,8 +34,8 @@ BIC (``chi2 + k ln N``, ``N`` real residuals). A candidate is *significant* when
 nominal model by ``Delta BIC > BIC_MARGIN`` and its likelihood-ratio ``chi2_nom - chi2`` exceeds
 the 5 % threshold (2.71 for a one-sided single parameter such as a delay >= 0, else the chi2_k
 quantile), and it removes more than ``REL_FLOOR * N`` of chi2: with tens of thousands of
-residuals a 0.1 % bias of the estimated variances (Hann leakage at the ENV peak, the
-weights estimated from the same data) is "significant" by the first two tests alone; the floor
+residuals a 0.1 % bias of the estimated variances (the weights estimated from the same data)
+is "significant" by the first two tests alone; the floor
 sets the detection limit at a 1 % drop of error^2. The decision:
 
 * ``none``: no candidate is significant and the nominal model fits within the noise
@@ -65,7 +73,7 @@ from codegen.model import sampled_plant
 
 from .candidates import SEPARATING_DATA, Candidate, candidates
 from .excitation_check import BURST_MAX, KERNEL_LINES, SPREAD_MIN
-from .frf import Frf, estimate_set, spectral_kernel
+from .frf import Frf, WelchImage, estimate_set, nperseg_for, spectral_kernel, welch_image
 from .measurement import MeasurementSet, read_measurement
 
 __all__ = ["FitData", "CandidateFit", "Diagnosis", "prepare", "fit_candidate", "diagnose",
@@ -90,6 +98,9 @@ class SpeedData:
     frf: Frf                    # the full estimate (all lines)
     K: np.ndarray               # (nf, 4, 4) the design controller (v = -K y)
     S: np.ndarray               # (nf, 4, 4) measured output sensitivity (I + P K)^-1
+    dense: np.ndarray | None = None     # positions (in f_hz) of the lines read as Welch images
+    image: WelchImage | None = None     # their fine grid and kernel
+    K_fine: np.ndarray | None = None    # the design controller on image.f_fine_hz
 
 
 @dataclass(frozen=True)
@@ -229,6 +240,30 @@ def plant_freqresp(ss, f_hz: np.ndarray) -> np.ndarray:
     return H + ss.D[None]
 
 
+def model_estimate(plant, s: SpeedData) -> np.ndarray:
+    """The model plant as the measurement estimates it, (nf, 4, 4) at ``s.f_hz``: its response,
+    except on the ``s.dense`` lines (the ENV band), where a 12 Hz wide peak is smoothed by the
+    5 Hz estimate's own window: there it is the Welch image ``T_hat Ti_hat^-1`` of the model's
+    closed loop with the design controller (T = (I + P K)^-1 P excitation -> sensor,
+    Ti = I - K T excitation -> command, both smoothed by the kernel), as P_hat = G_xu G_iu^-1
+    forms it from the data. Without it the smoothing reads as extra ENV damping once records
+    are long enough (a correct model was diagnosed ``env_damping`` from 64 s records)."""
+    if s.image is None:
+        return plant_freqresp(plant, s.f_hz)
+    rest = np.ones(len(s.f_hz), bool)
+    rest[s.dense] = False
+    H = plant_freqresp(plant, np.concatenate([s.f_hz[rest], s.image.f_fine_hz]))
+    P = np.empty((len(s.f_hz),) + H.shape[1:], complex)
+    P[rest] = H[:rest.sum()]
+    Pf = H[rest.sum():]
+    eye = np.eye(Pf.shape[1])
+    Tf = np.linalg.solve(eye + Pf @ s.K_fine, Pf)
+    T_hat = s.image.apply(Tf)
+    Ti_hat = eye - s.image.apply(s.K_fine @ Tf)
+    P[s.dense] = T_hat @ np.linalg.inv(Ti_hat)
+    return P
+
+
 class _PlantCache:
     """Sampled-plant responses at the used lines, cached by (config, speed)."""
 
@@ -242,8 +277,7 @@ class _PlantCache:
         hit = self.cache.get(key)
         if hit is None:
             self.n_evals += 1
-            hit = [plant_freqresp(sampled_plant(cfg, s.speed_rpm), s.f_hz)
-                   for s in self.data.speeds]
+            hit = [model_estimate(sampled_plant(cfg, s.speed_rpm), s) for s in self.data.speeds]
             if len(self.cache) > 4000:
                 self.cache.clear()
             self.cache[key] = hit
@@ -302,12 +336,18 @@ def prepare(ms: MeasurementSet, cfg: Config, resolution_hz: float = 5.0, f_lo: f
                              f"{max_rel_sigma:g}: excitation too weak for a diagnosis")
         f, P, var_u = fr.f_hz[use], fr.P[use], var[use]
         K = freqresp(ctrl, f)
+        dpos = np.flatnonzero(dense[use])
+        image = K_fine = None
+        if dpos.size:
+            image = welch_image(f[dpos], nperseg_for(ms.fs_hz, resolution_hz), ms.fs_hz)
+            K_fine = freqresp(ctrl, image.f_fine_hz)
         eye = np.eye(P.shape[1])
         S = np.linalg.inv(eye + P @ K)
         Si = np.linalg.inv(eye + K @ P)
         # first-order propagation of the plant variance into dT = S dP Si (pairs independent)
         var_T = (np.abs(S) ** 2) @ var_u @ (np.abs(Si) ** 2)
-        speeds.append(SpeedData(fr.speed_rpm, f, P, np.sqrt(2.0 / var_T), fr, K, S))
+        speeds.append(SpeedData(fr.speed_rpm, f, P, np.sqrt(2.0 / var_T), fr, K, S,
+                                dpos if dpos.size else None, image, K_fine))
     return FitData(cfg, tuple(speeds))
 
 
@@ -703,7 +743,6 @@ def _fmt_params(p: dict[str, float]) -> str:
 
 def diagnose_path(path, cfg: Config, resolution_hz: float = 5.0, **kw) -> Diagnosis:
     """Read, validate and diagnose a measurement set directory."""
-    from .frf import nperseg_for
     from .measurement import resolve_toml, _load_toml
     fs = _load_toml(resolve_toml(path)).get("fs_hz")
     nper = nperseg_for(float(fs), resolution_hz) if isinstance(fs, (int, float)) and fs > 0 else None

@@ -26,7 +26,8 @@ import numpy as np
 from .excitation_check import ExcitationCheck, check_excitation
 from .measurement import MIN_SEGMENTS, MeasurementSet, Run
 
-__all__ = ["Frf", "estimate_frf", "estimate_set", "nperseg_for", "spectral_kernel"]
+__all__ = ["Frf", "estimate_frf", "estimate_set", "nperseg_for", "spectral_kernel", "WelchImage",
+           "welch_image"]
 
 HANN_OVERLAP_VAR = 1.0 + 2.0 * 0.167 ** 2     # variance inflation, Hann window, 50 % overlap
 
@@ -73,6 +74,36 @@ def spectral_kernel(nperseg: int, fs_hz: float, per_line: int = 16, half_lines: 
     W = win @ np.exp(-2j * np.pi * np.outer(np.arange(nperseg), nu) / fs_hz)
     k = np.abs(W) ** 2
     return nu, k / k.sum()
+
+
+@dataclass(frozen=True)
+class WelchImage:
+    """What the Welch estimate makes of a response at some analysis lines: the response is
+    evaluated on ``f_fine_hz`` (half-line grid) and :meth:`apply` smooths it by the spectral
+    kernel to ``E[estimate]`` at each line (flat excitation over the kernel)."""
+    f_fine_hz: np.ndarray
+    idx: np.ndarray             # (n_lines, n_kernel) fine-grid index of f_i - nu_k
+    w: np.ndarray               # (n_kernel,) weights, sum 1
+
+    def apply(self, X_fine: np.ndarray) -> np.ndarray:
+        """(n_fine, ...) response on the fine grid -> (n_lines, ...) its Welch image."""
+        return np.tensordot(self.w, X_fine[self.idx], axes=([0], [1]))
+
+
+def welch_image(lines_hz: np.ndarray, nperseg: int, fs_hz: float, per_line: int = 2,
+                half_lines: int = 4) -> WelchImage:
+    """The fine grid and kernel of :class:`WelchImage` for ``lines_hz`` (analysis lines of a
+    ``nperseg`` estimate). Two points per line integrate the kernel against a 12 Hz wide ENV
+    peak at 5 Hz lines to 1e-5 of the peak (one per line: 2e-2, a tenth of the effect)."""
+    nu, w = spectral_kernel(nperseg, fs_hz, per_line, half_lines)
+    h = fs_hz / nperseg / per_line
+    lines = np.asarray(lines_hz, float)
+    lo = lines.min() - half_lines * per_line * h
+    n = int(round((lines.max() - lines.min()) / h)) + 2 * half_lines * per_line + 1
+    f_fine = lo + h * np.arange(n)
+    centre = np.rint((lines - lo) / h).astype(int)
+    m = np.arange(-half_lines * per_line, half_lines * per_line + 1)
+    return WelchImage(f_fine, centre[:, None] - m[None, :], w)
 
 
 def _segments(a: np.ndarray, nperseg: int, win: np.ndarray) -> np.ndarray:
