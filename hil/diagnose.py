@@ -101,6 +101,7 @@ class SpeedData:
     dense: np.ndarray | None = None     # positions (in f_hz) of the lines read as Welch images
     image: WelchImage | None = None     # their fine grid and kernel
     K_fine: np.ndarray | None = None    # the design controller on image.f_fine_hz
+    dropped_biased: int = 0             # band lines the excitation check dropped (lines, burst)
 
 
 @dataclass(frozen=True)
@@ -347,7 +348,8 @@ def prepare(ms: MeasurementSet, cfg: Config, resolution_hz: float = 5.0, f_lo: f
         # first-order propagation of the plant variance into dT = S dP Si (pairs independent)
         var_T = (np.abs(S) ** 2) @ var_u @ (np.abs(Si) ** 2)
         speeds.append(SpeedData(fr.speed_rpm, f, P, np.sqrt(2.0 / var_T), fr, K, S,
-                                dpos if dpos.size else None, image, K_fine))
+                                dpos if dpos.size else None, image, K_fine,
+                                int((band & fr.excitation.biased).sum())))
     return FitData(cfg, tuple(speeds))
 
 
@@ -646,6 +648,10 @@ def _diagnose(ms: MeasurementSet, cfg: Config, resolution_hz: float,
     best = fits[0]
     sig = [f for f in fits if f.significant]
     warnings: list[str] = []
+    for s in data.speeds:
+        if s.dropped_biased:
+            warnings.append(f"{s.speed_rpm:g} rpm: {s.dropped_biased} lines dropped where the "
+                            f"excitation is a line spectrum or a burst (hil.excitation_check)")
     notes: list[str] = []
     ties: list[str] = []
     combination: CandidateFit | None = None

@@ -124,3 +124,17 @@ def test_diagnose_refuses_what_it_cannot_average(tmp_path, capsys, kind, why):
                 design_cfg=DESIGN)
     assert main(["diagnose", str(r), "--config", str(cfg), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)["cause"] == "none"
+
+
+def test_a_strong_tone_on_noise_flags_only_its_lines():
+    """Noise plus a strong calibration tone on one channel: the lines within the kernel of the
+    tone are a line spectrum (the estimate there is the plant at the tone); every other line is
+    fine, so diagnose drops a handful of lines (and says so) instead of refusing the run."""
+    rng = np.random.default_rng(3)
+    u = rng.standard_normal((N, 4))
+    u[:, 1] += 30.0 * np.cos(2 * np.pi * 2001.3 * np.arange(N) / FS)
+    f, band, ex = _check(u)
+    near = np.abs(f - 2001.3) <= 12.5 + 1.5    # kernel + the record-long Hann lobe + rounding
+    assert ex.lines[near].all() and ex.ok[band & ~near].all()
+    assert set(ex.where[near]) == {"r.csv u_xb_A"}
+    assert near.sum() <= 0.2 * band.sum()
