@@ -13,7 +13,9 @@ channels with two notch grades; the goal is well under half of that (238).
 
 Where the cycles go: the same step is emulated for the default design with 0, 2 and 4 notch
 grades (typical, non-saturating input); the increments give the cost of one DF1 section per
-channel, and the 0-grade step the PID + input/output + call overhead.
+channel, and the 0-grade step the PID + input/output + call overhead. Beside each, the floor of
+the fixed-point contract (:mod:`hil.m4_floor`: only the operations the contract requires, for
+perfect code): how far the compiled step is from it, and whether the goal is reachable at all.
 """
 from __future__ import annotations
 
