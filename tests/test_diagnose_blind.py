@@ -35,52 +35,48 @@ DESIGN = synth_config()
 ORDER = CAUSES + ("none",)
 
 
-def hidden_truth(seed: int):
-    """(cause, true parameters, true config) for a seed: the cause cycles through the list (so
-    every ten seeds cover each cause once and the null case), the size is random in its range."""
-    rng = np.random.default_rng(1000 + seed)
-    cause = ORDER[seed % len(ORDER)]
-    r, b = DESIGN.rotor, DESIGN.bearing
-    sign = rng.choice([-1.0, 1.0])
+# cause -> (config section, key, how the size is drawn): ("abs", lo, hi) a value uniform in
+# [lo, hi]; ("rel", down, up) the nominal value times a factor uniform in the down (lo, hi) or
+# the up (lo, hi) range, the side drawn at random (one range: one side only). The second mode is
+# drawn in the same way for both designs (second_mode_truth).
+SYNTH_RANGES = {
+    "delay": ("effects", "delay_s", ("abs", 15e-6, 60e-6)),
+    "amplifier_bandwidth": ("bearing", "amplifier_bandwidth_hz", ("abs", 1500.0, 3000.0)),
+    "env_stiffness": ("rotor", "kk_Nm_per_rad", ("rel", (1 / 1.12, 1 / 1.06), (1.06, 1.12))),
+    "env_damping": ("rotor", "kv_Nms_per_rad", ("rel", (0.25, 0.4), (2.5, 6.0))),
+    "disk_polar_inertia": ("rotor", "J2z_kgm2", ("rel", (0.55, 0.8), (1.1, 1.18))),
+    "speed_softening": ("effects", "kk_drop_at_rated", ("abs", 0.1, 0.3)),
+    "negative_stiffness": ("bearing", "kx_N_per_m", ("rel", (1 / 1.25, 1 / 1.1), (1.1, 1.25))),
+    "current_gain": ("bearing", "ki_N_per_A", ("rel", (1 / 1.2, 1 / 1.07), (1.07, 1.2))),
+}
 
-    def factor(lo, hi):      # a relative change of size lo..hi, up or down
-        f = rng.uniform(lo, hi)
-        return 1.0 + f if sign > 0 else 1.0 / (1.0 + f)
 
+def draw_truth(design, ranges, rng: np.random.Generator, cause: str):
+    """(true parameters, true config) of one cause drawn from a range table."""
+    up = bool(rng.integers(2))
     if cause == "none":
-        return cause, {}, DESIGN
-    if cause == "delay":
-        p = {"delay_s": float(rng.uniform(15e-6, 60e-6))}
-        return cause, p, DESIGN.replace(effects=p)
-    if cause == "amplifier_bandwidth":
-        p = {"amplifier_bandwidth_hz": float(rng.uniform(1500.0, 3000.0))}
-        return cause, p, DESIGN.replace(bearing=p)
-    if cause == "env_stiffness":
-        p = {"kk_Nm_per_rad": r.kk_Nm_per_rad * factor(0.06, 0.12)}
-        return cause, p, DESIGN.replace(rotor=p)
-    if cause == "env_damping":
-        p = {"kv_Nms_per_rad": r.kv_Nms_per_rad * (float(rng.uniform(2.5, 6.0)) if sign > 0
-                                                   else float(rng.uniform(0.25, 0.4)))}
-        return cause, p, DESIGN.replace(rotor=p)
-    if cause == "disk_polar_inertia":
-        p = {"J2z_kgm2": r.J2z_kgm2 * (float(rng.uniform(1.1, 1.18)) if sign > 0
-                                       else float(rng.uniform(0.55, 0.8)))}
-        return cause, p, DESIGN.replace(rotor=p)
-    if cause == "speed_softening":
-        p = {"kk_drop_at_rated": float(rng.uniform(0.1, 0.3))}
-        return cause, p, DESIGN.replace(effects=p)
-    if cause == "negative_stiffness":
-        p = {"kx_N_per_m": b.kx_N_per_m * factor(0.1, 0.25)}
-        return cause, p, DESIGN.replace(bearing=p)
-    if cause == "current_gain":
-        p = {"ki_N_per_A": b.ki_N_per_A * factor(0.07, 0.2)}
-        return cause, p, DESIGN.replace(bearing=p)
+        return {}, design
     if cause == "second_mode":
         p = {"second_mode_hz": float(rng.uniform(300.0, 1800.0)),
              "second_mode_damping_ratio": float(rng.uniform(0.01, 0.05)),
-             "second_mode_gain_per_kg": float(sign * rng.uniform(0.004, 0.01))}
-        return cause, p, DESIGN.replace(effects=p)
-    raise AssertionError(cause)
+             "second_mode_gain_per_kg": float((1 if up else -1) * rng.uniform(0.004, 0.01))}
+        return p, design.replace(effects=p)
+    sec, key, how = ranges[cause]
+    if how[0] == "abs":
+        value = float(rng.uniform(how[1], how[2]))
+    else:
+        lo, hi = how[1] if len(how) == 2 else (how[2] if up else how[1])
+        value = getattr(getattr(design, sec), key) * float(rng.uniform(lo, hi))
+    p = {key: value}
+    return p, design.replace(**{sec: p})
+
+
+def hidden_truth(seed: int):
+    """(cause, true parameters, true config) for a seed: the cause cycles through the list (so
+    every ten seeds cover each cause once and the null case), the size is random in its range."""
+    cause = ORDER[seed % len(ORDER)]
+    p, cfg = draw_truth(DESIGN, SYNTH_RANGES, np.random.default_rng(1000 + seed), cause)
+    return cause, p, cfg
 
 
 def _check_recovered(cause, truth, got):
@@ -160,44 +156,24 @@ def test_second_mode_outside_the_band_is_not_a_wrong_cause(f2_hz, tmp_path):
 DEFAULT_SPEEDS = (0.0, 10000.0, 20000.0)
 
 
+DEFAULT_RANGES = {
+    "delay": ("effects", "delay_s", ("abs", 10e-6, 35e-6)),
+    "amplifier_bandwidth": ("bearing", "amplifier_bandwidth_hz", ("abs", 2200.0, 3400.0)),
+    "env_stiffness": ("rotor", "kk_Nm_per_rad", ("rel", (1.05, 1.15))),
+    "env_damping": ("rotor", "kv_Nms_per_rad", ("rel", (0.6, 0.75), (2.5, 6.0))),
+    "disk_polar_inertia": ("rotor", "J2z_kgm2", ("rel", (0.6, 0.85), (1.04, 1.08))),
+    "speed_softening": ("effects", "kk_drop_at_rated", ("abs", 0.006, 0.015)),
+    "negative_stiffness": ("bearing", "kx_N_per_m", ("rel", (0.8, 0.9), (1.1, 1.25))),
+    "current_gain": ("bearing", "ki_N_per_A", ("rel", (0.85, 0.93), (1.07, 1.2))),
+}
+
+
 def hidden_truth_default(seed: int):
+    from codegen.analysis import closed_loop_poles
     from codegen.config import default_config
     D = default_config()
-    r, b = D.rotor, D.bearing
-    rng = np.random.default_rng(5000 + seed)
     cause = ORDER[seed % len(ORDER)]
-    up = bool(rng.integers(2))
-
-    def pick(lo_down, hi_down, lo_up, hi_up):
-        return float(rng.uniform(lo_up, hi_up) if up else rng.uniform(lo_down, hi_down))
-
-    if cause == "none":
-        p, sec = {}, None
-    elif cause == "delay":
-        p, sec = {"delay_s": float(rng.uniform(10e-6, 35e-6))}, "effects"
-    elif cause == "amplifier_bandwidth":
-        p, sec = {"amplifier_bandwidth_hz": float(rng.uniform(2200.0, 3400.0))}, "bearing"
-    elif cause == "env_stiffness":
-        p, sec = {"kk_Nm_per_rad": r.kk_Nm_per_rad * float(rng.uniform(1.05, 1.15))}, "rotor"
-    elif cause == "env_damping":
-        p, sec = {"kv_Nms_per_rad": r.kv_Nms_per_rad * pick(0.6, 0.75, 2.5, 6.0)}, "rotor"
-    elif cause == "disk_polar_inertia":
-        p, sec = {"J2z_kgm2": r.J2z_kgm2 * pick(0.6, 0.85, 1.04, 1.08)}, "rotor"
-    elif cause == "speed_softening":
-        p, sec = {"kk_drop_at_rated": float(rng.uniform(0.006, 0.015))}, "effects"
-    elif cause == "negative_stiffness":
-        p, sec = {"kx_N_per_m": b.kx_N_per_m * pick(0.8, 0.9, 1.1, 1.25)}, "bearing"
-    elif cause == "current_gain":
-        p, sec = {"ki_N_per_A": b.ki_N_per_A * pick(0.85, 0.93, 1.07, 1.2)}, "bearing"
-    elif cause == "second_mode":
-        p = {"second_mode_hz": float(rng.uniform(300.0, 1800.0)),
-             "second_mode_damping_ratio": float(rng.uniform(0.01, 0.05)),
-             "second_mode_gain_per_kg": float((1 if up else -1) * rng.uniform(0.004, 0.01))}
-        sec = "effects"
-    else:
-        raise AssertionError(cause)
-    true_cfg = D.replace(**{sec: p}) if sec else D
-    from codegen.analysis import closed_loop_poles
+    p, true_cfg = draw_truth(D, DEFAULT_RANGES, np.random.default_rng(5000 + seed), cause)
     worst = max(closed_loop_poles(true_cfg, v).real.max() for v in DEFAULT_SPEEDS)
     assert worst < 0, f"generator bug: seed {seed} ({cause} {p}) is unstable: Re s = {worst:.2f}"
     return cause, p, true_cfg, D
