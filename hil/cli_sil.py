@@ -36,8 +36,9 @@ def register(sub) -> None:
                    help="logged seconds per speed (default 2)")
     p.add_argument("--seed", type=int, default=0, metavar="N", help="seed (default 0)")
     p.add_argument("--excitation", default="random", choices=("random", "multisine", "chirp"),
-                   help="default random; diagnose needs it (it refuses the multisine's line "
-                        "spectrum and the sweep: the Welch 4x4 estimate cannot average them)")
+                   help="default random; multisine: random phases on every line of the "
+                        "record; chirp: a log sweep, which diagnose refuses (the Welch 4x4 "
+                        "estimate cannot average a sweep)")
     p.add_argument("--channels", default="all", metavar="all|xa,...",
                    help="channels excited (default all)")
     p.add_argument("--noise-m-rms", type=float, default=None, metavar="V",

@@ -651,7 +651,9 @@ def _diagnose(ms: MeasurementSet, cfg: Config, resolution_hz: float,
     for s in data.speeds:
         if s.dropped_biased:
             warnings.append(f"{s.speed_rpm:g} rpm: {s.dropped_biased} lines dropped where the "
-                            f"excitation is a line spectrum or a burst (hil.excitation_check)")
+                            f"excitation within the estimate's kernel sits in a few bins (a "
+                            f"line spectrum, a band edge) or a few segments (a burst): "
+                            f"hil.excitation_check")
     notes: list[str] = []
     ties: list[str] = []
     combination: CandidateFit | None = None

@@ -19,11 +19,12 @@ Extra columns (ignored by readers): ``y_*_m``, the true (noise-free, unquantized
 displacement, handy for checking.
 
 Excitation (``excitation``): ``random`` (Gaussian, low-passed at 4 kHz by a 4th-order
-Butterworth, independent per channel), ``multisine`` (log-spaced lines 10 Hz..4 kHz on the record's
-frequency grid, Schroeder-like random phases; with several channels each channel gets its own
-interleaved subset of lines, so the inputs are uncorrelated) or ``chirp`` (logarithmic sweep
-10 Hz..4 kHz over the record, channel j shifted by j/n_channels of the record). Deterministic
-for a seed.
+Butterworth, independent per channel), ``multisine`` (random-phase multisine: every line of the
+record's frequency grid from 10 Hz to 4 kHz at equal amplitude, independent phases per channel;
+the logged record is exactly one period, so its lines are exact; broadband and stationary, so
+``diagnose`` reads it like noise) or ``chirp`` (logarithmic sweep 10 Hz..4 kHz over the record,
+channel j shifted by j/n_channels of the record; ``diagnose`` refuses it: a sweep is not an
+average, see :mod:`hil.excitation_check`). Deterministic for a seed.
 
 Stability: if the loop is unstable at a speed the rotor would run into its touchdown bearings;
 the rig refuses to write such a record (:class:`RigUnstableError`, naming the speed), because
@@ -52,9 +53,10 @@ __all__ = ["run_rig", "make_excitation", "RigUnstableError", "EXCITATIONS", "par
 EXCITATIONS = ("random", "multisine", "chirp")
 DEFAULT_NOISE_M_RMS = 20e-9        # sensor noise, m rms (a few ADC LSB; eddy-current probes)
 # excitation, A rms per excited channel: the sensor response stays near 10-30 um rms (ADC range
-# +-250 um, noise 20 nm) and the current near 1 A peak (DAC range +-5 A). Multisine and chirp
-# put more power at low frequency, where the closed-loop compliance is largest.
-DEFAULT_AMPLITUDE_A = {"random": 0.2, "multisine": 0.06, "chirp": 0.06}
+# +-250 um, noise 20 nm) and the current near 1 A peak (DAC range +-5 A). The multisine has
+# noise's flat spectrum (a little more power below 4 kHz, no roll-off); the sweep puts more power
+# at low frequency, where the closed-loop compliance is largest.
+DEFAULT_AMPLITUDE_A = {"random": 0.2, "multisine": 0.18, "chirp": 0.06}
 SETTLE_S = 0.3                     # excitation on, not logged (transients of the loop decay)
 F_LO_HZ, F_HI_HZ = 10.0, 4000.0
 
@@ -98,18 +100,16 @@ def make_excitation(kind: str, n: int, fs_hz: float, channels: tuple[int, ...], 
         w /= np.sqrt(np.mean(w * w, axis=0))
         u[:, channels] = rms_A * w
     elif kind == "multisine":
+        # random-phase multisine: every line of the period's grid in the band, equal amplitude,
+        # independent phases per channel (uncorrelated inputs, a crest factor like noise's)
         P = n if period_n is None else int(period_n)
         df = fs_hz / P
-        kmin = max(1, int(math.ceil(F_LO_HZ / df)))
-        kmax = int(min(F_HI_HZ, 0.45 * fs_hz) / df)
-        lines = np.unique(np.round(np.geomspace(kmin, kmax, 4 * 60)).astype(int))
-        t = np.arange(n)
-        for j, ch in enumerate(channels):
-            mine = lines[j::nch]
-            ph = rng.uniform(0, 2 * np.pi, len(mine))
-            s = np.zeros(n)
-            for k, p in zip(mine, ph):
-                s += np.cos(2 * np.pi * k * t / P + p)
+        k = np.arange(max(1, int(math.ceil(F_LO_HZ / df))),
+                      int(min(F_HI_HZ, 0.45 * fs_hz) / df) + 1)
+        for ch in channels:
+            spec = np.zeros(P // 2 + 1, complex)
+            spec[k] = np.exp(2j * np.pi * rng.uniform(size=k.size))
+            s = np.tile(np.fft.irfft(spec, P), -(-n // P))[:n]
             u[:, ch] = rms_A * s / np.sqrt(np.mean(s * s))
     elif kind == "chirp":
         t = np.arange(n) / fs_hz

@@ -80,7 +80,8 @@ def test_sweep_is_a_burst_and_band_limited_noise_leaves_lines_unexcited():
 @pytest.mark.parametrize("seed", range(5))
 def test_rig_excitations_at_the_shortest_record(seed):
     """0.9 s: the fewest segments (8) the estimate accepts, where noise comes closest to both
-    thresholds: random passes every line, the multisine is a line spectrum, the sweep a burst."""
+    thresholds: random noise and the random-phase multisine pass every line with margin, the
+    sweep is a burst."""
     from hil.excitation_check import _fine_stats, _kernel_sum
     from hil.rig import make_excitation
     n = 9000
@@ -92,25 +93,49 @@ def test_rig_excitations_at_the_shortest_record(seed):
         f = np.fft.rfftfreq(nper, 1.0 / FS)
         band = (f >= 15.0) & (f <= 4500.0)
         ex = check_excitation([run], [U], FS, f, (15.0, 4500.0))
-        if kind == "random":
+        if kind == "multisine":
+            # lines up to 4 kHz; just above, the kernel holds only the last few: a one-sided
+            # line spectrum there (the estimate would read the plant at ~4 kHz), dropped;
+            # further up unexcited
+            assert ex.ok[band & (f <= 4000.0)].all()
+            assert np.all(np.abs(f[band & ex.biased] - 4000.0) <= 15.0)
+        elif kind == "random":
             assert ex.ok[band].all()
             tot, spread = _fine_stats(u, FS, f, 12.5)
             ks = _kernel_sum(np.abs(U) ** 2, 2)
             burst = -np.sort(-ks, axis=0)[:2].sum(axis=0) / ks.sum(axis=0)
             assert spread[band].min() > 1.5 * SPREAD_MIN      # margins, not just a pass
             assert burst[band].max() < BURST_MAX - 0.1
-        elif kind == "multisine":
-            assert ex.lines[band].mean() > 0.4 and not ex.burst[band].any()
         else:
             assert ex.burst[band].mean() > 0.9 and not ex.lines[band].any()
 
 
-@pytest.mark.parametrize("kind, why", [("multisine", "line spectrum"), ("chirp", "not stationary")])
+def _sparse_multisine_set(tmp_path):
+    """A set whose excitation is a line spectrum (x and i from a real rig run: the check reads u
+    before any fit, so they only need to be valid columns)."""
+    from hil.measurement import read_measurement, write_measurement
+    real = read_measurement(run_rig(DESIGN, tmp_path / "real", speeds_rpm=[0.0], duration_s=1.0,
+                                    seed=1, design_cfg=DESIGN)).runs[0]
+    n = real.u_A.shape[0]
+    t = np.arange(n)
+    u = np.zeros((n, 4))
+    for j in range(4):                       # log-spaced lines, each channel its own quarter
+        for k in np.unique(np.geomspace(10, 4000, 240).round().astype(int))[j::4]:
+            u[:, j] += np.cos(2 * np.pi * k * t / n + j)
+    u *= 0.06 / u.std(axis=0)
+    return write_measurement(tmp_path / "sparse", FS, [("run_0rpm.csv", 0.0, u, real.i_A,
+                                                        real.x_m)])
+
+
+@pytest.mark.parametrize("kind, why", [("sparse", "line spectrum"), ("chirp", "not stationary")])
 def test_diagnose_refuses_what_it_cannot_average(tmp_path, capsys, kind, why):
     cfg = tmp_path / "design.toml"
     cfg.write_text(to_toml(DESIGN))
-    d = run_rig(DESIGN, tmp_path / kind, speeds_rpm=[0.0], duration_s=1.0, seed=1,
-                design_cfg=DESIGN, excitation=kind)
+    if kind == "sparse":
+        d = _sparse_multisine_set(tmp_path)
+    else:
+        d = run_rig(DESIGN, tmp_path / kind, speeds_rpm=[0.0], duration_s=1.0, seed=1,
+                    design_cfg=DESIGN, excitation=kind)
     out = tmp_path / "report"
     assert main(["diagnose", str(d), "--config", str(cfg), "--json", "--out", str(out)]) == 2
     cap = capsys.readouterr()
@@ -119,11 +144,24 @@ def test_diagnose_refuses_what_it_cannot_average(tmp_path, capsys, kind, why):
     assert msg.count("\n") == 0
     assert "run_0rpm.csv u_" in msg and why in msg and "--excitation random" in msg
     assert not out.exists()
-    # the same loop with random excitation is diagnosed (nothing hidden: cause none)
-    r = run_rig(DESIGN, tmp_path / "random", speeds_rpm=[0.0], duration_s=1.0, seed=1,
-                design_cfg=DESIGN)
-    assert main(["diagnose", str(r), "--config", str(cfg), "--json"]) == 0
-    assert json.loads(capsys.readouterr().out)["cause"] == "none"
+
+
+@pytest.mark.parametrize("kind", ["random", "multisine"])
+def test_broadband_excitations_are_diagnosed(tmp_path, capsys, kind):
+    """The rig's random noise and its random-phase multisine (every line of the record's grid):
+    nothing hidden gives none, a hidden delay is found."""
+    cfg = tmp_path / "design.toml"
+    cfg.write_text(to_toml(DESIGN))
+    for name, truth in (("null", DESIGN), ("delay", DESIGN.replace(effects={"delay_s": 3e-5}))):
+        d = run_rig(truth, tmp_path / name, speeds_rpm=[0.0, 12000.0], duration_s=1.0, seed=2,
+                    design_cfg=DESIGN, excitation=kind)
+        assert main(["diagnose", str(d), "--config", str(cfg), "--json"]) == 0
+        js = json.loads(capsys.readouterr().out)
+        if name == "null":
+            assert js["cause"] == "none"
+        else:
+            assert js["cause"] == "delay"
+            assert js["parameters"]["delay_s"] == pytest.approx(3e-5, rel=0.1)
 
 
 def test_a_strong_tone_on_noise_flags_only_its_lines():

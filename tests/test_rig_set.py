@@ -162,12 +162,22 @@ def test_other_excitations_single_channel(tmp_path, kind):
     assert np.std(u[:, 2]) > 0.01
 
 
-def test_multisine_channels_use_disjoint_lines():
+def test_multisine_is_flat_periodic_and_uncorrelated():
+    """Every line of the period's grid in 10 Hz..4 kHz at one amplitude, nothing outside, one
+    period per record (the settling part repeats it), independent phases per channel."""
     rng = np.random.default_rng(0)
-    u = make_excitation("multisine", 10000, 1e4, (0, 1, 2, 3), 0.1, rng)
-    U = np.abs(np.fft.rfft(u, axis=0)) > 1e-6 * np.abs(np.fft.rfft(u, axis=0)).max()
-    assert np.all(U.sum(axis=1) <= 1)
-    assert np.all(U.sum(axis=0) > 20)
+    n, settle = 10000, 3000
+    u = make_excitation("multisine", settle + n, 1e4, (0, 1, 2, 3), 0.1, rng, period_n=n)
+    assert np.allclose(u[:settle], u[n:n + settle])
+    U = np.fft.rfft(u[settle:], axis=0)
+    f = np.fft.rfftfreq(n, 1e-4)
+    band = (f >= 10.0) & (f <= 4000.0)
+    mag = np.abs(U[band])
+    assert np.allclose(mag, mag[0][None, :], rtol=1e-9)          # flat on every channel
+    assert np.abs(U[~band]).max() < 1e-9 * mag.max()
+    assert np.allclose(np.std(u, axis=0), 0.1)                    # rms over what is generated
+    c = np.corrcoef(u[settle:].T)
+    assert np.abs(c[~np.eye(4, dtype=bool)]).max() < 0.05
 
 
 def test_unstable_speed_writes_nothing(tmp_path):
