@@ -108,7 +108,8 @@ def _m4(gen: Path, tmp: Path, n_sections: int) -> None:
     if GOAL_CYCLES < fl.total:
         below = [s for s in range(5) if step_floor_cycles(s).total <= GOAL_CYCLES]
         print(f"   the goal {GOAL_CYCLES} is below the floor: no code meets it under this "
-              f"contract; the floor first fits it with {max(below)} notch sections per channel"
+              f"contract; the floor fits it only with at most {max(below)} notch sections per "
+              f"channel (floor {step_floor_cycles(max(below)).total})"
               if below else f"   the goal {GOAL_CYCLES} is below the floor of any notch count")
 
 
