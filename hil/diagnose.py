@@ -102,6 +102,7 @@ class SpeedData:
     image: WelchImage | None = None     # their fine grid and kernel
     K_fine: np.ndarray | None = None    # the design controller on image.f_fine_hz
     dropped_biased: int = 0             # band lines the excitation check dropped (lines, burst)
+    band_hz: tuple[float, float] = (0.0, math.inf)   # the analysed band (f_lo, f_hi)
 
 
 @dataclass(frozen=True)
@@ -349,7 +350,7 @@ def prepare(ms: MeasurementSet, cfg: Config, resolution_hz: float = 5.0, f_lo: f
         var_T = (np.abs(S) ** 2) @ var_u @ (np.abs(Si) ** 2)
         speeds.append(SpeedData(fr.speed_rpm, f, P, np.sqrt(2.0 / var_T), fr, K, S,
                                 dpos if dpos.size else None, image, K_fine,
-                                int((band & fr.excitation.biased).sum())))
+                                int((band & fr.excitation.biased).sum()), (f_lo, f_hi)))
     return FitData(cfg, tuple(speeds))
 
 

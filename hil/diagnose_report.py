@@ -125,6 +125,21 @@ def _markdown(d: Diagnosis, source: str, figs: list[str]) -> str:
         L.append(f"> **Warning:** {w}")
     for n in d.notes:
         L.append(f"> {n}")
+    L += ["", "## Excitation and lines", "",
+          "Lines of the 4x4 Welch estimate in the analysed band "
+          f"({d.data.speeds[0].band_hz[0]:g}-{d.data.speeds[0].band_hz[1]:g} Hz), and what the excitation check "
+          "(`hil/excitation_check.py`) made of them: *biased* where the excitation within the "
+          "estimate's kernel sits in a few DFT bins or a few segments (dropped; over 20 % of the "
+          "band refuses the run), *unexcited* where a channel has no energy there (dropped); "
+          "*used* after the uncertainty filter (and every second line outside 700-1600 Hz).", "",
+          "| speed (rpm) | segments | lines in band | biased | unexcited | used |",
+          "|---|---|---|---|---|---|"]
+    for s in d.data.speeds:
+        fr, ex = s.frf, s.frf.excitation
+        band = (fr.f_hz >= s.band_hz[0]) & (fr.f_hz <= s.band_hz[1])
+        L.append(f"| {s.speed_rpm:g} | {fr.n_segments} | {int(band.sum())} | "
+                 f"{int((band & ex.biased).sum())} | {int((band & ex.unexcited).sum())} | "
+                 f"{len(s.f_hz)} |")
     L += ["", "## Candidates", "",
           "| cause | parameters | error | BIC | Delta chi2 | significant |",
           "|---|---|---|---|---|---|"]

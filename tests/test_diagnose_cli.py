@@ -54,6 +54,11 @@ def test_json_report_and_extended_config(delay_set, capsys):
     # the report and the extended config
     md = (out / "diagnosis.md").read_text()
     assert "Cause: `delay`" in md and "frf_0rpm.png" in md
+    # the excitation check's account per speed: random noise, nothing biased or unexcited
+    rows = [r for r in md.split("## Excitation and lines")[1].split("## Candidates")[0]
+            .splitlines() if r.startswith("| ") and r[2].isdigit()]
+    assert len(rows) == len(SPEEDS)
+    assert all(r.split("|")[4].strip() == "0" and r.split("|")[5].strip() == "0" for r in rows)
     assert (out / "frf_12000rpm.png").stat().st_size > 10000
     ext = load_config(out / "extended.toml")
     assert abs(ext.effects.delay_s - 35e-6) < 3.5e-6
