@@ -233,13 +233,14 @@ def plant_freqresp(ss, f_hz: np.ndarray) -> np.ndarray:
     if ss.dt_s is None or np.linalg.cond(V) > 1e8 or n + L * m != ss.A.shape[0]:
         return freqresp(ss, f)
     z = np.exp(2j * np.pi * f * ss.dt_s)
-    Bz = np.broadcast_to(ss.B[:n].astype(complex), (len(f), n, m)).copy()
-    for j in range(1, L + 1):
-        Bz += z[:, None, None] ** (-j) * ss.A[:n, n + (j - 1) * m:n + j * m][None]
-    CV = ss.C[:, :n] @ V
-    VB = np.linalg.solve(V, Bz.transpose(1, 0, 2).reshape(n, -1)).reshape(n, len(f), m)
-    H = np.einsum("ok,fk,kfi->foi", CV, 1.0 / (z[:, None] - lam[None]), VB, optimize=True)
-    return H + ss.D[None]
+    # V^-1 B(z) = V^-1 B_x + sum_j z^-j V^-1 A_x,j: the L + 1 blocks solved once, not per line
+    blocks = np.concatenate([ss.B[:n]] + [ss.A[:n, n + (j - 1) * m:n + j * m]
+                                          for j in range(1, L + 1)], axis=1)
+    VB = np.linalg.solve(V, blocks.astype(complex)).reshape(n, L + 1, m).transpose(1, 0, 2)
+    zpow = z[:, None] ** (-np.arange(L + 1))[None, :]                   # (nf, L + 1)
+    VBf = (zpow @ VB.reshape(L + 1, n * m)).reshape(len(f), n, m)      # V^-1 B(z), per line
+    CVg = (ss.C[:, :n] @ V)[None] / (z[:, None] - lam[None])[:, None, :]   # (nf, out, n)
+    return CVg @ VBf + ss.D[None]
 
 
 def model_estimate(plant, s: SpeedData) -> np.ndarray:
