@@ -72,8 +72,9 @@ from codegen.lti import freqresp
 from codegen.model import sampled_plant
 
 from .candidates import SEPARATING_DATA, Candidate, candidates
-from .excitation_check import BURST_MAX, KERNEL_LINES, SPREAD_MIN
-from .frf import Frf, WelchImage, estimate_set, nperseg_for, spectral_kernel, welch_image
+from .excitation_check import BURST_MAX, SPREAD_MIN, kernel_half_width_hz
+from .frf import (Frf, WelchImage, estimate_set, excitation_band_hz, nperseg_for, spectral_kernel,
+                  welch_image)
 from .measurement import MeasurementSet, read_measurement
 
 __all__ = ["FitData", "CandidateFit", "Diagnosis", "prepare", "fit_candidate", "diagnose",
@@ -321,7 +322,7 @@ def prepare(ms: MeasurementSet, cfg: Config, resolution_hz: float = 5.0, f_lo: f
     little and runs twice as fast)."""
     frfs = estimate_set(ms, resolution_hz)
     ctrl = discrete_controller_ss(discretize(design_controller(cfg)))
-    f_hi = 0.9 * ms.fs_hz / 2.0 if f_hi is None else f_hi
+    f_hi = excitation_band_hz(ms.fs_hz)[1] if f_hi is None else f_hi   # 0.9 fs/2
     speeds = []
     for fr in frfs:
         nu = 2.0 * fr.dof
@@ -342,7 +343,7 @@ def prepare(ms: MeasurementSet, cfg: Config, resolution_hz: float = 5.0, f_lo: f
         dpos = np.flatnonzero(dense[use])
         image = K_fine = None
         if dpos.size:
-            image = welch_image(f[dpos], nperseg_for(ms.fs_hz, resolution_hz), ms.fs_hz)
+            image = welch_image(f[dpos], fr.nperseg, ms.fs_hz)
             K_fine = freqresp(ctrl, image.f_fine_hz)
         eye = np.eye(P.shape[1])
         S = np.linalg.inv(eye + P @ K)
@@ -379,7 +380,7 @@ def _check_excitation_fit(ms: MeasurementSet, fr: Frf, band: np.ndarray) -> None
     wh, wc = np.unique(ex.where[sel], return_counts=True)
     f = fr.f_hz[sel]
     from codegen.errors import InputError
-    k = (KERNEL_LINES + 0.5) * (fr.f_hz[1] - fr.f_hz[0])
+    k = kernel_half_width_hz(fr.f_hz[1] - fr.f_hz[0])
     raise InputError(
         f"{ms.path}: {wh[np.argmax(wc)]} ({fr.speed_rpm:g} rpm) "
         f"{_EXCITATION_WHY[why].format(k=k, m=fr.n_segments)}; {bad.sum()} of {band.sum()} lines "
@@ -590,7 +591,7 @@ def env_comparison(data: FitData, cfgs: dict[str, Config]) -> list[dict[str, Any
         band = (fr.f_hz >= 700) & (fr.f_hz <= 1600)
         f = fr.f_hz[band]
         Km = freqresp(K, f)
-        kern = spectral_kernel(int(round(fr.fs_hz / (fr.f_hz[1] - fr.f_hz[0]))), fr.fs_hz)
+        kern = spectral_kernel(fr.nperseg, fr.fs_hz)
         f_m, z_m = env_mode(f, fr.T[band], kernel=kern)
         row = {"speed_rpm": s.speed_rpm, "measured_hz": f_m, "measured_damping": z_m}
         for name, c in cfgs.items():

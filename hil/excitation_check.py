@@ -43,13 +43,18 @@ from numpy.lib.stride_tricks import sliding_window_view
 
 from codegen.model import CHANNELS
 
-__all__ = ["ExcitationCheck", "check_excitation", "LEVEL_MIN", "SPREAD_MIN", "BURST_MAX",
-           "KERNEL_LINES"]
+__all__ = ["ExcitationCheck", "check_excitation", "kernel_half_width_hz", "LEVEL_MIN",
+           "SPREAD_MIN", "BURST_MAX", "KERNEL_LINES"]
 
 LEVEL_MIN = 1e-6           # energy 60 dB under the channel's strongest line: numerically nothing
 SPREAD_MIN = 0.2
 BURST_MAX = 0.9
 KERNEL_LINES = 2           # Hann main lobe: +-2 analysis lines
+
+
+def kernel_half_width_hz(line_spacing_hz: float) -> float:
+    """Half width of the span the tests look at around a line: the main lobe plus half a line."""
+    return (KERNEL_LINES + 0.5) * line_spacing_hz
 
 
 @dataclass(frozen=True)
@@ -118,8 +123,7 @@ def check_excitation(runs, U_segments, fs_hz: float, f_hz: np.ndarray, band_hz) 
         active = np.flatnonzero(np.std(run.u_A, axis=0) > 0)
         if active.size == 0:
             continue
-        tot, spread = _fine_stats(run.u_A[:, active], fs_hz, f_hz,
-                                  (KERNEL_LINES + 0.5) * df_line)
+        tot, spread = _fine_stats(run.u_A[:, active], fs_hz, f_hz, kernel_half_width_hz(df_line))
         ref = tot[inband].max(axis=0) if inband.any() else tot.max(axis=0)
         excited = tot >= LEVEL_MIN * np.where(ref > 0, ref, 1.0)
         ks = _kernel_sum(np.abs(U[:, :, active]) ** 2, KERNEL_LINES)   # (M, nf, a)

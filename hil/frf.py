@@ -27,13 +27,14 @@ from .excitation_check import ExcitationCheck, check_excitation
 from .measurement import MIN_SEGMENTS, MeasurementSet, Run
 
 __all__ = ["Frf", "estimate_frf", "estimate_set", "nperseg_for", "spectral_kernel", "WelchImage",
-           "welch_image"]
+           "welch_image", "excitation_band_hz"]
 
 HANN_OVERLAP_VAR = 1.0 + 2.0 * 0.167 ** 2     # variance inflation, Hann window, 50 % overlap
 
 
-def EXCITATION_BAND_HZ(fs_hz: float) -> tuple[float, float]:
-    """The band that sets each channel's reference excitation level (hil.excitation_check)."""
+def excitation_band_hz(fs_hz: float) -> tuple[float, float]:
+    """The default analysed band, Hz: the diagnosis fits it and the excitation check takes each
+    channel's reference level from it (hil.excitation_check)."""
     return 15.0, 0.45 * fs_hz
 
 
@@ -55,6 +56,11 @@ class Frf:
     dof: int
     fs_hz: float
     excitation: ExcitationCheck | None = None   # does the excitation suit this estimate, per line
+
+    @property
+    def nperseg(self) -> int:
+        """Samples per Welch segment (the lines are fs / nperseg apart)."""
+        return int(round(self.fs_hz / (self.f_hz[1] - self.f_hz[0])))
 
 
 def nperseg_for(fs_hz: float, resolution_hz: float) -> int:
@@ -172,7 +178,7 @@ def estimate_frf(run: Run | list[Run], fs_hz: float, nperseg: int) -> Frf:
     G_xx = np.real(np.einsum("mfa,mfa->fa", X, X.conj())) / M
     expl = np.real(np.einsum("fab,fbc,fac->fa", G_xu, np.linalg.inv(G_uu), G_xu.conj()))
     coh = np.clip(expl / np.maximum(G_xx, 1e-300), 0.0, 1.0)
-    exc = check_excitation(runs, U_runs, fs_hz, f, EXCITATION_BAND_HZ(fs_hz))
+    exc = check_excitation(runs, U_runs, fs_hz, f, excitation_band_hz(fs_hz))
     return Frf(runs[0].speed_rpm, f, P, var_P, -Kneg, var_K, T, coh, M, M - U.shape[2], fs_hz,
                exc)
 

@@ -23,13 +23,18 @@ N = 20000
 DESIGN = synth_config()
 
 
+NPER = nperseg_for(FS, 5.0)
+
+
+def _segments_of(u):
+    return _segments(u, NPER, np.hanning(NPER + 1)[:-1])
+
+
 def _check(u):
-    nper = nperseg_for(FS, 5.0)
-    run = Run("r.csv", 0.0, np.arange(N) / FS, u, u, u)
-    U = _segments(u, nper, np.hanning(nper + 1)[:-1])
-    f = np.fft.rfftfreq(nper, 1.0 / FS)
+    run = Run("r.csv", 0.0, np.arange(u.shape[0]) / FS, u, u, u)
+    f = np.fft.rfftfreq(NPER, 1.0 / FS)
     band = (f >= 15.0) & (f <= 4500.0)
-    return f, band, check_excitation([run], [U], FS, f, (15.0, 4500.0))
+    return f, band, check_excitation([run], [_segments_of(u)], FS, f, (15.0, 4500.0))
 
 
 def test_random_noise_passes_everywhere():
@@ -87,12 +92,7 @@ def test_rig_excitations_at_the_shortest_record(seed):
     n = 9000
     for kind in ("random", "multisine", "chirp"):
         u = make_excitation(kind, n, FS, (0, 1, 2, 3), 0.1, np.random.default_rng(seed))
-        nper = nperseg_for(FS, 5.0)
-        run = Run("r.csv", 0.0, np.arange(n) / FS, u, u, u)
-        U = _segments(u, nper, np.hanning(nper + 1)[:-1])
-        f = np.fft.rfftfreq(nper, 1.0 / FS)
-        band = (f >= 15.0) & (f <= 4500.0)
-        ex = check_excitation([run], [U], FS, f, (15.0, 4500.0))
+        f, band, ex = _check(u)
         if kind == "multisine":
             # lines up to 4 kHz; just above, the kernel holds only the last few: a one-sided
             # line spectrum there (the estimate would read the plant at ~4 kHz), dropped;
@@ -102,7 +102,7 @@ def test_rig_excitations_at_the_shortest_record(seed):
         elif kind == "random":
             assert ex.ok[band].all()
             tot, spread = _fine_stats(u, FS, f, 12.5)
-            ks = _kernel_sum(np.abs(U) ** 2, 2)
+            ks = _kernel_sum(np.abs(_segments_of(u)) ** 2, 2)
             burst = -np.sort(-ks, axis=0)[:2].sum(axis=0) / ks.sum(axis=0)
             assert spread[band].min() > 1.5 * SPREAD_MIN      # margins, not just a pass
             assert burst[band].max() < BURST_MAX - 0.1
