@@ -37,7 +37,7 @@ bench: $(STAMP)
 	$(BIN)/python -m bench
 
 cross: firmware
-	$(BIN)/python -m hil.cross firmware/generated
+	$(BIN)/python -m hil.target.cross firmware/generated
 
 check: test cross
 

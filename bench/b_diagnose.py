@@ -11,9 +11,9 @@ GOAL_S = 30.0
 
 def run() -> None:
     from codegen.config import default_config
-    from hil import diagnose as dg
-    from hil.measurement import read_measurement
-    from hil.rig import run_rig
+    from hil.ident import diagnose as dg
+    from hil.ident.measurement import read_measurement
+    from hil.sim.rig import run_rig
 
     design = default_config().replace(controller={"integral_corner_hz": 0.0,
                                                   "derivative_filter_hz": 1500.0},

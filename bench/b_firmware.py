@@ -4,7 +4,7 @@
   host build of the vector driver, collecting only inside ``amb_ctrl_step``;
 * Cortex-M4: the ``arm-none-eabi-gcc -mcpu=cortex-m4 -mthumb -O2`` image run in an
   instruction-level emulator (Unicorn): exact instructions per step (min/mean/max over a
-  stress schedule) and a cycle estimate from the M4's cycle table (hil.cross._cycles: a model,
+  stress schedule) and a cycle estimate from the M4's cycle table (hil.target.cross._cycles: a model,
   not a measurement on silicon; no wait states); the static size of amb_ctrl_step and of the
   whole firmware (arm-none-eabi-size).
 
@@ -14,7 +14,7 @@ channels with two notch grades; the goal is well under half of that (238).
 Where the cycles go: the same step is emulated for the default design with 0, 2 and 4 notch
 grades (typical, non-saturating input); the increments give the cost of one DF1 section per
 channel, and the 0-grade step the PID + input/output + call overhead. Beside each, the floor of
-the fixed-point contract (:mod:`hil.m4_floor`: only the operations the contract requires, for
+the fixed-point contract (:mod:`hil.target.m4_floor`: only the operations the contract requires, for
 perfect code): how far the compiled step is from it, and whether the goal is reachable at all.
 """
 from __future__ import annotations
@@ -28,7 +28,7 @@ from pathlib import Path
 
 import numpy as np
 
-from hil.m4_floor import step_floor_cycles
+from hil.target.m4_floor import step_floor_cycles
 
 DCL_ANCHOR_CYCLES = 4 * (2 * 27 + 65)      # four channels: two DF22 biquads + one PID each
 GOAL_CYCLES = DCL_ANCHOR_CYCLES // 2       # "well under half of that"
@@ -36,7 +36,7 @@ N_STEPS = 20000
 
 
 def _host_callgrind(gen: Path, tmp: Path) -> float | None:
-    from hil.build import build_executable
+    from hil.target.build import build_executable
     if shutil.which("valgrind") is None:
         print("   host: valgrind not found, skipped")
         return None
@@ -54,7 +54,7 @@ def _host_callgrind(gen: Path, tmp: Path) -> float | None:
 
 
 def _m4(gen: Path, tmp: Path, n_sections: int) -> None:
-    from hil.cross import CROSS_CC, M4Emulator, cross_compile, link_m4_image
+    from hil.target.cross import CROSS_CC, M4Emulator, cross_compile, link_m4_image
     if shutil.which(CROSS_CC) is None:
         print(f"   cortex-m4: {CROSS_CC} not found, skipped")
         return
@@ -101,7 +101,7 @@ def _m4(gen: Path, tmp: Path, n_sections: int) -> None:
           f"{cyc.mean() / GOAL_CYCLES:.2f}; per channel ~{cyc.mean() / 4:.0f} cycles vs DCL "
           f"~{DCL_ANCHOR_CYCLES / 4:.0f}")
     fl = step_floor_cycles(n_sections)
-    print(f"   contract floor (hil.m4_floor: perfect code, only the operations the fixed-point "
+    print(f"   contract floor (hil.target.m4_floor: perfect code, only the operations the fixed-point "
           f"contract requires) {fl.total} cycles = arithmetic {fl.arithmetic} + memory "
           f"{fl.memory} + coefficients {fl.coefficients} + entry/exit {fl.entry_exit}; ours/floor "
           f"= {cyc.mean() / fl.total:.2f}; goal/floor = {GOAL_CYCLES / fl.total:.2f}")
@@ -116,7 +116,7 @@ def _m4(gen: Path, tmp: Path, n_sections: int) -> None:
 def _m4_typical(cfg, tmp: Path) -> tuple[float, float]:
     """Mean (instructions, cycles) of amb_ctrl_step for typical non-saturating input."""
     from codegen.render import render_firmware
-    from hil.cross import M4Emulator, link_m4_image
+    from hil.target.cross import M4Emulator, link_m4_image
     render_firmware(cfg, tmp / "g")
     em = M4Emulator(link_m4_image(tmp / "g", tmp / "o"))
     rng = np.random.default_rng(1)
@@ -130,7 +130,7 @@ def _m4_typical(cfg, tmp: Path) -> tuple[float, float]:
 
 def _m4_breakdown(tmp: Path) -> None:
     from codegen.config import default_config
-    from hil.cross import CROSS_CC
+    from hil.target.cross import CROSS_CC
     if shutil.which(CROSS_CC) is None:
         return
     try:

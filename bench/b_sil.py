@@ -7,8 +7,8 @@ import numpy as np
 from codegen.config import default_config
 from codegen.design import design_controller
 from codegen.discretize import discrete_controller_ss, discretize
-from hil.plant_step import step_linear
-from hil.sil import SilLoop
+from hil.sim.plant_step import step_linear
+from hil.sim.sil import SilLoop
 
 
 def _best(fn, repeat=3):

@@ -23,6 +23,7 @@ import math
 from pathlib import Path
 
 import jinja2
+from firmware import RUNTIME_DIR, TEMPLATE_DIR
 
 from .config import Config
 from .design import design_controller
@@ -33,9 +34,6 @@ from .quantize import NODE_BITS, QuantizedDesign, quantize
 __all__ = ["render_firmware", "render_files", "TEMPLATE_DIR", "RUNTIME_DIR", "RUNTIME_ABI",
            "GENERATED_FILES"]
 
-ROOT = Path(__file__).resolve().parent.parent
-TEMPLATE_DIR = ROOT / "firmware" / "templates"
-RUNTIME_DIR = ROOT / "firmware" / "runtime"
 RUNTIME_ABI = 2
 GENERATED_FILES = ("amb_config.h", "amb_tables.c", "coefficients.json", "coefficients.csv",
                    "design.json", "quantization_report.csv")

@@ -23,7 +23,7 @@ class FirmwareBuild:
 
 
 def build_firmware(cfg: Config, root: Path) -> FirmwareBuild:
-    from hil.build import build_shared_library
+    from hil.target.build import build_shared_library
     gen = root / "generated"
     qd = render_firmware(cfg, gen)
     lib = build_shared_library(gen, cache_dir=root / "cache")

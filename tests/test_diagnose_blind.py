@@ -1,5 +1,5 @@
 """Blind tests: a seeded generator hides one cause (or none) of interfaces.md section 5 in the
-true plant, the virtual rig (``hil.rig``, the compiled firmware in the loop) writes a measurement
+true plant, the virtual rig (``hil.sim.rig``, the compiled firmware in the loop) writes a measurement
 set, and only the directory goes to ``diagnose`` (with the design config the firmware was built
 from). The cause must be named and its parameter recovered within 10 % (a delay within 10 % or
 5 us).
@@ -25,9 +25,9 @@ import math
 import numpy as np
 import pytest
 
-from hil.candidates import CAUSES
-from hil.diagnose import diagnose_path
-from hil.rig import run_rig
+from hil.ident.candidates import CAUSES
+from hil.ident.diagnose import diagnose_path
+from hil.sim.rig import run_rig
 
 from test_diagnose_synth import SPEEDS, synth_config
 

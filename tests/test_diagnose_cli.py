@@ -12,8 +12,8 @@ from codegen.cli import main
 from codegen.config import load_config, to_toml
 from codegen.lti import feedback_closed_loop
 from codegen.model import sampled_plant
-from hil.diagnose import diagnose_summary, env_mode
-from hil.rig import run_rig
+from hil.ident.diagnose import diagnose_summary, env_mode
+from hil.sim.rig import run_rig
 
 from test_diagnose_synth import SPEEDS, synth_config
 
@@ -177,9 +177,9 @@ def test_measured_env_damping_reads_through_the_welch_kernel(tmp_path):
     the fit reads the Welch estimate through its own spectral kernel; the plain pole fit on the
     same estimate reads ~28 % high (window smoothing of a 12 Hz wide peak at 5 Hz lines)."""
     from codegen import analysis
-    from hil.diagnose import env_comparison, prepare
-    from hil.frf import spectral_kernel
-    from hil.measurement import read_measurement
+    from hil.ident.diagnose import env_comparison, prepare
+    from hil.ident.frf import spectral_kernel
+    from hil.ident.measurement import read_measurement
     m = analysis.flag_branch(DESIGN, 0.0)
     with_k, without = [], []
     for seed in range(3):

@@ -1,4 +1,4 @@
-"""The excitation check (hil.excitation_check): diagnose accepts what the Welch 4x4 estimate can
+"""The excitation check (hil.ident.excitation_check): diagnose accepts what the Welch 4x4 estimate can
 average (stationary broadband excitation) and refuses, with a message that says why and what to
 log instead, line spectra and sweeps, whose bias the variance cannot see."""
 from __future__ import annotations
@@ -11,10 +11,10 @@ from scipy import signal
 
 from codegen.cli import main
 from codegen.config import to_toml
-from hil.excitation_check import BURST_MAX, SPREAD_MIN, check_excitation
-from hil.frf import _segments, nperseg_for
-from hil.measurement import Run
-from hil.rig import run_rig
+from hil.ident.excitation_check import BURST_MAX, SPREAD_MIN, check_excitation
+from hil.ident.frf import _segments, nperseg_for
+from hil.ident.measurement import Run
+from hil.sim.rig import run_rig
 
 from test_diagnose_synth import synth_config
 
@@ -87,8 +87,8 @@ def test_rig_excitations_at_the_shortest_record(seed):
     """0.9 s: the fewest segments (8) the estimate accepts, where noise comes closest to both
     thresholds: random noise and the random-phase multisine pass every line with margin, the
     sweep is a burst."""
-    from hil.excitation_check import _fine_stats, _kernel_sum
-    from hil.rig import make_excitation
+    from hil.ident.excitation_check import _fine_stats, _kernel_sum
+    from hil.sim.rig import make_excitation
     n = 9000
     for kind in ("random", "multisine", "chirp"):
         u = make_excitation(kind, n, FS, (0, 1, 2, 3), 0.1, np.random.default_rng(seed))
@@ -113,7 +113,7 @@ def test_rig_excitations_at_the_shortest_record(seed):
 def _sparse_multisine_set(tmp_path):
     """A set whose excitation is a line spectrum (x and i from a real rig run: the check reads u
     before any fit, so they only need to be valid columns)."""
-    from hil.measurement import read_measurement, write_measurement
+    from hil.ident.measurement import read_measurement, write_measurement
     real = read_measurement(run_rig(DESIGN, tmp_path / "real", speeds_rpm=[0.0], duration_s=1.0,
                                     seed=1, design_cfg=DESIGN)).runs[0]
     n = real.u_A.shape[0]

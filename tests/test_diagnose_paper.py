@@ -1,4 +1,4 @@
-"""The paper's measured numbers (hil/data/paper_measurements.toml) through `diagnose`: both
+"""The paper's measured numbers (codegen/data/paper_measurements.toml) through `diagnose`: both
 models predict every measured number, the discrepancies are ranked, the verdict and the gain are
 consistent. The numbers themselves are the README's finding, not asserted here beyond their
 structure and the fact that the design model does not explain the paper within its stated
@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 from codegen.cli import main
-from hil.candidates import CAUSES
+from hil.ident.candidates import CAUSES
 
 DATA = Path(__file__).resolve().parents[1] / "hil" / "data" / "paper_measurements.toml"
 

@@ -1,4 +1,4 @@
-"""The diagnosis's fast plant frequency response (hil.diagnose.plant_freqresp: the delay line
+"""The diagnosis's fast plant frequency response (hil.ident.diagnose.plant_freqresp: the delay line
 eliminated exactly, the physical part diagonalized once) against two independent computations:
 the general per-line solve of codegen.lti.freqresp and python-control's frequency response."""
 from __future__ import annotations
@@ -9,7 +9,7 @@ import pytest
 
 from codegen.lti import freqresp
 from codegen.model import sampled_plant
-from hil.diagnose import plant_freqresp
+from hil.ident.diagnose import plant_freqresp
 
 from test_diagnose_synth import synth_config
 

@@ -15,8 +15,8 @@ from codegen.design import design_controller
 from codegen.discretize import discrete_controller_ss, discretize
 from codegen.lti import freqresp
 from codegen.model import sampled_plant
-from hil.frf import estimate_set
-from hil.measurement import read_measurement, write_measurement
+from hil.ident.frf import estimate_set
+from hil.ident.measurement import read_measurement, write_measurement
 
 
 # The design of most diagnose tests is pinned here (the first built-in default with the integral
@@ -103,7 +103,7 @@ def test_controller_estimate_matches_design(nominal_set):
 
 def test_single_channel_runs_at_one_speed_are_pooled(tmp_path):
     """Four rig runs at standstill, each exciting one channel, give the full 4x4 plant."""
-    from hil.rig import run_rig
+    from hil.sim.rig import run_rig
     cfg = synth_config()
     root = tmp_path / "set"
     root.mkdir()
@@ -126,7 +126,7 @@ def test_single_channel_runs_at_one_speed_are_pooled(tmp_path):
 
 def test_a_channel_never_excited_is_an_input_error(tmp_path):
     from codegen.errors import InputError
-    from hil.rig import run_rig
+    from hil.sim.rig import run_rig
     cfg = synth_config()
     d = run_rig(cfg, tmp_path / "s", speeds_rpm=(0.0,), duration_s=1.0, channels="xa,xb,ya",
                 design_cfg=cfg)

@@ -1,16 +1,16 @@
 """The Welch estimate smooths a lightly damped peak by its window's spectral kernel; the fit
-compares the data with the model *as the estimate forms it* (hil.frf.welch_image,
-hil.diagnose.model_estimate), so that the smoothing is not read as a cause on long records."""
+compares the data with the model *as the estimate forms it* (hil.ident.frf.welch_image,
+hil.ident.diagnose.model_estimate), so that the smoothing is not read as a cause on long records."""
 from __future__ import annotations
 
 import numpy as np
 import pytest
 
 from codegen.model import sampled_plant
-from hil.diagnose import diagnose_path, model_estimate, plant_freqresp, prepare
-from hil.frf import spectral_kernel, welch_image
-from hil.measurement import read_measurement
-from hil.rig import run_rig
+from hil.ident.diagnose import diagnose_path, model_estimate, plant_freqresp, prepare
+from hil.ident.frf import spectral_kernel, welch_image
+from hil.ident.measurement import read_measurement
+from hil.sim.rig import run_rig
 
 from test_diagnose_synth import SPEEDS, synth_config
 

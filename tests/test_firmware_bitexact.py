@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from codegen.fixedpoint import FixedPointController
-from hil.ctrl import CompiledController
+from hil.target.ctrl import CompiledController
 
 
 def _pair(fb):
@@ -128,7 +128,7 @@ def test_notch_switch_keeps_states(firmware_build):
 def test_portable_rounding_path_bitexact(firmware_build, schedule, tmp_path):
     """The uint64-bias floor (no shift of a negative value) gives the same bits as the
     arithmetic-shift path the host and the M4 compilers use."""
-    from hil.build import build_shared_library
+    from hil.target.build import build_shared_library
     lib = build_shared_library(firmware_build.generated_dir, cache_dir=tmp_path / "cache",
                                extra_cflags=["-DAMB_ARITHMETIC_SHIFT=0"])
     segs = schedule.make(firmware_build.qd, 8000, seed=41)

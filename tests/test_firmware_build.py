@@ -1,5 +1,5 @@
-"""hil.build: content-hash cache, extra sources (a C plant loop calling amb_ctrl_step directly,
-as the SIL does), and hil.ctrl's checks."""
+"""hil.target.build: content-hash cache, extra sources (a C plant loop calling amb_ctrl_step directly,
+as the SIL does), and hil.target.ctrl's checks."""
 from __future__ import annotations
 
 import ctypes
@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from codegen.fixedpoint import FixedPointController
-from hil.build import build_shared_library
-from hil.ctrl import CompiledController
+from hil.target.build import build_shared_library
+from hil.target.ctrl import CompiledController
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not found")
 

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from codegen.fixedpoint import FixedPointController
-from hil.cross import CROSS_CC, cross_compile, link_m4_image
+from hil.target.cross import CROSS_CC, cross_compile, link_m4_image
 
 pytestmark = pytest.mark.cross
 
@@ -49,7 +49,7 @@ def test_cross_compile_and_size(firmware_build, tmp_path):
 
 def test_cross_cli(firmware_build):
     _need_cross()
-    p = subprocess.run([sys.executable, "-m", "hil.cross", str(firmware_build.generated_dir)],
+    p = subprocess.run([sys.executable, "-m", "hil.target.cross", str(firmware_build.generated_dir)],
                        capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
     assert "total" in p.stdout and "amb_ctrl.o" in p.stdout
@@ -58,7 +58,7 @@ def test_cross_cli(firmware_build):
 def test_m4_image_bitexact_in_emulator(firmware_build, schedule, tmp_path):
     _need_cross()
     pytest.importorskip("unicorn", reason="unicorn (CPU emulator) not installed")
-    from hil.cross import M4Emulator
+    from hil.target.cross import M4Emulator
     em = M4Emulator(link_m4_image(firmware_build.generated_dir, tmp_path))
     py = FixedPointController(firmware_build.qd)
     segs = schedule.make(firmware_build.qd, 1000, seed=31)
@@ -73,15 +73,15 @@ def test_m4_image_bitexact_in_emulator(firmware_build, schedule, tmp_path):
 
 @pytest.mark.parametrize("grades", [0, 2, 4])
 def test_m4_step_costs_at_least_the_contract_floor(grades, tmp_path):
-    """hil.m4_floor is a lower bound: no emulated step of real code beats it (if one did, the
+    """hil.target.m4_floor is a lower bound: no emulated step of real code beats it (if one did, the
     floor would count an operation the contract does not need, and the bench's verdict on the
     speed goal would be wrong)."""
     _need_cross()
     pytest.importorskip("unicorn", reason="unicorn (CPU emulator) not installed")
     from codegen.config import default_config
     from codegen.render import render_firmware
-    from hil.cross import M4Emulator
-    from hil.m4_floor import step_floor_cycles
+    from hil.target.cross import M4Emulator
+    from hil.target.m4_floor import step_floor_cycles
     render_firmware(default_config().replace(notch={"grades": grades}), tmp_path / "g")
     em = M4Emulator(link_m4_image(tmp_path / "g", tmp_path / "o"))
     floor = step_floor_cycles(grades)

@@ -16,7 +16,7 @@ from codegen import __version__
 from codegen.cli import main as cli_main
 from codegen.config import config_hash, default_config
 from codegen.render import GENERATED_FILES, RUNTIME_ABI, RUNTIME_DIR, render_firmware
-from hil.build import STRICT_FLAGS, BuildError, build_executable
+from hil.target.build import STRICT_FLAGS, BuildError, build_executable
 
 
 def test_byte_identical_and_banner(tmp_path, firmware_build):

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from codegen.fixedpoint import FixedPointController
-from hil.build import SANITIZE_FLAGS, STRICT_FLAGS, build_executable
+from hil.target.build import SANITIZE_FLAGS, STRICT_FLAGS, build_executable
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not found")
 

@@ -9,7 +9,7 @@ import pytest
 
 from codegen.cli import main
 from codegen.errors import InputError
-from hil.measurement import columns, read_measurement, write_measurement
+from hil.ident.measurement import columns, read_measurement, write_measurement
 
 N = 2000
 FS = 10000.0

@@ -15,7 +15,7 @@ from codegen.fixedpoint import FixedPointController
 from codegen.lti import freqresp
 from codegen.model import CHANNELS, sampled_plant
 from codegen.quantize import quantize
-from hil.rig import RigUnstableError, make_excitation, run_rig
+from hil.sim.rig import RigUnstableError, make_excitation, run_rig
 
 DESIGN = default_config()
 TRUTH = with_overrides(DESIGN, ["effects.delay_s=5e-5"])
@@ -58,7 +58,7 @@ def test_set_layout_and_columns(rig_set):
 
 
 def test_set_reads_back_with_the_measurement_reader(rig_set):
-    from hil.measurement import read_measurement
+    from hil.ident.measurement import read_measurement
     ms = read_measurement(rig_set)
     assert tuple(r.speed_rpm for r in ms.runs) == SPEEDS
     assert ms.runs[0].x_m.shape == (10000, 4)

@@ -8,9 +8,9 @@ from codegen.design import design_controller
 from codegen.discretize import discrete_controller_ss, discretize
 from codegen.fixedpoint import FixedPointController
 from codegen.quantize import quantize
-from hil import sil_experiments as E
-from hil.plant_step import step_linear
-from hil.sil import SilLoop
+from hil.sim import sil_experiments as E
+from hil.sim.plant_step import step_linear
+from hil.sim.sil import SilLoop
 
 CFG = default_config()
 

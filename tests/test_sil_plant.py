@@ -1,4 +1,4 @@
-"""The rig plant in stepping form (hil.plant_step): modal form exact, timing of interfaces.md 2.
+"""The rig plant in stepping form (hil.sim.plant_step): modal form exact, timing of interfaces.md 2.
 
 The linear discrete controller used here (codegen.discretize.discrete_controller_ss) is a test
 double of the plant stepper only; the SIL loop itself runs the compiled firmware.
@@ -12,7 +12,7 @@ from codegen.design import design_controller
 from codegen.discretize import discrete_controller_ss, discretize
 from codegen.lti import feedback_closed_loop
 from codegen.model import continuous_plant, rotor_model, sampled_plant
-from hil.plant_step import prepare_plant, step_linear
+from hil.sim.plant_step import prepare_plant, step_linear
 
 CASES = {
     "default": {},

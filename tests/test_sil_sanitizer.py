@@ -1,6 +1,6 @@
-"""UBSan + ASan build of the SIL loop (``hil/csrc/sil_loop.c``) with the firmware, as a standalone
-executable (``hil/csrc/sil_san_driver.c``): the same plant arrays, inputs, chunks and notch
-switches as the ctypes SIL (``hil.sil.SilLoop``) give no sanitizer report and bit for bit the
+"""UBSan + ASan build of the SIL loop (``hil/sim/csrc/sil_loop.c``) with the firmware, as a standalone
+executable (``hil/sim/csrc/sil_san_driver.c``): the same plant arrays, inputs, chunks and notch
+switches as the ctypes SIL (``hil.sim.sil.SilLoop``) give no sanitizer report and bit for bit the
 same ADC/DAC codes, sensor signals and plant states."""
 from __future__ import annotations
 
@@ -14,10 +14,10 @@ import pytest
 
 from codegen.config import default_config, with_overrides
 from codegen.render import render_firmware
-from hil import sil_experiments as E
-from hil.build import SANITIZE_FLAGS, build_executable
-from hil.plant_step import Touchdown
-from hil.sil import CSRC_DIR, SilLoop, cached_touchdown
+from hil.sim import sil_experiments as E
+from hil.target.build import SANITIZE_FLAGS, build_executable
+from hil.sim.plant_step import Touchdown
+from hil.sim.sil import CSRC_DIR, SilLoop, cached_touchdown
 
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not found")
 

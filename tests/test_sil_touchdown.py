@@ -6,9 +6,9 @@ import pytest
 
 from codegen.config import default_config, with_overrides
 from codegen.errors import InputError
-from hil import sil_experiments as E
-from hil.plant_step import Touchdown, prepare_plant, prepare_touchdown
-from hil.sil import SilLoop
+from hil.sim import sil_experiments as E
+from hil.sim.plant_step import Touchdown, prepare_plant, prepare_touchdown
+from hil.sim.sil import SilLoop
 
 CFG = default_config()
 

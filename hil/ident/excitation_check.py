@@ -1,4 +1,4 @@
-"""Does the logged excitation suit the Welch estimate of :mod:`hil.frf`?
+"""Does the logged excitation suit the Welch estimate of :mod:`hil.ident.frf`?
 
 The instrumental-variable estimate ``P = G_xu G_iu^-1`` from Hann-windowed segments is unbiased
 only for what it averages: at each analysis line it sees the excitation through the window's
@@ -25,7 +25,7 @@ Per run and per excited channel, three statistics per analysis line:
 * ``burst``: the share of the kernel energy that falls in the two strongest segments (a sweep
   or a burst: all of it).
 
-Measured on the rig's excitations (:func:`hil.rig.make_excitation`, 5 seeds, all four channels,
+Measured on the rig's excitations (:func:`hil.sim.rig.make_excitation`, 5 seeds, all four channels,
 15-4500 Hz, 5 Hz lines; the shortest record is a test in ``tests/test_diagnose_excitation.py``):
 spread of random noise >= 0.39 (0.9 s records, 8 segments) / 0.43 (2 s) / 0.50 (8 s); of the
 random-phase multisine >= 0.29 (at the edge of its 10 Hz-4 kHz band); of a 240-line log-spaced
@@ -108,8 +108,8 @@ def check_excitation(runs, U_segments, fs_hz: float, f_hz: np.ndarray, band_hz) 
 
     Parameters
     ----------
-    runs : the :class:`hil.measurement.Run` records pooled at one speed.
-    U_segments : per run, its windowed excitation segments (M, nf, 4) as :mod:`hil.frf` forms them.
+    runs : the :class:`hil.ident.measurement.Run` records pooled at one speed.
+    U_segments : per run, its windowed excitation segments (M, nf, 4) as :mod:`hil.ident.frf` forms them.
     fs_hz : sample rate, Hz.
     f_hz : the analysis lines, Hz.
     band_hz : (lo, hi) the lines the fit may use, Hz (the level reference).

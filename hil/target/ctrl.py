@@ -1,4 +1,4 @@
-"""ctypes binding of the compiled controller (a library from :func:`hil.build.build_shared_library`).
+"""ctypes binding of the compiled controller (a library from :func:`hil.target.build.build_shared_library`).
 
 ``CompiledController(lib_path)`` allocates one ``amb_ctrl_t`` of the size the library reports
 (``amb_ctrl_sizeof``), checks the runtime ABI, and wraps ``amb_ctrl_init``, ``amb_ctrl_step``,

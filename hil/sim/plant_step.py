@@ -16,7 +16,7 @@ costs about ``3 n`` multiply-adds per step instead of ``n^2``. When the eigenvec
 ill-conditioned (defective or nearly repeated eigenvalues, e.g. ``kx = 0`` gives a double
 integrator at z = 1) the dense form is kept instead (``modal = False``). Everything is float64.
 
-The C loop (``hil/csrc/sil_loop.c``) and the pure-numpy reference :func:`step_linear` use the
+The C loop (``hil/sim/csrc/sil_loop.c``) and the pure-numpy reference :func:`step_linear` use the
 same arrays.
 
 Touchdown (backup) bearings, optional (:class:`Touchdown`, :func:`prepare_touchdown`): at each

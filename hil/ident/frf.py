@@ -34,7 +34,7 @@ HANN_OVERLAP_VAR = 1.0 + 2.0 * 0.167 ** 2     # variance inflation, Hann window,
 
 def excitation_band_hz(fs_hz: float) -> tuple[float, float]:
     """The default analysed band, Hz: the diagnosis fits it and the excitation check takes each
-    channel's reference level from it (hil.excitation_check)."""
+    channel's reference level from it (hil.ident.excitation_check)."""
     return 15.0, 0.45 * fs_hz
 
 

@@ -2,7 +2,7 @@
 
 A lower bound, not an estimate of our code: it counts only the operations the arithmetic
 contract of ``firmware/runtime/amb_ctrl.h`` itself requires, each at its Cortex-M4 cost (ARM DDI
-0439B table 3-1, the same table as :func:`hil.cross._cycles`: ALU and 32x32->64 multiply-accumulate
+0439B table 3-1, the same table as :func:`hil.target.cross._cycles`: ALU and 32x32->64 multiply-accumulate
 1 cycle, LDM/STM 1 + words, a branch not taken 1, POP with pc 1 + words + 3), and assumes perfect
 code: no register moves, no spills, every instruction useful, every memory block moved by one
 LDM/STM. Real code cannot reach it (the step's coefficients and states need far more than the

@@ -7,7 +7,7 @@ Metric (``metric`` in the JSON)
 response from the excitation to the sensors, ``T = (I + P K)^-1 P`` with the design controller
 K, computed from the plant estimate as ``S_meas (P_meas - P_model) Si_model`` (an identity), over
 every used line, channel pair and speed, each normalized by its standard uncertainty (the plant
-variance of :mod:`hil.frf` propagated to first order), ``chi2 = sum 2 |d|^2 / var``, ``dof`` =
+variance of :mod:`hil.ident.frf` propagated to first order), ``chi2 = sum 2 |d|^2 / var``, ``dof`` =
 number of real residuals (2 per complex value). The plant residual alone is not used: the
 open-loop plant has undamped poles (the free rotor's whirl at speed), and where a model pole
 sweeps across a line the plant residual spikes, which makes the fit's landscape rugged. The
@@ -18,7 +18,7 @@ its closed loop, smoothed by the window's kernel like the data), so the smoothin
 wide peak is not a residual: it grew with the record length and was named ``env_damping`` for
 a correct model at 64 s per speed.
 
-The data must suit the estimate: :mod:`hil.excitation_check` refuses line spectra and sweeps
+The data must suit the estimate: :mod:`hil.ident.excitation_check` refuses line spectra and sweeps
 (their bias is invisible to the variance).
 
 Lines used: the lines of the plant estimate between ``f_lo`` and ``f_hi`` whose median relative
@@ -50,7 +50,7 @@ sets the detection limit at a 1 % drop of error^2. The decision:
   the best single candidate's (a better model than the nominal one, flagged as incomplete).
 
 Candidates within ``TIE_MARGIN`` of the best BIC are reported as ties, with the data that would
-separate them (:data:`hil.candidates.SEPARATING_DATA`).
+separate them (:data:`hil.ident.candidates.SEPARATING_DATA`).
 """
 from __future__ import annotations
 
@@ -368,7 +368,7 @@ EXCITATION_FAIL_MAX = 0.2      # fraction of the band's lines the excitation che
 
 
 def _check_excitation_fit(ms: MeasurementSet, fr: Frf, band: np.ndarray) -> None:
-    """Refuse a speed whose excitation biases the Welch estimate (hil.excitation_check) on more
+    """Refuse a speed whose excitation biases the Welch estimate (hil.ident.excitation_check) on more
     than EXCITATION_FAIL_MAX of the band's lines: that bias is invisible to the variance, so
     the fit would misread it as a cause. Fewer such lines are dropped (as are unexcited ones)."""
     ex = fr.excitation
@@ -530,7 +530,7 @@ def env_mode(f_hz: np.ndarray, H: np.ndarray, band=(800.0, 1500.0), half_width_h
     Around the largest peak of ``sum_j |H_jj|`` in ``band`` one pole pair ``p`` is fitted to the
     four diagonal elements, ``H_jj(s) = r_j / (s - p) + a_j + b_j s`` (residues and background
     linear, solved inside; ``p`` by least squares). ``kernel`` (offsets Hz, weights:
-    :func:`hil.frf.spectral_kernel`): ``H`` is a Welch estimate, so the pole term is fitted
+    :func:`hil.ident.frf.spectral_kernel`): ``H`` is a Welch estimate, so the pole term is fitted
     smoothed by the same kernel (the linear background is unchanged by a symmetric one); without
     it a peak 12 Hz wide read through 5 Hz Hann lines comes out ~30 % too damped."""
     diag = np.arange(4)
@@ -580,7 +580,7 @@ def env_comparison(data: FitData, cfgs: dict[str, Config]) -> list[dict[str, Any
     local fit on the same lines.
 
     The measured response is a Welch estimate: the fit reads it through the estimate's own
-    spectral kernel (:func:`hil.frf.spectral_kernel`), without which the damping came out 28 %
+    spectral kernel (:func:`hil.ident.frf.spectral_kernel`), without which the damping came out 28 %
     high at 5 Hz lines on rig data where the model is right (0.0068 against 0.0053 at
     standstill; 7 % at 2.5 Hz, 0.2 % at 0.625 Hz: window smoothing, not noise). The decision
     uses the weighted complex fit, not this number."""
@@ -656,7 +656,7 @@ def _diagnose(ms: MeasurementSet, cfg: Config, resolution_hz: float,
             warnings.append(f"{s.speed_rpm:g} rpm: {s.dropped_biased} lines dropped where the "
                             f"excitation within the estimate's kernel sits in a few bins (a "
                             f"line spectrum, a band edge) or a few segments (a burst): "
-                            f"hil.excitation_check")
+                            f"hil.ident.excitation_check")
     notes: list[str] = []
     ties: list[str] = []
     combination: CandidateFit | None = None
@@ -783,7 +783,7 @@ class Quantity:
 
 
 def read_summary(path) -> tuple[list[Quantity], dict[str, Any]]:
-    """Read a summary TOML (``kind = "summary"``; schema in ``hil/data/paper_measurements.toml``)."""
+    """Read a summary TOML (``kind = "summary"``; schema in ``codegen/data/paper_measurements.toml``)."""
     from codegen.errors import InputError
     from .measurement import _load_toml, resolve_toml
     p = resolve_toml(path)

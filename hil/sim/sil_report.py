@@ -1,4 +1,4 @@
-"""The ``sil`` report: Markdown with PNG plots of every SIL experiment (hil.sil_experiments).
+"""The ``sil`` report: Markdown with PNG plots of every SIL experiment (hil.sim.sil_experiments).
 
 ``write_report(cfg, out_dir, quick=False)`` runs the experiments on the compiled firmware of
 ``cfg`` and writes ``out_dir/sil_report.md`` plus ``*.png`` atomically (a failure leaves
@@ -64,7 +64,7 @@ def write_report(cfg: Config, out_dir: str | Path, quick: bool = False) -> Path:
         add(f"Config hash `{config_hash(cfg)}`; firmware library `{loop.lib_path.name}`; "
             f"fs = {cfg.controller.fs_hz:g} Hz; notch fc1 = {cfg.notch.fc1_hz:g} Hz, "
             f"{cfg.notch.grades} grades. Every experiment runs `amb_ctrl_step` of the gcc-built "
-            "firmware once per sample inside the C loop (`hil/csrc/sil_loop.c`), the plant "
+            "firmware once per sample inside the C loop (`hil/sim/csrc/sil_loop.c`), the plant "
             "stepped exactly between samples (ZOH, compute delay, `effects.delay_s`). Signals "
             "are the ADC readings unless said otherwise.\n")
 
@@ -345,7 +345,7 @@ def write_report(cfg: Config, out_dir: str | Path, quick: bool = False) -> Path:
         _fig(tmp / "recovery.png")
         add("![recovery](recovery.png)\n")
         # ---- virtual rig
-        add("## 7. The virtual test rig (hil.rig): what a measurement set shows\n")
+        add("## 7. The virtual test rig (hil.sim.rig): what a measurement set shows\n")
         from codegen.lti import freqresp
         from codegen.model import sampled_plant
         from scipy import signal as _sig

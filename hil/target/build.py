@@ -7,7 +7,7 @@ the compiler's version line, so any change rebuilds and an unchanged tree never 
 
 For the SIL: ``build_shared_library(gen, extra_sources=[plant_loop.c], extra_include_dirs=[...])``
 links a C plant loop with the firmware; it includes ``amb_ctrl.h`` and calls ``amb_ctrl_step``
-directly (``amb_ctrl_sizeof``, ``amb_ctrl_run`` etc. from ``hil/csrc/amb_host.c`` are there too).
+directly (``amb_ctrl_sizeof``, ``amb_ctrl_run`` etc. from ``hil/target/csrc/amb_host.c`` are there too).
 """
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ import tempfile
 from pathlib import Path
 from typing import Iterable, Sequence
 
-from codegen.render import RUNTIME_DIR
+from firmware import RUNTIME_DIR
 
 __all__ = ["STRICT_FLAGS", "SANITIZE_FLAGS", "HOST_DIR", "DEFAULT_CACHE", "build_shared_library",
            "build_executable", "firmware_sources", "BuildError"]
@@ -29,7 +29,20 @@ STRICT_FLAGS = ("-std=c99", "-Wall", "-Wextra", "-Wconversion", "-Wshadow", "-We
 SANITIZE_FLAGS = ("-fsanitize=undefined,address", "-fno-sanitize-recover=all", "-g",
                   "-fno-omit-frame-pointer")
 HOST_DIR = Path(__file__).resolve().parent / "csrc"
-DEFAULT_CACHE = Path(__file__).resolve().parent.parent / "build" / "hil"
+
+
+def _default_cache() -> Path:
+    """Where compiled libraries are cached: ``$AMB_CODESIGN_CACHE``, else the user's cache
+    directory (``$XDG_CACHE_HOME`` or ``~/.cache``) under ``amb-codesign/build``: never inside the
+    installed package, which may be read-only."""
+    env = os.environ.get("AMB_CODESIGN_CACHE")
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base) / "amb-codesign" / "build"
+
+
+DEFAULT_CACHE = _default_cache()
 HOST_HELPER = HOST_DIR / "amb_host.c"
 VECTOR_DRIVER = HOST_DIR / "amb_vector_driver.c"
 
@@ -111,7 +124,7 @@ def build_shared_library(generated_dir: str | Path, runtime_dir: str | Path | No
     runtime_dir : path, optional
         Default ``firmware/runtime``.
     cache_dir : path, optional
-        Default ``build/hil``; the library is ``cache_dir/<hash>/libamb_ctrl.so``.
+        Default :data:`DEFAULT_CACHE`; the library is ``cache_dir/<hash>/libamb_ctrl.so``.
     extra_sources, extra_include_dirs : sequences of paths
         E.g. a SIL plant loop in C that calls ``amb_ctrl_step`` directly.
     extra_cflags : sequence of str
@@ -137,7 +150,7 @@ def build_executable(generated_dir: str | Path, main_source: str | Path | None =
     """Compile the firmware with a host ``main`` (default: the vector driver) to an executable;
     ``sanitize=True`` adds :data:`SANITIZE_FLAGS` (UBSan + ASan, no recovery).
     ``extra_sources`` / ``extra_include_dirs`` are linked and searched as in
-    :func:`build_shared_library` (e.g. ``hil/csrc/sil_loop.c``, with ``sil_san_driver.c`` as
+    :func:`build_shared_library` (e.g. ``hil/sim/csrc/sil_loop.c``, with ``sil_san_driver.c`` as
     ``main_source``)."""
     rt = Path(runtime_dir) if runtime_dir is not None else RUNTIME_DIR
     gen = Path(generated_dir)

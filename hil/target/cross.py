@@ -1,6 +1,6 @@
 """Cross-compile the firmware for the Cortex-M4 and print its code size.
 
-``python -m hil.cross firmware/generated`` (what ``make cross`` runs) compiles every ``.c`` of
+``python -m hil.target.cross firmware/generated`` (what ``make cross`` runs) compiles every ``.c`` of
 ``firmware/runtime`` and the generated directory with ``arm-none-eabi-gcc -mcpu=cortex-m4
 -mthumb -O2 -ffreestanding`` plus the project's strict warning flags, and prints
 ``arm-none-eabi-size`` per object and in total. Exit 0 on success, 1 on a compile error, 2 when
@@ -16,8 +16,8 @@ import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
-from codegen.render import RUNTIME_DIR
-from hil.build import BuildError, STRICT_FLAGS, firmware_sources
+from firmware import RUNTIME_DIR
+from .build import BuildError, STRICT_FLAGS, firmware_sources
 
 __all__ = ["CROSS_CC", "CROSS_FLAGS", "CrossBuild", "cross_compile", "link_m4_image",
            "M4Emulator", "main"]
@@ -207,23 +207,23 @@ class M4Emulator:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m hil.cross", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m hil.target.cross", description=__doc__.splitlines()[0])
     ap.add_argument("generated_dir", help="output of `amb-codesign firmware`")
     ap.add_argument("--out", default=None, help="object directory (default: a temporary one)")
     args = ap.parse_args(argv)
     if shutil.which(CROSS_CC) is None:
-        print(f"hil.cross: error: {CROSS_CC} not found (apt-get install gcc-arm-none-eabi)",
+        print(f"hil.target.cross: error: {CROSS_CC} not found (apt-get install gcc-arm-none-eabi)",
               file=sys.stderr)
         return 2
     gen = Path(args.generated_dir)
     if not (gen / "amb_config.h").is_file():
-        print(f"hil.cross: error: {gen}: no amb_config.h (run `make firmware`)", file=sys.stderr)
+        print(f"hil.target.cross: error: {gen}: no amb_config.h (run `make firmware`)", file=sys.stderr)
         return 2
     with tempfile.TemporaryDirectory() as tmp:
         try:
             cb = cross_compile(gen, args.out or tmp)
         except BuildError as exc:
-            print(f"hil.cross: compile error:\n{exc}", file=sys.stderr)
+            print(f"hil.target.cross: compile error:\n{exc}", file=sys.stderr)
             return 1
     print(f"{CROSS_CC} {' '.join(CROSS_FLAGS)} {' '.join(STRICT_FLAGS)}")
     print(f"{'object':<16}{'text':>8}{'data':>8}{'bss':>8}")

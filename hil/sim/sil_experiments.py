@@ -1,6 +1,6 @@
 """The SIL experiments: what the compiled firmware does in closed loop with the rig plant.
 
-Each function runs the C loop (:class:`hil.sil.SilLoop`) and compares with the linear
+Each function runs the C loop (:class:`hil.sim.sil.SilLoop`) and compares with the linear
 sampled-data analysis (:mod:`codegen.analysis`, :mod:`codegen.model`, :mod:`codegen.discretize`).
 Signals are what the board sees: ADC readings ``x = adc * adc_m_per_lsb``.
 
@@ -312,7 +312,7 @@ def no_notch_limit_cycle(cfg: Config, duration_s: float = 1.0, kick_A: float = 0
                          touchdown_damping_Ns_per_m: float = 2e3) -> LimitCycle:
     """Fig. 2 in SIL: the firmware built with ``notch.grades = 0`` at standstill, a small tilt
     kick, ``duration_s`` of free run; with ``touchdown_clearance_m`` (m) the plant has touchdown
-    bearings of that clearance, stiffness and damping (:class:`hil.plant_step.Touchdown`)."""
+    bearings of that clearance, stiffness and damping (:class:`hil.sim.plant_step.Touchdown`)."""
     cfg0 = cfg.replace(notch={"grades": 0})
     td = None if touchdown_clearance_m is None else Touchdown(
         float(touchdown_clearance_m), float(touchdown_stiffness_N_per_m),

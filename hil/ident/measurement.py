@@ -17,7 +17,7 @@ non-uniform ``t_s``, a sample rate that disagrees with ``fs_hz``, a record too s
 requested frequency resolution, values implausible for their unit (micrometres written as
 metres: ``|x| > 1 mm``; a current above 100 A), and a run without excitation.
 
-A summary set (the paper's measured numbers, :mod:`hil.diagnose`) is a TOML file with
+A summary set (the paper's measured numbers, :mod:`hil.ident.diagnose`) is a TOML file with
 ``kind = "summary"``; :func:`is_summary` tells the two apart.
 """
 from __future__ import annotations
@@ -275,7 +275,7 @@ def _locate_bad_cell(fpath, body, header, ncol, want) -> np.ndarray:
 def write_measurement(out_dir: str | Path, fs_hz: float, runs: list[tuple[str, float, np.ndarray,
                       np.ndarray, np.ndarray]]) -> Path:
     """Write a set: ``runs`` holds ``(file, speed_rpm, u, i, x)`` with (n, 4) arrays (used by the
-    test generators; :mod:`hil.rig` writes the same format)."""
+    test generators; :mod:`hil.sim.rig` writes the same format)."""
     from codegen.fileio import write_text_atomic
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)

@@ -1,12 +1,12 @@
 """Software in the loop: the gcc-compiled firmware in closed loop with the exact rig plant.
 
-The whole loop runs in C (``hil/csrc/sil_loop.c``): per sample the plant output is quantized by
+The whole loop runs in C (``hil/sim/csrc/sil_loop.c``): per sample the plant output is quantized by
 the ADC, ``amb_ctrl_step`` of the compiled firmware (interfaces.md section 4) computes the DAC
 codes, the DAC current plus any excitation enters the plant's delay line, and the plant steps
-exactly to the next sample (:mod:`hil.plant_step`). Python calls it once per block.
+exactly to the next sample (:mod:`hil.sim.plant_step`). Python calls it once per block.
 
 * The firmware is rendered from a *design* config (``codegen.render.render_firmware``) and built
-  together with the loop into one shared library (``hil.build.build_shared_library``), cached by
+  together with the loop into one shared library (``hil.target.build.build_shared_library``), cached by
   content hash.
 * The plant, the ADC/DAC scaling and ranges come from the *true* config (which may carry
   ``[effects]`` the design does not know).
@@ -94,7 +94,7 @@ def _render_firmware(design_cfg: Config) -> Path:
 
 @functools.lru_cache(maxsize=16)
 def _build_for_hash(key: str, design_cfg: Config) -> Path:
-    from .build import build_shared_library
+    from hil.target.build import build_shared_library
     gen = _render_firmware(design_cfg)
     return Path(build_shared_library(gen, extra_sources=[CSRC_DIR / s for s in _SOURCES],
                                      extra_include_dirs=[CSRC_DIR]))
@@ -111,7 +111,7 @@ def _plant_cached(key: str, speed_rpm: float, cfg: Config, force_dense: bool) ->
 
 
 def cached_plant(cfg: Config, speed_rpm: float, force_dense: bool = False) -> SteppedPlant:
-    """:func:`hil.plant_step.prepare_plant`, memoized per (config, speed, force_dense)."""
+    """:func:`hil.sim.plant_step.prepare_plant`, memoized per (config, speed, force_dense)."""
     return _plant_cached(config_hash(cfg), float(speed_rpm), cfg, bool(force_dense))
 
 
@@ -123,7 +123,7 @@ def _touchdown_cached(key: str, speed_rpm: float, cfg: Config, td: Touchdown,
 
 def cached_touchdown(cfg: Config, speed_rpm: float, td: Touchdown,
                      force_dense: bool = False) -> TouchdownArrays:
-    """:func:`hil.plant_step.prepare_touchdown` for :func:`cached_plant`, memoized."""
+    """:func:`hil.sim.plant_step.prepare_touchdown` for :func:`cached_plant`, memoized."""
     return _touchdown_cached(config_hash(cfg), float(speed_rpm), cfg, td, bool(force_dense))
 
 
@@ -189,7 +189,7 @@ class SilLoop:
     lib_path : path, optional
         A prebuilt library holding the firmware and ``sil_loop.c`` (default: built and cached).
     touchdown : Touchdown, optional
-        Touchdown (backup) bearings in the plant (:mod:`hil.plant_step`); default None: none
+        Touchdown (backup) bearings in the plant (:mod:`hil.sim.plant_step`); default None: none
         (the loop is then exactly the linear sampled-data plant between the converters).
     force_dense : bool
         Step the plant with its dense state matrix instead of the real modal (tridiagonal)
@@ -200,7 +200,7 @@ class SilLoop:
                  lib_path: str | Path | None = None, touchdown: Touchdown | None = None,
                  force_dense: bool = False):
         if touchdown is not None and not isinstance(touchdown, Touchdown):
-            raise InputError(f"touchdown must be a hil.plant_step.Touchdown or None, "
+            raise InputError(f"touchdown must be a hil.sim.plant_step.Touchdown or None, "
                              f"got {type(touchdown).__name__}")
         self.touchdown = touchdown
         self.force_dense = bool(force_dense)

@@ -1,7 +1,7 @@
 """``amb-codesign diagnose MEASUREMENT_DIR [--config FILE] [--json] [--out DIR]``.
 
 MEASUREMENT_DIR is a measurement set (interfaces.md section 5) or a summary of measured numbers
-(a TOML with ``kind = "summary"``, e.g. ``hil/data/paper_measurements.toml``; the directory or
+(a TOML with ``kind = "summary"``, e.g. ``codegen/data/paper_measurements.toml``; the directory or
 the file). ``--config`` is the design model (default: the built-in config). ``--json`` prints
 exactly one JSON object on stdout; ``--out DIR`` writes the Markdown report with PNG overlays
 and ``extended.toml``.
@@ -31,15 +31,15 @@ def register(sub) -> None:
 
 
 def _diagnose(args) -> int:
-    from hil.diagnose_report import _clean
-    from hil.measurement import is_summary
+    from hil.ident.diagnose_report import _clean
+    from hil.ident.measurement import is_summary
     cfg = load_config(args.config)
     if not (args.resolution_hz > 0 and args.resolution_hz < cfg.controller.fs_hz / 16):
         raise InputError(f"--resolution-hz {args.resolution_hz:g}: allowed (0, fs/16 = "
                          f"{cfg.controller.fs_hz / 16:g}) Hz")
     if is_summary(args.measurement):
-        from hil.diagnose import diagnose_summary
-        from hil.diagnose_report import write_summary_report
+        from hil.ident.diagnose import diagnose_summary
+        from hil.ident.diagnose_report import write_summary_report
         res = diagnose_summary(args.measurement, cfg)
         if args.out:
             write_summary_report(res, args.out)
@@ -49,8 +49,8 @@ def _diagnose(args) -> int:
         else:
             sys.stdout.write(res.text())
         return 0
-    from hil.diagnose import diagnose_path
-    from hil.diagnose_report import write_report
+    from hil.ident.diagnose import diagnose_path
+    from hil.ident.diagnose_report import write_report
     d = diagnose_path(args.measurement, cfg, args.resolution_hz)
     if args.out:
         write_report(d, args.out, str(args.measurement))

@@ -24,7 +24,7 @@ record's frequency grid from 10 Hz to 4 kHz at equal amplitude, independent phas
 the logged record is exactly one period, so its lines are exact; broadband and stationary, so
 ``diagnose`` reads it like noise) or ``chirp`` (logarithmic sweep 10 Hz..4 kHz over the record,
 channel j shifted by j/n_channels of the record; ``diagnose`` refuses it: a sweep is not an
-average, see :mod:`hil.excitation_check`). Deterministic for a seed.
+average, see :mod:`hil.ident.excitation_check`). Deterministic for a seed.
 
 Stability: if the loop is unstable at a speed the rotor would run into its touchdown bearings;
 the rig refuses to write such a record (:class:`RigUnstableError`, naming the speed), because
