@@ -38,8 +38,8 @@ class Spec:
     def describe(self) -> str:
         lo = "(" if self.lo_open else "["
         hi = ")" if self.hi_open else "]"
-        name = "integer" if self.kind is int else "number"
-        return f"a {name} in {lo}{_fmt(self.lo)}, {_fmt(self.hi)}{hi}"
+        name = "an integer" if self.kind is int else "a number"
+        return f"{name} in {lo}{_fmt(self.lo)}, {_fmt(self.hi)}{hi}"
 
 
 def _fmt(v: float) -> str:
@@ -140,6 +140,33 @@ class Controller:
     integral_corner_hz: float
     derivative_filter_hz: float
     integrator_limit_A: float
+
+    # The converter ranges, defined once (signed two's-complement counts).
+    @property
+    def adc_min(self) -> int:
+        """Most negative ADC count, ``-2^(adc_bits-1)``."""
+        return -(2 ** (self.adc_bits - 1))
+
+    @property
+    def adc_max(self) -> int:
+        """Largest ADC count, ``2^(adc_bits-1) - 1``."""
+        return 2 ** (self.adc_bits - 1) - 1
+
+    @property
+    def dac_max(self) -> int:
+        """Largest DAC count magnitude, ``2^(dac_bits-1) - 1`` (the firmware saturates to
+        ``+-dac_max``, symmetric)."""
+        return 2 ** (self.dac_bits - 1) - 1
+
+    @property
+    def dac_limit_A(self) -> float:
+        """The largest current command the DAC can give, ``dac_max * dac_A_per_lsb`` (A)."""
+        return self.dac_max * self.dac_A_per_lsb
+
+    @property
+    def adc_range_m(self) -> tuple[float, float]:
+        """The displacement the ADC can read, ``(adc_min, adc_max) * adc_m_per_lsb`` (m)."""
+        return self.adc_min * self.adc_m_per_lsb, self.adc_max * self.adc_m_per_lsb
 
 
 @dataclass(frozen=True)

@@ -110,7 +110,7 @@ def discretize_pid(pid: PidDesign, cfg: Config) -> DiscretePid:
     den0 = 1.0 + c / wd
     d_b = pid.kd_As_per_m * c / den0
     d_a1 = (1.0 - c / wd) / den0
-    out_lim = cfg.controller.dac_A_per_lsb * (2 ** (cfg.controller.dac_bits - 1) - 1)
+    out_lim = cfg.controller.dac_limit_A
     return DiscretePid(pid.kp_A_per_m, pid.ki_A_per_ms / fs, d_b, d_a1,
                        pid.integrator_limit_A, out_lim)
 

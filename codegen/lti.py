@@ -9,8 +9,48 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import signal
 
-__all__ = ["StateSpace", "feedback_closed_loop", "freqresp", "series", "block_diag",
+__all__ = ["StateSpace", "DelayLine", "feedback_closed_loop", "freqresp", "series", "block_diag",
            "tf2ss_small"]
+
+
+@dataclass(frozen=True)
+class DelayLine:
+    """Where a sampled plant keeps its past commands (:func:`codegen.model.sampled_plant`).
+
+    The loop delay ``tau = samples * Ts + fraction_s`` (``0 <= fraction_s < Ts``) is exact: the
+    first ``n_physical`` states are the continuous plant's, then ``blocks`` blocks of
+    ``n_inputs`` states, block ``k`` (1-based) holding the command of ``k`` samples ago,
+    ``v[j-k]``. ``blocks`` is ``samples``, plus one when there is a fractional part. Every
+    reader of a sampled plant's states uses this, never the state names.
+    """
+    n_physical: int
+    n_inputs: int
+    samples: int
+    fraction_s: float
+
+    @property
+    def blocks(self) -> int:
+        return self.samples + (1 if self.fraction_s > 0.0 else 0)
+
+    @property
+    def has_fraction(self) -> bool:
+        return self.fraction_s > 0.0
+
+    def block(self, k: int) -> slice:
+        """The state slice holding ``v[j-k]``, ``1 <= k <= blocks``."""
+        if not 1 <= k <= self.blocks:
+            raise ValueError(f"delay block {k}: allowed 1..{self.blocks}")
+        return slice(self.n_physical + (k - 1) * self.n_inputs, self.n_physical + k * self.n_inputs)
+
+    def hold_matrices(self, A: np.ndarray, B: np.ndarray
+                      ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """``(Phi, G0, G1)`` of ``x[j+1] = Phi x[j] + G1 v[j-N-1] + G0 v[j-N]`` from the sampled
+        plant's matrices (``G1`` is zero without a fractional part)."""
+        n, N = self.n_physical, self.samples
+        Phi = A[:n, :n]
+        G0 = B[:n] if N == 0 else A[:n, self.block(N)]
+        G1 = A[:n, self.block(N + 1)] if self.has_fraction else np.zeros((n, self.n_inputs))
+        return Phi.copy(), G0.copy(), G1.copy()
 
 
 @dataclass(frozen=True)
@@ -24,6 +64,7 @@ class StateSpace:
     inputs: tuple[str, ...]
     outputs: tuple[str, ...]
     dt_s: float | None = None
+    delay: "DelayLine | None" = None      # set by codegen.model.sampled_plant: its delay-line layout
 
     @property
     def n_states(self) -> int:

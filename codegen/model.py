@@ -25,7 +25,7 @@ import numpy as np
 from scipy.linalg import expm
 
 from .config import Config, Effects, Rotor
-from .lti import StateSpace
+from .lti import DelayLine, StateSpace
 
 __all__ = [
     "CHANNELS", "ROTOR_STATES", "SENSOR_OUTPUTS", "FORCE_INPUTS", "StateSpace",
@@ -209,8 +209,8 @@ def sampled_plant(cfg: Config, speed_rpm: float, effects: bool = True,
     Bd = np.zeros((nz, m))
     Ad[:n, :n] = Phi
 
-    def past(k: int) -> slice:          # the state holding v[j-k], k >= 1
-        return slice(n + (k - 1) * m, n + k * m)
+    line = DelayLine(n, m, N, theta)
+    past = line.block                   # the state slice holding v[j-k], k >= 1
 
     if N == 0:
         Bd[:n] += G0
@@ -225,4 +225,5 @@ def sampled_plant(cfg: Config, speed_rpm: float, effects: bool = True,
     Cd = np.zeros((4, nz))
     Cd[:, :n] = cont.C
     states = cont.states + tuple(f"v_{c}_A[k-{k}]" for k in range(1, L + 1) for c in CHANNELS)
-    return StateSpace(Ad, Bd, Cd, np.zeros((4, m)), states, CURRENT_INPUTS, SENSOR_OUTPUTS, ts)
+    return StateSpace(Ad, Bd, Cd, np.zeros((4, m)), states, CURRENT_INPUTS, SENSOR_OUTPUTS, ts,
+                      line)

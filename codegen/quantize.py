@@ -332,7 +332,7 @@ def quantize(dd: DiscreteDesign) -> QuantizedDesign:
                                 for a in d_a1s) else DFILT_FRAC_BITS - 1
     l1s = [max(_node_l1(q.sections, a)[0] for a in sorted(set(d_a1s))) for q in table]
     l1_max = max(l1s)
-    x_fs = 2.0 ** (c.adc_bits - 1)
+    x_fs = float(-c.adc_min)           # full-scale input magnitude, ADC counts
     s_shift = math.floor(math.log2(NODE_LIMIT / (l1_max * x_fs)))
     if s_shift < 0:
         worst = table[int(np.argmax(l1s))]
@@ -344,7 +344,7 @@ def quantize(dd: DiscreteDesign) -> QuantizedDesign:
     while s_shift > 0 and l1_max * x_fs * 2.0 ** s_shift > NODE_LIMIT:
         s_shift -= 1
 
-    dac_max = 2 ** (c.dac_bits - 1) - 1
+    dac_max = c.dac_max
     to_counts = c.adc_m_per_lsb / c.dac_A_per_lsb / 2.0 ** s_shift
     gains = [(ch.pid.kp_A_per_m * to_counts, 2.0 * ch.pid.d_b_A_per_m * to_counts,
               ch.pid.ki_ts_A_per_m * to_counts, ch.pid.integrator_limit_A / c.dac_A_per_lsb)

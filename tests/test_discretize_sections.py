@@ -116,7 +116,7 @@ def test_pid_sections_vs_continuous(dd):
     assert rel[f <= 500.0].max() < 0.01
     # output limit is the symmetric DAC range
     c = CFG.controller
-    assert pid_d.output_limit_A == pytest.approx(c.dac_A_per_lsb * (2 ** (c.dac_bits - 1) - 1))
+    assert pid_d.output_limit_A == pytest.approx(c.dac_limit_A)
 
 
 def test_no_notch_grades_zero():

@@ -318,7 +318,7 @@ def test_sanitized_touchdown_limit_cycle_equals_ctypes(driver_for, true_override
     assert 0 < last["td_samples"] < n                     # some samples sub-stepped, not all
     assert 0 < last["td_contacts"] <= m * last["td_samples"]
     assert drv[0]["td_samples"] < last["td_samples"]      # contact in the second chunk too
-    dac_max = (1 << (CFG.controller.dac_bits - 1)) - 1
+    dac_max = CFG.controller.dac_max
     assert np.any(np.abs(drv[-1]["dac"]) >= dac_max)
 
 
@@ -341,8 +341,8 @@ def test_sanitized_dac_saturation_and_adc_clipping_equal_ctypes(driver_for):
     dac = np.concatenate([drv[0]["dac"], drv[2]["dac"]])
     adc = np.concatenate([drv[0]["adc"], drv[2]["adc"]])
     c = CFG.controller
-    dac_max = (1 << (c.dac_bits - 1)) - 1
-    adc_lo, adc_hi = -(1 << (c.adc_bits - 1)), (1 << (c.adc_bits - 1)) - 1
+    dac_max = c.dac_max
+    adc_lo, adc_hi = c.adc_min, c.adc_max
     assert np.sum(np.any(np.abs(dac) >= dac_max, axis=1)) > 10
     assert np.any(adc == adc_hi) and np.any(adc == adc_lo)
     assert adc[1200, 2] == adc_lo                    # NaN -> adc_min, both sides

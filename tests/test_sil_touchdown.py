@@ -41,7 +41,7 @@ def test_without_notch_env_grows_then_touchdown_holds_a_bounded_limit_cycle(lc):
     assert 0.0 < lc.t_saturation_s < 0.2
     assert math.isinf(lc.t_adc_clip_s)
     c = CFG.controller
-    adc_lo, adc_hi = -(1 << (c.adc_bits - 1)), (1 << (c.adc_bits - 1)) - 1
+    adc_lo, adc_hi = c.adc_min, c.adc_max
     x_adc = np.round(lc.x_m / c.adc_m_per_lsb)
     assert np.all((x_adc > adc_lo) & (x_adc < adc_hi))
     assert lc.limit_cycle

@@ -227,16 +227,17 @@ def plant_freqresp(ss, f_hz: np.ndarray) -> np.ndarray:
     part is diagonalized once: ``H = C V diag(1/(z - lam)) V^-1 B(z)``. Falls back to
     :func:`codegen.lti.freqresp` when ``V`` is ill-conditioned."""
     f = np.asarray(f_hz, float)
-    n = sum(1 for st in ss.states if not st.startswith("v_"))
-    m = ss.B.shape[1]
-    L = (ss.A.shape[0] - n) // m
+    line = ss.delay
+    if line is None or ss.dt_s is None:
+        return freqresp(ss, f)
+    n, m, L = line.n_physical, line.n_inputs, line.blocks
     lam, V = np.linalg.eig(ss.A[:n, :n])
-    if ss.dt_s is None or np.linalg.cond(V) > 1e8 or n + L * m != ss.A.shape[0]:
+    if np.linalg.cond(V) > 1e8:
         return freqresp(ss, f)
     z = np.exp(2j * np.pi * f * ss.dt_s)
     # V^-1 B(z) = V^-1 B_x + sum_j z^-j V^-1 A_x,j: the L + 1 blocks solved once, not per line
-    blocks = np.concatenate([ss.B[:n]] + [ss.A[:n, n + (j - 1) * m:n + j * m]
-                                          for j in range(1, L + 1)], axis=1)
+    blocks = np.concatenate([ss.B[:n]] + [ss.A[:n, line.block(j)] for j in range(1, L + 1)],
+                            axis=1)
     VB = np.linalg.solve(V, blocks.astype(complex)).reshape(n, L + 1, m).transpose(1, 0, 2)
     zpow = z[:, None] ** (-np.arange(L + 1))[None, :]                   # (nf, L + 1)
     VBf = (zpow @ VB.reshape(L + 1, n * m)).reshape(len(f), n, m)      # V^-1 B(z), per line

@@ -42,8 +42,8 @@ import numpy as np
 from scipy.linalg import cdf2rdf
 
 from codegen.config import Config
-from codegen.model import (continuous_plant, hold_integrals, loop_delay_s, rotor_model,
-                           sampled_plant)
+from codegen.lti import DelayLine
+from codegen.model import continuous_plant, hold_integrals, rotor_model, sampled_plant
 
 __all__ = ["SteppedPlant", "prepare_plant", "step_linear", "MODAL_COND_LIMIT", "Touchdown",
            "TouchdownArrays", "prepare_touchdown"]
@@ -61,11 +61,11 @@ class SteppedPlant:
     fs_hz : float
     n : int
         Physical states (rotor [+ second mode] + 4 amplifier currents).
-    delay_samples : int
-        ``N``: whole samples between the command of sample k and the start of its effect.
-    has_g1 : bool
-        The delay has a fractional part: ``G1`` carries ``v[k-N-1]`` over the first part of
-        the interval.
+    delay : DelayLine
+        The sampled plant's delay line (:class:`codegen.lti.DelayLine`): ``delay.samples`` = N
+        whole samples between the command of sample k and the start of its effect,
+        ``delay.fraction_s`` the fractional part (then ``G1`` carries ``v[k-N-1]`` over the
+        first part of the interval).
     modal : bool
         True if ``a_lo, a_d, a_up`` (tridiagonal, 2x2 blocks) hold the state matrix, False if
         ``a_dense`` does.
@@ -77,8 +77,7 @@ class SteppedPlant:
     speed_rpm: float
     fs_hz: float
     n: int
-    delay_samples: int
-    has_g1: bool
+    delay: DelayLine
     modal: bool
     a_dense: np.ndarray
     a_lo: np.ndarray
@@ -93,9 +92,17 @@ class SteppedPlant:
     states: tuple[str, ...]
 
     @property
+    def delay_samples(self) -> int:
+        return self.delay.samples
+
+    @property
+    def has_g1(self) -> bool:
+        return self.delay.has_fraction
+
+    @property
     def hist_len(self) -> int:
         """Length of the command ring buffer (past commands needed)."""
-        return self.delay_samples + (1 if self.has_g1 else 0)
+        return self.delay.blocks
 
     def phi_z(self) -> np.ndarray:
         """The state matrix in the stepping coordinates (dense copy)."""
@@ -151,20 +158,10 @@ def prepare_plant(cfg: Config, speed_rpm: float, force_dense: bool = False) -> S
     """
     cont = continuous_plant(cfg, speed_rpm)
     sp = sampled_plant(cfg, speed_rpm, cont=cont)
-    n = cont.n_states
-    m = 4
+    line = sp.delay
+    n, m = line.n_physical, line.n_inputs
     ts = 1.0 / cfg.controller.fs_hz
-    tau = loop_delay_s(cfg)
-    N = int(math.floor(tau / ts + 1e-9))
-    L = (sp.n_states - n) // m             # N, or N + 1 with a fractional part
-    has_g1 = L == N + 1 and L > 0
-    Phi = sp.A[:n, :n].copy()
-
-    def past(k: int) -> slice:
-        return slice(n + (k - 1) * m, n + k * m)
-
-    G0 = sp.B[:n].copy() if N == 0 else sp.A[:n, past(N)].copy()
-    G1 = sp.A[:n, past(N + 1)].copy() if has_g1 else np.zeros((n, m))
+    Phi, G0, G1 = line.hold_matrices(sp.A, sp.B)
     rot, _ = rotor_model(cfg, speed_rpm)
     Bf = np.zeros((n, m))
     Bf[:rot.n_states] = rot.B
@@ -188,8 +185,8 @@ def prepare_plant(cfg: Config, speed_rpm: float, force_dense: bool = False) -> S
         is_modal = True
     c = np.ascontiguousarray
     return SteppedPlant(
-        speed_rpm=float(speed_rpm), fs_hz=cfg.controller.fs_hz, n=n, delay_samples=N,
-        has_g1=has_g1, modal=is_modal, a_dense=c(a_dense), a_lo=c(a_lo), a_d=c(a_d),
+        speed_rpm=float(speed_rpm), fs_hz=cfg.controller.fs_hz, n=n, delay=line,
+        modal=is_modal, a_dense=c(a_dense), a_lo=c(a_lo), a_d=c(a_d),
         a_up=c(a_up), g0=c(Tinv @ G0), g1=c(Tinv @ G1), gf=c(Tinv @ Gf), c=c(C @ T),
         T=c(T), T_inv=c(Tinv), states=cont.states)
 
@@ -311,8 +308,7 @@ def prepare_touchdown(cfg: Config, plant: SteppedPlant, td: Touchdown) -> Touchd
     else:
         M = int(td.substeps)
     h = ts / M
-    tau = loop_delay_s(cfg)
-    theta = tau - plant.delay_samples * ts if plant.has_g1 else 0.0
+    theta = plant.delay.fraction_s
     Phi_h, _ = hold_integrals(A, B, h)
     g0 = np.zeros((M, n, 4))
     g1 = np.zeros((M, n, 4))

@@ -166,8 +166,8 @@ def _record(loop: SilLoop, rpm: float, n: int, n_settle: int, kind: str, chans, 
     except FloatingPointError as exc:
         raise RigUnstableError(f"the loop diverges at {rpm:g} rpm ({exc}); no record written")
     c = loop.true_cfg.controller
-    dac_max = (1 << (c.dac_bits - 1)) - 1
-    adc_max = (1 << (c.adc_bits - 1)) - 1
+    dac_max = c.dac_max
+    adc_max = c.adc_max
     log = slice(n_settle, n_settle + n)
     sat_dac = np.any(np.abs(blk.dac) >= dac_max, axis=1)
     sat_adc = np.any(np.abs(blk.adc) >= adc_max, axis=1)

@@ -221,8 +221,8 @@ class SilLoop:
         self.dac_A_per_lsb = c.dac_A_per_lsb
         self.log_adc_m_per_lsb = self.design_cfg.controller.adc_m_per_lsb   # the board's belief
         self.log_dac_A_per_lsb = self.design_cfg.controller.dac_A_per_lsb
-        self.adc_min = -(1 << (c.adc_bits - 1))
-        self.adc_max = (1 << (c.adc_bits - 1)) - 1
+        self.adc_min = c.adc_min
+        self.adc_max = c.adc_max
         self.fs_hz = c.fs_hz
         self._plant: SteppedPlant | None = None
         self.samples = 0

@@ -244,7 +244,7 @@ def sensitivity(cfg: Config, speed_rpm: float = 0.0, fc1_hz: float | None = None
         except FloatingPointError:
             stable = False
             break
-        dac_max = (1 << (cfg.controller.dac_bits - 1)) - 1
+        dac_max = cfg.controller.dac_max
         if np.any(np.abs(blk.dac) >= dac_max):
             stable = False
             break
@@ -334,8 +334,8 @@ def no_notch_limit_cycle(cfg: Config, duration_s: float = 1.0, kick_A: float = 0
     blk = SimpleNamespace(**{k: np.concatenate([getattr(blk1, k), getattr(blk2, k)])
                              for k in ("y_m", "x_m", "adc", "dac")})
     c = cfg.controller
-    dac_max = (1 << (c.dac_bits - 1)) - 1
-    adc_lo, adc_hi = -(1 << (c.adc_bits - 1)), (1 << (c.adc_bits - 1)) - 1
+    dac_max = c.dac_max
+    adc_lo, adc_hi = c.adc_min, c.adc_max
     sat = np.any(np.abs(blk.dac) >= dac_max, axis=1)
     if not sat.any():
         raise RuntimeError("no DAC saturation without notch: the ENV did not grow")
@@ -471,7 +471,7 @@ def speed_ramp(cfg: Config, fc1_hz: float | None = None, step_rpm: float = 1200.
     fs = loop.fs_hz
     n = int(round(segment_s * fs))
     rng = np.random.default_rng(seed)
-    dac_max = (1 << (cfg.controller.dac_bits - 1)) - 1
+    dac_max = cfg.controller.dac_max
     growth, sat, tilt = [], [], []
     diverged = False
     for rpm in speeds:
@@ -628,8 +628,8 @@ def speed_scan(cfg: Config, fc1_hz: float | None = None, step_rpm: float = 1200.
     n = int(round(duration_s * fs))
     loop = _loop(cfg, 0.0, fc1_hz)
     c = cfg.controller
-    dac_max = (1 << (c.dac_bits - 1)) - 1
-    adc_lo, adc_hi = -(1 << (c.adc_bits - 1)), (1 << (c.adc_bits - 1)) - 1
+    dac_max = c.dac_max
+    adc_lo, adc_hi = c.adc_min, c.adc_max
     q = 20
     rate = {b: [] for b in BANDS_HZ}
     arate = {b: [] for b in BANDS_HZ}
@@ -735,8 +735,8 @@ def notch_table_scan(cfg: Config, hold_s: float = 0.4, measure_s: float = 0.1,
     rng = np.random.default_rng(seed)
     sos = signal.butter(4, BANDS_HZ["env"], btype="bandpass", fs=fs, output="sos")
     c = cfg.controller
-    dac_max = (1 << (c.dac_bits - 1)) - 1
-    adc_lo, adc_hi = -(1 << (c.adc_bits - 1)), (1 << (c.adc_bits - 1)) - 1
+    dac_max = c.dac_max
+    adc_lo, adc_hi = c.adc_min, c.adc_max
     rms, sat, xs = [], [], []
     lost = False
     for i in idx:
@@ -818,8 +818,8 @@ def recovery(cfg: Config, burst_m: float = 200e-6, burst_s: float = 0.002,
     big = run(burst_m)
     lin = run(burst_m / scale)
     c = cfg.controller
-    dac_max = (1 << (c.dac_bits - 1)) - 1
-    adc_lo, adc_hi = -(1 << (c.adc_bits - 1)), (1 << (c.adc_bits - 1)) - 1
+    dac_max = c.dac_max
+    adc_lo, adc_hi = c.adc_min, c.adc_max
     sat = int(np.sum(np.any(np.abs(big.dac) >= dac_max, axis=1)))
     clip = int(np.sum(np.any((big.adc <= adc_lo) | (big.adc >= adc_hi), axis=1)))
     lp = signal.butter(4, rigid_cutoff_hz, fs=fs, output="sos")
