@@ -3,8 +3,9 @@
 Commands are registered by modules listed under the ``amb_codesign.commands`` entry-point
 group (pyproject.toml): each exposes ``register(subparsers)`` that adds its parser and sets
 ``func`` to a handler ``(args) -> int``. That keeps ``codegen`` free of imports from ``hil``
-(hil's commands plug in the same way). Exit codes: 0 success, 2 bad input (one line on
-stderr), 1 internal failure.
+(hil's commands plug in the same way). Exit codes: :data:`EXIT_CODES` (docs/commands.md).
+A command module may also expose ``doc_formats() -> str``: Markdown describing the file formats
+it reads or writes, which :mod:`codegen.docs` collects into docs/formats.md.
 """
 from __future__ import annotations
 
@@ -19,10 +20,19 @@ from .errors import InputError
 # Commands of this package, always available (also without an installed distribution).
 BUILTIN = ("codegen.cli_basic",)
 
+EXIT_OK, EXIT_FAILURE, EXIT_BAD_INPUT = 0, 1, 2
+EXIT_CODES = {
+    EXIT_OK: "success",
+    EXIT_FAILURE: "internal failure (a bug or a failed tool such as the C compiler: a traceback "
+                  "on stderr)",
+    EXIT_BAD_INPUT: "bad input (a config key, a file, a column or an option value): one line on "
+                    "stderr naming it and what is allowed; no partial output is written",
+}
+
 
 class _Parser(argparse.ArgumentParser):
     def error(self, message: str):  # argparse's own usage errors: one line, exit 2
-        self.exit(2, f"{self.prog}: error: {message}\n")
+        self.exit(EXIT_BAD_INPUT, f"{self.prog}: error: {message}\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -31,19 +41,26 @@ def build_parser() -> argparse.ArgumentParser:
                                  "an elastic disk-axis (ENV) mode.")
     parser.add_argument("--version", action="version", version=f"amb-codesign {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
-    modules = list(BUILTIN)
+    for mod in command_modules():
+        mod.register(sub)
+    return parser
+
+
+def command_modules() -> list:
+    """The modules that register commands: :data:`BUILTIN`, then the ``amb_codesign.commands``
+    entry points by name (a registered module that is not installed is skipped)."""
+    names = list(BUILTIN)
     for ep in sorted(entry_points(group="amb_codesign.commands"), key=lambda e: e.name):
-        if ep.value not in modules:
-            modules.append(ep.value)
-    for name in modules:
+        if ep.value not in names:
+            names.append(ep.value)
+    mods = []
+    for name in names:
         try:
-            mod = import_module(name)
+            mods.append(import_module(name))
         except ModuleNotFoundError as exc:   # a registered command whose module is not there
             if exc.name != name:
                 raise
-            continue
-        mod.register(sub)
-    return parser
+    return mods
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -51,15 +68,15 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
-        return 2
+        return EXIT_BAD_INPUT
     try:
-        return int(args.func(args) or 0)
+        return int(args.func(args) or EXIT_OK)
     except InputError as exc:
         msg = str(exc).replace("\n", " ")
         print(f"amb-codesign {args.command}: error: {msg}", file=sys.stderr)
-        return 2
+        return EXIT_BAD_INPUT
     except BrokenPipeError:
-        return 0
+        return EXIT_OK
 
 
 if __name__ == "__main__":

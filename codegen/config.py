@@ -1,4 +1,4 @@
-"""Configuration: the TOML schema of interfaces.md section 1, validated into frozen dataclasses.
+"""Configuration: the TOML schema (docs/config.md), validated into frozen dataclasses.
 
 Every key has a type and an allowed range. Unknown keys, wrong types and out-of-range values
 raise :class:`ConfigError` with a one-line message naming the key (``section.key``), the value

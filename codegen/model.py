@@ -4,8 +4,8 @@ This is the one place that builds the plant for a speed. Design, analysis, SIL, 
 and the diagnosis all call it, so an extended model (a config with ``[effects]``) is usable
 everywhere at once.
 
-Conventions (interfaces.md section 2)
--------------------------------------
+Conventions (docs/conventions.md)
+---------------------------------
 * Rotor states, the paper's order: ``X = [x, beta, y, -alpha, xd, betad, yd, -alphad,
   beta', -alpha', beta'd, -alpha'd]`` (SI: m, rad, m/s, rad/s). With a second mode
   (``effects.second_mode_hz > 0``) four modal states ``[q_x, q_y, q_x_dot, q_y_dot]`` follow.

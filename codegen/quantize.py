@@ -181,7 +181,7 @@ class QuantizedDesign:
         return dataclasses.asdict(self)
 
     def coefficients_dict(self) -> dict:
-        """``coefficients.json`` exactly as interfaces.md section 4."""
+        """``coefficients.json`` (docs/formats.md)."""
         return {"fs_hz": self.fs_hz, "channels": list(self.channels),
                 "default_index": self.default_index,
                 "notch_table": [{"index": e.index, "fc1_hz": e.fc1_hz,

@@ -2,9 +2,9 @@
 
 ``render_firmware(cfg, out_dir)`` runs design -> discretize -> quantize and writes, atomically:
 
-* ``amb_config.h``   constants and formats (macros of interfaces.md section 4), ABI guard;
+* ``amb_config.h``   constants and formats (the macros of docs/c_api.md), ABI guard;
 * ``amb_tables.c``   the const notch table and the PID coefficients (wiring by channel);
-* ``coefficients.json`` exactly interfaces.md section 4, and ``coefficients.csv`` (the same
+* ``coefficients.json`` as docs/formats.md describes it, and ``coefficients.csv`` (the same
   table for people);
 * ``design.json``    the frozen :class:`codegen.quantize.QuantizedDesign` (incl. the report);
 * ``quantization_report.csv`` the per-entry quantization report.

@@ -1,7 +1,7 @@
 /* amb_ctrl: the AMB controller, four channels (xa, xb, ya, yb). The header callers include.
  *
- * API (interfaces.md section 4)
- * -----------------------------
+ * API (docs/c_api.md)
+ * --------------------
  *   amb_ctrl_t ctrl;                       complete type, statically allocatable, no heap
  *   amb_ctrl_init(&ctrl);                  zero state, notch entry AMB_NOTCH_DEFAULT_INDEX
  *   amb_ctrl_step(&ctrl, adc, dac);        one sample of all channels, no floating point
@@ -53,9 +53,9 @@
 #ifndef AMB_CTRL_H
 #define AMB_CTRL_H
 
-#define AMB_RUNTIME_ABI 2
-#define AMB_N_CHANNELS 4
-#define AMB_ERR_RANGE 1
+#define AMB_RUNTIME_ABI 2     /* layout of the generated tables this runtime reads */
+#define AMB_N_CHANNELS 4      /* xa, xb, ya, yb: the order of adc[] and dac[] */
+#define AMB_ERR_RANGE 1       /* returned by amb_ctrl_set_notch for an index out of range */
 
 #include <stdint.h>
 #include "amb_config.h"

@@ -1,9 +1,9 @@
-"""The candidate causes of interfaces.md section 5 as parametrized model extensions.
+"""The candidate causes of the diagnosis (docs/formats.md) as parametrized model extensions.
 
 Each candidate maps its parameters onto a config with ``cfg.replace(...)``, so
 :func:`codegen.model.sampled_plant` builds the extended plant; nothing here duplicates the model.
 The fit works in transformed variables (log for scale parameters) inside bounds; the reported
-parameters are the SI values under the names of interfaces.md section 5.
+parameters are the SI values under the names of docs/formats.md.
 
 =====================  ==========================================  =========================
 cause                  config key(s)                               fitted range

@@ -1,6 +1,6 @@
 """``amb-codesign diagnose MEASUREMENT_DIR [--config FILE] [--json] [--out DIR]``.
 
-MEASUREMENT_DIR is a measurement set (interfaces.md section 5) or a summary of measured numbers
+MEASUREMENT_DIR is a measurement set (docs/formats.md) or a summary of measured numbers
 (a TOML with ``kind = "summary"``, e.g. ``codegen/data/paper_measurements.toml``; the directory or
 the file). ``--config`` is the design model (default: the built-in config). ``--json`` prints
 exactly one JSON object on stdout; ``--out DIR`` writes the Markdown report with PNG overlays
@@ -22,12 +22,18 @@ def register(sub) -> None:
     p.add_argument("measurement", metavar="MEASUREMENT_DIR",
                    help="measurement set directory (or a summary TOML, kind = \"summary\")")
     add_config_arg(p)
-    p.add_argument("--json", action="store_true", help="print one JSON object (interfaces.md 5)")
+    p.add_argument("--json", action="store_true", help="print one JSON object on stdout (docs/formats.md)")
     p.add_argument("--out", metavar="DIR", default=None,
                    help="write diagnosis.md, PNG overlays and extended.toml here")
     p.add_argument("--resolution-hz", type=float, default=5.0, metavar="DF",
                    help="FRF line spacing, Hz (default 5; finer needs longer records)")
     p.set_defaults(func=_diagnose)
+
+
+def doc_formats() -> str:
+    """The measurement set and the diagnosis JSON, for docs/formats.md (codegen.docs)."""
+    from .docs import formats
+    return formats()
 
 
 def _diagnose(args) -> int:

@@ -1,4 +1,4 @@
-"""Measurement sets (interfaces.md section 5): read and validate.
+"""Measurement sets (docs/formats.md): read and validate.
 
 A set is a directory with ``measurement.toml`` and one CSV per run::
 

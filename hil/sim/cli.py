@@ -5,7 +5,7 @@
   the Table 1 fc1 values, ISO 14839-3 sensitivity, recovery after saturation.
 * ``amb-codesign rig --out DIR [--config FILE] [--set SECTION.KEY=VALUE]... [--speeds R1,R2,...]
   [--duration-s T] [--seed N] [--excitation random|multisine|chirp] [--channels all|xa,...]
-  [--noise-m-rms V] [--amplitude-a A]`` (interfaces.md section 3): the firmware is built from the
+  [--noise-m-rms V] [--amplitude-a A]`` (docs/commands.md): the firmware is built from the
   ``--config`` file, the plant from the config plus the ``--set`` overrides.
 """
 from __future__ import annotations

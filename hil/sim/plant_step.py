@@ -2,7 +2,7 @@
 
 One :class:`SteppedPlant` holds, for one constant speed, the exact sampled-data plant of
 ``codegen.model.sampled_plant`` (ZOH at ``fs``, compute delay ``d`` and the fractional
-``effects.delay_s``, interfaces.md section 2) split into
+``effects.delay_s``, docs/conventions.md) split into
 
 * the physical part ``x[k+1] = Phi x[k] + G0 v[k-N] + G1 v[k-N-1] + Gf f[k]``, ``y[k] = C x[k]``,
   with ``v`` the command current (A) computed from sample k, ``f`` a disturbance force at the

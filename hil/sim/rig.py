@@ -4,7 +4,7 @@ A bench engineer's rehearsal and the source of test data for the diagnosis. The 
 built from the *design* config (what the engineer believes), the plant from the *true* config
 (which may carry ``[effects]`` and changed parameters the design does not know). At each speed
 the loop runs a settling time with the excitation already on, then logs ``duration_s`` and
-writes one CSV per speed plus ``measurement.toml`` (interfaces.md section 5), atomically.
+writes one CSV per speed plus ``measurement.toml`` (docs/formats.md), atomically.
 
 Logged columns, row k = sample k (``t_s = k / fs``), channel order xa, xb, ya, yb:
 
@@ -198,7 +198,7 @@ def run_rig(true_cfg: Config, out_dir: str | Path, speeds_rpm=(0.0, 10000.0, 200
             channels: str = "all", noise_m_rms: float = DEFAULT_NOISE_M_RMS,
             design_cfg: Config | None = None, amplitude_A: float | None = None,
             settle_s: float = SETTLE_S) -> Path:
-    """Run the virtual rig and write a measurement set (interfaces.md section 5).
+    """Run the virtual rig and write a measurement set (docs/formats.md).
 
     Parameters
     ----------

@@ -1,7 +1,7 @@
 """Software in the loop: the gcc-compiled firmware in closed loop with the exact rig plant.
 
 The whole loop runs in C (``hil/sim/csrc/sil_loop.c``): per sample the plant output is quantized by
-the ADC, ``amb_ctrl_step`` of the compiled firmware (interfaces.md section 4) computes the DAC
+the ADC, ``amb_ctrl_step`` of the compiled firmware (docs/c_api.md) computes the DAC
 codes, the DAC current plus any excitation enters the plant's delay line, and the plant steps
 exactly to the next sample (:mod:`hil.sim.plant_step`). Python calls it once per block.
 

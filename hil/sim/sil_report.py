@@ -376,7 +376,7 @@ def write_report(cfg: Config, out_dir: str | Path, quick: bool = False) -> Path:
             f"2 kHz the phase of P_xa,xa is {np.degrees(np.angle(P_est[k2])):.1f} deg measured, "
             f"{np.degrees(np.angle(P_true[k2])):.1f} deg true, "
             f"{np.degrees(np.angle(P_des[k2])):.1f} deg design. The set itself is written by "
-            "`amb-codesign rig` (interfaces.md section 5) and read by `diagnose`.\n")
+            "`amb-codesign rig` (docs/formats.md) and read by `diagnose`.\n")
         plt.figure(figsize=(7, 4.5))
         ax1 = plt.subplot(2, 1, 1)
         ax2 = plt.subplot(2, 1, 2, sharex=ax1)

@@ -1,7 +1,7 @@
-/* sil_loop.h - software-in-the-loop: the compiled firmware (amb_ctrl.h, interfaces.md section 4)
+/* sil_loop.h - software-in-the-loop: the compiled firmware (amb_ctrl.h, docs/c_api.md)
  * in closed loop with the exact sampled-data rig plant (hil/plant_step.py).
  *
- * One call runs n_steps samples. Per sample k (interfaces.md section 2):
+ * One call runs n_steps samples. Per sample k (docs/conventions.md):
  *   y[k]    = C z[k]                                  sensor displacement (m)
  *   adc[k]  = clamp(floor((y[k] + noise[k]) / adc_m_per_lsb + 0.5), adc_min, adc_max)
  *   amb_ctrl_step(ctrl, adc[k], dac[k])               the firmware, once per sample
