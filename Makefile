@@ -5,8 +5,11 @@ BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 CONFIG  ?=
 CFG_ARG := $(if $(CONFIG),--config $(CONFIG),)
+# pytest-xdist workers (auto: one per core)
+JOBS    ?= auto
+PYTEST  := $(BIN)/python -m pytest -q -n $(JOBS)
 
-.PHONY: all venv firmware test test-fast analyze sil bench cross check clean
+.PHONY: all venv firmware test test-fast analyze sil bench cross check docs clean
 
 all: firmware
 
@@ -22,10 +25,10 @@ firmware: $(STAMP)
 	$(BIN)/amb-codesign firmware $(CFG_ARG) --out firmware/generated
 
 test: $(STAMP)
-	$(BIN)/python -m pytest -q
+	$(PYTEST)
 
 test-fast: $(STAMP)
-	$(BIN)/python -m pytest -q -m 'not slow'
+	$(PYTEST) -m 'not slow'
 
 analyze: $(STAMP)
 	$(BIN)/amb-codesign analyze $(CFG_ARG) --out out/analysis
@@ -41,5 +44,10 @@ cross: firmware
 
 check: test cross
 
+# the generated reference pages (tests/test_docs.py fails when the committed ones are stale)
+docs: $(STAMP)
+	$(BIN)/python -m codegen.docs docs
+
+# everything the README's tour and the targets above write (all git-ignored)
 clean:
 	rm -rf out build firmware/generated .pytest_cache

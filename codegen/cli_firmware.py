@@ -19,23 +19,32 @@ def register(sub) -> None:
 
 
 def _firmware(args) -> int:
-    from .render import GENERATED_FILES, render_firmware
+    from .render import render_firmware
     cfg = load_config(args.config)
     qd = render_firmware(cfg, args.out)
+    print("\n".join(summary_lines(qd, args.out)))
+    return 0
+
+
+def summary_lines(qd, out: str) -> list[str]:
+    """What ``firmware`` prints about a rendered design: the files, the fixed-point formats,
+    the notch table's quantization (worst null shift, Hz; shallowest null, dB; largest pole
+    radius) and the headroom to node saturation at full-scale input (bits, dB)."""
+    from .render import GENERATED_FILES
     rep = qd.report
-    print(f"wrote {', '.join(GENERATED_FILES)} to {args.out} (config {qd.config_hash})")
-    print(f"formats: input x2^{qd.input_shift}, {qd.n_sections} notch section(s) with "
-          f"{qd.notch_frac_bits} fraction bits, PID frame 2^{qd.pid_frac_bits}, integrator "
-          f"2^{qd.int_frac_bits}")
+    lines = [f"wrote {', '.join(GENERATED_FILES)} to {out} (config {qd.config_hash})",
+             f"formats: input x2^{qd.input_shift}, {qd.n_sections} notch section(s) with "
+             f"{qd.notch_frac_bits} fraction bits, PID frame 2^{qd.pid_frac_bits}, integrator "
+             f"2^{qd.int_frac_bits}"]
     if qd.n_sections:
         shift = max(abs(r.null_shift_hz) for r in rep)
         depth = max(r.null_depth_db for r in rep)
-        print(f"notch table: {len(rep)} entries, fc1 {rep[0].fc1_hz:g}..{rep[-1].fc1_hz:g} Hz, "
-              f"default [{qd.default_index}] {rep[qd.default_index].fc1_hz:g} Hz; worst null "
-              f"shift {shift:.3g} Hz, shallowest null {depth:.1f} dB, largest pole radius "
-              f"{max(r.pole_radius for r in rep):.6f}")
+        lines.append(f"notch table: {len(rep)} entries, fc1 {rep[0].fc1_hz:g}..{rep[-1].fc1_hz:g}"
+                     f" Hz, default [{qd.default_index}] {rep[qd.default_index].fc1_hz:g} Hz; "
+                     f"worst null shift {shift:.3g} Hz, shallowest null {depth:.1f} dB, largest "
+                     f"pole radius {max(r.pole_radius for r in rep):.6f}")
     head = min(r.headroom_bits for r in rep)
     l1 = max(r.l1_gain for r in rep)
-    print(f"largest internal gain (l1) {l1:.4g}, headroom {head:.2f} bits "
-          f"({20 * math.log10(2.0) * head:.1f} dB) at full-scale input")
-    return 0
+    lines.append(f"largest internal gain (l1) {l1:.4g}, headroom {head:.2f} bits "
+                 f"({20 * math.log10(2.0) * head:.1f} dB) at full-scale input")
+    return lines

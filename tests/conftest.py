@@ -1,7 +1,13 @@
 """Shared fixtures: the firmware generated and built once per session for the default config,
-and the test-vector schedule used by the bit-exact, sanitizer and chunking tests."""
+the test-vector schedule used by the bit-exact, sanitizer and chunking tests, and the one
+skip-or-fail helper for optional tools (:func:`require`).
+
+Session fixtures are per process: under pytest-xdist every worker builds its own firmware in
+its own ``tmp_path_factory`` directory; the compiled-library cache is content-hashed and written
+by rename (hil.target.build), so workers can share it."""
 from __future__ import annotations
 
+import os
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
@@ -12,6 +18,60 @@ import pytest
 from codegen.config import Config, default_config
 from codegen.quantize import QuantizedDesign
 from codegen.render import render_firmware
+
+
+# Optional tools: a test that needs one skips with a reason where it is missing, unless the
+# variable is "1", where it fails. .ci/run sets all of them: in CI nothing may skip silently.
+REQUIRE_ENV = {
+    "cross": "AMB_REQUIRE_CROSS",          # arm-none-eabi-gcc (Cortex-M4 build)
+    "unicorn": "AMB_REQUIRE_UNICORN",      # the unicorn package (Cortex-M4 emulation)
+    "sanitizer": "AMB_REQUIRE_SANITIZER",  # gcc's UBSan + ASan runtime (sanitized executables)
+}
+
+
+def require(tool: str, missing: str | None) -> None:
+    """Skip the test because ``tool`` is unusable (``missing`` says why), or fail if CI requires
+    it (``REQUIRE_ENV[tool]`` = 1). ``missing=None`` means the tool is there: nothing happens."""
+    if missing is None:
+        return
+    env = REQUIRE_ENV[tool]
+    if os.environ.get(env) == "1":
+        pytest.fail(f"{missing}, and {env}=1 requires it")
+    pytest.skip(f"{missing} (set {env}=1 to make this a failure)")
+
+
+def require_module(tool: str, module: str, hint: str):
+    """Import ``module`` for ``tool``, or :func:`require` it as missing."""
+    import importlib
+    try:
+        return importlib.import_module(module)
+    except ImportError:
+        require(tool, f"{module} not installed ({hint})")
+
+
+def sanitizer_missing(work_dir: Path) -> str | None:
+    """Why gcc cannot build and run UBSan + ASan executables here (None: it can)."""
+    import subprocess
+    from hil.target.build import SANITIZE_FLAGS
+    if shutil.which("gcc") is None:
+        return "gcc not found"
+    src = Path(work_dir) / "san_probe.c"
+    src.write_text("int main(void) { return 0; }\n")
+    exe = Path(work_dir) / "san_probe"
+    p = subprocess.run(["gcc", *SANITIZE_FLAGS, str(src), "-o", str(exe)],
+                       capture_output=True, text=True)
+    if p.returncode != 0:
+        return f"gcc cannot build {' '.join(SANITIZE_FLAGS)} executables: {p.stderr.strip()[-300:]}"
+    q = subprocess.run([str(exe)], capture_output=True, text=True)
+    if q.returncode != 0:
+        return f"sanitizer executables do not run here: {q.stderr.strip()[-300:]}"
+    return None
+
+
+@pytest.fixture(scope="session")
+def sanitizer(tmp_path_factory) -> None:
+    """Skip (or fail under AMB_REQUIRE_SANITIZER=1) where sanitized executables cannot run."""
+    require("sanitizer", sanitizer_missing(tmp_path_factory.mktemp("san_probe")))
 
 
 @dataclass(frozen=True)

@@ -2,11 +2,10 @@
 -mcpu=cortex-m4 -mthumb -O2 -ffreestanding and the strict flags; the linked image, run
 instruction by instruction in an emulator (Unicorn, if installed), equals the Python model.
 
-Without the cross compiler the tests skip with a reason, unless AMB_REQUIRE_CROSS=1 (CI),
-where they fail."""
+Without the cross compiler (or unicorn, for the emulated runs) the tests skip with a reason,
+unless AMB_REQUIRE_CROSS=1 (AMB_REQUIRE_UNICORN=1), as in CI, where they fail (conftest.require)."""
 from __future__ import annotations
 
-import os
 import shutil
 import subprocess
 import sys
@@ -17,15 +16,14 @@ import pytest
 from codegen.fixedpoint import FixedPointController
 from hil.target.cross import CROSS_CC, cross_compile, link_m4_image
 
+from conftest import require, require_module
+
 pytestmark = pytest.mark.cross
 
 
 def _need_cross():
-    if shutil.which(CROSS_CC) is None:
-        if os.environ.get("AMB_REQUIRE_CROSS") == "1":
-            pytest.fail(f"{CROSS_CC} not found and AMB_REQUIRE_CROSS=1")
-        pytest.skip(f"{CROSS_CC} not found (apt-get install gcc-arm-none-eabi); "
-                    f"set AMB_REQUIRE_CROSS=1 to make this a failure")
+    require("cross", None if shutil.which(CROSS_CC) else
+            f"{CROSS_CC} not found (apt-get install gcc-arm-none-eabi)")
 
 
 def test_cross_compile_and_size(firmware_build, tmp_path):
@@ -57,7 +55,7 @@ def test_cross_cli(firmware_build):
 
 def test_m4_image_bitexact_in_emulator(firmware_build, schedule, tmp_path):
     _need_cross()
-    pytest.importorskip("unicorn", reason="unicorn (CPU emulator) not installed")
+    require_module("unicorn", "unicorn", "pip install unicorn: the CPU emulator")
     from hil.target.cross import M4Emulator
     em = M4Emulator(link_m4_image(firmware_build.generated_dir, tmp_path))
     py = FixedPointController(firmware_build.qd)
@@ -77,7 +75,7 @@ def test_m4_step_costs_at_least_the_contract_floor(grades, tmp_path):
     floor would count an operation the contract does not need, and the bench's verdict on the
     speed goal would be wrong)."""
     _need_cross()
-    pytest.importorskip("unicorn", reason="unicorn (CPU emulator) not installed")
+    require_module("unicorn", "unicorn", "pip install unicorn: the CPU emulator")
     from codegen.config import default_config
     from codegen.render import render_firmware
     from hil.target.cross import M4Emulator

@@ -12,7 +12,8 @@ import pytest
 from codegen.fixedpoint import FixedPointController
 from hil.target.build import SANITIZE_FLAGS, STRICT_FLAGS, build_executable
 
-pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not found")
+pytestmark = [pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not found"),
+              pytest.mark.usefixtures("sanitizer")]     # the runtime, else skip (or fail in CI)
 
 
 def _commands(segments) -> bytes:

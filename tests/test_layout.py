@@ -12,10 +12,11 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _imports(path: Path) -> set[str]:
-    """Absolute names of every module ``path`` imports (relative imports resolved)."""
+def _imports(path: Path, root: Path = ROOT) -> set[str]:
+    """Absolute names of every module ``path`` imports (relative imports resolved against its
+    place under ``root``)."""
     tree = ast.parse(path.read_text(encoding="utf-8"), str(path))
-    rel = path.relative_to(ROOT).with_suffix("")
+    rel = path.relative_to(root).with_suffix("")
     pkg = list(rel.parts[:-1]) if rel.name != "__init__" else list(rel.parts[:-1])
     out = set()
     for node in ast.walk(tree):
@@ -58,11 +59,11 @@ def test_import_direction(top, forbidden):
 
 
 def test_the_rule_checker_sees_relative_and_nested_imports(tmp_path):
-    """The checker itself can fail: a relative import and one inside a function are found."""
-    probe = ROOT / "hil" / "ident" / "_probe_layout.py"
+    """The checker itself can fail: a relative import and one inside a function are found. The
+    probe lives in a copy of the layout under tmp_path, never in the checkout (parallel test
+    workers read the checkout)."""
+    probe = tmp_path / "hil" / "ident" / "_probe_layout.py"
+    probe.parent.mkdir(parents=True)
     probe.write_text("def f():\n    from ..sim import sil\n    import hil.sim.rig\n")
-    try:
-        names = _imports(probe)
-    finally:
-        probe.unlink()
+    names = _imports(probe, root=tmp_path)
     assert "hil.sim" in names and "hil.sim.sil" in names and "hil.sim.rig" in names

@@ -193,19 +193,8 @@ def check_equal(exe, make_loop, script) -> tuple[list[dict], list[dict]]:
 # ---------------------------------------------------------------- builds
 
 @pytest.fixture(scope="module")
-def san_ok(tmp_path_factory):
-    """Skip (with the compiler's words) where gcc cannot build and run sanitizer executables."""
-    d = tmp_path_factory.mktemp("san_probe")
-    src = d / "probe.c"
-    src.write_text("int main(void) { return 0; }\n")
-    p = subprocess.run(["gcc", *SANITIZE_FLAGS, str(src), "-o", str(d / "probe")],
-                       capture_output=True, text=True)
-    if p.returncode != 0:
-        pytest.skip(f"gcc cannot build {' '.join(SANITIZE_FLAGS)} executables: "
-                    f"{p.stderr.strip()[-300:]}")
-    q = subprocess.run([str(d / "probe")], capture_output=True, text=True)
-    if q.returncode != 0:
-        pytest.skip(f"sanitizer executables do not run here: {q.stderr.strip()[-300:]}")
+def san_ok(sanitizer):
+    """The sanitizer runtime is there (else skip, or fail under AMB_REQUIRE_SANITIZER=1)."""
     return True
 
 

@@ -1,0 +1,186 @@
+"""The README says what the code does.
+
+* Figures: a table of README phrase (a regular expression whose groups are the quoted numbers)
+  -> the function that computes them, formatted as the README prints them. A stale figure, or a
+  phrase reworded so that it no longer matches exactly once, fails. Add a row when the README
+  quotes a new number.
+* The tour: every command of the README's "A tour" section runs as written (in a temporary
+  directory, with this checkout's Makefile and installed package), the outputs the README shows
+  appear in what the commands print, ``make clean`` removes everything the tour wrote, and all
+  of it is git-ignored.
+"""
+from __future__ import annotations
+
+import math
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from codegen.config import default_config
+
+from conftest import require
+
+ROOT = Path(__file__).resolve().parents[1]
+README = (ROOT / "README.md").read_text(encoding="utf-8")
+
+
+# --------------------------------------------------------------------------- figures
+
+def _qd():
+    from codegen.design import design_controller
+    from codegen.discretize import discretize
+    from codegen.quantize import quantize
+    return quantize(discretize(design_controller(default_config())))
+
+
+def _firmware_lines():
+    from codegen.cli_firmware import summary_lines
+    return tuple(summary_lines(_qd(), "firmware/generated"))
+
+
+def _cross_sizes(tmp_path_factory):
+    from hil.target.cross import CROSS_CC, cross_compile
+    from codegen.render import render_firmware
+    require("cross", None if shutil.which(CROSS_CC) else f"{CROSS_CC} not found")
+    gen = tmp_path_factory.mktemp("readme_cross")
+    render_firmware(default_config(), gen / "g")
+    cb = cross_compile(gen / "g", gen / "o")
+    text, data, bss = cb.total
+    assert data == 0 and bss == 0
+    return str(text), str(cb.sizes["amb_tables.o"][0])
+
+
+def _free_env_hz():
+    r = default_config().rotor
+    f = math.sqrt(r.kk_Nm_per_rad * (1 / r.J1e_kgm2 + 1 / r.J2e_kgm2)) / (2 * math.pi)
+    return (f"{f:.1f}",)
+
+
+def _board():
+    c, n = default_config().controller, default_config().notch
+    return (f"{c.fs_hz / 1000:g}", f"{c.compute_delay_samples}", f"{c.adc_bits}",
+            f"{n.fc1_hz:g}", f"{n.grades}")
+
+
+def _table_range():
+    n = default_config().notch
+    return f"{n.table_fc1_min_hz:g}", f"{n.table_fc1_max_hz:g}", f"{n.table_fc1_step_hz:g}"
+
+
+def _quantization():
+    rep = _qd().report
+    shift = max(abs(r.null_shift_hz) for r in rep)
+    depth = max(r.null_depth_db for r in rep)
+    # "below 3.2e-6": the worst shift rounded up to 2 digits; "better than -312": truncated
+    return (f"{math.ceil(shift / 10 ** math.floor(math.log10(shift)) * 10) / 10:g}e"
+            f"{math.floor(math.log10(shift))}", str(len(rep)), f"{math.trunc(depth):d}")
+
+
+# (name, README regex, computing function(tmp_path_factory) or function())
+FIGURES = [
+    ("firmware output",
+     r"(wrote amb_config\.h.*\n)(formats: .*\n)(notch table: .*\n)(largest internal gain.*)\n",
+     lambda t: tuple(line + ("\n" if k < 3 else "") for k, line in enumerate(_firmware_lines()))),
+    ("cross sizes",
+     r"The Cortex-M4 image is (\d+) bytes of text, (\d+) of them the notch and PID tables",
+     _cross_sizes),
+    ("cross total line",
+     r"total +(\d+) +0 +0 +\(bytes; flash = text \+ data = (\d+)\)",
+     lambda t: (_cross_sizes(t)[0],) * 2),
+    ("free-free ENV", r"sqrt\(kk \(1/J1e \+ 1/J2e\)\)/2pi = \*\*([\d.]+) Hz\*\*",
+     lambda t: _free_env_hz()),
+    ("default board",
+     r"the board \(([\d.]+) kHz, (\d+) sample compute delay, (\d+)-bit ADC/DAC\), the notch\s+"
+     r"\(fc1 = ([\d.]+) Hz, (\d+) grades\)", lambda t: _board()),
+    ("notch table range", r"notch table \(fc1 (\d+)-(\d+) Hz in (\d+) Hz steps\)",
+     lambda t: _table_range()),
+    ("quantization findings",
+     r"Null shift below ([\d.e-]+) Hz on all (\d+) entries, null depth better than (-\d+) dB",
+     lambda t: _quantization()),
+]
+
+
+@pytest.mark.parametrize("name,pattern,compute", FIGURES, ids=[f[0] for f in FIGURES])
+def test_readme_figure_is_what_the_code_computes(name, pattern, compute, tmp_path_factory):
+    hits = list(re.finditer(pattern, README))
+    assert len(hits) == 1, f"{name}: the README phrase /{pattern}/ matches {len(hits)} times"
+    assert hits[0].groups() == tuple(compute(tmp_path_factory)), name
+
+
+def test_the_figure_check_can_fail():
+    """A stale number in the phrase is caught: the regex still matches, the value differs."""
+    pattern, compute = FIGURES[3][1], FIGURES[3][2]
+    stale = re.sub(r"\*\*[\d.]+ Hz\*\*", "**1130.0 Hz**", README)
+    assert re.search(pattern, stale).groups() != compute(None)
+
+
+# --------------------------------------------------------------------------- the tour
+
+def tour_blocks(text: str = README) -> list[tuple[list[str], list[str]]]:
+    """The tour's ``sh`` blocks as (commands, expected output lines of the ``text`` block that
+    follows, if any)."""
+    section = text.split("\n## A tour\n", 1)[1].split("\n## ", 1)[0]
+    blocks = []
+    for m in re.finditer(r"```sh\n(.*?)```\n(?:```text\n(.*?)```)?", section, re.S):
+        cmds = [ln.split("  #")[0].strip() for ln in m.group(1).splitlines()]
+        expect = m.group(2).splitlines() if m.group(2) else []
+        blocks.append(([c for c in cmds if c], expect))
+    return blocks
+
+
+def test_tour_is_found():
+    blocks = tour_blocks()
+    cmds = [c for b, _ in blocks for c in b]
+    assert any(c.startswith("amb-codesign rig ") for c in cmds)
+    assert any(c == "make cross" for c in cmds)
+    assert all(c.split()[0] in ("amb-codesign", "make") for c in cmds), cmds
+
+
+def _git_ignored(paths: list[str]) -> set[str]:
+    p = subprocess.run(["git", "check-ignore", "--no-index", *paths], cwd=ROOT,
+                       capture_output=True, text=True)
+    return set(p.stdout.split())
+
+
+@pytest.mark.slow
+def test_every_tour_command_runs_as_written_and_make_clean_removes_its_output(tmp_path):
+    bindir = Path(sys.executable).parent
+    venv = bindir.parent
+    env = dict(os.environ, PATH=f"{bindir}{os.pathsep}{os.environ['PATH']}",
+               PYTHONSAFEPATH="1",      # `python -m` from a directory holding firmware/generated
+               AMB_PROGRESS="0")
+    # `make` is the checkout's Makefile on the installed venv, never reinstalling it
+    prelude = (f'make() {{ command make --no-print-directory -f "{ROOT}/Makefile" '
+               f'VENV="{venv}" -o "{venv}/.installed" "$@"; }}\nset -e\n')
+    work = tmp_path / "tour"
+    work.mkdir()
+    for cmds, expect in tour_blocks():
+        for cmd in cmds:
+            p = subprocess.run(["bash", "-c", prelude + cmd], cwd=work, env=env,
+                               capture_output=True, text=True, timeout=900)
+            assert p.returncode == 0, f"{cmd} -> {p.returncode}\n{p.stdout[-2000:]}\n{p.stderr[-3000:]}"
+            out = (p.stdout + p.stderr).splitlines()
+        for line in expect:       # the output shown belongs to the block's last command
+            if "..." in line:
+                head = line.split("...")[0]
+                assert any(o.startswith(head) for o in out), f"{cmds[-1]}: no line starts {head!r}"
+            else:
+                assert line in out, f"{cmds[-1]}: the README shows {line!r}, it printed:\n" + \
+                    "\n".join(out[-20:])
+    written = sorted(str(q.relative_to(work)) for q in work.rglob("*") if q.is_file())
+    assert any(w.startswith("out/") for w in written), written
+    assert any(w.startswith("firmware/generated/") for w in written), written
+    ignored = _git_ignored(written)
+    assert ignored == set(written), f"written and not git-ignored: {sorted(set(written) - ignored)}"
+    p = subprocess.run(["bash", "-c", prelude + "make clean"], cwd=work, env=env,
+                       capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    # what is left is at most the empty folders of the checkout's own layout (firmware/)
+    left = [str(q.relative_to(work)) for q in work.rglob("*")
+            if q.is_file() or not (ROOT / q.relative_to(work)).is_dir()]
+    assert not left, f"make clean left {left}"
