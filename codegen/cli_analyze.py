@@ -31,8 +31,8 @@ def register(sub) -> None:
     p.add_argument("--band", default="1046,1120",
                    help="measured stable fc1 band at standstill LO,HI in Hz (default 1046,1120)")
     p.add_argument("--band-grades", type=int, default=2,
-                   help="notch grades in series when the band was measured (default 2, as the "
-                        "issue states; the paper's text says one grade was used)")
+                   help="notch grades in series when the band was measured (default 2; the "
+                        "paper's text says one grade was used)")
     p.set_defaults(func=_calibrate)
 
 

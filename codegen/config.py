@@ -220,24 +220,38 @@ class Config:
         return config_from_dict(d)
 
 
+def _toml_literal(v: Any) -> str:
+    """A value as TOML writes it (``true``, ``"text"``, ``[1, 2]``), for messages about a file:
+    Python's repr would show ``True`` or ``'text'``, which TOML does not read."""
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return '"' + v.replace("\\", "\\\\").replace('"', '\\"') + '"'
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_literal(x) for x in v) + "]"
+    if isinstance(v, Mapping):
+        return "{" + ", ".join(f"{k} = {_toml_literal(x)}" for k, x in v.items()) + "}"
+    return repr(v)
+
+
 def _check_value(sec: str, key: str, value: Any, source: str) -> float | int:
     spec = SCHEMA[sec][key]
     where = f"{source}: " if source else ""
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f"{where}{sec}.{key} = {value!r}: expected {spec.describe()}")
+        raise ConfigError(f"{where}{sec}.{key} = {_toml_literal(value)}: expected {spec.describe()}")
     if spec.kind is int:
         if isinstance(value, float):
             if not value.is_integer():
-                raise ConfigError(f"{where}{sec}.{key} = {value!r}: expected {spec.describe()}")
+                raise ConfigError(f"{where}{sec}.{key} = {_toml_literal(value)}: expected {spec.describe()}")
             value = int(value)
     else:
         value = float(value)
     if not math.isfinite(value):
-        raise ConfigError(f"{where}{sec}.{key} = {value!r}: expected {spec.describe()}")
+        raise ConfigError(f"{where}{sec}.{key} = {_toml_literal(value)}: expected {spec.describe()}")
     bad_lo = value <= spec.lo if spec.lo_open else value < spec.lo
     bad_hi = value >= spec.hi if spec.hi_open else value > spec.hi
     if bad_lo or bad_hi:
-        raise ConfigError(f"{where}{sec}.{key} = {value!r} is out of range: expected {spec.describe()}")
+        raise ConfigError(f"{where}{sec}.{key} = {_toml_literal(value)} is out of range: expected {spec.describe()}")
     return value
 
 

@@ -33,6 +33,7 @@ from firmware import RUNTIME_DIR
 
 from . import config as config_mod
 from .config import SCHEMA, default_config, default_config_text
+from .config import _toml_literal as _value
 
 __all__ = ["generate", "write_docs", "PAGES", "unit_of", "config_comments", "main"]
 
@@ -127,20 +128,6 @@ def config_comments(text: str) -> tuple[str, dict[str, str], dict[str, str]]:
             depth = max(0, value.count("[") - value.count("]"))
     return ("\n".join(preamble), sections,
             {k: " ".join(v) for k, v in keys.items()})
-
-
-def _value(v) -> str:
-    if isinstance(v, bool):
-        return "true" if v else "false"
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, float):
-        return repr(v)
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_value(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{" + ", ".join(f"{k} = {_value(x)}" for k, x in v.items()) + "}"
-    return str(v)
 
 
 def _cell(text: str) -> str:

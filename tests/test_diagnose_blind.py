@@ -101,7 +101,15 @@ def _check_diagnosis(seed, cause, truth, dg):
     assert dg.gain == pytest.approx(dg.error_nominal / dg.error_extended)
 
 
-SEEDS = [pytest.param(s, marks=pytest.mark.slow) if s >= len(ORDER) else s for s in range(20)]
+def tiered(seeds, fast_parity: int):
+    """The seeds with the slow marker on all but one cycle's seeds of one parity: the fast tier
+    diagnoses every cause (and the null case) once over the two sets together, half here (even
+    cause index) and half in the other set (odd); the slow tier runs every cause twice per set."""
+    return [s if s < len(ORDER) and s % 2 == fast_parity else pytest.param(s, marks=pytest.mark.slow)
+            for s in seeds]
+
+
+SEEDS = tiered(range(2 * len(ORDER)), 0)
 
 
 @pytest.mark.parametrize("seed", SEEDS)
@@ -179,8 +187,7 @@ def hidden_truth_default(seed: int):
     return cause, p, true_cfg, D
 
 
-DEFAULT_SEEDS = [s if s < len(ORDER) else pytest.param(s, marks=pytest.mark.slow)
-                 for s in range(2 * len(ORDER))]
+DEFAULT_SEEDS = tiered(range(2 * len(ORDER)), 1)
 
 
 @pytest.mark.parametrize("seed", DEFAULT_SEEDS)

@@ -13,7 +13,7 @@ import pytest
 from codegen.cli import main
 from hil.ident.candidates import CAUSES
 
-DATA = Path(__file__).resolve().parents[1] / "hil" / "data" / "paper_measurements.toml"
+DATA = Path(__file__).resolve().parents[1] / "codegen" / "data" / "paper_measurements.toml"
 
 
 @pytest.mark.slow

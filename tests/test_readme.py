@@ -122,8 +122,8 @@ def test_the_figure_check_can_fail():
 # --------------------------------------------------------------------------- the tour
 
 def tour_blocks(text: str = README) -> list[tuple[list[str], list[str]]]:
-    """The tour's ``sh`` blocks as (commands, expected output lines of the ``text`` block that
-    follows, if any)."""
+    """The tour's ``sh`` blocks as (commands, the lines of the ``text`` block that follows, if
+    any: what the block's commands print, a line ending in ``...`` a prefix)."""
     section = text.split("\n## A tour\n", 1)[1].split("\n## ", 1)[0]
     blocks = []
     for m in re.finditer(r"```sh\n(.*?)```\n(?:```text\n(.*?)```)?", section, re.S):
@@ -160,18 +160,19 @@ def test_every_tour_command_runs_as_written_and_make_clean_removes_its_output(tm
     work = tmp_path / "tour"
     work.mkdir()
     for cmds, expect in tour_blocks():
+        out = []
         for cmd in cmds:
             p = subprocess.run(["bash", "-c", prelude + cmd], cwd=work, env=env,
                                capture_output=True, text=True, timeout=900)
             assert p.returncode == 0, f"{cmd} -> {p.returncode}\n{p.stdout[-2000:]}\n{p.stderr[-3000:]}"
-            out = (p.stdout + p.stderr).splitlines()
-        for line in expect:       # the output shown belongs to the block's last command
+            out += (p.stdout + p.stderr).splitlines()
+        for line in expect:       # the output shown comes from the block's commands
             if "..." in line:
                 head = line.split("...")[0]
-                assert any(o.startswith(head) for o in out), f"{cmds[-1]}: no line starts {head!r}"
+                assert any(o.startswith(head) for o in out), f"{cmds}: no line starts {head!r}"
             else:
-                assert line in out, f"{cmds[-1]}: the README shows {line!r}, it printed:\n" + \
-                    "\n".join(out[-20:])
+                assert line in out, f"{cmds}: the README shows {line!r}, they printed:\n" + \
+                    "\n".join(o[:300] for o in out[-20:])
     written = sorted(str(q.relative_to(work)) for q in work.rglob("*") if q.is_file())
     assert any(w.startswith("out/") for w in written), written
     assert any(w.startswith("firmware/generated/") for w in written), written

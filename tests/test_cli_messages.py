@@ -1,0 +1,33 @@
+"""Wording of the command line: a bad value in a TOML file is quoted as TOML (``true``,
+``"text"``), the way the user wrote it, not as Python's repr; the firmware summary's lines."""
+from __future__ import annotations
+
+import subprocess
+import sys
+
+import pytest
+
+
+@pytest.mark.parametrize("line,shown", [("grades = true", "notch.grades = true:"),
+                                        ('fc1_hz = "1095"', 'notch.fc1_hz = "1095":'),
+                                        ("fc1_hz = [1.0, 2.0]", "notch.fc1_hz = [1.0, 2.0]:")])
+def test_bad_value_is_quoted_as_toml(tmp_path, line, shown):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text(f"[notch]\n{line}\n")
+    p = subprocess.run([sys.executable, "-m", "codegen", "config", "--config", str(cfg)],
+                       capture_output=True, text=True)
+    assert p.returncode == 2 and p.stdout == ""
+    assert shown in p.stderr and "True" not in p.stderr and "'" not in p.stderr
+    assert len(p.stderr.strip().splitlines()) == 1
+
+
+def test_help_texts_name_nothing_outside_the_repository():
+    import argparse
+    from codegen.cli import build_parser
+    parser = build_parser()
+    sub = next(a for a in parser._actions if isinstance(a, argparse._SubParsersAction))
+    texts = [a.help or "" for a in sub._choices_actions]
+    for p in sub.choices.values():
+        texts += [p.description or ""] + [a.help or "" for a in p._actions]
+    bad = [t for t in texts for s in ("interfaces.md", "../shared", "the issue") if s in t]
+    assert not bad, bad
