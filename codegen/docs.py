@@ -163,8 +163,9 @@ def config_page() -> str:
         section_obj = getattr(cfg, sec, None)
         for key, spec in keys.items():
             default = getattr(section_obj, key, None) if section_obj is not None else None
+            allowed = spec.describe() if hasattr(spec, "describe") else str(spec)
             out.append(f"| `{key}` | {_kind_name(spec)} | {unit_of(key)} | "
-                       f"{_cell(spec.describe())} | `{_cell(_value(default))}` | "
+                       f"{_cell(allowed)} | `{_cell(_value(default))}` | "
                        f"{_cell(key_doc.get(f'{sec}.{key}', ''))} |")
         out.append("")
     checks = _cross_checks_doc()

@@ -1,4 +1,4 @@
-"""The config of interfaces.md section 1: keys, values, validation, the CLI's exit codes."""
+"""The config of docs/config.md: keys, values, validation, the CLI's exit codes."""
 import subprocess
 import sys
 import tomllib
@@ -8,7 +8,7 @@ import pytest
 from codegen.config import (ConfigError, config_from_dict, config_hash, default_config,
                             default_config_text, load_config, to_toml, with_overrides)
 
-# interfaces.md section 1, verbatim values
+# docs/config.md, verbatim values
 INTERFACE_KEYS = {
     "rotor": dict(mass_kg=13.3, J1e_kgm2=0.0138, J2e_kgm2=0.0482, J1z_kgm2=0.0014,
                   J2z_kgm2=0.0946, lm_m=0.06825, ls_m=0.10275, kk_Nm_per_rad=540000.0,

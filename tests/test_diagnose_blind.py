@@ -1,4 +1,4 @@
-"""Blind tests: a seeded generator hides one cause (or none) of interfaces.md section 5 in the
+"""Blind tests: a seeded generator hides one cause (or none) of docs/formats.md in the
 true plant, the virtual rig (``hil.sim.rig``, the compiled firmware in the loop) writes a measurement
 set, and only the directory goes to ``diagnose`` (with the design config the firmware was built
 from). The cause must be named and its parameter recovered within 10 % (a delay within 10 % or

@@ -1,4 +1,4 @@
-"""The diagnose command end to end: JSON on stdout exactly as interfaces.md section 5, the report
+"""The diagnose command end to end: JSON on stdout exactly as docs/formats.md, the report
 and an extended.toml every command accepts; the summary form; the ENV local fit."""
 from __future__ import annotations
 

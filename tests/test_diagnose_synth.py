@@ -1,4 +1,4 @@
-"""A linear discrete closed-loop simulator that writes measurement sets (interfaces.md section 5),
+"""A linear discrete closed-loop simulator that writes measurement sets (docs/formats.md),
 used where the compiled-firmware rig is not needed, and the FRF estimator checked on it.
 
 The loop: ``x[k]`` from ``codegen.model.sampled_plant`` of the TRUE config plus white sensor

@@ -138,9 +138,10 @@ OUTSIDE = ("../shared", "shared/guide", "shared/seed", "interfaces.md")
 
 def test_nothing_points_outside_the_repository():
     files = [ROOT / "README.md", ROOT / "Makefile", ROOT / "pyproject.toml"]
-    for top in ("codegen", "hil", "firmware", "docs", "bench"):
+    for top in ("codegen", "hil", "firmware", "docs", "bench", "tests"):
         files += [p for p in (ROOT / top).rglob("*")
-                  if p.suffix in (".py", ".md", ".toml", ".c", ".h", ".j2") and p.is_file()]
+                  if p.suffix in (".py", ".md", ".toml", ".c", ".h", ".j2") and p.is_file()
+                  and p.name not in ("test_docs.py", "test_cli_messages.py")]   # they hold the words
     bad = [f"{p.relative_to(ROOT)}: {s}" for p in files
            for s in OUTSIDE if s in p.read_text(encoding="utf-8")]
     assert not bad, "\n".join(bad)

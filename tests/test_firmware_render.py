@@ -1,4 +1,4 @@
-"""Generated files: determinism, banner, ABI guard, coefficients.json (interfaces.md section 4),
+"""Generated files: determinism, banner, ABI guard, coefficients.json (docs/formats.md),
 CSV = JSON, design.json, strict compilation of every file, and the `firmware` command."""
 from __future__ import annotations
 
@@ -96,7 +96,7 @@ def test_every_file_compiles_with_strict_flags(firmware_build, tmp_path):
                   str(tmp_path / (src.stem + ".o"))], tmp_path)
         assert p.returncode == 0, p.stderr
         assert p.stderr == ""
-    # a caller including amb_ctrl.h only: static allocation, the macros of interfaces.md 4
+    # a caller including amb_ctrl.h only: static allocation, the macros of docs/c_api.md
     main = tmp_path / "caller.c"
     main.write_text(
         '#include "amb_ctrl.h"\n'

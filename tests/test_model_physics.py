@@ -156,7 +156,7 @@ def test_sampled_plant_integer_delay_equals_zoh_times_z_minus_d():
 
 
 def test_sampled_plant_fractional_delay_against_fine_simulation():
-    """Apply a command sequence through the DAC timing of interfaces.md section 2 with a
+    """Apply a command sequence through the DAC timing of docs/conventions.md with a
     fine-grained exact integration and compare the sampled outputs."""
     cfg = CFG.replace(effects={"delay_s": 3.7e-5})          # tau = 137 us = 1.37 samples
     rpm = 5000.0

@@ -133,6 +133,39 @@ def tour_blocks(text: str = README) -> list[tuple[list[str], list[str]]]:
     return blocks
 
 
+_NUMBER = r"-?\d+(?:\.\d+)?(?:e[-+]?\d+)?"
+
+
+def shows(shown: str, printed: str) -> bool:
+    """Does the README line ``shown`` show the printed line? The text must be equal and every
+    number equal at the precision shown (``11.34`` shows 11.338, ``3.00015e-05`` shows
+    3.0001481e-05); a line ending in ``...`` shows any line it begins."""
+    prefix = shown.endswith("...")
+    text = shown[:-3] if prefix else shown
+    parts = re.split(f"({_NUMBER})", text)
+    pattern = "".join(f"({_NUMBER})" if k % 2 else re.escape(p) for k, p in enumerate(parts))
+    m = re.match(pattern + ("" if prefix else "$"), printed)
+    if not m:
+        return False
+    for want, got in zip(parts[1::2], m.groups()):
+        mant = want.split("e")[0]
+        digits = len(mant.split(".")[1]) if "." in mant else 0
+        fmt = f"{{:.{digits}e}}" if "e" in want else f"{{:.{digits}f}}"
+        if float(fmt.format(float(got))) != float(want):
+            return False
+    return True
+
+
+def test_shown_output_is_compared_at_the_precision_shown():
+    line = '{"delay_s": 3.0001480688449253e-05}, "error_nominal": 11.33815105357177, "n": 12000}'
+    assert shows('{"delay_s": 3.00015e-05}, "error_nominal": 11.34, ...', line)
+    assert shows(line, line)
+    assert not shows('{"delay_s": 3.00016e-05}, "error_nominal": 11.34, ...', line)
+    assert not shows('{"delay_s": 3.00015e-05}, "error_nominal": 11.33, ...', line)
+    assert not shows('{"delay_s": 3.00015e-05}, "error_nominal": 11.34', line)   # not the end
+    assert not shows('{"delay": 3.00015e-05}, ...', line)
+
+
 def test_tour_is_found():
     blocks = tour_blocks()
     cmds = [c for b, _ in blocks for c in b]
@@ -167,12 +200,9 @@ def test_every_tour_command_runs_as_written_and_make_clean_removes_its_output(tm
             assert p.returncode == 0, f"{cmd} -> {p.returncode}\n{p.stdout[-2000:]}\n{p.stderr[-3000:]}"
             out += (p.stdout + p.stderr).splitlines()
         for line in expect:       # the output shown comes from the block's commands
-            if "..." in line:
-                head = line.split("...")[0]
-                assert any(o.startswith(head) for o in out), f"{cmds}: no line starts {head!r}"
-            else:
-                assert line in out, f"{cmds}: the README shows {line!r}, they printed:\n" + \
-                    "\n".join(o[:300] for o in out[-20:])
+            assert any(shows(line, o) for o in out), \
+                f"{cmds}: the README shows {line!r}, they printed:\n" + \
+                "\n".join(o[:300] for o in out[-20:])
     written = sorted(str(q.relative_to(work)) for q in work.rglob("*") if q.is_file())
     assert any(w.startswith("out/") for w in written), written
     assert any(w.startswith("firmware/generated/") for w in written), written

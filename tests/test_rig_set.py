@@ -1,4 +1,4 @@
-"""The virtual rig writes measurement sets exactly as interfaces.md section 5, with the timing of
+"""The virtual rig writes measurement sets exactly as docs/formats.md, with the timing of
 section 2, the firmware built from the design config and the plant from the true config."""
 import subprocess
 import sys

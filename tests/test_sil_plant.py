@@ -1,4 +1,4 @@
-"""The rig plant in stepping form (hil.sim.plant_step): modal form exact, timing of interfaces.md 2.
+"""The rig plant in stepping form (hil.sim.plant_step): modal form exact, timing of docs/conventions.md.
 
 The linear discrete controller used here (codegen.discretize.discrete_controller_ss) is a test
 double of the plant stepper only; the SIL loop itself runs the compiled firmware.
