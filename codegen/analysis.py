@@ -199,20 +199,27 @@ def _mode(s: complex, share: np.ndarray, speed_rpm: float) -> Mode:
                 {g: float(v) for g, v in zip(GROUPS, share)})
 
 
-def _controller_for(cfg: Config, fc1_hz: float | None, sampled: bool, dd=None) -> StateSpace:
-    """The four-channel controller at ``fc1_hz`` (config's if None), discrete or continuous."""
+def _controller_for(cfg: Config, fc1_hz: float | None, sampled: bool, dd=None,
+                    speed_rpm: float = 0.0) -> StateSpace:
+    """The four-channel controller at ``speed_rpm``, discrete or continuous: the schedule's band
+    at that speed (its notch entry and its cross feedback), with the notch at ``fc1_hz``
+    instead if given (an fc1 scan: a hypothetical fixed notch)."""
     if fc1_hz is not None:
         _check_fc1(cfg, fc1_hz)
+    top = cfg.schedule.top_rpm
+    if speed_rpm > top:
+        raise InputError(f"speed_rpm = {speed_rpm:g}: above the schedule's top, "
+                         f"schedule.band_edges_rpm[-1] = {top:g} rpm")
     if sampled:
         dd = discretize(design_controller(cfg)) if dd is None else dd
-        if fc1_hz is None or cfg.notch.grades == 0:
-            return discrete_controller_ss(dd)
-        base = dd.design.channels[0].notch
-        return discrete_controller_ss(dd, notch_sections(base.with_fc1(fc1_hz), dd.fs_hz))
+        notch = None
+        if fc1_hz is not None and cfg.notch.grades > 0:
+            notch = notch_sections(dd.design.channels[0].notch.with_fc1(fc1_hz), dd.fs_hz)
+        return discrete_controller_ss(dd, notch, speed_rpm=speed_rpm)
     d = design_controller(cfg)
     if fc1_hz is not None:
         d = d.with_fc1(fc1_hz)
-    return controller_ss(d)
+    return controller_ss(d, speed_rpm)
 
 
 def _check_fc1(cfg: Config, fc1_hz: float) -> None:
@@ -248,7 +255,7 @@ def closed_loop(cfg: Config, speed_rpm: float, fc1_hz: float | None = None,
         True: the DSP loop (ZOH, compute delay, effects.delay_s); False: the continuous loop.
     """
     return feedback_closed_loop(_plant_for(cfg, speed_rpm, sampled),
-                                _controller_for(cfg, fc1_hz, sampled))
+                                _controller_for(cfg, fc1_hz, sampled, speed_rpm=speed_rpm))
 
 
 def _to_s(ev: np.ndarray, dt_s: float | None) -> np.ndarray:
@@ -493,7 +500,7 @@ class _SweepEngine:
         self.sampled = sampled
         self.dd = discretize(design_controller(cfg)) if sampled else None
         self._plants: dict[float, StateSpace] = {}
-        self._ctrls: dict[float | None, StateSpace] = {}
+        self._ctrls: dict[tuple, StateSpace] = {}
         self._layout: _Layout | None = None
 
     def plant(self, speed_rpm: float) -> StateSpace:
@@ -502,14 +509,21 @@ class _SweepEngine:
             self._plants[key] = _plant_for(self.cfg, key, self.sampled)
         return self._plants[key]
 
-    def ctrl(self, fc1_hz: float | None) -> StateSpace:
-        key = None if fc1_hz is None else float(fc1_hz)
+    def ctrl(self, fc1_hz: float | None, speed_rpm: float = 0.0) -> StateSpace:
+        """The controller at ``speed_rpm`` (cached per notch and cross gain: without cross
+        feedback one controller serves every speed of a band)."""
+        f = None if fc1_hz is None else float(fc1_hz)
+        sc = self.cfg.schedule
+        band = sc.band_of(min(float(speed_rpm), sc.top_rpm))
+        cross = sc.cross_fraction[band] * float(speed_rpm)
+        key = (f, None if f is not None else band, cross)
         if key not in self._ctrls:
-            self._ctrls[key] = _controller_for(self.cfg, key, self.sampled, self.dd)
+            self._ctrls[key] = _controller_for(self.cfg, f, self.sampled, self.dd,
+                                               speed_rpm=float(speed_rpm))
         return self._ctrls[key]
 
     def matrix(self, speed_rpm: float, fc1_hz: float | None) -> tuple[np.ndarray, _Layout]:
-        P, K = self.plant(speed_rpm), self.ctrl(fc1_hz)
+        P, K = self.plant(speed_rpm), self.ctrl(fc1_hz, speed_rpm)
         n, q = P.A.shape[0], K.A.shape[0]
         A = np.empty((n + q, n + q))
         A[:n, :n] = P.A - P.B @ K.D @ P.C

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import hashlib
+import json
 import math
 import tomllib
 from dataclasses import dataclass, fields
@@ -18,7 +19,8 @@ from typing import Any, Mapping
 from .errors import ConfigError
 
 __all__ = [
-    "Config", "Rotor", "Bearing", "Controller", "Notch", "Effects", "ConfigError",
+    "Config", "Rotor", "Bearing", "Controller", "Notch", "Effects", "Schedule", "Uncertainty",
+    "Synthesis", "DesignSource", "ConfigError", "table_index", "MAX_BANDS", "MIN_SPEED_FACTOR",
     "default_config", "default_config_text", "load_config", "config_from_dict", "to_toml",
     "with_overrides", "parse_override", "config_hash",
 ]
@@ -28,18 +30,37 @@ INF = math.inf
 
 @dataclass(frozen=True)
 class Spec:
-    """Type and allowed range of one key: lo <(=) value <(=) hi."""
+    """Type and allowed range of one key.
+
+    ``kind`` is ``float``, ``int``, ``str`` (one of ``choices``, or free text if none are given)
+    or ``tuple`` (a list of ``min_len`` .. ``max_len`` numbers, each in the range; stored as a
+    tuple of floats). Numbers: ``lo <(=) value <(=) hi``.
+    """
     kind: type
     lo: float = -INF
     hi: float = INF
     lo_open: bool = False
     hi_open: bool = False
+    choices: tuple[str, ...] = ()
+    min_len: int = 1
+    max_len: int = 64
 
-    def describe(self) -> str:
+    def range_text(self) -> str:
         lo = "(" if self.lo_open else "["
         hi = ")" if self.hi_open else "]"
+        return f"{lo}{_fmt(self.lo)}, {_fmt(self.hi)}{hi}"
+
+    def describe(self) -> str:
+        if self.kind is str:
+            if self.choices:
+                return "one of " + ", ".join(f'"{c}"' for c in self.choices)
+            return "a string"
+        if self.kind is tuple:
+            n = (f"{self.min_len}" if self.min_len == self.max_len
+                 else f"{self.min_len} to {self.max_len}")
+            return f"a list of {n} numbers, each in {self.range_text()}"
         name = "an integer" if self.kind is int else "a number"
-        return f"{name} in {lo}{_fmt(self.lo)}, {_fmt(self.hi)}{hi}"
+        return f"{name} in {self.range_text()}"
 
 
 def _fmt(v: float) -> str:
@@ -50,6 +71,8 @@ def _fmt(v: float) -> str:
     return f"{v:g}"
 
 
+MAX_BANDS = 32                        # speed bands of the schedule (the firmware's table)
+MIN_SPEED_FACTOR = 1.2                # the schedule reaches at least 1.2 x rotor.max_speed_rpm
 POS = dict(lo=0.0, lo_open=True)      # strictly positive
 NONNEG = dict(lo=0.0)                 # zero or positive
 
@@ -101,6 +124,27 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         "second_mode_hz": Spec(float, lo=0.0, hi=1e6),
         "second_mode_damping_ratio": Spec(float, lo=0.0, hi=1.0),
         "second_mode_gain_per_kg": Spec(float, lo=-1e6, hi=1e6),
+    },
+    "schedule": {
+        "band_edges_rpm": Spec(tuple, lo=0.0, hi=1e6, min_len=2, max_len=MAX_BANDS + 1),
+        "fc1_offset_hz": Spec(tuple, lo=-1e6, hi=1e6, min_len=1, max_len=MAX_BANDS),
+        "cross_fraction": Spec(tuple, lo=0.0, hi=2.0, min_len=1, max_len=MAX_BANDS),
+    },
+    "uncertainty": {
+        "kk_rel": Spec(float, lo=0.0, hi=0.5, hi_open=True),
+        "kv_factor_min": Spec(float, **POS, hi=1.0),
+        "kv_factor_max": Spec(float, lo=1.0, hi=1e3),
+    },
+    "synthesis": {
+        "speed_factor": Spec(float, lo=MIN_SPEED_FACTOR, hi=4.0),
+        "speed_step_rpm": Spec(float, **POS, hi=1e6),
+        "bands": Spec(int, lo=1, hi=MAX_BANDS),
+        "peak_nominal_max": Spec(float, lo=1.0, lo_open=True, hi=100.0),
+        "peak_uncertain_max": Spec(float, lo=1.0, lo_open=True, hi=100.0),
+    },
+    "design": {
+        "method": Spec(str, choices=("manual", "synthesized")),
+        "model_hash": Spec(str),
     },
 }
 
@@ -195,8 +239,59 @@ class Effects:
     second_mode_gain_per_kg: float
 
 
+@dataclass(frozen=True)
+class Schedule:
+    """The speed schedule: band ``k`` covers ``[band_edges_rpm[k], band_edges_rpm[k+1])`` (the last
+    band includes its top edge, the schedule's top ``AMB_SPEED_MAX_RPM``) with the notch centre
+    ``notch.fc1_hz + fc1_offset_hz[k]`` and the cross feedback ``cross_fraction[k]``."""
+    band_edges_rpm: tuple[float, ...]
+    fc1_offset_hz: tuple[float, ...]
+    cross_fraction: tuple[float, ...]
+
+    @property
+    def n_bands(self) -> int:
+        return len(self.band_edges_rpm) - 1
+
+    @property
+    def top_rpm(self) -> float:
+        return self.band_edges_rpm[-1]
+
+    def band_of(self, speed_rpm: float) -> int:
+        """The band a speed falls in (0 .. n_bands - 1); ValueError outside 0 .. top."""
+        e = self.band_edges_rpm
+        if not 0.0 <= speed_rpm <= e[-1]:
+            raise ValueError(f"speed {speed_rpm:g} rpm outside the schedule 0 .. {e[-1]:g} rpm")
+        for k in range(self.n_bands - 1, -1, -1):
+            if speed_rpm >= e[k]:
+                return k
+        return 0
+
+
+@dataclass(frozen=True)
+class Uncertainty:
+    kk_rel: float
+    kv_factor_min: float
+    kv_factor_max: float
+
+
+@dataclass(frozen=True)
+class Synthesis:
+    speed_factor: float
+    speed_step_rpm: float
+    bands: int
+    peak_nominal_max: float
+    peak_uncertain_max: float
+
+
+@dataclass(frozen=True)
+class DesignSource:
+    method: str
+    model_hash: str
+
+
 SECTION_TYPES = {"rotor": Rotor, "bearing": Bearing, "controller": Controller,
-                 "notch": Notch, "effects": Effects}
+                 "notch": Notch, "effects": Effects, "schedule": Schedule,
+                 "uncertainty": Uncertainty, "synthesis": Synthesis, "design": DesignSource}
 
 
 @dataclass(frozen=True)
@@ -206,6 +301,10 @@ class Config:
     controller: Controller
     notch: Notch
     effects: Effects
+    schedule: Schedule
+    uncertainty: Uncertainty
+    synthesis: Synthesis
+    design: DesignSource
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
         return {name: dataclasses.asdict(getattr(self, name)) for name in SECTION_TYPES}
@@ -220,25 +319,58 @@ class Config:
         return config_from_dict(d)
 
 
-def _check_value(sec: str, key: str, value: Any, source: str) -> float | int:
-    spec = SCHEMA[sec][key]
-    where = f"{source}: " if source else ""
+def _toml_text(v: Any) -> str:
+    """A value as the user would write it in TOML (for messages)."""
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_text(x) for x in v) + "]"
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, str):
+        return json.dumps(v)
+    return repr(v)
+
+
+def _check_number(spec: Spec, value: Any, name: str, where: str) -> float | int:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise ConfigError(f"{where}{sec}.{key} = {value!r}: expected {spec.describe()}")
+        raise ConfigError(f"{where}{name} = {_toml_text(value)}: expected {spec.describe()}")
     if spec.kind is int:
         if isinstance(value, float):
             if not value.is_integer():
-                raise ConfigError(f"{where}{sec}.{key} = {value!r}: expected {spec.describe()}")
+                raise ConfigError(f"{where}{name} = {_toml_text(value)}: expected "
+                                  f"{spec.describe()}")
             value = int(value)
     else:
         value = float(value)
     if not math.isfinite(value):
-        raise ConfigError(f"{where}{sec}.{key} = {value!r}: expected {spec.describe()}")
+        raise ConfigError(f"{where}{name} = {_toml_text(value)}: expected {spec.describe()}")
     bad_lo = value <= spec.lo if spec.lo_open else value < spec.lo
     bad_hi = value >= spec.hi if spec.hi_open else value > spec.hi
     if bad_lo or bad_hi:
-        raise ConfigError(f"{where}{sec}.{key} = {value!r} is out of range: expected {spec.describe()}")
+        raise ConfigError(f"{where}{name} = {_toml_text(value)} is out of range: expected "
+                          f"{spec.describe()}")
     return value
+
+
+def _check_value(sec: str, key: str, value: Any, source: str) -> float | int | str | tuple:
+    spec = SCHEMA[sec][key]
+    where = f"{source}: " if source else ""
+    name = f"{sec}.{key}"
+    if spec.kind is str:
+        if not isinstance(value, str) or (spec.choices and value not in spec.choices):
+            raise ConfigError(f"{where}{name} = {_toml_text(value)}: expected {spec.describe()}")
+        return value
+    if spec.kind is tuple:
+        if not isinstance(value, (list, tuple)) or not spec.min_len <= len(value) <= spec.max_len:
+            raise ConfigError(f"{where}{name} = {_toml_text(value)}: expected {spec.describe()}")
+        item = Spec(float, spec.lo, spec.hi, spec.lo_open, spec.hi_open)
+        out = []
+        for i, v in enumerate(value):
+            try:
+                out.append(_check_number(item, v, f"{name}[{i}]", where))
+            except ConfigError as exc:
+                raise ConfigError(f"{exc} ({name} must be {spec.describe()})") from None
+        return tuple(out)
+    return _check_number(spec, value, name, where)
 
 
 def config_from_dict(data: Mapping[str, Any], source: str = "", base: Config | None = None) -> Config:
@@ -300,15 +432,85 @@ def _cross_check(cfg: Config, where: str) -> None:
     if c.integral_corner_hz >= nyq:
         raise ConfigError(f"{where}controller.integral_corner_hz = {c.integral_corner_hz:g} must "
                           f"be below Nyquist, fs/2 = {nyq:g} Hz")
+    _check_notch_grid(cfg, where)
+    _check_schedule(cfg, where)
     r, e = cfg.rotor, cfg.effects
     top = e.kk_drop_at_rated * (r.max_speed_rpm / r.rated_speed_rpm) ** 2
     if top >= 1.0:
         raise ConfigError(f"{where}effects.kk_drop_at_rated = {e.kk_drop_at_rated:g} makes kk <= 0 "
                           f"at rotor.max_speed_rpm = {r.max_speed_rpm:g}; allowed: below "
                           f"{(r.rated_speed_rpm / r.max_speed_rpm) ** 2:g}")
+    u = cfg.uncertainty
+    if cfg.synthesis.peak_uncertain_max < cfg.synthesis.peak_nominal_max:
+        raise ConfigError(f"{where}synthesis.peak_uncertain_max = "
+                          f"{cfg.synthesis.peak_uncertain_max:g} must be >= "
+                          f"synthesis.peak_nominal_max = {cfg.synthesis.peak_nominal_max:g}")
+    if u.kv_factor_min > u.kv_factor_max:
+        raise ConfigError(f"{where}uncertainty.kv_factor_min = {u.kv_factor_min:g} must be <= "
+                          f"uncertainty.kv_factor_max = {u.kv_factor_max:g}")
     if e.second_mode_hz == 0.0 and e.second_mode_gain_per_kg != 0.0:
         raise ConfigError(f"{where}effects.second_mode_gain_per_kg = {e.second_mode_gain_per_kg:g} "
                           f"needs effects.second_mode_hz > 0")
+
+
+def table_index(n: Notch, fc1_hz: float) -> int | None:
+    """The index of ``fc1_hz`` on the board's notch table grid, or None if it is not on it
+    (within 1e-6 of a step)."""
+    k = (fc1_hz - n.table_fc1_min_hz) / n.table_fc1_step_hz
+    i = int(round(k))
+    if abs(k - i) > 1e-6 or not 0 <= i <= len(n.table_fc1_hz()) - 1:
+        return None
+    return i
+
+
+def _grid_hint(n: Notch, fc1_hz: float) -> str:
+    grid = n.table_fc1_hz()
+    lo = max([f for f in grid if f <= fc1_hz], default=None)
+    hi = min([f for f in grid if f >= fc1_hz], default=None)
+    near = " or ".join(f"{f:g}" for f in (lo, hi) if f is not None)
+    return (f"the board's notch table holds {grid[0]:g} .. {grid[-1]:g} Hz in steps of "
+            f"{n.table_fc1_step_hz:g} Hz (notch.table_fc1_min_hz/max_hz/step_hz)"
+            + (f": use {near}, or change the table" if near else ": change the table"))
+
+
+def _check_notch_grid(cfg: Config, where: str) -> None:
+    """Analysis, SIL and firmware use one and the same controller: a notch centre the board's
+    table cannot hold is refused, never replaced by the nearest entry."""
+    n = cfg.notch
+    if table_index(n, n.fc1_hz) is None:
+        raise ConfigError(f"{where}notch.fc1_hz = {n.fc1_hz:g} is not on the board's notch table; "
+                          f"{_grid_hint(n, n.fc1_hz)}")
+
+
+def _check_schedule(cfg: Config, where: str) -> None:
+    sc, n, r = cfg.schedule, cfg.notch, cfg.rotor
+    e = sc.band_edges_rpm
+    nb = len(e) - 1
+    if e[0] != 0.0:
+        raise ConfigError(f"{where}schedule.band_edges_rpm = {_toml_text(e)}: the first edge must "
+                          f"be 0 (the schedule starts at standstill)")
+    if any(b <= a for a, b in zip(e[:-1], e[1:])):
+        raise ConfigError(f"{where}schedule.band_edges_rpm = {_toml_text(e)}: edges must increase "
+                          f"strictly")
+    need = MIN_SPEED_FACTOR * r.max_speed_rpm
+    if e[-1] < need - 1e-9:
+        raise ConfigError(f"{where}schedule.band_edges_rpm = {_toml_text(e)}: the last edge (the "
+                          f"schedule's top) must be >= {MIN_SPEED_FACTOR:g} x rotor.max_speed_rpm "
+                          f"= {need:g} rpm")
+    for key in ("fc1_offset_hz", "cross_fraction"):
+        v = getattr(sc, key)
+        if len(v) != nb:
+            raise ConfigError(f"{where}schedule.{key} = {_toml_text(v)}: needs one value per band, "
+                              f"{nb} (schedule.band_edges_rpm has {len(e)} edges)")
+    if sc.fc1_offset_hz[0] != 0.0:
+        raise ConfigError(f"{where}schedule.fc1_offset_hz[0] = {sc.fc1_offset_hz[0]:g}: band 0 "
+                          f"(standstill) uses notch.fc1_hz itself; allowed: 0")
+    for k, off in enumerate(sc.fc1_offset_hz):
+        f = n.fc1_hz + off
+        if table_index(n, f) is None:
+            raise ConfigError(f"{where}schedule.fc1_offset_hz[{k}] = {off:g}: band {k}'s notch "
+                              f"centre notch.fc1_hz + offset = {f:g} Hz is not on the board's "
+                              f"notch table; {_grid_hint(n, f)}")
 
 
 _DEFAULT: Config | None = None
@@ -363,7 +565,8 @@ def parse_override(text: str) -> tuple[str, str, float]:
     try:
         value = tomllib.loads(f"v = {rhs.strip()}")["v"]
     except tomllib.TOMLDecodeError:
-        raise ConfigError(f"--set {text!r}: value {rhs.strip()!r} is not a number") from None
+        raise ConfigError(f"--set {text!r}: value {rhs.strip()!r} is not a TOML value (a number, "
+                          f"a quoted string or a list such as [0.0, 0.1])") from None
     return sec, key, value
 
 
@@ -379,10 +582,13 @@ def with_overrides(cfg: Config, overrides: list[str]) -> Config:
 def _toml_value(v: Any) -> str:
     if isinstance(v, bool):
         return "true" if v else "false"
+    if isinstance(v, str):
+        return json.dumps(v)                 # a TOML basic string
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
     if isinstance(v, int):
         return str(v)
-    r = repr(float(v))
-    return r
+    return repr(float(v))
 
 
 def to_toml(cfg: Config, header: str = "") -> str:

@@ -23,6 +23,30 @@ Notch (eq. 7)
 ``G_nf(s) = (s^2 + w1^2) / (s^2 + (w2/Q)(1 - k) s + w2^2)``, ``w1 = 2 pi fc1``, ``w2 =
 omega2_ratio * w1``. Its gain is ``(w1/w2)^2`` at DC and 1 at high frequency; the null is at w1.
 If the circuit values are known, ``w1 = 1/(C sqrt(3 R1 R2))`` (:func:`fc1_from_circuit`).
+
+Gyroscopic cross feedback and the speed schedule
+------------------------------------------------
+The rigid rotor tilts as ``J theta'' + H [[0, 1], [-1, 0]] theta' = M`` in the paper's
+coordinates ``theta = (beta, -alpha)``, with ``H = (J1z + J2z) Omega`` below the ENV (the disk
+follows the axis), ``M_beta = (f_xa - f_xb) lm`` and ``M_-alpha = (f_ya - f_yb) lm``. The
+sensors read the tilt as ``x_a - x_b = 2 ls beta``. To cancel a share ``c`` of the gyroscopic
+moment, each plane's two currents get the other plane's tilt rate in antiphase:
+
+    out_xa -= kc (D'_ya - D'_yb)      out_ya += kc (D'_xa - D'_xb)
+    out_xb += kc (D'_ya - D'_yb)      out_yb -= kc (D'_xa - D'_xb)
+
+(``out`` the controller output before the feedback sign, ``v = -out``), with
+``kc = c H / (4 ki lm ls)`` (A per m/s) and ``D'_j`` channel j's own filtered derivative
+``s/(1 + s/wd)`` of its notch output: the cross path passes through the notches, so it adds no
+ENV excitation that the notches do not also remove (a cross derivative that bypasses them
+destabilizes the ENV), and it costs no filter states of its own. The gain is proportional to
+speed within a band. The coupling is skew (x -> y with +kc, y -> x with -kc), so the loop keeps
+its rotational symmetry.
+
+The speed schedule (``[schedule]``) splits 0 .. top into bands; band k has the notch centre
+``notch.fc1_hz + fc1_offset_hz[k]`` (an entry of the board's table) and the share
+``cross_fraction[k]``. The notch's shape (Q, k, omega2/omega1, grades) and the PID are the same
+in every band: the board's table is one cascade shape swept in fc1.
 """
 from __future__ import annotations
 
@@ -33,10 +57,11 @@ import numpy as np
 
 from .config import Config
 from .lti import StateSpace, block_diag, series, tf2ss_small
-from .model import CHANNELS
+from .model import CHANNELS, rpm_to_rad_s
 
-__all__ = ["PidDesign", "NotchDesign", "ChannelDesign", "Design", "design_controller",
-           "fc1_from_circuit", "pid_ss", "notch_tf", "channel_ss", "controller_ss"]
+__all__ = ["PidDesign", "NotchDesign", "ChannelDesign", "Band", "Design", "design_controller",
+           "fc1_from_circuit", "pid_ss", "notch_tf", "channel_ss", "controller_ss",
+           "cross_gain_A_per_m_s", "cross_matrix"]
 
 
 @dataclass(frozen=True)
@@ -83,14 +108,58 @@ class ChannelDesign:
 
 
 @dataclass(frozen=True)
+class Band:
+    """One band of the speed schedule: ``speed_min_rpm <= speed < speed_max_rpm`` (the last band
+    includes its top), its notch centre and its cross-feedback share."""
+    index: int
+    speed_min_rpm: float
+    speed_max_rpm: float
+    fc1_hz: float
+    cross_fraction: float
+
+
+@dataclass(frozen=True)
 class Design:
-    """The continuous design of all four channels, with the config it came from."""
+    """The continuous design of all four channels and the speed schedule, with the config it
+    came from. ``channels`` hold the standstill design (band 0's notch)."""
     config: Config
     channels: tuple[ChannelDesign, ...]
+    schedule: tuple[Band, ...] = ()
 
     def with_fc1(self, fc1_hz: float) -> "Design":
+        """The same design with every channel's notch at ``fc1_hz`` and one band for every
+        speed with the standstill band's cross feedback share (a hypothetical fixed notch, for
+        fc1 scans)."""
+        sched = tuple(replace(b, fc1_hz=float(fc1_hz)) for b in self.schedule)
         return replace(self, channels=tuple(replace(c, notch=c.notch.with_fc1(fc1_hz))
-                                            for c in self.channels))
+                                            for c in self.channels), schedule=sched)
+
+    def band(self, speed_rpm: float) -> Band:
+        """The schedule's band at ``speed_rpm`` (ValueError outside 0 .. the schedule's top)."""
+        return self.schedule[self.config.schedule.band_of(speed_rpm)]
+
+    def cross_gain_A_per_m_s(self, speed_rpm: float) -> float:
+        """``kc`` of the band at ``speed_rpm`` (see the module doc), A per m/s."""
+        return cross_gain_A_per_m_s(self.config, self.band(speed_rpm).cross_fraction, speed_rpm)
+
+
+def cross_gain_A_per_m_s(cfg: Config, fraction: float, speed_rpm: float) -> float:
+    """``kc = c (J1z + J2z) Omega / (4 ki lm ls)``: the cross-feedback gain that compensates the
+    share ``fraction`` of the rigid gyroscopic moment at ``speed_rpm``, A per m/s of sensor
+    velocity difference (module doc)."""
+    r, b = cfg.rotor, cfg.bearing
+    H = (r.J1z_kgm2 + r.J2z_kgm2) * rpm_to_rad_s(speed_rpm)
+    return fraction * H / (4.0 * b.ki_N_per_A * r.lm_m * r.ls_m)
+
+
+def cross_matrix(ratio: float) -> np.ndarray:
+    """The 4x4 map from the channels' derivative parts ``D_j`` (xa, xb, ya, yb) to the cross
+    terms of the outputs, for ``ratio = kc / kd`` (the derivative parts are ``kd D'_j``)."""
+    r = float(ratio)
+    return np.array([[0.0, 0.0, -r, r],
+                     [0.0, 0.0, r, -r],
+                     [r, -r, 0.0, 0.0],
+                     [-r, r, 0.0, 0.0]])
 
 
 def fc1_from_circuit(R1_ohm: float, R2_ohm: float, C_F: float) -> float:
@@ -113,10 +182,19 @@ def design_notch(cfg: Config) -> NotchDesign:
     return NotchDesign(n.fc1_hz, n.q_factor, n.feedback_k, n.omega2_ratio, n.grades)
 
 
+def design_schedule(cfg: Config) -> tuple[Band, ...]:
+    sc = cfg.schedule
+    e = sc.band_edges_rpm
+    return tuple(Band(k, e[k], e[k + 1], cfg.notch.fc1_hz + sc.fc1_offset_hz[k],
+                      sc.cross_fraction[k]) for k in range(sc.n_bands))
+
+
 def design_controller(cfg: Config) -> Design:
-    """PID + notch cascade for each channel (xa, xb, ya, yb); identical for a symmetric rotor."""
+    """PID + notch cascade for each channel (xa, xb, ya, yb; identical for a symmetric rotor) and
+    the speed schedule of the config (its bands' notch centres and cross-feedback shares)."""
     pid, notch = design_pid(cfg), design_notch(cfg)
-    return Design(cfg, tuple(ChannelDesign(ch, pid, notch) for ch in CHANNELS))
+    return Design(cfg, tuple(ChannelDesign(ch, pid, notch) for ch in CHANNELS),
+                  design_schedule(cfg))
 
 
 def notch_tf(notch: NotchDesign) -> tuple[np.ndarray, np.ndarray]:
@@ -126,28 +204,35 @@ def notch_tf(notch: NotchDesign) -> tuple[np.ndarray, np.ndarray]:
             np.array([1.0, w2 / notch.q_factor * (1.0 - notch.feedback_k), w2 * w2]))
 
 
-def pid_ss(pid: PidDesign) -> StateSpace:
+def pid_ss(pid: PidDesign, d_output: bool = False) -> StateSpace:
     """Continuous PID, sensor displacement (m) in, current (A) out, positive sign
-    (the loop applies ``v = -K y``). States: integrator (if Ki > 0), derivative filter."""
+    (the loop applies ``v = -K y``). States: integrator (if Ki > 0), derivative filter.
+    ``d_output=True`` adds a second output, the derivative part ``Kd s/(1 + s/wd) x`` alone (A),
+    for the cross feedback."""
     wd = 2.0 * math.pi * pid.derivative_filter_hz
     kd = pid.kd_As_per_m
     if pid.ki_A_per_ms > 0:
         A = np.diag([0.0, -wd])
         B = np.array([[1.0], [1.0]])
         C = np.array([[pid.ki_A_per_ms, -kd * wd * wd]])
+        Cd = np.array([[0.0, -kd * wd * wd]])
         states = ("pid.int", "pid.dfilt")
     else:
         A = np.array([[-wd]])
         B = np.array([[1.0]])
         C = np.array([[-kd * wd * wd]])
+        Cd = C.copy()
         states = ("pid.dfilt",)
     D = np.array([[pid.kp_A_per_m + kd * wd]])
-    return StateSpace(A, B, C, D, states, ("x_m",), ("i_A",))
+    if not d_output:
+        return StateSpace(A, B, C, D, states, ("x_m",), ("i_A",))
+    return StateSpace(A, B, np.vstack([C, Cd]), np.vstack([D, [[kd * wd]]]), states, ("x_m",),
+                      ("i_A", "d_A"))
 
 
-def channel_ss(ch: ChannelDesign) -> StateSpace:
-    """One channel, continuous: the notch cascade then the PID."""
-    sys = pid_ss(ch.pid)
+def channel_ss(ch: ChannelDesign, d_output: bool = False) -> StateSpace:
+    """One channel, continuous: the notch cascade then the PID (``d_output``: see :func:`pid_ss`)."""
+    sys = pid_ss(ch.pid, d_output)
     if ch.notch.grades > 0:
         num, den = notch_tf(ch.notch)
         cascade = tf2ss_small(num, den, name="notch0.")
@@ -157,6 +242,26 @@ def channel_ss(ch: ChannelDesign) -> StateSpace:
     return sys
 
 
-def controller_ss(design: Design) -> StateSpace:
-    """All four channels (decentralized), continuous, sensors (m) in, currents (A) out."""
-    return block_diag([channel_ss(c) for c in design.channels], [c.name for c in design.channels])
+def mix_cross(channels: StateSpace, ratio: float) -> StateSpace:
+    """Four channels with outputs ``(i_j, D_j)`` interleaved per channel -> four outputs
+    ``i_j + sum_k cross_matrix(ratio)[j, k] D_k`` (A)."""
+    M = np.zeros((4, 8))
+    M[:, 0::2] = np.eye(4)
+    M[:, 1::2] = cross_matrix(ratio)
+    names = tuple(o for o in channels.outputs[0::2])
+    return StateSpace(channels.A, channels.B, M @ channels.C, M @ channels.D, channels.states,
+                      channels.inputs, names, channels.dt_s)
+
+
+def controller_ss(design: Design, speed_rpm: float = 0.0) -> StateSpace:
+    """All four channels, continuous, sensors (m) in, currents (A) out, at ``speed_rpm``: the
+    band's notch and its gyroscopic cross feedback (module doc). At standstill, or with no
+    cross feedback, the channels are decentralized."""
+    b = design.band(speed_rpm) if design.schedule else None
+    d = design if b is None else design.with_fc1(b.fc1_hz)
+    kc = 0.0 if b is None else cross_gain_A_per_m_s(design.config, b.cross_fraction, speed_rpm)
+    if kc == 0.0:
+        return block_diag([channel_ss(c) for c in d.channels], [c.name for c in d.channels])
+    sys = block_diag([channel_ss(c, d_output=True) for c in d.channels],
+                     [c.name for c in d.channels])
+    return mix_cross(sys, kc / d.channels[0].pid.kd_As_per_m)

@@ -12,6 +12,12 @@ Choices (documented, tested in tests/test_discretize.py)
   the same direction); derivative ``Kd s/(1 + s/wd)`` by plain Tustin (``c = 2/Ts``) as a
   first-order section ``D[k] = -d_a1 D[k-1] + d_b (e[k] - e[k-1])``. Output saturated to the
   DAC range.
+* Cross feedback (:mod:`codegen.design`): the outputs get ``cross_matrix(kc/kd) @ D[k]``, the
+  channels' own derivative parts of the same sample, with ``kc`` of the band at the speed; the
+  firmware computes every channel's ``D[k]`` first, then the outputs.
+* Schedule: each band points at an entry of the board's notch table (its fc1 on the table
+  grid, :func:`codegen.config.table_index`); the default entry (after ``amb_ctrl_init``, speed
+  0) is band 0's, i.e. ``notch.fc1_hz`` exactly.
 """
 from __future__ import annotations
 
@@ -20,11 +26,12 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .config import Config
-from .design import ChannelDesign, Design, NotchDesign, PidDesign, notch_tf
+from .config import Config, table_index
+from .design import (Design, NotchDesign, PidDesign, cross_gain_A_per_m_s, mix_cross,
+                     notch_tf)
 from .lti import StateSpace, block_diag, series, tf2ss_small
 
-__all__ = ["Biquad", "DiscretePid", "DiscreteChannel", "NotchEntry", "DiscreteDesign",
+__all__ = ["Biquad", "DiscretePid", "DiscreteChannel", "NotchEntry", "DiscreteBand", "DiscreteDesign",
            "bilinear_biquad", "notch_sections", "discretize_pid", "discretize",
            "discrete_channel_ss", "discrete_controller_ss", "sos_response"]
 
@@ -62,18 +69,43 @@ class NotchEntry:
 
 
 @dataclass(frozen=True)
+class DiscreteBand:
+    """One band of the speed schedule on the board: its speeds (rpm), its entry of the notch
+    table, and its cross-feedback share (the gain at a speed is
+    :meth:`DiscreteDesign.cross_ratio`)."""
+    index: int
+    speed_min_rpm: float
+    speed_max_rpm: float
+    notch_index: int
+    fc1_hz: float
+    cross_fraction: float
+
+
+@dataclass(frozen=True)
 class DiscreteDesign:
-    """The sampled-data design: per channel the default notch cascade and PID, and the board's
-    notch table (the same cascade for every fc1 on the table grid)."""
+    """The sampled-data design: per channel the default notch cascade and PID, the board's
+    notch table (the same cascade for every fc1 on the table grid) and the speed schedule."""
     design: Design
     fs_hz: float
     channels: tuple[DiscreteChannel, ...]
     notch_table: tuple[NotchEntry, ...]
     default_index: int
+    schedule: tuple[DiscreteBand, ...] = ()
 
     @property
     def config(self) -> Config:
         return self.design.config
+
+    def band(self, speed_rpm: float) -> DiscreteBand:
+        """The band at ``speed_rpm`` (ValueError outside 0 .. the schedule's top)."""
+        return self.schedule[self.config.schedule.band_of(speed_rpm)]
+
+    def cross_ratio(self, speed_rpm: float, band: DiscreteBand | None = None) -> float:
+        """``kc / kd`` at ``speed_rpm`` in ``band`` (the band of the speed if None): the share
+        of the channels' derivative parts that crosses to the other plane."""
+        b = self.band(speed_rpm) if band is None else band
+        kc = cross_gain_A_per_m_s(self.config, b.cross_fraction, speed_rpm)
+        return kc / self.design.channels[0].pid.kd_As_per_m
 
 
 def bilinear_biquad(num_s, den_s, c: float) -> Biquad:
@@ -115,6 +147,13 @@ def discretize_pid(pid: PidDesign, cfg: Config) -> DiscretePid:
                        pid.integrator_limit_A, out_lim)
 
 
+def _table_index(cfg: Config, fc1_hz: float, what: str) -> int:
+    i = table_index(cfg.notch, fc1_hz)
+    if i is None:      # the config refuses such values; a hand-built Design may not
+        raise ValueError(f"{what}: fc1 = {fc1_hz:g} Hz is not on the board's notch table")
+    return i
+
+
 def discretize(design: Design) -> DiscreteDesign:
     cfg = design.config
     fs = cfg.controller.fs_hz
@@ -123,28 +162,38 @@ def discretize(design: Design) -> DiscreteDesign:
     base = design.channels[0].notch
     grid = cfg.notch.table_fc1_hz()
     table = tuple(NotchEntry(i, f, notch_sections(base.with_fc1(f), fs)) for i, f in enumerate(grid))
-    default_index = int(np.argmin([abs(f - base.fc1_hz) for f in grid]))
-    return DiscreteDesign(design, fs, chans, table, default_index)
+    default_index = _table_index(cfg, base.fc1_hz, "notch.fc1_hz")
+    sched = tuple(DiscreteBand(b.index, b.speed_min_rpm, b.speed_max_rpm,
+                               _table_index(cfg, b.fc1_hz, f"schedule band {b.index}"), b.fc1_hz,
+                               b.cross_fraction) for b in design.schedule)
+    return DiscreteDesign(design, fs, chans, table, default_index, sched)
 
 
-def _pid_discrete_ss(p: DiscretePid, dt_s: float) -> StateSpace:
-    """Linear (unsaturated) discrete PID. States: integrator I[k-1], D[k-1], e[k-1]."""
+def _pid_discrete_ss(p: DiscretePid, dt_s: float, d_output: bool = False) -> StateSpace:
+    """Linear (unsaturated) discrete PID. States: integrator I[k-1], D[k-1], e[k-1].
+    ``d_output=True`` adds the derivative part ``D[k]`` (A) as a second output."""
     kiT, db, da = p.ki_ts_A_per_m, p.d_b_A_per_m, p.d_a1
     A = np.array([[1.0, 0.0, 0.0], [0.0, -da, -db], [0.0, 0.0, 0.0]])
     B = np.array([[kiT], [db], [1.0]])
     C = np.array([[1.0, -da, -db]])
     D = np.array([[p.kp_A_per_m + kiT + db]])
+    Cd = np.array([[0.0, -da, -db]])
+    Dd = np.array([[db]])
     states = ("pid.int", "pid.d", "pid.e1")
     if kiT == 0.0:
-        A, B, C = A[1:, 1:], B[1:], C[:, 1:]
+        A, B, C, Cd = A[1:, 1:], B[1:], C[:, 1:], Cd[:, 1:]
         states = states[1:]
-    return StateSpace(A, B, C, D, states, ("x_m",), ("i_A",), dt_s)
+    if not d_output:
+        return StateSpace(A, B, C, D, states, ("x_m",), ("i_A",), dt_s)
+    return StateSpace(A, B, np.vstack([C, Cd]), np.vstack([D, Dd]), states, ("x_m",),
+                      ("i_A", "d_A"), dt_s)
 
 
-def discrete_channel_ss(ch: DiscreteChannel, dt_s: float, notch: tuple[Biquad, ...] | None = None
-                        ) -> StateSpace:
-    """One channel, discrete and linear: notch sections (``notch`` overrides) then the PID."""
-    sys = _pid_discrete_ss(ch.pid, dt_s)
+def discrete_channel_ss(ch: DiscreteChannel, dt_s: float, notch: tuple[Biquad, ...] | None = None,
+                        d_output: bool = False) -> StateSpace:
+    """One channel, discrete and linear: notch sections (``notch`` overrides) then the PID
+    (``d_output``: see :func:`_pid_discrete_ss`)."""
+    sys = _pid_discrete_ss(ch.pid, dt_s, d_output)
     sections = ch.notch if notch is None else notch
     if sections:
         casc = tf2ss_small(sections[0].b, sections[0].a, dt_s, "notch0.")
@@ -154,12 +203,27 @@ def discrete_channel_ss(ch: DiscreteChannel, dt_s: float, notch: tuple[Biquad, .
     return sys
 
 
-def discrete_controller_ss(dd: DiscreteDesign, notch: tuple[Biquad, ...] | None = None
-                           ) -> StateSpace:
-    """All four channels, discrete, sensors (m) in, commands (A) out, positive sign."""
+def discrete_controller_ss(dd: DiscreteDesign, notch: tuple[Biquad, ...] | None = None,
+                           speed_rpm: float | None = None) -> StateSpace:
+    """All four channels, discrete, sensors (m) in, commands (A) out, positive sign.
+
+    ``speed_rpm=None``: the standstill controller (band 0's notch, no cross feedback), as after
+    ``amb_ctrl_init``. With a speed: the band of that speed, its notch entry and its cross
+    feedback at that speed, as after ``amb_ctrl_set_speed(speed)``. ``notch`` overrides the
+    notch sections (a manual ``amb_ctrl_set_notch``, or an fc1 scan)."""
     dt = 1.0 / dd.fs_hz
-    return block_diag([discrete_channel_ss(c, dt, notch) for c in dd.channels],
-                      [c.name for c in dd.channels])
+    ratio = 0.0
+    if speed_rpm is not None and dd.schedule:
+        band = dd.band(speed_rpm)
+        if notch is None:
+            notch = dd.notch_table[band.notch_index].sections
+        ratio = dd.cross_ratio(speed_rpm, band)
+    names = [c.name for c in dd.channels]
+    if ratio == 0.0:
+        return block_diag([discrete_channel_ss(c, dt, notch) for c in dd.channels], names)
+    sys = block_diag([discrete_channel_ss(c, dt, notch, d_output=True) for c in dd.channels],
+                     names)
+    return mix_cross(sys, ratio)
 
 
 def sos_response(sections: tuple[Biquad, ...], f_hz: np.ndarray, fs_hz: float) -> np.ndarray:

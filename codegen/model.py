@@ -52,7 +52,13 @@ def kk_at_speed(rotor: Rotor, effects: Effects, speed_rpm: float) -> float:
     """Disk-axis stiffness at a speed, with the speed-softening effect:
     ``kk(Omega) = kk * (1 - s * (Omega/Omega_rated)^2)``, in Nm/rad."""
     s = effects.kk_drop_at_rated
-    return rotor.kk_Nm_per_rad * (1.0 - s * (speed_rpm / rotor.rated_speed_rpm) ** 2)
+    kk = rotor.kk_Nm_per_rad * (1.0 - s * (speed_rpm / rotor.rated_speed_rpm) ** 2)
+    if kk <= 0.0:       # the config allows it to max_speed_rpm; a model above that may not hold
+        from .errors import InputError
+        raise InputError(f"effects.kk_drop_at_rated = {s:g} makes kk <= 0 at {speed_rpm:g} rpm "
+                         f"(above rotor.max_speed_rpm the softening law cannot be extrapolated "
+                         f"that far): allowed below {(rotor.rated_speed_rpm / speed_rpm) ** 2:g}")
+    return kk
 
 
 def eq6_matrices(rotor: Rotor, speed_rpm: float, kk_Nm_per_rad: float | None = None):

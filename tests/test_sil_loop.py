@@ -188,8 +188,8 @@ def test_notch_table_scan_follows_the_analysis_damping():
     """Fig. 13 in SIL on a table that reaches past the stable band: one continuous run through
     the entries with amb_ctrl_set_notch; the ENV band amplitude stays at the noise-driven level
     where the analysis damps the ENV well and explodes where it does not."""
-    cfg = CFG.replace(notch={"table_fc1_min_hz": 1000.0, "table_fc1_max_hz": 1400.0,
-                             "table_fc1_step_hz": 20.0})
+    cfg = CFG.replace(notch={"fc1_hz": 1100.0, "table_fc1_min_hz": 1000.0,
+                             "table_fc1_max_hz": 1400.0, "table_fc1_step_hz": 20.0})
     ns = E.notch_table_scan(cfg)
     good = ns.analysis_zeta > 0.001
     assert good.sum() >= 5 and (ns.analysis_zeta < 0).any()
