@@ -129,6 +129,7 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         "band_edges_rpm": Spec(tuple, lo=0.0, hi=1e6, min_len=2, max_len=MAX_BANDS + 1),
         "fc1_offset_hz": Spec(tuple, lo=-1e6, hi=1e6, min_len=1, max_len=MAX_BANDS),
         "cross_fraction": Spec(tuple, lo=0.0, hi=2.0, min_len=1, max_len=MAX_BANDS),
+        "cross_stiffness_per_s": Spec(tuple, lo=0.0, hi=1e4, min_len=1, max_len=MAX_BANDS),
     },
     "uncertainty": {
         "kk_rel": Spec(float, lo=0.0, hi=0.5, hi_open=True),
@@ -243,10 +244,12 @@ class Effects:
 class Schedule:
     """The speed schedule: band ``k`` covers ``[band_edges_rpm[k], band_edges_rpm[k+1])`` (the last
     band includes its top edge, the schedule's top ``AMB_SPEED_MAX_RPM``) with the notch centre
-    ``notch.fc1_hz + fc1_offset_hz[k]`` and the cross feedback ``cross_fraction[k]``."""
+    ``notch.fc1_hz + fc1_offset_hz[k]`` and the cross feedback ``cross_fraction[k]`` (tilt rate)
+    and ``cross_stiffness_per_s[k]`` (tilt angle)."""
     band_edges_rpm: tuple[float, ...]
     fc1_offset_hz: tuple[float, ...]
     cross_fraction: tuple[float, ...]
+    cross_stiffness_per_s: tuple[float, ...]
 
     @property
     def n_bands(self) -> int:
@@ -497,7 +500,7 @@ def _check_schedule(cfg: Config, where: str) -> None:
         raise ConfigError(f"{where}schedule.band_edges_rpm = {_toml_text(e)}: the last edge (the "
                           f"schedule's top) must be >= {MIN_SPEED_FACTOR:g} x rotor.max_speed_rpm "
                           f"= {need:g} rpm")
-    for key in ("fc1_offset_hz", "cross_fraction"):
+    for key in ("fc1_offset_hz", "cross_fraction", "cross_stiffness_per_s"):
         v = getattr(sc, key)
         if len(v) != nb:
             raise ConfigError(f"{where}schedule.{key} = {_toml_text(v)}: needs one value per band, "

@@ -29,24 +29,36 @@ Gyroscopic cross feedback and the speed schedule
 The rigid rotor tilts as ``J theta'' + H [[0, 1], [-1, 0]] theta' = M`` in the paper's
 coordinates ``theta = (beta, -alpha)``, with ``H = (J1z + J2z) Omega`` below the ENV (the disk
 follows the axis), ``M_beta = (f_xa - f_xb) lm`` and ``M_-alpha = (f_ya - f_yb) lm``. The
-sensors read the tilt as ``x_a - x_b = 2 ls beta``. To cancel a share ``c`` of the gyroscopic
-moment, each plane's two currents get the other plane's tilt rate in antiphase:
+sensors read the tilt as ``x_a - x_b = 2 ls beta``. Each plane's two currents get the other
+plane's tilt signals in antiphase:
 
-    out_xa -= kc (D'_ya - D'_yb)      out_ya += kc (D'_xa - D'_xb)
-    out_xb += kc (D'_ya - D'_yb)      out_yb -= kc (D'_xa - D'_xb)
+    out_xa -= X_y     out_xb += X_y     out_ya += X_x     out_yb -= X_x
+    X_p = kc (D'_pa - D'_pb) + kcp (E_pa - E_pb)
 
-(``out`` the controller output before the feedback sign, ``v = -out``), with
-``kc = c H / (4 ki lm ls)`` (A per m/s) and ``D'_j`` channel j's own filtered derivative
-``s/(1 + s/wd)`` of its notch output: the cross path passes through the notches, so it adds no
-ENV excitation that the notches do not also remove (a cross derivative that bypasses them
-destabilizes the ENV), and it costs no filter states of its own. The gain is proportional to
-speed within a band. The coupling is skew (x -> y with +kc, y -> x with -kc), so the loop keeps
-its rotational symmetry.
+(``out`` the controller output before the feedback sign, ``v = -out``; ``E_j`` channel j's
+notch output and ``D'_j`` its own filtered derivative ``s/(1 + s/wd)`` of it), which applies
+the moments ``M_beta = 4 ki lm ls (kc gamma' + kcp gamma)`` and ``M_gamma = -4 ki lm ls (kc
+beta' + kcp beta)``. With
+
+    kc  = c H / (4 ki lm ls)    (A per m/s)       the share c of the gyroscopic moment H theta'
+    kcp = -g H / (4 ki lm ls)   (A per m)         a cross-coupled stiffness g H (Nm/rad)
+
+the rate part cancels the share ``c`` of the gyroscopic coupling (the nutation and precession
+move back toward the conical mode), and the angle part, a cross-coupled stiffness, acts as
+damping on one whirl sense and anti-damping on the other, in proportion to ``1/frequency``:
+with ``g > 0`` it damps the backward precession (a few Hz at top speed, where the bearings'
+derivative damping fades as ``1/Omega``) and barely touches the forward nutation (hundreds of
+Hz) or the ENV. Both gains are proportional to speed within a band. The cross path passes
+through the notches (it reuses the PID's own notched signals), so it adds no ENV excitation
+that the notches do not also remove (a cross derivative that bypasses them destabilizes the
+ENV), and it costs no filter states of its own. The coupling is skew (x -> y with +, y -> x
+with -), so the loop keeps its rotational symmetry.
 
 The speed schedule (``[schedule]``) splits 0 .. top into bands; band k has the notch centre
-``notch.fc1_hz + fc1_offset_hz[k]`` (an entry of the board's table) and the share
-``cross_fraction[k]``. The notch's shape (Q, k, omega2/omega1, grades) and the PID are the same
-in every band: the board's table is one cascade shape swept in fc1.
+``notch.fc1_hz + fc1_offset_hz[k]`` (an entry of the board's table) and the cross shares
+``cross_fraction[k]`` (c) and ``cross_stiffness_per_s[k]`` (g). The notch's shape (Q, k,
+omega2/omega1, grades) and the PID are the same in every band: the board's table is one
+cascade shape swept in fc1.
 """
 from __future__ import annotations
 
@@ -61,7 +73,7 @@ from .model import CHANNELS, rpm_to_rad_s
 
 __all__ = ["PidDesign", "NotchDesign", "ChannelDesign", "Band", "Design", "design_controller",
            "fc1_from_circuit", "pid_ss", "notch_tf", "channel_ss", "controller_ss",
-           "cross_gain_A_per_m_s", "cross_matrix"]
+           "cross_gain_A_per_m_s", "cross_gains", "cross_matrix", "mix_cross"]
 
 
 @dataclass(frozen=True)
@@ -116,6 +128,7 @@ class Band:
     speed_max_rpm: float
     fc1_hz: float
     cross_fraction: float
+    cross_stiffness_per_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -127,9 +140,8 @@ class Design:
     schedule: tuple[Band, ...] = ()
 
     def with_fc1(self, fc1_hz: float) -> "Design":
-        """The same design with every channel's notch at ``fc1_hz`` and one band for every
-        speed with the standstill band's cross feedback share (a hypothetical fixed notch, for
-        fc1 scans)."""
+        """The same design with every channel's notch, and every band's, at ``fc1_hz`` (a
+        hypothetical fixed notch, for fc1 scans); the cross feedback stays the bands'."""
         sched = tuple(replace(b, fc1_hz=float(fc1_hz)) for b in self.schedule)
         return replace(self, channels=tuple(replace(c, notch=c.notch.with_fc1(fc1_hz))
                                             for c in self.channels), schedule=sched)
@@ -138,18 +150,33 @@ class Design:
         """The schedule's band at ``speed_rpm`` (ValueError outside 0 .. the schedule's top)."""
         return self.schedule[self.config.schedule.band_of(speed_rpm)]
 
-    def cross_gain_A_per_m_s(self, speed_rpm: float) -> float:
-        """``kc`` of the band at ``speed_rpm`` (see the module doc), A per m/s."""
-        return cross_gain_A_per_m_s(self.config, self.band(speed_rpm).cross_fraction, speed_rpm)
+    def cross_gains(self, speed_rpm: float) -> tuple[float, float]:
+        """``(kc, kcp)`` of the band at ``speed_rpm`` (module doc): A per m/s, A per m."""
+        b = self.band(speed_rpm)
+        return cross_gains(self.config, b.cross_fraction, b.cross_stiffness_per_s, speed_rpm)
+
+
+def _gyro_scale(cfg: Config, speed_rpm: float) -> float:
+    """``H / (4 ki lm ls)`` at ``speed_rpm``, ``H = (J1z + J2z) Omega``: A per m/s of sensor
+    velocity difference per unit share of the gyroscopic moment."""
+    r, b = cfg.rotor, cfg.bearing
+    H = (r.J1z_kgm2 + r.J2z_kgm2) * rpm_to_rad_s(speed_rpm)
+    return H / (4.0 * b.ki_N_per_A * r.lm_m * r.ls_m)
 
 
 def cross_gain_A_per_m_s(cfg: Config, fraction: float, speed_rpm: float) -> float:
     """``kc = c (J1z + J2z) Omega / (4 ki lm ls)``: the cross-feedback gain that compensates the
     share ``fraction`` of the rigid gyroscopic moment at ``speed_rpm``, A per m/s of sensor
     velocity difference (module doc)."""
-    r, b = cfg.rotor, cfg.bearing
-    H = (r.J1z_kgm2 + r.J2z_kgm2) * rpm_to_rad_s(speed_rpm)
-    return fraction * H / (4.0 * b.ki_N_per_A * r.lm_m * r.ls_m)
+    return fraction * _gyro_scale(cfg, speed_rpm)
+
+
+def cross_gains(cfg: Config, fraction: float, stiffness_per_s: float, speed_rpm: float
+                ) -> tuple[float, float]:
+    """``(kc, kcp)``: the rate gain (A per m/s) and the angle gain ``kcp = -g H / (4 ki lm ls)``
+    (A per m) of the cross feedback at ``speed_rpm`` (module doc)."""
+    G = _gyro_scale(cfg, speed_rpm)
+    return fraction * G, -stiffness_per_s * G
 
 
 def cross_matrix(ratio: float) -> np.ndarray:
@@ -186,7 +213,8 @@ def design_schedule(cfg: Config) -> tuple[Band, ...]:
     sc = cfg.schedule
     e = sc.band_edges_rpm
     return tuple(Band(k, e[k], e[k + 1], cfg.notch.fc1_hz + sc.fc1_offset_hz[k],
-                      sc.cross_fraction[k]) for k in range(sc.n_bands))
+                      sc.cross_fraction[k], sc.cross_stiffness_per_s[k])
+                 for k in range(sc.n_bands))
 
 
 def design_controller(cfg: Config) -> Design:
@@ -204,11 +232,11 @@ def notch_tf(notch: NotchDesign) -> tuple[np.ndarray, np.ndarray]:
             np.array([1.0, w2 / notch.q_factor * (1.0 - notch.feedback_k), w2 * w2]))
 
 
-def pid_ss(pid: PidDesign, d_output: bool = False) -> StateSpace:
+def pid_ss(pid: PidDesign, cross_outputs: bool = False) -> StateSpace:
     """Continuous PID, sensor displacement (m) in, current (A) out, positive sign
     (the loop applies ``v = -K y``). States: integrator (if Ki > 0), derivative filter.
-    ``d_output=True`` adds a second output, the derivative part ``Kd s/(1 + s/wd) x`` alone (A),
-    for the cross feedback."""
+    ``cross_outputs=True`` adds two outputs for the cross feedback: the derivative part
+    ``Kd s/(1 + s/wd) x`` and the proportional part ``Kp x`` alone (A)."""
     wd = 2.0 * math.pi * pid.derivative_filter_hz
     kd = pid.kd_As_per_m
     if pid.ki_A_per_ms > 0:
@@ -224,15 +252,17 @@ def pid_ss(pid: PidDesign, d_output: bool = False) -> StateSpace:
         Cd = C.copy()
         states = ("pid.dfilt",)
     D = np.array([[pid.kp_A_per_m + kd * wd]])
-    if not d_output:
+    if not cross_outputs:
         return StateSpace(A, B, C, D, states, ("x_m",), ("i_A",))
-    return StateSpace(A, B, np.vstack([C, Cd]), np.vstack([D, [[kd * wd]]]), states, ("x_m",),
-                      ("i_A", "d_A"))
+    return StateSpace(A, B, np.vstack([C, Cd, np.zeros_like(C)]),
+                      np.vstack([D, [[kd * wd]], [[pid.kp_A_per_m]]]), states, ("x_m",),
+                      ("i_A", "d_A", "p_A"))
 
 
-def channel_ss(ch: ChannelDesign, d_output: bool = False) -> StateSpace:
-    """One channel, continuous: the notch cascade then the PID (``d_output``: see :func:`pid_ss`)."""
-    sys = pid_ss(ch.pid, d_output)
+def channel_ss(ch: ChannelDesign, cross_outputs: bool = False) -> StateSpace:
+    """One channel, continuous: the notch cascade then the PID (``cross_outputs``: see
+    :func:`pid_ss`)."""
+    sys = pid_ss(ch.pid, cross_outputs)
     if ch.notch.grades > 0:
         num, den = notch_tf(ch.notch)
         cascade = tf2ss_small(num, den, name="notch0.")
@@ -242,13 +272,15 @@ def channel_ss(ch: ChannelDesign, d_output: bool = False) -> StateSpace:
     return sys
 
 
-def mix_cross(channels: StateSpace, ratio: float) -> StateSpace:
-    """Four channels with outputs ``(i_j, D_j)`` interleaved per channel -> four outputs
-    ``i_j + sum_k cross_matrix(ratio)[j, k] D_k`` (A)."""
-    M = np.zeros((4, 8))
-    M[:, 0::2] = np.eye(4)
-    M[:, 1::2] = cross_matrix(ratio)
-    names = tuple(o for o in channels.outputs[0::2])
+def mix_cross(channels: StateSpace, ratio_d: float, ratio_p: float) -> StateSpace:
+    """Four channels with outputs ``(i_j, D_j, P_j)`` interleaved per channel (derivative and
+    proportional parts) -> four outputs ``i_j + sum_k X[j, k] (ratio_d D_k + ratio_p P_k)``
+    (A), ``X = cross_matrix(1)``: ``ratio_d = kc / kd``, ``ratio_p = kcp / kp``."""
+    M = np.zeros((4, 12))
+    M[:, 0::3] = np.eye(4)
+    M[:, 1::3] = cross_matrix(ratio_d)
+    M[:, 2::3] = cross_matrix(ratio_p)
+    names = tuple(o for o in channels.outputs[0::3])
     return StateSpace(channels.A, channels.B, M @ channels.C, M @ channels.D, channels.states,
                       channels.inputs, names, channels.dt_s)
 
@@ -259,9 +291,10 @@ def controller_ss(design: Design, speed_rpm: float = 0.0) -> StateSpace:
     cross feedback, the channels are decentralized."""
     b = design.band(speed_rpm) if design.schedule else None
     d = design if b is None else design.with_fc1(b.fc1_hz)
-    kc = 0.0 if b is None else cross_gain_A_per_m_s(design.config, b.cross_fraction, speed_rpm)
-    if kc == 0.0:
-        return block_diag([channel_ss(c) for c in d.channels], [c.name for c in d.channels])
-    sys = block_diag([channel_ss(c, d_output=True) for c in d.channels],
-                     [c.name for c in d.channels])
-    return mix_cross(sys, kc / d.channels[0].pid.kd_As_per_m)
+    kc, kcp = (0.0, 0.0) if b is None else design.cross_gains(speed_rpm)
+    names = [c.name for c in d.channels]
+    if kc == 0.0 and kcp == 0.0:
+        return block_diag([channel_ss(c) for c in d.channels], names)
+    sys = block_diag([channel_ss(c, cross_outputs=True) for c in d.channels], names)
+    pid = d.channels[0].pid
+    return mix_cross(sys, kc / pid.kd_As_per_m, kcp / pid.kp_A_per_m)

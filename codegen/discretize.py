@@ -12,9 +12,10 @@ Choices (documented, tested in tests/test_discretize.py)
   the same direction); derivative ``Kd s/(1 + s/wd)`` by plain Tustin (``c = 2/Ts``) as a
   first-order section ``D[k] = -d_a1 D[k-1] + d_b (e[k] - e[k-1])``. Output saturated to the
   DAC range.
-* Cross feedback (:mod:`codegen.design`): the outputs get ``cross_matrix(kc/kd) @ D[k]``, the
-  channels' own derivative parts of the same sample, with ``kc`` of the band at the speed; the
-  firmware computes every channel's ``D[k]`` first, then the outputs.
+* Cross feedback (:mod:`codegen.design`): the outputs get ``cross_matrix(1) @ (kc/kd D[k] +
+  kcp/kp P[k])``, the channels' own derivative parts and proportional parts (``kp e[k]``) of the
+  same sample, with ``(kc, kcp)`` of the band at the speed; the firmware computes every
+  channel's notch output and derivative node first, then the outputs.
 * Schedule: each band points at an entry of the board's notch table (its fc1 on the table
   grid, :func:`codegen.config.table_index`); the default entry (after ``amb_ctrl_init``, speed
   0) is band 0's, i.e. ``notch.fc1_hz`` exactly.
@@ -27,8 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from .config import Config, table_index
-from .design import (Design, NotchDesign, PidDesign, cross_gain_A_per_m_s, mix_cross,
-                     notch_tf)
+from .design import Design, NotchDesign, PidDesign, cross_gains, mix_cross, notch_tf
 from .lti import StateSpace, block_diag, series, tf2ss_small
 
 __all__ = ["Biquad", "DiscretePid", "DiscreteChannel", "NotchEntry", "DiscreteBand", "DiscreteDesign",
@@ -79,6 +79,7 @@ class DiscreteBand:
     notch_index: int
     fc1_hz: float
     cross_fraction: float
+    cross_stiffness_per_s: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -100,12 +101,19 @@ class DiscreteDesign:
         """The band at ``speed_rpm`` (ValueError outside 0 .. the schedule's top)."""
         return self.schedule[self.config.schedule.band_of(speed_rpm)]
 
-    def cross_ratio(self, speed_rpm: float, band: DiscreteBand | None = None) -> float:
-        """``kc / kd`` at ``speed_rpm`` in ``band`` (the band of the speed if None): the share
-        of the channels' derivative parts that crosses to the other plane."""
+    def cross_ratios(self, speed_rpm: float, band: DiscreteBand | None = None
+                     ) -> tuple[float, float]:
+        """``(kc / kd, kcp / kp)`` at ``speed_rpm`` in ``band`` (the band of the speed if None):
+        the shares of the channels' derivative and proportional parts that cross to the other
+        plane."""
         b = self.band(speed_rpm) if band is None else band
-        kc = cross_gain_A_per_m_s(self.config, b.cross_fraction, speed_rpm)
-        return kc / self.design.channels[0].pid.kd_As_per_m
+        kc, kcp = cross_gains(self.config, b.cross_fraction, b.cross_stiffness_per_s, speed_rpm)
+        pid = self.design.channels[0].pid
+        return kc / pid.kd_As_per_m, kcp / pid.kp_A_per_m
+
+    def cross_ratio(self, speed_rpm: float, band: DiscreteBand | None = None) -> float:
+        """``kc / kd`` alone (see :meth:`cross_ratios`)."""
+        return self.cross_ratios(speed_rpm, band)[0]
 
 
 def bilinear_biquad(num_s, den_s, c: float) -> Biquad:
@@ -165,35 +173,37 @@ def discretize(design: Design) -> DiscreteDesign:
     default_index = _table_index(cfg, base.fc1_hz, "notch.fc1_hz")
     sched = tuple(DiscreteBand(b.index, b.speed_min_rpm, b.speed_max_rpm,
                                _table_index(cfg, b.fc1_hz, f"schedule band {b.index}"), b.fc1_hz,
-                               b.cross_fraction) for b in design.schedule)
+                               b.cross_fraction, b.cross_stiffness_per_s)
+                  for b in design.schedule)
     return DiscreteDesign(design, fs, chans, table, default_index, sched)
 
 
-def _pid_discrete_ss(p: DiscretePid, dt_s: float, d_output: bool = False) -> StateSpace:
+def _pid_discrete_ss(p: DiscretePid, dt_s: float, cross_outputs: bool = False) -> StateSpace:
     """Linear (unsaturated) discrete PID. States: integrator I[k-1], D[k-1], e[k-1].
-    ``d_output=True`` adds the derivative part ``D[k]`` (A) as a second output."""
+    ``cross_outputs=True`` adds the derivative part ``D[k]`` and the proportional part
+    ``kp e[k]`` (A) as second and third outputs (for the cross feedback)."""
     kiT, db, da = p.ki_ts_A_per_m, p.d_b_A_per_m, p.d_a1
     A = np.array([[1.0, 0.0, 0.0], [0.0, -da, -db], [0.0, 0.0, 0.0]])
     B = np.array([[kiT], [db], [1.0]])
     C = np.array([[1.0, -da, -db]])
     D = np.array([[p.kp_A_per_m + kiT + db]])
     Cd = np.array([[0.0, -da, -db]])
-    Dd = np.array([[db]])
+    Cp = np.zeros((1, 3))
     states = ("pid.int", "pid.d", "pid.e1")
     if kiT == 0.0:
-        A, B, C, Cd = A[1:, 1:], B[1:], C[:, 1:], Cd[:, 1:]
+        A, B, C, Cd, Cp = A[1:, 1:], B[1:], C[:, 1:], Cd[:, 1:], Cp[:, 1:]
         states = states[1:]
-    if not d_output:
+    if not cross_outputs:
         return StateSpace(A, B, C, D, states, ("x_m",), ("i_A",), dt_s)
-    return StateSpace(A, B, np.vstack([C, Cd]), np.vstack([D, Dd]), states, ("x_m",),
-                      ("i_A", "d_A"), dt_s)
+    return StateSpace(A, B, np.vstack([C, Cd, Cp]), np.vstack([D, [[db]], [[p.kp_A_per_m]]]),
+                      states, ("x_m",), ("i_A", "d_A", "p_A"), dt_s)
 
 
 def discrete_channel_ss(ch: DiscreteChannel, dt_s: float, notch: tuple[Biquad, ...] | None = None,
-                        d_output: bool = False) -> StateSpace:
+                        cross_outputs: bool = False) -> StateSpace:
     """One channel, discrete and linear: notch sections (``notch`` overrides) then the PID
-    (``d_output``: see :func:`_pid_discrete_ss`)."""
-    sys = _pid_discrete_ss(ch.pid, dt_s, d_output)
+    (``cross_outputs``: see :func:`_pid_discrete_ss`)."""
+    sys = _pid_discrete_ss(ch.pid, dt_s, cross_outputs)
     sections = ch.notch if notch is None else notch
     if sections:
         casc = tf2ss_small(sections[0].b, sections[0].a, dt_s, "notch0.")
@@ -212,18 +222,18 @@ def discrete_controller_ss(dd: DiscreteDesign, notch: tuple[Biquad, ...] | None 
     feedback at that speed, as after ``amb_ctrl_set_speed(speed)``. ``notch`` overrides the
     notch sections (a manual ``amb_ctrl_set_notch``, or an fc1 scan)."""
     dt = 1.0 / dd.fs_hz
-    ratio = 0.0
+    rd = rp = 0.0
     if speed_rpm is not None and dd.schedule:
         band = dd.band(speed_rpm)
         if notch is None:
             notch = dd.notch_table[band.notch_index].sections
-        ratio = dd.cross_ratio(speed_rpm, band)
+        rd, rp = dd.cross_ratios(speed_rpm, band)
     names = [c.name for c in dd.channels]
-    if ratio == 0.0:
+    if rd == 0.0 and rp == 0.0:
         return block_diag([discrete_channel_ss(c, dt, notch) for c in dd.channels], names)
-    sys = block_diag([discrete_channel_ss(c, dt, notch, d_output=True) for c in dd.channels],
-                     names)
-    return mix_cross(sys, ratio)
+    sys = block_diag([discrete_channel_ss(c, dt, notch, cross_outputs=True)
+                      for c in dd.channels], names)
+    return mix_cross(sys, rd, rp)
 
 
 def sos_response(sections: tuple[Biquad, ...], f_hz: np.ndarray, fs_hz: float) -> np.ndarray:

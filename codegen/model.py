@@ -13,6 +13,10 @@ Conventions (interfaces.md section 2)
   ``[x_xa, x_xb, x_ya, x_yb]`` (m). Bearing/sensor ``a`` sits at +lm/+ls on z, ``b`` at -lm/-ls.
 * Actuator: ``f_j = ki * i_coil_j + kx * x_bearing_j``; the coil current follows the command
   through a first-order amplifier lag with corner ``amplifier_bandwidth_hz``.
+* State layout: the rotor's states (12, or 16 with the second mode) come first; every state
+  after them (amplifier currents, and any per-channel effect) is per channel, in blocks of four
+  in channel order, and so is the sampled plant's delay line. :func:`symmetric_split` relies on
+  it (and checks it numerically).
 * Timing: the command computed from sample k is held (ZOH) over ``[t_{k+d}, t_{k+d+1})``,
   ``d = compute_delay_samples``, then delayed by ``effects.delay_s``. The sampled-data plant
   below represents that total delay exactly (integer part as a delay line, fractional part by
@@ -21,6 +25,8 @@ Conventions (interfaces.md section 2)
 from __future__ import annotations
 
 import math
+from dataclasses import dataclass
+
 import numpy as np
 from scipy.linalg import expm
 
@@ -30,7 +36,7 @@ from .lti import DelayLine, StateSpace
 __all__ = [
     "CHANNELS", "ROTOR_STATES", "SENSOR_OUTPUTS", "FORCE_INPUTS", "StateSpace",
     "rpm_to_rad_s", "kk_at_speed", "rotor_model", "eq6_matrices", "continuous_plant",
-    "sampled_plant", "loop_delay_s", "hold_integrals",
+    "sampled_plant", "loop_delay_s", "hold_integrals", "ModalPlant", "symmetric_split",
 ]
 
 CHANNELS = ("xa", "xb", "ya", "yb")
@@ -233,3 +239,108 @@ def sampled_plant(cfg: Config, speed_rpm: float, effects: bool = True,
     states = cont.states + tuple(f"v_{c}_A[k-{k}]" for k in range(1, L + 1) for c in CHANNELS)
     return StateSpace(Ad, Bd, Cd, np.zeros((4, m)), states, CURRENT_INPUTS, SENSOR_OUTPUTS, ts,
                       line)
+
+
+# --------------------------------------------------------------------------- modal (symmetric) form
+
+# Rotor states in the paper's order: (plane, role) with role "t" (translation) or "r" (tilt);
+# the y-plane partner of each x-plane state follows from the order below.
+_ROTOR_ROLES = {"x_m": ("x", "t"), "y_m": ("y", "t"), "xdot_m_per_s": ("x", "t"),
+                "ydot_m_per_s": ("y", "t"), "beta_rad": ("x", "r"),
+                "minus_alpha_rad": ("y", "r"), "betadot_rad_per_s": ("x", "r"),
+                "minus_alphadot_rad_per_s": ("y", "r"), "beta_disk_rad": ("x", "r"),
+                "minus_alpha_disk_rad": ("y", "r"), "betadot_disk_rad_per_s": ("x", "r"),
+                "minus_alphadot_disk_rad_per_s": ("y", "r"), "q_x": ("x", "t"),
+                "q_y": ("y", "t"), "qdot_x": ("x", "t"), "qdot_y": ("y", "t")}
+
+
+@dataclass(frozen=True)
+class ModalPlant:
+    """The sampled plant of a symmetric rotor split into its two independent parts.
+
+    The rotor is symmetric about its centre (bearings and sensors at +-lm, +-ls) and
+    axisymmetric, and the four channels are alike, so in the coordinates
+    ``t = (a + b)/2`` (translation) and ``r = (a - b)/2`` (tilt) of each plane the plant is
+    block diagonal: the translation (no gyroscopic coupling: the same real system in x and y)
+    and the tilt, whose x and y planes couple gyroscopically; in the whirl coordinate
+    ``rho = x + j y`` the tilt is one complex SISO system (``rho' = (P + jG) rho``), with
+    forward whirl at positive frequencies. Inputs ``u_t = (u_a + u_b)/2``, ``u_r = (u_a - u_b)/2``
+    (A), outputs ``y_t = (y_a + y_b)/2``, ``y_r = (y_a - y_b)/2`` (m). A channel's response is
+    ``G_aa = (G_t + G_r)/2`` with the x-plane operator of the tilt
+    ``G_r(w) = (G_rho(w) + conj(G_rho(-w)))/2``.
+
+    ``trans`` and ``tilt`` are ``(A, B, C, D)`` tuples (tilt complex), discrete with
+    ``dt_s``.
+    """
+    trans: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    tilt: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
+    dt_s: float | None
+    speed_rpm: float
+
+
+def _split_transform(states: tuple[str, ...], n_rotor: int) -> tuple[np.ndarray, list, list]:
+    """Rows of T (new = T old) and the index lists of the four blocks [t_x, t_y, r_x, r_y]."""
+    n = len(states)
+    rows: dict[tuple[str, str], list[np.ndarray]] = {(p, r): [] for p in "xy" for r in "tr"}
+    for i, name in enumerate(states[:n_rotor]):
+        plane, role = _ROTOR_ROLES[name]
+        v = np.zeros(n)
+        v[i] = 1.0
+        rows[(plane, role)].append(v)
+    rest = n - n_rotor
+    if rest % 4:
+        raise RuntimeError("states after the rotor's must come in blocks of four channels")
+    for blk in range(rest // 4):
+        base = n_rotor + 4 * blk
+        for plane, (a, b) in (("x", (0, 1)), ("y", (2, 3))):
+            for role, sgn in (("t", 1.0), ("r", -1.0)):
+                v = np.zeros(n)
+                v[base + a], v[base + b] = 0.5, 0.5 * sgn
+                rows[(plane, role)].append(v)
+    order = [("x", "t"), ("y", "t"), ("x", "r"), ("y", "r")]
+    T = np.vstack([np.vstack(rows[k]) for k in order])
+    sizes = [len(rows[k]) for k in order]
+    edges = np.cumsum([0] + sizes)
+    return T, [np.arange(edges[k], edges[k + 1]) for k in range(4)], sizes
+
+
+def symmetric_split(ss: StateSpace, cfg: Config, speed_rpm: float) -> ModalPlant:
+    """The translation and tilt parts of a plant from :func:`continuous_plant` or
+    :func:`sampled_plant` of ``cfg`` (see :class:`ModalPlant`); raises if the plant is not
+    symmetric (unequal channels, or a state layout that breaks the module's convention)."""
+    n_rotor = 16 if cfg.effects.second_mode_hz > 0.0 else 12
+    T, (tx, ty, rx, ry), _ = _split_transform(ss.states, n_rotor)
+    Ti = np.linalg.inv(T)
+    Mu = np.array([[0.5, 0.5, 0, 0], [0, 0, 0.5, 0.5], [0.5, -0.5, 0, 0], [0, 0, 0.5, -0.5]])
+    Mu_inv = np.linalg.inv(Mu)
+    A = T @ ss.A @ Ti
+    B = T @ ss.B @ Mu_inv
+    C = Mu @ ss.C @ Ti
+    D = Mu @ ss.D @ Mu_inv
+    blocks = [tx, ty, rx, ry]
+    scale = max(np.abs(A).max(), 1e-300)
+    # block structure: translation x/y equal and uncoupled, tilt [[P, -G], [G, P]], no t-r coupling
+    off = 0.0
+    for i, bi in enumerate(blocks):
+        for j, bj in enumerate(blocks):
+            if {i, j} in ({0, 1}, {2, 3}) or i == j:
+                continue
+            off = max(off, np.abs(A[np.ix_(bi, bj)]).max(initial=0.0))
+    off = max(off, np.abs(A[np.ix_(tx, ty)]).max(initial=0.0),
+              np.abs(A[np.ix_(ty, tx)]).max(initial=0.0),
+              np.abs(A[np.ix_(tx, tx)] - A[np.ix_(ty, ty)]).max(initial=0.0),
+              np.abs(A[np.ix_(rx, rx)] - A[np.ix_(ry, ry)]).max(initial=0.0),
+              np.abs(A[np.ix_(rx, ry)] + A[np.ix_(ry, rx)]).max(initial=0.0))
+    if off > 1e-9 * scale:
+        raise RuntimeError(f"plant at {speed_rpm:g} rpm is not symmetric (off-block {off:.3g} of "
+                           f"{scale:.3g}): the modal split needs alike channels")
+    bscale = max(np.abs(B).max(), 1e-300)
+    if max(np.abs(B[np.ix_(tx, [2])]).max(), np.abs(B[np.ix_(tx, [1, 3])]).max(),
+           np.abs(B[np.ix_(rx, [0, 1])]).max()) > 1e-9 * bscale:
+        raise RuntimeError(f"plant at {speed_rpm:g} rpm: inputs do not split into translation "
+                           f"and tilt")
+    trans = (A[np.ix_(tx, tx)], B[np.ix_(tx, [0])], C[np.ix_([0], tx)], D[np.ix_([0], [0])])
+    P, G = A[np.ix_(rx, rx)], A[np.ix_(ry, rx)]
+    tilt = (P + 1j * G, (B[np.ix_(rx, [2])] + 1j * B[np.ix_(ry, [2])]).astype(complex),
+            C[np.ix_([2], rx)] + 1j * C[np.ix_([3], rx)], D[np.ix_([2], [2])] + 0j)
+    return ModalPlant(trans, tilt, ss.dt_s, float(speed_rpm))

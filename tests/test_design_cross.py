@@ -10,14 +10,15 @@ import pytest
 
 from codegen import analysis as an
 from codegen.config import ConfigError, default_config, with_overrides
-from codegen.design import controller_ss, cross_gain_A_per_m_s, design_controller
+from codegen.design import controller_ss, cross_gain_A_per_m_s, cross_gains, design_controller
 from codegen.discretize import discrete_channel_ss, discrete_controller_ss, discretize
 from codegen.lti import feedback_closed_loop, freqresp
 from codegen.model import continuous_plant, rpm_to_rad_s, sampled_plant
 
 SCHED = ["schedule.band_edges_rpm=[0, 8000, 16000, 28800]",
          "schedule.fc1_offset_hz=[0, -5, -15]",
-         "schedule.cross_fraction=[0.1, 0.2, 0.3]"]
+         "schedule.cross_fraction=[0.1, 0.2, 0.3]",
+         "schedule.cross_stiffness_per_s=[0, 8, 12]"]
 
 
 def _tilt_freqs_hz(cfg, speed_rpm):
@@ -61,25 +62,32 @@ def test_discrete_cross_equals_python_control_interconnection():
     dt = 1.0 / dd.fs_hz
     band = dd.band(speed)
     notch = dd.notch_table[band.notch_index].sections
-    ratio = dd.cross_ratio(speed)
-    kc = cross_gain_A_per_m_s(cfg, band.cross_fraction, speed)
-    assert ratio == pytest.approx(kc / dd.design.channels[0].pid.kd_As_per_m)
-    # independent: each channel as a python-control system with outputs (i, D); sum the cross
-    # terms with explicit summing junctions, connected by signal names
+    rd, rp = dd.cross_ratios(speed)
+    kc, kcp = cross_gains(cfg, band.cross_fraction, band.cross_stiffness_per_s, speed)
+    pid = dd.design.channels[0].pid
+    assert (rd, rp) == (pytest.approx(kc / pid.kd_As_per_m), pytest.approx(kcp / pid.kp_A_per_m))
+    assert rd > 0 and rp < 0
+    # independent: each channel as a python-control system with outputs (i, D, P); the cross
+    # terms summed with explicit summing junctions, connected by signal names
     ch = []
     for j, name in enumerate(("xa", "xb", "ya", "yb")):
-        s = discrete_channel_ss(dd.channels[j], dt, notch, d_output=True)
+        s = discrete_channel_ss(dd.channels[j], dt, notch, cross_outputs=True)
         ch.append(control.ss(s.A, s.B, s.C, s.D, dt, inputs=[f"y_{name}"],
-                             outputs=[f"i_{name}", f"d_{name}"], name=f"ch_{name}"))
-    sums = [
-        control.summing_junction(["i_xa", "-r_dya", "r_dyb"], "o_xa", dt=dt, name="s_xa"),
-        control.summing_junction(["i_xb", "r_dya", "-r_dyb"], "o_xb", dt=dt, name="s_xb"),
-        control.summing_junction(["i_ya", "r_dxa", "-r_dxb"], "o_ya", dt=dt, name="s_ya"),
-        control.summing_junction(["i_yb", "-r_dxa", "r_dxb"], "o_yb", dt=dt, name="s_yb"),
-    ]
-    gains = [control.ss([], [], [], [[ratio]], dt, inputs=[f"d_{n}"], outputs=[f"r_d{n[0]}{n[1]}"],
-                        name=f"g_{n}") for n in ("xa", "xb", "ya", "yb")]
-    sys = control.interconnect(ch + sums + gains,
+                             outputs=[f"i_{name}", f"d_{name}", f"p_{name}"], name=f"ch_{name}"))
+    # X_p = rd D + rp P of plane p's channel a minus channel b
+    xs = [control.summing_junction([f"dd_{p}a", f"-dd_{p}b", f"pp_{p}a", f"-pp_{p}b"], f"X_{p}",
+                                   dt=dt, name=f"X{p}") for p in "xy"]
+    gains = []
+    for n in ("xa", "xb", "ya", "yb"):
+        gains.append(control.ss([], [], [], [[rd]], dt, inputs=[f"d_{n}"], outputs=[f"dd_{n}"],
+                                name=f"gd_{n}"))
+        gains.append(control.ss([], [], [], [[rp]], dt, inputs=[f"p_{n}"], outputs=[f"pp_{n}"],
+                                name=f"gp_{n}"))
+    sums = [control.summing_junction(["i_xa", "-X_y"], "o_xa", dt=dt, name="s_xa"),
+            control.summing_junction(["i_xb", "X_y"], "o_xb", dt=dt, name="s_xb"),
+            control.summing_junction(["i_ya", "X_x"], "o_ya", dt=dt, name="s_ya"),
+            control.summing_junction(["i_yb", "-X_x"], "o_yb", dt=dt, name="s_yb")]
+    sys = control.interconnect(ch + xs + gains + sums,
                                inplist=["y_xa", "y_xb", "y_ya", "y_yb"],
                                outlist=["o_xa", "o_xb", "o_ya", "o_yb"])
     f = np.geomspace(1.0, 4900.0, 60)
@@ -88,6 +96,18 @@ def test_discrete_cross_equals_python_control_interconnection():
     np.testing.assert_allclose(ours, ref, rtol=1e-9, atol=1e-9 * np.abs(ref).max())
     # the cross terms are really there: x outputs respond to y inputs
     assert np.abs(ours[:, 0, 2]).max() > 0.1 * np.abs(ours[:, 0, 0]).max()
+
+
+def test_cross_stiffness_damps_the_backward_precession():
+    """The angle part of the cross feedback is a cross-coupled stiffness g H: with g > 0 it
+    damps the backward precession (a few Hz at top speed, where the bearings' own damping fades)
+    and leaves the forward nutation nearly where it was (its effect scales as 1/frequency)."""
+    base = default_config().replace(controller={"integral_corner_hz": 0.0})
+    w0 = an.whirl_modes(base, 24000.0)
+    w1 = an.whirl_modes(base.replace(schedule={"cross_stiffness_per_s": [12.0]}), 24000.0)
+    assert w1["precession"].damping_ratio > 2.0 * w0["precession"].damping_ratio > 0
+    assert abs(w1["nutation"].damping_ratio - w0["nutation"].damping_ratio) < 0.02
+    assert w1["nutation"].freq_hz == pytest.approx(w0["nutation"].freq_hz, rel=0.02)
 
 
 def test_loop_with_cross_feedback_keeps_its_rotational_symmetry():
@@ -131,7 +151,8 @@ def test_schedule_refuses_off_grid_centres_and_short_tops():
     with pytest.raises(ConfigError, match="fc1_offset_hz\\[1\\]"):
         with_overrides(default_config(), ["schedule.band_edges_rpm=[0, 8000, 28800]",
                                           "schedule.fc1_offset_hz=[0, -7]",
-                                          "schedule.cross_fraction=[0, 0]"])
+                                          "schedule.cross_fraction=[0, 0]",
+                                          "schedule.cross_stiffness_per_s=[0, 0]"])
     with pytest.raises(ConfigError, match="1.2 x rotor.max_speed_rpm"):
         with_overrides(default_config(), ["schedule.band_edges_rpm=[0, 24000]"])
     with pytest.raises(ConfigError, match="not on the board's notch table"):

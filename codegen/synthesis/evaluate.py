@@ -1,0 +1,376 @@
+"""A candidate controller on a grid of sampled-data plants, fast: least modal damping and the
+ISO 14839-3 sensitivity peak per (speed, uncertainty) point.
+
+Why it is fast, and why it is exact
+-----------------------------------
+The rotor is symmetric and the four channels are alike, so the loop splits exactly
+(:func:`codegen.model.symmetric_split`) into the translation (a real SISO loop, the same in x
+and y, independent of speed, kk and kv) and the tilt, a complex SISO loop in the whirl
+coordinate ``rho = x + j y`` whose controller is the channel's
+``K(z) + 2j (r_d D(z) + r_p P(z))`` (the cross feedback, ``r_d = kc/kd`` and ``r_p = kcp/kp``,
+enters as an imaginary gain on the derivative and proportional parts; see
+:mod:`codegen.design`). A 4x4 real loop of 48 states becomes one real loop of ~11 states per
+design and one complex loop of ~13 states per point, whose eigenvalues are computed for all
+points of a band in one stacked call. The plants are discretized once per point and reused
+for every candidate; the sensitivity uses the plants' frequency responses on a fixed grid,
+computed once.
+
+Per point: ``zeta_min``, the least damping ratio ``-Re s / |s|`` over every closed-loop mode
+(``s = fs ln z``; negative: unstable), and ``peak``, ``max_w |S_jj(e^{jwTs})|`` of a channel's
+output sensitivity ``S = (I + P K)^-1`` (all four channels have the same by symmetry):
+``S_jj = (S_t + (S_rho(w) + conj(S_rho(-w)))/2) / 2``. The grid is log-spaced from 1 Hz to
+Nyquist plus a dense band around the ENV, and also exactly at the frequencies of the least
+damped closed-loop poles (a lightly damped ENV pole gives a peak narrower than any fixed grid:
+``|S|`` at the pole's frequency is its peak to within ``zeta^2``), so the maximum is read to
+well under 1 %. tests/test_synthesis_evaluate.py checks every number against the full 4x4 loop
+(python-control's interconnection and the analysis's eigenvalues).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from ..config import Config
+from ..discretize import Biquad, DiscretePid, discrete_channel_ss, DiscreteChannel
+from ..model import sampled_plant, symmetric_split
+
+PEAK_POLES = 4           # least damped closed-loop poles at which S is also evaluated exactly
+PEAK_POLE_ZETA = 0.2     # ... if lightly damped (broader peaks are resolved by the grid)
+
+__all__ = ["Corner", "uncertainty_corners", "PlantPoint", "PlantGrid", "build_plant_grid",
+           "ChannelController", "channel_controller", "BandResult", "evaluate_band",
+           "frequency_grid", "zeta_of_z"]
+
+
+@dataclass(frozen=True)
+class Corner:
+    """One model of the uncertainty set: kk and kv scaled from the config's values."""
+    name: str
+    kk_factor: float
+    kv_factor: float
+
+    @property
+    def nominal(self) -> bool:
+        return self.kk_factor == 1.0 and self.kv_factor == 1.0
+
+    def apply(self, cfg: Config) -> Config:
+        r = cfg.rotor
+        return cfg.replace(rotor={"kk_Nm_per_rad": r.kk_Nm_per_rad * self.kk_factor,
+                                  "kv_Nms_per_rad": r.kv_Nms_per_rad * self.kv_factor})
+
+
+def uncertainty_corners(cfg: Config, kk_steps: int = 3) -> tuple[Corner, ...]:
+    """The nominal model first, then kk over ``kk_steps`` values in ``1 +- uncertainty.kk_rel``
+    times kv in ``{kv_factor_min, 1, kv_factor_max}`` (the config's ``[effects]`` as given)."""
+    u = cfg.uncertainty
+    kks = np.linspace(1.0 - u.kk_rel, 1.0 + u.kk_rel, kk_steps) if u.kk_rel > 0 else [1.0]
+    kvs = sorted({u.kv_factor_min, 1.0, u.kv_factor_max})
+    out = [Corner("nominal", 1.0, 1.0)]
+    for a in kks:
+        for b in kvs:
+            if a == 1.0 and b == 1.0:
+                continue
+            out.append(Corner(f"kk {100 * (a - 1):+.0f} %, kv x{b:g}", float(a), float(b)))
+    return tuple(out)
+
+
+def frequency_grid(cfg: Config, n_log: int = 200, env_span: tuple[float, float] = (0.7, 1.35),
+                   env_step_rel: float = 2e-3) -> np.ndarray:
+    """The sensitivity grid (Hz): log-spaced 1 Hz .. 0.499 fs, plus a dense band
+    ``env_span`` x the free-free ENV frequency of the config's rotor at steps of
+    ``env_step_rel`` of it (the ENV's lightly damped peaks are a few Hz wide)."""
+    r = cfg.rotor
+    f_env = math.sqrt(r.kk_Nm_per_rad * (1.0 / r.J1e_kgm2 + 1.0 / r.J2e_kgm2)) / (2 * math.pi)
+    nyq = 0.499 * cfg.controller.fs_hz
+    lo, hi = env_span[0] * f_env, min(env_span[1] * f_env, nyq)
+    dense = np.arange(lo, hi, env_step_rel * f_env) if hi > lo else np.array([])
+    return np.unique(np.concatenate([np.geomspace(1.0, nyq, n_log), dense]))
+
+
+def zeta_of_z(z: np.ndarray, fs_hz: float) -> np.ndarray:
+    """Damping ratios of discrete poles ``z`` (``s = fs ln z``); ``z = 0`` (pure delay) -> 1."""
+    z = np.asarray(z, complex)
+    mag = np.abs(z)
+    with np.errstate(divide="ignore"):
+        s = fs_hz * (np.log(np.where(mag > 0, mag, 1.0)) + 1j * np.angle(z))
+    zeta = -s.real / np.maximum(np.abs(s), 1e-300)
+    return np.where(mag > 1e-200, zeta, 1.0)
+
+
+def _resp(A: np.ndarray, B: np.ndarray, C: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """SISO ``C (zI - A)^-1 B`` at every ``z`` (one stacked solve; valid for defective A)."""
+    n = A.shape[0]
+    M = z[:, None, None] * np.eye(n)[None] - A[None]
+    x = np.linalg.solve(M, np.broadcast_to(B.astype(complex), (len(z), n, 1)))
+    return (C[None] @ x)[:, 0, 0]
+
+
+@dataclass(frozen=True)
+class PlantPoint:
+    """The tilt plant at one (speed, corner), discrete, complex SISO, and its response on the
+    grid at ``+f`` and ``-f``."""
+    speed_rpm: float
+    corner: Corner
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    P_pos: np.ndarray
+    P_neg: np.ndarray
+
+
+@dataclass(frozen=True)
+class PlantGrid:
+    """Every plant a synthesis evaluates, built once: the tilt per (speed, corner), the
+    translation once (it depends on neither speed nor kk, kv), all on ``f_hz``. The tilt
+    plants are also kept stacked (``Ap``, ``Bp``, ``Cp``, ``Pp``, ``Pn``: first axis the point)."""
+    cfg: Config
+    f_hz: np.ndarray
+    points: tuple[PlantPoint, ...]
+    trans_A: np.ndarray
+    trans_B: np.ndarray
+    trans_C: np.ndarray
+    trans_P: np.ndarray
+    Ap: np.ndarray
+    Bp: np.ndarray
+    Cp: np.ndarray
+    Pp: np.ndarray
+    Pn: np.ndarray
+    speeds_rpm: np.ndarray
+
+    @property
+    def fs_hz(self) -> float:
+        return self.cfg.controller.fs_hz
+
+    def indices(self, speed_lo: float, speed_hi: float) -> np.ndarray:
+        """Points with ``speed_lo <= speed <= speed_hi``."""
+        v = self.speeds_rpm
+        return np.flatnonzero((v >= speed_lo - 1e-9) & (v <= speed_hi + 1e-9))
+
+
+def build_plant_grid(cfg: Config, speeds_rpm, corners: tuple[Corner, ...],
+                     f_hz: np.ndarray | None = None) -> PlantGrid:
+    """Discretize and split every plant once (see the module doc)."""
+    f = frequency_grid(cfg) if f_hz is None else np.asarray(f_hz, float)
+    ts = 1.0 / cfg.controller.fs_hz
+    zp = np.exp(2j * np.pi * f * ts)
+    zn = np.conj(zp)
+    pts = []
+    for c in corners:
+        cc = c.apply(cfg)
+        for v in speeds_rpm:
+            m = symmetric_split(sampled_plant(cc, float(v)), cc, float(v))
+            A, B, C, _ = m.tilt
+            pts.append(PlantPoint(float(v), c, A, B, C, _resp(A, B, C, zp), _resp(A, B, C, zn)))
+    m0 = symmetric_split(sampled_plant(cfg, 0.0), cfg, 0.0)
+    tA, tB, tC, _ = m0.trans
+    return PlantGrid(cfg, f, tuple(pts), tA, tB, tC, _resp(tA, tB, tC, zp),
+                     np.stack([p.A for p in pts]), np.stack([p.B for p in pts]),
+                     np.stack([p.C for p in pts]), np.stack([p.P_pos for p in pts]),
+                     np.stack([p.P_neg for p in pts]), np.array([p.speed_rpm for p in pts]))
+
+
+@dataclass(frozen=True)
+class ChannelController:
+    """One channel's discrete controller (notch cascade + PID), SISO, with the command ``i``
+    and the cross-feedback signal ``X = D + (r_p / r_d) P`` of a band (``D`` the derivative
+    part, ``P`` the proportional part; ``xmix = r_p / r_d``, or ``X = P`` with ``xmix = inf``
+    when ``r_d = 0``); both on the grid (``K_f``, ``X_f`` at ``+f``; the negative frequencies
+    are their conjugates). The tilt controller at a point is ``K + 2j r X`` with ``r`` the
+    point's ``r_d`` (or ``r_p``)."""
+    A: np.ndarray
+    B: np.ndarray
+    Ci: np.ndarray
+    Di: float
+    Cd: np.ndarray
+    Dd: float
+    K_f: np.ndarray
+    D_f: np.ndarray
+
+
+def channel_controller(pid: DiscretePid, sections: tuple[Biquad, ...], fs_hz: float,
+                       f_hz: np.ndarray, xmix: float = 0.0) -> ChannelController:
+    """The channel of :func:`codegen.discretize.discrete_channel_ss` (the one definition of
+    the controller), its cross signal ``D + xmix P`` (``xmix = inf``: ``P`` alone), and both on
+    the grid."""
+    ss = discrete_channel_ss(DiscreteChannel("ch", tuple(sections), pid), 1.0 / fs_hz,
+                             cross_outputs=True)
+    z = np.exp(2j * np.pi * np.asarray(f_hz) / fs_hz)
+    Ci = ss.C[0:1]
+    if math.isinf(xmix):
+        Cx, Dx = ss.C[2:3], ss.D[2, 0]
+    else:
+        Cx, Dx = ss.C[1:2] + xmix * ss.C[2:3], ss.D[1, 0] + xmix * ss.D[2, 0]
+    K_f = _resp(ss.A, ss.B, Ci, z) + ss.D[0, 0]
+    X_f = _resp(ss.A, ss.B, Cx, z) + Dx
+    return ChannelController(ss.A, ss.B, Ci, float(ss.D[0, 0]), Cx, float(Dx), K_f, X_f)
+
+
+@dataclass(frozen=True)
+class BandResult:
+    """Per point of the band: ``zeta_min`` (least damping over all modes), ``peak`` (the
+    sensitivity peak), ``peak_hz`` (where), ``zeta_hz`` (the frequency of the least damped
+    mode); and the translation loop's least damping (speed independent)."""
+    index: np.ndarray
+    zeta_min: np.ndarray
+    zeta_hz: np.ndarray
+    peak: np.ndarray
+    peak_hz: np.ndarray
+    trans_zeta_min: float
+
+
+def _closed_loop(Ap, Bp, Cp, Ak, Bk, Ck, Dk):
+    """Stacked closed-loop matrices ``[[Ap - Bp Dk Cp, -Bp Ck], [Bk Cp, Ak]]`` (u = -K y).
+    Ap (m, n, n), Bp (m, n, 1), Cp (m, 1, n); Ck (m, 1, q), Dk (m,) complex."""
+    m, n, _ = Ap.shape
+    q = Ak.shape[0]
+    M = np.empty((m, n + q, n + q), complex)
+    M[:, :n, :n] = Ap - Dk[:, None, None] * (Bp @ Cp)
+    M[:, :n, n:] = -Bp @ Ck
+    M[:, n:, :n] = Bk[None] @ Cp
+    M[:, n:, n:] = Ak[None]
+    return M
+
+
+def _stacked_solve(A: np.ndarray, B: np.ndarray, z: np.ndarray) -> np.ndarray:
+    """``(z_ik I - A)^-1 B`` for ``A (m, n, n)`` (or one ``(n, n)``), ``B (m, n, 1)`` (or one),
+    at ``z (m, k)`` -> ``(m, k, n)``."""
+    m, k = z.shape
+    n = A.shape[-1]
+    A = np.broadcast_to(A, (m, n, n))
+    B = np.broadcast_to(B, (m, n, 1)).astype(complex)
+    M = z[:, :, None, None] * np.eye(n)[None, None] - A[:, None]
+    return np.linalg.solve(M, np.broadcast_to(B[:, None], (m, k, n, 1)))[..., 0]
+
+
+def _sens_at(grid: "PlantGrid", ctrl: "ChannelController", r: np.ndarray, index: np.ndarray,
+             f_hz: np.ndarray) -> np.ndarray:
+    """``|S_jj|`` at per-point frequencies ``f_hz (m, k)`` (Hz, >= 0): the plants and the
+    controller solved at those frequencies (used at the lightly damped closed-loop poles, where
+    a fixed grid would miss a narrow peak)."""
+    zp = np.exp(2j * np.pi * f_hz / grid.fs_hz)
+    zn = np.conj(zp)
+    xk = _stacked_solve(ctrl.A, ctrl.B, zp)
+    Kp = xk @ ctrl.Ci[0] + ctrl.Di
+    Dp = xk @ ctrl.Cd[0] + ctrl.Dd
+    Kn, Dn = np.conj(Kp), np.conj(Dp)                   # real-coefficient channel controller
+    Pt = _stacked_solve(grid.trans_A, grid.trans_B, zp) @ grid.trans_C[0]
+    Ap, Bp, Cp = grid.Ap[index], grid.Bp[index], grid.Cp[index]
+    Pp = np.einsum("mkn,mn->mk", _stacked_solve(Ap, Bp, zp), Cp[:, 0])
+    Pn = np.einsum("mkn,mn->mk", _stacked_solve(Ap, Bp, zn), Cp[:, 0])
+    rr = 2j * r[:, None]
+    S = 0.5 / (1.0 + Pt * Kp) + 0.25 / (1.0 + Pp * (Kp + rr * Dp)) \
+        + 0.25 * np.conj(1.0 / (1.0 + Pn * (Kn + rr * Dn)))
+    return np.abs(S)
+
+
+def evaluate_band(grid: PlantGrid, ctrl: ChannelController, ratio_per_rpm: float,
+                  index: np.ndarray) -> BandResult:
+    """The band's controller at the grid points ``index``: the cross ratio at a point is
+    ``ratio_per_rpm * speed``."""
+    fs = grid.fs_hz
+    index = np.asarray(index)
+    r = ratio_per_rpm * grid.speeds_rpm[index]
+    m = len(index)
+    # translation: real, one loop
+    Mt = _closed_loop(grid.trans_A[None].astype(complex), grid.trans_B[None], grid.trans_C[None],
+                      ctrl.A, ctrl.B, ctrl.Ci[None].astype(complex),
+                      np.array([ctrl.Di], complex))[0].real
+    tz = zeta_of_z(np.linalg.eigvals(Mt), fs)
+    # tilt: complex, stacked over the points
+    Ck = ctrl.Ci[None] + 2j * r[:, None, None] * ctrl.Cd[None]
+    Dk = ctrl.Di + 2j * r * ctrl.Dd
+    ev = np.linalg.eigvals(_closed_loop(grid.Ap[index], grid.Bp[index], grid.Cp[index], ctrl.A,
+                                        ctrl.B, Ck, Dk))
+    zeta = zeta_of_z(ev, fs)
+    k = np.argmin(zeta, axis=1)
+    rows = np.arange(m)
+    zmin = zeta[rows, k]
+    zhz = np.abs(np.angle(ev[rows, k])) * fs / (2 * np.pi)
+    # sensitivity of a channel on the grid: S = St/2 + (Sp + conj(Sn))/4
+    St = 0.5 / (1.0 + grid.trans_P * ctrl.K_f)
+    rr = 2j * r[:, None]
+    Sp = 1.0 + grid.Pp[index] * (ctrl.K_f[None] + rr * ctrl.D_f[None])
+    Sn = 1.0 + grid.Pn[index] * np.conj(ctrl.K_f[None] + np.conj(rr) * ctrl.D_f[None])
+    S = np.abs(St[None] + 0.25 / Sp + 0.25 * np.conj(1.0 / Sn))
+    j = np.argmax(S, axis=1)
+    peak, peak_hz = S[rows, j], grid.f_hz[j]
+    # ... and exactly at the lightly damped closed-loop poles (a narrow peak between lines)
+    n_at = min(PEAK_POLES, ev.shape[1])
+    order = np.argsort(zeta, axis=1)[:, :n_at]
+    zsel = np.take_along_axis(zeta, order, axis=1)
+    fsel = np.abs(np.angle(np.take_along_axis(ev, order, axis=1))) * fs / (2 * np.pi)
+    fsel = np.where((zsel < PEAK_POLE_ZETA) & (fsel > 0.1), fsel, grid.f_hz[j][:, None])
+    Sq = _sens_at(grid, ctrl, r, index, fsel)
+    q = np.argmax(Sq, axis=1)
+    better = Sq[rows, q] > peak
+    peak = np.where(better, Sq[rows, q], peak)
+    peak_hz = np.where(better, fsel[rows, q], peak_hz)
+    return BandResult(index, np.minimum(zmin, tz.min()), zhz, peak, peak_hz, float(tz.min()))
+
+
+@dataclass(frozen=True)
+class Evaluation:
+    """A candidate on a whole :class:`PlantGrid`: per point its band, ``zeta_min`` and
+    ``peak`` (points on a band edge are evaluated with both bands' controllers; the worse
+    counts, since the firmware may hold either there)."""
+    zeta_min: np.ndarray
+    zeta_hz: np.ndarray
+    peak: np.ndarray
+    peak_hz: np.ndarray
+    band: np.ndarray
+    nominal: np.ndarray
+
+    def worst(self, mask: np.ndarray | None = None) -> tuple[float, float]:
+        """(least damping, largest peak) over the points of ``mask`` (all if None)."""
+        m = np.ones_like(self.nominal) if mask is None else mask
+        return float(self.zeta_min[m].min()), float(self.peak[m].max())
+
+
+def evaluate_params(grid: PlantGrid, params, controllers: dict | None = None) -> Evaluation:
+    """Every band of ``params`` (a :class:`codegen.synthesis.params.DesignParams`) at its
+    points of the grid. ``controllers`` may cache ``ChannelController`` per band key."""
+    from ..design import cross_gains
+    cfg = grid.cfg
+    n = len(grid.points)
+    zeta = np.full(n, np.inf)
+    zhz = np.zeros(n)
+    peak = np.full(n, -np.inf)
+    phz = np.zeros(n)
+    band = np.full(n, -1)
+    pid = params.pid(cfg)
+    kd, kp = pid_gains(cfg)
+    e = params.band_edges_rpm
+    for b in range(params.n_bands):
+        idx = grid.indices(e[b], e[b + 1])
+        if idx.size == 0:
+            continue
+        kc, kcp = cross_gains(cfg, params.cross_fraction[b], params.cross_stiffness_per_s[b], 1.0)
+        rd, rp = kc / kd, kcp / kp                      # per rpm
+        xmix = rp / rd if rd != 0.0 else math.inf
+        r_per_rpm = rd if rd != 0.0 else rp
+        key = (params.grades, params.q_factor, params.feedback_k, params.omega2_ratio,
+               params.derivative_filter_hz, params.integral_corner_hz, params.fc1_hz[b], xmix)
+        ctrl = None if controllers is None else controllers.get(key)
+        if ctrl is None:
+            ctrl = channel_controller(pid, params.notch(b, cfg), grid.fs_hz, grid.f_hz, xmix)
+            if controllers is not None:
+                controllers[key] = ctrl
+        res = evaluate_band(grid, ctrl, r_per_rpm, idx)
+        worse_z = res.zeta_min < zeta[idx]
+        zeta[idx] = np.where(worse_z, res.zeta_min, zeta[idx])
+        zhz[idx] = np.where(worse_z, res.zeta_hz, zhz[idx])
+        worse_p = res.peak > peak[idx]
+        peak[idx] = np.where(worse_p, res.peak, peak[idx])
+        phz[idx] = np.where(worse_p, res.peak_hz, phz[idx])
+        band[idx] = np.where(band[idx] < 0, b, band[idx])
+    nominal = np.array([p.corner.nominal for p in grid.points])
+    return Evaluation(zeta, zhz, peak, phz, band, nominal)
+
+
+def pid_gains(cfg: Config) -> tuple[float, float]:
+    """``(kd, kp)`` of the config's PID (A s/m, A/m): the cross ratios' denominators."""
+    from ..design import design_pid
+    p = design_pid(cfg)
+    return p.kd_As_per_m, p.kp_A_per_m
