@@ -80,10 +80,11 @@ def design(cfg: Config) -> DiscreteDesign:
 
 def controller(dd: DiscreteDesign, speed_rpm: float = 0.0) -> control.StateSpace:
     """The linear discrete controller at a speed, sensors (m) in, commands (A) out, positive
-    sign (the loop closes ``v = -K y``), from :func:`codegen.discretize.discrete_controller_ss`.
-    The saturations (DAC, integrator clamp) are not part of the linear system."""
-    _check_speed(dd.config, speed_rpm)
-    k = discrete_controller_ss(dd)
+    sign (the loop closes ``v = -K y``), from :func:`codegen.discretize.discrete_controller_ss`:
+    the speed schedule's band of that speed (its notch entry and cross feedback), as the firmware
+    runs after ``amb_ctrl_set_speed``. The saturations (DAC, integrator clamp) are not part of
+    the linear system."""
+    k = discrete_controller_ss(dd, speed_rpm=_check_speed(dd.config, speed_rpm))
     return control.ss(k.A, k.B, k.C, k.D, k.dt_s, inputs=list(SENSOR_OUTPUTS),
                       outputs=list(CURRENT_INPUTS), states=[_name(n) for n in k.states])
 

@@ -39,7 +39,7 @@ def test_plant_and_controller_are_the_modules_own(setup):
     Pc = api.plant(cfg, SPEED, sampled=False)
     np.testing.assert_array_equal(Pc.A, continuous_plant(cfg, SPEED).A)
     assert Pc.dt == 0
-    k = discrete_controller_ss(dd)
+    k = discrete_controller_ss(dd, speed_rpm=SPEED)
     K = api.controller(dd, SPEED)
     for name in "ABCD":
         np.testing.assert_array_equal(getattr(K, name), getattr(k, name))
@@ -48,7 +48,7 @@ def test_plant_and_controller_are_the_modules_own(setup):
 
 def test_loop_poles_match_the_closed_loop_of_codegen_lti(setup):
     cfg, dd, lp = setup
-    ref = feedback_closed_loop(sampled_plant(cfg, SPEED), discrete_controller_ss(dd))
+    ref = feedback_closed_loop(sampled_plant(cfg, SPEED), discrete_controller_ss(dd, speed_rpm=SPEED))
     want = np.sort_complex(np.linalg.eigvals(ref.A))
     got = np.sort_complex(lp.T.poles())
     # the same spectrum, from python-control's interconnection (measured agreement ~1e-12)
@@ -62,7 +62,7 @@ def test_loop_poles_match_the_closed_loop_of_codegen_lti(setup):
 
 
 def _max_radius(cfg, dd, k: float, channel: int = 0) -> float:
-    K = discrete_controller_ss(dd)
+    K = discrete_controller_ss(dd, speed_rpm=SPEED)
     C, D = K.C.copy(), K.D.copy()
     C[channel] *= k
     D[channel] *= k

@@ -49,7 +49,7 @@ def test_a_new_schema_key_appears_without_touching_the_generator(monkeypatch):
     monkeypatch.setattr(docs, "SCHEMA", extra)
     page = docs.config_page()
     assert "## [probe]" in page
-    assert "| `speed_schedule_rpm` | float | rpm | a number in [0, 50000] |" in page
+    assert "| `speed_schedule_rpm` | number | rpm | a number in [0, 50000] |" in page
 
 
 def test_config_comment_reader():
@@ -74,8 +74,11 @@ def test_config_comment_reader():
 
 def test_units_come_from_the_name():
     assert [docs.unit_of(k) for k in ("fc1_hz", "kk_Nm_per_rad", "kv_Nms_per_rad", "J2z_kgm2",
-                                      "delay_s", "lm_m", "grades", "adc_bits", "feedback_k")] == \
-        ["Hz", "N m/rad", "N m s/rad", "kg m^2", "s", "m", "-", "bits", "-"]
+                                      "delay_s", "lm_m", "grades", "adc_bits", "feedback_k",
+                                      "cross_stiffness_per_s", "second_mode_gain_per_kg",
+                                      "adc_m_per_lsb", "band_edges_rpm", "kk_rel")] == \
+        ["Hz", "N m/rad", "N m s/rad", "kg m^2", "s", "m", "-", "bits", "-", "1/s", "1/kg",
+         "m/LSB", "rpm", "-"]
 
 
 def test_every_command_and_option_is_in_the_commands_page(pages):
