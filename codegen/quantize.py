@@ -12,8 +12,8 @@ The fixed-point contract (the same text is in ``firmware/runtime/amb_ctrl.h``)
   ``input_shift`` is the largest shift for which every internal node stays within
   ``NODE_LIMIT = 2**30`` for any full-scale input: ``L1 * 2**(adc_bits-1) * 2**input_shift <=
   2**30``, ``L1`` the largest l1 norm (sum of |impulse response|) from the input to a node over
-  the whole notch table (the report's headroom is what is left, 0.75 bit for the default). A
-  notch switch has no l1 bound (a switched filter): its transient is saturated.
+  the whole notch table (the report's headroom is what is left; ``amb-codesign firmware``
+  prints it). A notch switch has no l1 bound (a switched filter): its transient is saturated.
 * **Notch sections.** Direct form 1, ``y = satn(rround(b0 x + b1 x1 + b0 x2 - a1 y1 - a2 y2,
   f))``, products ``int32 x int32`` summed in ``int64``. One format ``f = notch_frac_bits`` for
   the whole table (switching entries never changes the scaling; the shift is a compile-time
