@@ -8,9 +8,12 @@ from codegen.design import design_controller
 from codegen.discretize import discrete_controller_ss, discretize
 from codegen.fixedpoint import FixedPointController
 from codegen.quantize import quantize
+from codegen import analysis
 from hil.sim import sil_experiments as E
+from hil.sim import sil_speed as S
 from hil.sim.plant_step import step_linear
 from hil.sim.sil import SilLoop
+from hil.sim.windows import BANDS
 
 CFG = default_config()
 
@@ -102,14 +105,16 @@ def test_env_frequency_and_damping_from_sil_impulse_match_analysis():
 
 @pytest.mark.parametrize("rpm", [0.0, 3000.0, CFG.rotor.rated_speed_rpm])
 def test_sensitivity_matches_analytic_and_iso_zone(rpm):
+    """The measured S_jj equals the analytic (I + PK)^-1 of the sampled-data loop: measured
+    worst agreement 0.068 dB / 0.38 deg (20000 rpm; 0.021 dB / 0.21 deg at standstill), peaks
+    within 0.08 % of the analytic; the tolerances are about twice that."""
     s = E.sensitivity(CFG, rpm)
     assert s.stable
-    assert s.f_hz.min() <= 10.5 and s.f_hz.max() >= 3990.0
-    assert s.max_error_db < 0.5
-    assert s.max_error_deg < 3.0
-    # the measured peak is the analytic peak (on the line grid it can only be lower)
-    assert np.all(s.peak <= s.analytic_peak * 1.01)
-    assert np.all(s.peak >= s.analytic_peak * 0.95)
+    assert s.f_hz.min() <= 10.5 and s.f_hz.max() >= 0.4 * CFG.controller.fs_hz - 10.0
+    assert s.max_error_db < 0.15
+    assert s.max_error_deg < 0.8
+    # the measured peak is the analytic peak (the lines around it are on the grid)
+    assert np.all(np.abs(s.peak / s.analytic_peak - 1.0) < 0.002)
     assert all(z == E.iso_zone(p) for z, p in zip(s.zones, s.peak))
     assert s.zones == ["A"] * 4
 
@@ -151,37 +156,80 @@ def test_recovery_after_dac_saturation_without_windup():
     assert r.final_current_A < 1e-3
 
 
+def _check_ramp(r):
+    """What the analysis predicts for a ramp: every segment below the speed where it loses the
+    loop stays bounded (no DAC saturation, growth below the detection rate), the first segment
+    above it whose largest real part exceeds the detection rate is the first judged lost, and
+    where such a segment did not saturate SIL's growth rate is the analysis' real part (measured
+    within 0.35 1/s)."""
+    b = r.boundary_rpm
+    assert b is not None
+    below = r.speeds_rpm < b
+    assert not r.saturated[below].any()
+    assert not r.lost[below].any()
+    fast = np.flatnonzero(~below & (r.analysis_rate_per_s > r.detect_rate_per_s))
+    assert fast.size
+    assert r.lost_rpm == r.speeds_rpm[fast[0]]
+    k = fast[0]
+    if not r.saturated[k]:
+        assert abs(r.rate_per_s[k] - r.analysis_rate_per_s[k]) < 0.5
+
+
+def test_speed_ramp_of_the_default_design():
+    """The compiled default firmware (fc1 = notch.fc1_hz, integral corner as configured) on a
+    continuous ramp 0 .. max_speed_rpm: stable up to the speed where the analysis loses the
+    loop (the forward nutation), lost just above it."""
+    r = S.speed_ramp(CFG)
+    assert r.fc1_hz is None
+    b = r.boundary_rpm
+    assert 0.8 * CFG.rotor.max_speed_rpm < b < CFG.rotor.max_speed_rpm
+    # the ramp holds a speed a quarter step either side of the boundary
+    assert np.any(np.isclose(r.speeds_rpm, b - 300.0)) and np.any(np.isclose(r.speeds_rpm, b + 300.0))
+    _check_ramp(r)
+    # lost within one grid step above the boundary
+    assert b < r.lost_rpm <= b + 1200.0
+    # and what is lost is the nutation: the analysis' fastest growing whirl at the top speed
+    w = analysis.whirl_modes(CFG, CFG.rotor.max_speed_rpm)
+    assert w["nutation"].s.real == pytest.approx(r.analysis_rate_per_s[-1], rel=1e-9)
+
+
 @pytest.mark.parametrize("integral_hz", [5.0, 0.0])
 @pytest.mark.parametrize("fc1", [1040.0, 1090.0, 1140.0, 1190.0])
 def test_speed_ramp_loses_stability_where_the_analysis_says(fc1, integral_hz):
-    """Default design: the precession whirl at ~6000 rpm; without integral action: the
-    nutation whirl at ~15000 rpm."""
+    """Integral corner 5 Hz: the precession whirl from ~5200 rpm; without integral action: the
+    nutation near 22000 rpm, the ENV (fc1 1140 Hz) from ~9000 rpm, at standstill for 1190 Hz."""
     cfg = CFG.replace(controller={"integral_corner_hz": integral_hz})
-    r = E.speed_ramp(cfg, fc1)
-    assert r.analysis_lost_rpm is not None
-    assert r.lost_rpm is not None
-    assert abs(r.lost_rpm - r.analysis_lost_rpm) <= 1200.0 + 1e-9
-    # below the loss every segment stayed linear and bounded
-    below = r.speeds_rpm < min(r.lost_rpm, r.analysis_lost_rpm) - 1e-9
-    assert not r.saturated[below].any()
+    r = S.speed_ramp(cfg, fc1)
+    if r.boundary_rpm == 0.0:            # unstable at standstill: lost at once
+        assert r.lost_rpm == 0.0 and r.saturated[0]
+        return
+    _check_ramp(r)
 
 
 @pytest.mark.parametrize("fc1", [1040.0, 1090.0, 1140.0, 1190.0])
 def test_speed_scan_growth_rates_per_branch_match_analysis(fc1):
-    """Per speed 0..24000 rpm (1200 rpm steps) and band (precession/cylindrical, nutation, ENV):
-    SIL's growth rate beside the analysis' largest real part. Stability verdicts agree wherever
-    SIL could measure (except within one step of an analysis boundary), and measured rates
-    agree closely for the lightly damped modes (real part above -30 1/s; a faster decay drops
-    below the quantization floor, or under a slower mode of the band, within a few ms)."""
-    sc = E.speed_scan(CFG, fc1)
-    for band in E.BANDS_HZ:
+    """Per speed 0..24000 rpm (1200 rpm steps) and band (low, nutation, ENV): SIL's growth rate
+    beside the analysis. Stability verdicts agree wherever SIL gave one (except within one step
+    of an analysis boundary). Rates of the lightly damped modes (real part above -30 1/s): in the
+    nutation and ENV bands the aimed mode's, within the resolution or 20 % (measured: at most
+    0.84 of that); in the low band the measurement shows one of the band's poles (two
+    integrator poles, -2.5 and -3.5 1/s, take turns), within the same tolerance (measured 0.9
+    of it)."""
+    sc = S.speed_scan(CFG, fc1)
+    for band in BANDS:
         assert sc.disagreements(band).size == 0, (band, sc.disagreements(band))
-        got, ref = sc.sil_rate[band], sc.analysis_rate[band]
-        ok = np.isfinite(got) & np.isfinite(ref) & (ref > -30.0)
-        assert np.all(np.abs(got[ok] - ref[ok]) <= np.maximum(6.0, 0.2 * np.abs(ref[ok]))), band
-    # enough of the grid was measured: low band through the precession onset, ENV nearly all
-    assert sc.judged("low")[: 8].all()
-    assert sc.judged("env").sum() >= 17
+        got, ref, res = sc.sil_rate[band], sc.analysis_rate[band], sc.resolution(band)
+        if band == "low":
+            ref = sc.nearest_band_rate(band)
+        ok = sc.judged(band) & np.isfinite(got) & np.isfinite(ref) & (ref > -30.0)
+        tol = np.maximum(res[ok], 0.2 * np.abs(ref[ok]))
+        assert np.all(np.abs(got[ok] - ref[ok]) <= tol), band
+    # enough of the grid was judged: the low band over the first 8 speeds wherever the ENV is
+    # stable (an unstable ENV saturates the loop before the slow modes can be fitted), the ENV
+    # at every speed
+    env_ok = sc.analysis_rate["env"][:8] < 0
+    assert sc.judged("low")[:8][env_ok].all()
+    assert sc.judged("env").all()
 
 
 def test_notch_table_scan_follows_the_analysis_damping():

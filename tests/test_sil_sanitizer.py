@@ -310,7 +310,7 @@ def test_sanitized_touchdown_limit_cycle_equals_ctypes(driver_for, true_override
     u[0] = [0.05, -0.05, 0.0, 0.0]
     k = int(0.2 * fs)
     script = [Run(k, u=u[:k]), Run(n - k, u=u[k:])]
-    td = Touchdown(E.TOUCHDOWN_CLEARANCE_M)
+    td = Touchdown(E.touchdown_clearance_m(CFG))
     drv, ref = check_equal(exe, lambda: SilLoop(true_cfg, design_cfg=CFG0, touchdown=td,
                                                 force_dense=dense), script)
     m = cached_touchdown(true_cfg, 0.0, td, dense).substeps

@@ -9,6 +9,7 @@ from codegen.errors import InputError
 from hil.sim import sil_experiments as E
 from hil.sim.plant_step import Touchdown, prepare_plant, prepare_touchdown
 from hil.sim.sil import SilLoop
+from hil.sim.windows import windows
 
 CFG = default_config()
 
@@ -28,7 +29,7 @@ def _bearing_from_sensors(y: np.ndarray, cfg) -> np.ndarray:
 @pytest.fixture(scope="module")
 def lc():
     return E.no_notch_limit_cycle(CFG, duration_s=1.0, window_s=0.5,
-                                  touchdown_clearance_m=E.TOUCHDOWN_CLEARANCE_M)
+                                  touchdown_clearance_m=E.touchdown_clearance_m(CFG))
 
 
 def test_without_notch_env_grows_then_touchdown_holds_a_bounded_limit_cycle(lc):
@@ -48,7 +49,7 @@ def test_without_notch_env_grows_then_touchdown_holds_a_bounded_limit_cycle(lc):
     assert lc.saturated_fraction > 0.5
     assert 0.05 < lc.contact_fraction < 0.95          # it bounces, it does not stick
     # a bounded oscillation in the ENV band
-    lo, hi = E.BANDS_HZ["env"]
+    lo, hi = windows(CFG).env_band_hz
     assert lo < lc.lc_freq_hz < hi
     fs = CFG.controller.fs_hz
     win = lc.y_m[-int(0.5 * fs):]
@@ -69,7 +70,7 @@ def test_without_notch_env_grows_then_touchdown_holds_a_bounded_limit_cycle(lc):
 def test_limit_cycle_converges_in_the_substeps(lc):
     """Twice the default sub-steps moves the limit cycle's amplitude and frequency little."""
     loop = SilLoop(CFG.replace(notch={"grades": 0}),
-                   touchdown=Touchdown(E.TOUCHDOWN_CLEARANCE_M))
+                   touchdown=Touchdown(E.touchdown_clearance_m(CFG)))
     m = loop._td_arrays.substeps
     cfg0 = CFG.replace(notch={"grades": 0})
     fs = CFG.controller.fs_hz
@@ -78,9 +79,9 @@ def test_limit_cycle_converges_in_the_substeps(lc):
     u[0] = [0.05, -0.05, 0.0, 0.0]
     amps = []
     for sub in (m, 2 * m):
-        lp = SilLoop(cfg0, touchdown=Touchdown(E.TOUCHDOWN_CLEARANCE_M, substeps=sub))
+        lp = SilLoop(cfg0, touchdown=Touchdown(E.touchdown_clearance_m(CFG), substeps=sub))
         b = lp.run(n, u_A=u)
-        f, a, _, _ = E.spectrum_peak(b.x_m[n // 2:, 0], fs, E.BANDS_HZ["env"])
+        f, a, _, _ = E.spectrum_peak(b.x_m[n // 2:, 0], fs, windows(CFG).env_band_hz)
         amps.append((f, a))
     assert amps[0][1] == pytest.approx(lc.lc_amplitude_m, rel=1e-12)
     assert abs(amps[1][0] - amps[0][0]) <= 4.0
@@ -129,7 +130,7 @@ def test_touchdown_far_from_contact_is_bit_identical():
     u = 0.02 * rng.standard_normal((n, 4))
     noise = 20e-9 * rng.standard_normal((n, 4))
     runs = []
-    for td in (None, Touchdown(E.TOUCHDOWN_CLEARANCE_M)):
+    for td in (None, Touchdown(E.touchdown_clearance_m(CFG))):
         loop = SilLoop(CFG, touchdown=td)
         b = loop.run(n, u_A=u, noise_m=noise)
         loop.set_speed(5000.0)
@@ -137,7 +138,7 @@ def test_touchdown_far_from_contact_is_bit_identical():
         runs.append((b, b2, loop))
     (a, a2, _), (b, b2, lt) = runs
     assert np.max(np.abs(a.y_m)) > 1e-7                  # the excitation moves the rotor
-    assert np.max(np.abs(a.y_m)) < 0.2 * E.TOUCHDOWN_CLEARANCE_M
+    assert np.max(np.abs(a.y_m)) < 0.2 * E.touchdown_clearance_m(CFG)
     assert lt.touchdown_substep_samples == 0
     for p, q in ((a, b), (a2, b2)):
         assert np.array_equal(p.y_m, q.y_m)
@@ -165,7 +166,7 @@ def test_contact_trajectory_matches_an_independent_ode_integration():
     from scipy.integrate import solve_ivp
     from codegen.model import continuous_plant, loop_delay_s, rotor_model
     cfg0 = CFG.replace(notch={"grades": 0})
-    td = Touchdown(E.TOUCHDOWN_CLEARANCE_M)
+    td = Touchdown(E.touchdown_clearance_m(CFG))
     loop = SilLoop(cfg0, touchdown=td)
     fs = CFG.controller.fs_hz
     ts = 1.0 / fs
@@ -210,5 +211,5 @@ def test_contact_trajectory_matches_an_independent_ode_integration():
     y_sil = b1.y_m[1:]
     err = np.max(np.abs(y_sil - y_ode))
     print(f"max |y_sil - y_ode| = {err * 1e6:.4f} um of {np.max(np.abs(y_sil)) * 1e6:.1f} um")
-    assert np.max(np.abs(y_sil)) > E.TOUCHDOWN_CLEARANCE_M  # large motion
+    assert np.max(np.abs(y_sil)) > E.touchdown_clearance_m(CFG)  # large motion
     assert err < 0.01 * np.max(np.abs(y_sil))

@@ -16,6 +16,7 @@ import sys
 from codegen.cli_basic import add_config_arg
 from codegen.config import load_config, with_overrides
 from codegen.errors import InputError
+from codegen.progress import Progress
 
 
 def register(sub) -> None:
@@ -64,20 +65,25 @@ def _parse_speeds(text: str) -> list[float]:
 
 def _rig(args) -> int:
     from .rig import DEFAULT_NOISE_M_RMS, run_rig
+    from .sil_report import plural
     design = load_config(args.config)
     truth = with_overrides(design, args.set)
     speeds = _parse_speeds(args.speeds)
     noise = DEFAULT_NOISE_M_RMS if args.noise_m_rms is None else args.noise_m_rms
-    out = run_rig(truth, args.out, speeds_rpm=speeds, duration_s=args.duration_s, seed=args.seed,
-                  excitation=args.excitation, channels=args.channels, noise_m_rms=noise,
-                  design_cfg=design, amplitude_A=args.amplitude_a)
-    print(f"wrote {out}/measurement.toml ({len(speeds)} runs)", file=sys.stderr)
+    with Progress("rig") as p:
+        out = run_rig(truth, args.out, speeds_rpm=speeds, duration_s=args.duration_s,
+                      seed=args.seed, excitation=args.excitation, channels=args.channels,
+                      noise_m_rms=noise, design_cfg=design, amplitude_A=args.amplitude_a,
+                      progress=p)
+    print(f"wrote {out}/measurement.toml and {plural(len(speeds), 'run')} of "
+          f"{args.duration_s:g} s ({', '.join(f'{v:g}' for v in speeds)} rpm)", file=sys.stderr)
     return 0
 
 
 def _sil(args) -> int:
     from .sil_report import write_report
     cfg = load_config(args.config)
-    path = write_report(cfg, args.out, quick=args.quick)
+    with Progress("sil") as p:
+        path = write_report(cfg, args.out, quick=args.quick, progress=p)
     print(f"wrote {path}", file=sys.stderr)
     return 0

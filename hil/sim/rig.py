@@ -40,15 +40,19 @@ from pathlib import Path
 import numpy as np
 from scipy import signal
 
-from codegen.config import Config, default_config
+from codegen.config import Config, config_hash, default_config
+from codegen.design import design_controller
+from codegen.discretize import discretize
 from codegen.errors import InputError
 from codegen.fileio import atomic_dir
 from codegen.model import CHANNELS
+from codegen.progress import Progress
 
 from .sil import SilLoop
 
-__all__ = ["run_rig", "make_excitation", "RigUnstableError", "EXCITATIONS", "parse_channels",
-           "DEFAULT_NOISE_M_RMS", "DEFAULT_AMPLITUDE_A", "design_from_truth"]
+__all__ = ["run_rig", "rig_records", "RigRecord", "make_excitation", "RigUnstableError",
+           "EXCITATIONS", "parse_channels", "DEFAULT_NOISE_M_RMS", "DEFAULT_AMPLITUDE_A",
+           "design_from_truth"]
 
 EXCITATIONS = ("random", "multisine", "chirp")
 DEFAULT_NOISE_M_RMS = 20e-9        # sensor noise, m rms (a few ADC LSB; eddy-current probes)
@@ -133,7 +137,10 @@ def design_from_truth(true_cfg: Config) -> Config:
 
 
 @dataclass(frozen=True)
-class _Record:
+class RigRecord:
+    """One logged run (arrays (n, 4), channel order xa, xb, ya, yb): ``u`` excitation (A),
+    ``i`` total current command (A), ``x`` the board's reading (m), ``y`` the true sensor
+    displacement (m); row k is sample k of the log."""
     speed_rpm: float
     u: np.ndarray
     i: np.ndarray
@@ -150,7 +157,7 @@ def _check_speed(cfg: Config, rpm: float) -> float:
 
 
 def _record(loop: SilLoop, rpm: float, n: int, n_settle: int, kind: str, chans, rms_A: float,
-            noise_m_rms: float, rng: np.random.Generator) -> _Record:
+            noise_m_rms: float, rng: np.random.Generator) -> RigRecord:
     fs = loop.fs_hz
     loop.init()
     loop.set_speed(rpm)
@@ -165,24 +172,18 @@ def _record(loop: SilLoop, rpm: float, n: int, n_settle: int, kind: str, chans, 
         blk = loop.run(n_settle + n, u_A=u_all, noise_m=noise)
     except FloatingPointError as exc:
         raise RigUnstableError(f"the loop diverges at {rpm:g} rpm ({exc}); no record written")
-    c = loop.true_cfg.controller
-    dac_max = c.dac_max
-    adc_max = c.adc_max
     log = slice(n_settle, n_settle + n)
-    sat_dac = np.any(np.abs(blk.dac) >= dac_max, axis=1)
-    sat_adc = np.any(np.abs(blk.adc) >= adc_max, axis=1)
-    bad = sat_dac | sat_adc
-    if bad[: n_settle + n].any():
-        k = int(np.argmax(bad))
-        what = "DAC" if sat_dac[k] else "ADC"
+    k = blk.first_bad()
+    if k < n_settle + n:
+        what = "saturates the DAC" if blk.dac_saturated[k] else "clips the ADC"
         raise RigUnstableError(
-            f"the loop saturates the {what} at {rpm:g} rpm, {k / fs:.3f} s after the start "
+            f"the loop {what} at {rpm:g} rpm, {k / fs:.3f} s after the start "
             f"(settling {n_settle / fs:g} s + record): the closed loop is unstable at this speed "
             f"or the excitation ({rms_A:g} A rms) is too large; no record written")
-    return _Record(rpm, u_all[log], blk.i_A[log], blk.x_m[log], blk.y_m[log])
+    return RigRecord(rpm, u_all[log], blk.i_A[log], blk.x_m[log], blk.y_m[log])
 
 
-def _csv_text(rec: _Record, fs_hz: float) -> str:
+def _csv_text(rec: RigRecord, fs_hz: float) -> str:
     n = rec.u.shape[0]
     t = np.arange(n) / fs_hz
     cols = (["t_s"] + [f"u_{c}_A" for c in CHANNELS] + [f"i_{c}_A" for c in CHANNELS]
@@ -197,7 +198,7 @@ def run_rig(true_cfg: Config, out_dir: str | Path, speeds_rpm=(0.0, 10000.0, 200
             duration_s: float = 2.0, seed: int = 0, excitation: str = "random",
             channels: str = "all", noise_m_rms: float = DEFAULT_NOISE_M_RMS,
             design_cfg: Config | None = None, amplitude_A: float | None = None,
-            settle_s: float = SETTLE_S) -> Path:
+            settle_s: float = SETTLE_S, progress: Progress | None = None) -> Path:
     """Run the virtual rig and write a measurement set (interfaces.md section 5).
 
     Parameters
@@ -224,12 +225,55 @@ def run_rig(true_cfg: Config, out_dir: str | Path, speeds_rpm=(0.0, 10000.0, 200
     settle_s : float
         Run with the excitation on before logging, s (0: the log starts at ``amb_ctrl_init``
         and a rotor at rest).
+    progress : codegen.progress.Progress, optional
+        Reports each speed as it is recorded.
 
     Returns
     -------
     Path
         ``out_dir``.
+
+    ``measurement.toml`` also says which controller ran: ``[controller] config_hash`` (the
+    design config's, as the firmware banner) and each run's ``notch_index`` (the firmware's
+    default entry; the rig does not switch it).
     """
+    design = design_from_truth(true_cfg) if design_cfg is None else design_cfg
+    records = rig_records(true_cfg, speeds_rpm, duration_s, seed, excitation, channels,
+                          noise_m_rms, design, amplitude_A, settle_s, progress)
+    fs = true_cfg.controller.fs_hz
+    chans = parse_channels(channels)
+    amp = DEFAULT_AMPLITUDE_A[excitation] if amplitude_A is None else amplitude_A
+    index = discretize(design_controller(design)).default_index
+    names = []
+    for rec in records:
+        base = f"run_{rec.speed_rpm:g}rpm"
+        name, k = f"{base}.csv", 1
+        while name in names:
+            k += 1
+            name = f"{base}_{k}.csv"
+        names.append(name)
+    toml = [f"fs_hz = {fs!r}",
+            f"# virtual rig: excitation {excitation} on {','.join(CHANNELS[c] for c in chans)}, "
+            f"{amp:g} A rms; sensor noise {noise_m_rms:g} m rms; seed {seed}",
+            "# x = ADC code * adc_m_per_lsb (the board's reading); y = true sensor displacement",
+            "", "[controller]", f'config_hash = "{config_hash(design)}"']
+    for name, rec in zip(names, records):
+        toml += ["", "[[run]]", f'file = "{name}"', f"speed_rpm = {rec.speed_rpm!r}",
+                 f"notch_index = {index}"]
+    out = Path(out_dir)
+    with atomic_dir(out) as tmp:
+        for name, rec in zip(names, records):
+            (tmp / name).write_text(_csv_text(rec, fs), encoding="utf-8")
+        (tmp / "measurement.toml").write_text("\n".join(toml) + "\n", encoding="utf-8")
+    return out
+
+
+def rig_records(true_cfg: Config, speeds_rpm=(0.0, 10000.0, 20000.0), duration_s: float = 2.0,
+                seed: int = 0, excitation: str = "random", channels: str = "all",
+                noise_m_rms: float = DEFAULT_NOISE_M_RMS, design_cfg: Config | None = None,
+                amplitude_A: float | None = None, settle_s: float = SETTLE_S,
+                progress: Progress | None = None) -> tuple[RigRecord, ...]:
+    """The runs :func:`run_rig` writes, in memory (same parameters, same data for a seed)."""
     if excitation not in EXCITATIONS:
         raise InputError(f"excitation {excitation!r}: allowed {', '.join(EXCITATIONS)}")
     chans = parse_channels(channels)
@@ -258,23 +302,6 @@ def run_rig(true_cfg: Config, out_dir: str | Path, speeds_rpm=(0.0, 10000.0, 200
         rng = np.random.default_rng([int(seed), j])
         records.append(_record(loop, rpm, n, n_settle, excitation, chans, amplitude_A,
                                noise_m_rms, rng))
-    names = []
-    for rec in records:
-        base = f"run_{rec.speed_rpm:g}rpm"
-        name, k = f"{base}.csv", 1
-        while name in names:
-            k += 1
-            name = f"{base}_{k}.csv"
-        names.append(name)
-    toml = [f"fs_hz = {fs!r}",
-            f"# virtual rig: excitation {excitation} on {','.join(CHANNELS[c] for c in chans)}, "
-            f"{amplitude_A:g} A rms; sensor noise {noise_m_rms:g} m rms; seed {seed}",
-            "# x = ADC code * adc_m_per_lsb (the board's reading); y = true sensor displacement"]
-    for name, rec in zip(names, records):
-        toml += ["", "[[run]]", f'file = "{name}"', f"speed_rpm = {rec.speed_rpm!r}"]
-    out = Path(out_dir)
-    with atomic_dir(out) as tmp:
-        for name, rec in zip(names, records):
-            (tmp / name).write_text(_csv_text(rec, fs), encoding="utf-8")
-        (tmp / "measurement.toml").write_text("\n".join(toml) + "\n", encoding="utf-8")
-    return out
+        if progress is not None:
+            progress.update(f"recorded {rpm:g} rpm", j + 1, len(speeds))
+    return tuple(records)

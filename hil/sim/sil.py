@@ -20,6 +20,7 @@ current (A) added to the DAC output, so the command is ``dac * dac_A_per_lsb + u
 from __future__ import annotations
 
 import ctypes
+import dataclasses
 import functools
 import shutil
 import tempfile
@@ -157,6 +158,9 @@ class SilBlock:
     the board logs; ``i_A = dac * dac_A_per_lsb + u_A`` the total command. The two scales are
     the *design* config's (what the board believes its converters are); the plant converts with
     the true config's, so a converter-scale error in the truth shows as a gain error in the log.
+    ``dac_max`` is the firmware's DAC limit (design config), ``adc_min, adc_max`` the plant's
+    ADC range (true config): :attr:`dac_saturated` and :attr:`adc_clipped` flag the samples at
+    them.
     """
     y_m: np.ndarray
     adc: np.ndarray
@@ -165,6 +169,9 @@ class SilBlock:
     adc_m_per_lsb: float
     dac_A_per_lsb: float
     speed_rpm: float
+    dac_max: int
+    adc_min: int
+    adc_max: int
 
     @property
     def x_m(self) -> np.ndarray:
@@ -173,6 +180,29 @@ class SilBlock:
     @property
     def i_A(self) -> np.ndarray:
         return self.dac * self.dac_A_per_lsb + self.u_A
+
+    @property
+    def dac_saturated(self) -> np.ndarray:
+        """(n,) bool: some channel's DAC code is at the limit ``+-dac_max``."""
+        return np.any(np.abs(self.dac) >= self.dac_max, axis=1)
+
+    @property
+    def adc_clipped(self) -> np.ndarray:
+        """(n,) bool: some channel's ADC code is at an end of the range."""
+        return np.any((self.adc <= self.adc_min) | (self.adc >= self.adc_max), axis=1)
+
+    def first_bad(self) -> int:
+        """Index of the first sample with the DAC saturated or the ADC clipped (``n``: none)."""
+        bad = self.dac_saturated | self.adc_clipped
+        return int(np.argmax(bad)) if bad.any() else int(bad.shape[0])
+
+    @staticmethod
+    def concat(blocks: "list[SilBlock]") -> "SilBlock":
+        """Consecutive blocks of one run as one block."""
+        b0 = blocks[0]
+        return dataclasses.replace(
+            b0, **{k: np.concatenate([getattr(b, k) for b in blocks])
+                   for k in ("y_m", "adc", "dac", "u_A")})
 
 
 class SilLoop:
@@ -221,8 +251,9 @@ class SilLoop:
         self.dac_A_per_lsb = c.dac_A_per_lsb
         self.log_adc_m_per_lsb = self.design_cfg.controller.adc_m_per_lsb   # the board's belief
         self.log_dac_A_per_lsb = self.design_cfg.controller.dac_A_per_lsb
-        self.adc_min = c.adc_min
+        self.adc_min = c.adc_min                      # the plant's ADC range (truth)
         self.adc_max = c.adc_max
+        self.dac_max = self.design_cfg.controller.dac_max   # the firmware saturates here
         self.fs_hz = c.fs_hz
         self._plant: SteppedPlant | None = None
         self.samples = 0
@@ -367,4 +398,5 @@ class SilLoop:
             y = np.empty((0, 4))
             adc = dac = np.empty((0, 4), dtype=np.int32)
         return SilBlock(y, adc, dac, np.zeros((n, 4)) if u is None else u,
-                        self.log_adc_m_per_lsb, self.log_dac_A_per_lsb, self.speed_rpm)
+                        self.log_adc_m_per_lsb, self.log_dac_A_per_lsb, self.speed_rpm,
+                        self.dac_max, self.adc_min, self.adc_max)

@@ -2,7 +2,9 @@
 
 Each function runs the C loop (:class:`hil.sim.sil.SilLoop`) and compares with the linear
 sampled-data analysis (:mod:`codegen.analysis`, :mod:`codegen.model`, :mod:`codegen.discretize`).
-Signals are what the board sees: ADC readings ``x = adc * adc_m_per_lsb``.
+Signals are what the board sees: ADC readings ``x = adc * adc_m_per_lsb``. Every frequency
+window comes from the config's model (:mod:`hil.sim.windows`); the speed experiments are in
+:mod:`hil.sim.sil_speed`.
 
 * :func:`env_impulse` - ENV frequency and damping from a free decay (matrix pencil).
 * :func:`sensitivity` - the sensitivity function of each channel (multisine at the sensor
@@ -10,21 +12,19 @@ Signals are what the board sees: ADC readings ``x = adc * adc_m_per_lsb``.
 * :func:`no_notch_limit_cycle` - Fig. 2: without notch the ENV grows at about f_p1 until the DAC
   saturates; then either a limit cycle, or the saturated loop loses the rotor. The paper's rig
   has touchdown (backup) bearings that hold the rotor ("causes rotor to impact touchdown bearing
-  violently"): with ``touchdown_clearance_m`` (e.g. :data:`TOUCHDOWN_CLEARANCE_M`) the SIL plant
+  violently"): with ``touchdown_clearance_m`` (e.g. :func:`touchdown_clearance_m`) the SIL plant
   has them too and the saturated loop settles into a bounded limit cycle.
 * :func:`residual_env` - Fig. 14a: the noise-driven ENV amplitude with the notch, relative to
   the limit cycle.
-* :func:`speed_ramp` - one continuous run through a piecewise-constant speed ramp: the first
-  speed at which the loop loses stability; :func:`speed_scan` - per speed (fresh start) and per
-  band (precession/cylindrical, nutation, ENV) stable or not, beside the analysis.
 * :func:`notch_table_scan` - Fig. 13: one continuous run stepping through the notch table.
 * :func:`recovery` - a large disturbance that saturates the DAC, and the way back.
+* :func:`rig_plant_check` - the virtual rig with a hidden extra delay: the plant estimate from
+  its log beside the true and the design plant.
 """
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from types import SimpleNamespace
 
 import numpy as np
 from scipy import signal
@@ -38,23 +38,29 @@ from codegen.lti import freqresp
 from codegen.model import sampled_plant
 
 from .plant_step import Touchdown
-from .sil import SilLoop
+from .sil import SilBlock, SilLoop
+from .windows import windows
 
 __all__ = ["matrix_pencil", "EnvFit", "env_impulse", "Sensitivity", "sensitivity",
-           "iso_zone", "LimitCycle", "no_notch_limit_cycle", "Residual", "residual_env",
-           "spectrum_peak", "Ramp", "speed_ramp", "Scan", "speed_scan", "BANDS_HZ",
-           "NotchScan", "notch_table_scan", "Recovery", "recovery", "notch_index",
-           "RATE_RESOLUTION_PER_S", "TOUCHDOWN_CLEARANCE_M",
-           "analysis_unstable_speeds"]
+           "analytic_sensitivity", "iso_zone", "LimitCycle", "no_notch_limit_cycle",
+           "gain_margins", "Residual", "residual_env", "spectrum_peak", "NotchScan",
+           "notch_table_scan", "Recovery", "recovery", "notch_index", "touchdown_clearance_m",
+           "TOUCHDOWN_ADC_FRACTION", "RigPlantCheck", "rig_plant_check", "iv_plant_estimate"]
 
 ISO_ZONES = (("A", 3.0), ("B", 4.0), ("C", 5.0))
-# growth-rate resolution of the scan's records (~1/record length): |rate| below it is no verdict
-RATE_RESOLUTION_PER_S = 2.0
-BANDS_HZ = {"low": (2.0, 120.0), "nutation": (250.0, 900.0), "env": (900.0, 1600.0)}
-# Touchdown clearance of the Fig. 2 experiment, m: below half of a typical 300 um air gap, and
-# small enough that the sensor reading of a tilt against it (ls/lm = 1.5 times the bearing
-# displacement, plus the contact penetration) stays inside the ADC's +-250 um.
-TOUCHDOWN_CLEARANCE_M = 125e-6
+# Touchdown clearance of the Fig. 2 experiment as a share of the ADC's reach, seen at the
+# bearing: the sensor reading of a tilt against the clearance (ls/lm times the bearing
+# displacement) plus the contact penetration and overshoot must stay inside the ADC's range.
+TOUCHDOWN_ADC_FRACTION = 0.75
+
+
+def touchdown_clearance_m(cfg: Config) -> float:
+    """The touchdown clearance of the Fig. 2 experiment, m: :data:`TOUCHDOWN_ADC_FRACTION` of the
+    ADC's reach moved from the sensor to the bearing (``lm/ls``), rounded to 5 um (125 um on
+    Table 2's geometry with a +-250 um ADC: below half of a typical 300 um air gap)."""
+    reach = min(-cfg.controller.adc_range_m[0], cfg.controller.adc_range_m[1])
+    c = TOUCHDOWN_ADC_FRACTION * reach * cfg.rotor.lm_m / cfg.rotor.ls_m
+    return max(5e-6, round(c / 5e-6) * 5e-6)
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -127,6 +133,7 @@ class EnvFit:
     damping_ratio: float
     analysis_freq_hz: float
     analysis_damping_ratio: float
+    window_s: tuple[float, float]
     t_s: np.ndarray = field(repr=False)
     tilt_m: np.ndarray = field(repr=False)
 
@@ -152,7 +159,8 @@ def env_impulse(cfg: Config, speed_rpm: float = 0.0, fc1_hz: float | None = None
     best = s[np.argmin(np.abs(s - sref))]
     return EnvFit(speed_rpm, fc1_hz, float(best.imag / (2 * np.pi)),
                   float(-best.real / abs(best)), float(abs(ref.s.imag) / (2 * np.pi)),
-                  float(ref.damping_ratio), np.arange(n) / fs, tilt)
+                  float(ref.damping_ratio), (float(window_s[0]), float(window_s[1])),
+                  np.arange(n) / fs, tilt)
 
 
 # ----------------------------------------------------------------------------- sensitivity
@@ -207,17 +215,21 @@ def analytic_sensitivity(cfg: Config, speed_rpm: float, fc1_hz: float | None,
 
 
 def sensitivity(cfg: Config, speed_rpm: float = 0.0, fc1_hz: float | None = None,
-                f_lo_hz: float = 10.0, f_hi_hz: float = 4000.0, n_lines: int = 90,
+                f_lo_hz: float | None = None, f_hi_hz: float | None = None, n_lines: int = 90,
                 line_m: float = 0.3e-6, period_s: float = 1.0, settle_periods: int = 2
                 ) -> Sensitivity:
     """Measure ``S_jj`` channel by channel: a multisine ``d`` added at the sensor (before the
     ADC) of channel j, ``S_jj = X_j / D_j`` at the lines, from one period after settling.
 
-    ``line_m`` is the amplitude of each line (m); the lines are log-spaced on the period's grid,
-    plus the 25 grid lines around the analytic peak of ``|S|`` (a narrow peak between log-spaced
-    lines would otherwise be missed).
+    ``line_m`` is the amplitude of each line (m); the lines are log-spaced on the period's grid
+    from ``f_lo_hz`` to ``f_hi_hz`` (default the config's sensitivity band,
+    :mod:`hil.sim.windows`), plus the 25 grid lines around the analytic peak of ``|S|`` (a
+    narrow peak between log-spaced lines would otherwise be missed).
     """
     fs = cfg.controller.fs_hz
+    band = windows(cfg).sensitivity_band_hz
+    f_lo_hz = band[0] if f_lo_hz is None else f_lo_hz
+    f_hi_hz = band[1] if f_hi_hz is None else f_hi_hz
     P = int(round(period_s * fs))
     k = _multisine_lines(P, fs, f_lo_hz, f_hi_hz, n_lines)
     # the sensitivity peak can be narrow: add the grid lines around the analytic peak
@@ -244,8 +256,7 @@ def sensitivity(cfg: Config, speed_rpm: float = 0.0, fc1_hz: float | None = None
         except FloatingPointError:
             stable = False
             break
-        dac_max = cfg.controller.dac_max
-        if np.any(np.abs(blk.dac) >= dac_max):
+        if blk.dac_saturated.any():
             stable = False
             break
         xm = blk.x_m[settle_periods * P:, j]
@@ -289,7 +300,7 @@ class LimitCycle:
     t_adc_clip_s: float                  # first ADC clip (inf: never)
     limit_cycle: bool
     lc_freq_hz: float
-    lc_amplitude_m: float                # spectral peak amplitude of x_xa, 900..1600 Hz
+    lc_amplitude_m: float                # spectral peak amplitude of x_xa in the ENV band
     saturated_fraction: float            # of the samples in the last window, any channel
     env_stable_below_gain: float         # controller gain factor below which the ENV is stable
     rigid_stable_above_gain: float       # ... above which every other mode is stable
@@ -300,6 +311,8 @@ class LimitCycle:
     lc_max_abs_m: float = math.nan       # max |x_xa| over the last window (NaN: no limit cycle)
     contact_fraction: float = 0.0
     y_m: np.ndarray | None = field(default=None, repr=False)   # true sensor displacement
+    touchdown_stiffness_N_per_m: float = math.nan
+    touchdown_damping_Ns_per_m: float = math.nan
 
     @property
     def reference_amplitude_m(self) -> float:
@@ -331,18 +344,14 @@ def no_notch_limit_cycle(cfg: Config, duration_s: float = 1.0, kick_A: float = 0
     except FloatingPointError:
         raise RuntimeError("the loop without notch diverged to non-finite values")
     contact = (c1 - c0) / (n_win * loop._td_arrays.substeps) if td is not None else 0.0
-    blk = SimpleNamespace(**{k: np.concatenate([getattr(blk1, k), getattr(blk2, k)])
-                             for k in ("y_m", "x_m", "adc", "dac")})
-    c = cfg.controller
-    dac_max = c.dac_max
-    adc_lo, adc_hi = c.adc_min, c.adc_max
-    sat = np.any(np.abs(blk.dac) >= dac_max, axis=1)
+    blk = SilBlock.concat([blk1, blk2])
+    sat = blk.dac_saturated
     if not sat.any():
         raise RuntimeError("no DAC saturation without notch: the ENV did not grow")
     k_sat = int(np.argmax(sat))
-    clip = np.any((blk.adc <= adc_lo) | (blk.adc >= adc_hi), axis=1)
+    clip = blk.adc_clipped
     t_clip = float(np.argmax(clip) / fs) if clip.any() else math.inf
-    k_30 = int(np.argmax(np.any(np.abs(blk.dac) >= 0.3 * dac_max, axis=1)))
+    k_30 = int(np.argmax(np.any(np.abs(blk.dac) >= 0.3 * blk.dac_max, axis=1)))
     ref = max(analysis.closed_loop_poles(cfg0, 0.0), key=lambda z: z.real)
     sref = complex(ref.real, abs(ref.imag))
     y = _tilt(blk.x_m)[int(0.002 * fs): k_30]
@@ -353,7 +362,7 @@ def no_notch_limit_cycle(cfg: Config, duration_s: float = 1.0, kick_A: float = 0
     win = slice(n - int(window_s * fs), n)
     is_lc = not clip[win].any()
     if is_lc:
-        f_lc, a_lc, _, _ = spectrum_peak(blk.x_m[win, 0], fs, BANDS_HZ["env"])
+        f_lc, a_lc, _, _ = spectrum_peak(blk.x_m[win, 0], fs, windows(cfg).env_band_hz)
         m_lc = float(np.max(np.abs(blk.x_m[win, 0])))
     else:
         f_lc = a_lc = m_lc = math.nan
@@ -362,24 +371,27 @@ def no_notch_limit_cycle(cfg: Config, duration_s: float = 1.0, kick_A: float = 0
                       float(abs(ref.imag) / (2 * np.pi)), float(-ref.real / abs(ref)),
                       k_sat / fs, a_sat, t_clip, is_lc, f_lc, a_lc, float(np.mean(sat[win])),
                       g_env, g_rigid, np.arange(n) / fs, blk.x_m, blk.dac,
-                      math.nan if td is None else td.clearance_m, m_lc, float(contact), blk.y_m)
+                      math.nan if td is None else td.clearance_m, m_lc, float(contact), blk.y_m,
+                      math.nan if td is None else td.stiffness_N_per_m,
+                      math.nan if td is None else td.damping_Ns_per_m)
 
 
 def gain_margins(cfg: Config, speed_rpm: float = 0.0) -> tuple[float, float]:
     """Why a saturated DAC does or does not give a bounded limit cycle (describing-function view):
     scale the linear controller by g < 1 (what saturation does to the loop gain) and find the
-    largest g at which the ENV-band modes (900..1600 Hz) are stable, and the smallest g at which
-    all other modes are. A limit cycle that keeps the rotor needs the first above the second."""
+    largest g at which the modes in the ENV band (:mod:`hil.sim.windows`) are stable, and the
+    smallest g at which all other modes are. A limit cycle that keeps the rotor needs the first
+    above the second."""
     from codegen.lti import StateSpace, feedback_closed_loop
     P = sampled_plant(cfg, speed_rpm)
     K = _controller(cfg, None)
-    lo, hi = 2 * np.pi * BANDS_HZ["env"][0], 2 * np.pi * BANDS_HZ["env"][1]
+    w = windows(cfg)
     g_env, g_rigid = 0.0, math.inf
     for g in np.geomspace(1.0, 0.01, 120):
         Kg = StateSpace(K.A, K.B, g * K.C, g * K.D, K.states, K.inputs, K.outputs, K.dt_s)
         z = np.linalg.eigvals(feedback_closed_loop(P, Kg).A)
         sp = np.log(z[np.abs(z) > 1e-12].astype(complex)) * cfg.controller.fs_hz
-        env = (np.abs(sp.imag) >= lo) & (np.abs(sp.imag) <= hi)
+        env = w.in_env_band(sp.imag / (2 * np.pi))
         if g_env == 0.0 and np.all(sp.real[env] < 0):
             g_env = float(g)
         if np.all(sp.real[~env] < 0):
@@ -396,6 +408,7 @@ class Residual:
     reference_amplitude_m: float       # LimitCycle.reference_amplitude_m
     true_freq_hz: float                # the same for the true displacement (no sensor noise)
     true_amplitude_m: float
+    band_hz: tuple[float, float]       # where the line was searched
     f_hz: np.ndarray = field(repr=False)
     spectrum_m: np.ndarray = field(repr=False)
     true_spectrum_m: np.ndarray = field(repr=False)
@@ -411,299 +424,26 @@ class Residual:
 
 def residual_env(cfg: Config, limit_cycle: LimitCycle, fc1_hz: float | None = None,
                  noise_m_rms: float = 20e-9, duration_s: float = 1.5, window_s: float = 0.5,
-                 seed: int = 0, band_half_hz: float = 80.0) -> Residual:
+                 seed: int = 0, band_half_hz: float | None = None) -> Residual:
     """Fig. 14a in SIL: at standstill with the notch, sensor noise only; the spectral peak of
-    ``x_xa`` within ``band_half_hz`` of the analysis' ENV frequency, over the last ``window_s``."""
+    ``x_xa`` within ``band_half_hz`` of the analysis' ENV (flag branch) frequency, over the last
+    ``window_s``. Default half width: three half-power bandwidths of the flag branch
+    (``3 |Re s| / 2pi``), at least four lines of the window's spectrum."""
     loop = _loop(cfg, 0.0, fc1_hz)
     fs = loop.fs_hz
     n = int(round(duration_s * fs))
     noise = noise_m_rms * np.random.default_rng(seed).standard_normal((n, 4))
     blk = loop.run(n, noise_m=noise)
     win = slice(n - int(window_s * fs), n)
-    f_env = analysis.flag_branch(cfg, 0.0, fc1_hz).freq_hz
-    band = (f_env - band_half_hz, f_env + band_half_hz)
+    flag = analysis.flag_branch(cfg, 0.0, fc1_hz)
+    if band_half_hz is None:
+        band_half_hz = max(3.0 * abs(flag.s.real) / (2 * np.pi), 4.0 / window_s)
+    band = (flag.freq_hz - band_half_hz, flag.freq_hz + band_half_hz)
     f_pk, a_pk, f, X = spectrum_peak(blk.x_m[win, 0], fs, band)
     f_t, a_t, _, Xt = spectrum_peak(blk.y_m[win, 0], fs, band)
     fc1 = cfg.notch.fc1_hz if fc1_hz is None else fc1_hz
-    return Residual(fc1, f_pk, a_pk, limit_cycle.reference_amplitude_m, f_t, a_t, f, X, Xt)
-
-
-# ----------------------------------------------------------------------------- speed
-
-def analysis_unstable_speeds(cfg: Config, fc1_hz: float | None, speeds_rpm) -> dict:
-    """Per band of :data:`BANDS_HZ` and per speed: the largest real part (1/s) of the analysis
-    poles whose frequency lies in the band (the low band includes real poles)."""
-    out = {b: [] for b in BANDS_HZ}
-    for rpm in speeds_rpm:
-        s = analysis.closed_loop_poles(cfg, float(rpm), fc1_hz)
-        s = s[np.abs(s) < 2 * np.pi * 4500]
-        f = np.abs(s.imag) / (2 * np.pi)
-        for b, (lo, hi) in BANDS_HZ.items():
-            sel = (f <= hi) & ((f >= lo) if b != "low" else True)
-            out[b].append(float(np.max(s.real[sel])) if sel.any() else -np.inf)
-    return {b: np.array(v) for b, v in out.items()}
-
-
-@dataclass(frozen=True)
-class Ramp:
-    """One continuous run through a piecewise-constant speed ramp."""
-    fc1_hz: float | None
-    speeds_rpm: np.ndarray
-    growth: np.ndarray                # rms(last quarter) / rms(second quarter) per segment
-    saturated: np.ndarray             # bool per segment
-    lost_rpm: float | None            # first segment judged unstable (None: stable throughout)
-    analysis_lost_rpm: float | None   # first grid speed with a pole in the right half plane
-    t_s: np.ndarray = field(repr=False)
-    tilt_m: np.ndarray = field(repr=False)
-
-
-def speed_ramp(cfg: Config, fc1_hz: float | None = None, step_rpm: float = 1200.0,
-               segment_s: float = 0.5, noise_m_rms: float = 20e-9, u_rms_A: float = 0.01,
-               growth_limit: float = 3.0, seed: int = 0) -> Ramp:
-    """0 -> max_speed_rpm in steps of ``step_rpm``, each held ``segment_s``, one continuous run
-    under sensor noise and a small random current. A segment loses stability when its rms grows
-    by more than ``growth_limit`` from its second to its last quarter, or the DAC saturates; the
-    run continues (the state carries over) to the top speed."""
-    top = cfg.rotor.max_speed_rpm
-    speeds = np.arange(0.0, top + 0.5 * step_rpm, step_rpm)
-    speeds = speeds[speeds <= top + 1e-9]
-    loop = _loop(cfg, 0.0, fc1_hz)
-    fs = loop.fs_hz
-    n = int(round(segment_s * fs))
-    rng = np.random.default_rng(seed)
-    dac_max = cfg.controller.dac_max
-    growth, sat, tilt = [], [], []
-    diverged = False
-    for rpm in speeds:
-        if diverged:
-            growth.append(np.inf)
-            sat.append(True)
-            tilt.append(np.full(n, np.nan))
-            continue
-        loop.set_speed(rpm)
-        try:
-            blk = loop.run(n, u_A=u_rms_A * rng.standard_normal((n, 4)),
-                           noise_m=noise_m_rms * rng.standard_normal((n, 4)))
-        except FloatingPointError:
-            diverged = True
-            growth.append(np.inf)
-            sat.append(True)
-            tilt.append(np.full(n, np.nan))
-            continue
-        x = blk.x_m - blk.x_m.mean(axis=0)
-        q = n // 4
-        r2 = np.sqrt(np.mean(x[q:2 * q] ** 2))
-        r4 = np.sqrt(np.mean(x[3 * q:] ** 2))
-        growth.append(r4 / max(r2, 1e-30))
-        sat.append(bool(np.any(np.abs(blk.dac) >= dac_max)))
-        tilt.append(_tilt(blk.x_m))
-    growth = np.array(growth)
-    sat = np.array(sat)
-    lost = np.flatnonzero((growth > growth_limit) | sat)
-    ana = analysis_unstable_speeds(cfg, fc1_hz, speeds)
-    worst = np.max(np.stack(list(ana.values())), axis=0)
-    alost = np.flatnonzero(worst > 0)
-    t = np.arange(len(speeds) * n) / fs
-    return Ramp(fc1_hz, speeds, growth, sat, float(speeds[lost[0]]) if lost.size else None,
-                float(speeds[alost[0]]) if alost.size else None, t, np.concatenate(tilt))
-
-
-@dataclass(frozen=True)
-class Scan:
-    """Per speed (each a fresh start with a kick) and per band of :data:`BANDS_HZ`: the growth
-    rate measured in SIL beside the analysis' largest real part in that band (1/s).
-
-    ``sil_rate[band][i]`` is NaN where the band could not be measured (record before saturation
-    too short, or no analysis mode in the band).
-    """
-    fc1_hz: float | None
-    speeds_rpm: np.ndarray
-    sil_rate: dict                     # band -> (n_speeds,) 1/s
-    analysis_rate: dict                # band -> (n_speeds,) 1/s
-    analysis_freq_hz: dict             # band -> (n_speeds,) signed (forward > 0) frequency
-    record_s: np.ndarray               # usable record per speed (until DAC/ADC saturation)
-
-    def sil_unstable(self, band: str) -> np.ndarray:
-        """SIL verdict "growing": rate above the resolution ``RATE_RESOLUTION_PER_S``."""
-        return self.sil_rate[band] > RATE_RESOLUTION_PER_S
-
-    def sil_stable(self, band: str) -> np.ndarray:
-        """SIL verdict "decaying": rate below minus the resolution (or decayed)."""
-        return self.sil_rate[band] < -RATE_RESOLUTION_PER_S
-
-    def analysis_unstable(self, band: str) -> np.ndarray:
-        return self.analysis_rate[band] > 0.0
-
-    def judged(self, band: str) -> np.ndarray:
-        """Speeds where SIL gave a verdict (a rate, or ``-inf``: decayed) and the analysis has
-        a mode in the band."""
-        return ~np.isnan(self.sil_rate[band]) & np.isfinite(self.analysis_rate[band])
-
-    def disagreements(self, band: str) -> np.ndarray:
-        """Speeds where SIL and analysis disagree on stability: SIL sees growth where the
-        analysis is stable or decay where it is unstable. Not counted: within one grid step of a
-        change of the analysis verdict (the boundary lies somewhere in that step), and SIL rates
-        within the resolution of zero (no verdict)."""
-        a = self.analysis_unstable(band)
-        near = np.zeros_like(a)
-        for i in np.flatnonzero(a[1:] != a[:-1]):
-            near[i] = near[i + 1] = True
-        bad = (self.sil_unstable(band) & ~a) | (self.sil_stable(band) & a)
-        return self.speeds_rpm[bad & ~near & self.judged(band)]
-
-
-def _log_slope(env: np.ndarray, fs: float, k1: int, k2: int, floor: float) -> float:
-    """Least-squares slope (1/s) of log(env) over [k1, k2), stopped where env falls below
-    ``floor`` (the loop's quantization floor) or 1e-4 of its value at k1; ``-inf`` if env is
-    already below the floor at k1 (the mode decayed before it could be measured)."""
-    if k2 - k1 < 10:
-        return math.nan
-    e = env[k1:k2]
-    if e[0] < floor:
-        return -math.inf
-    low = np.flatnonzero(e < max(floor, 1e-4 * e[0]))
-    if low.size:
-        e = e[: low[0]]
-    if len(e) < 10:
-        return -math.inf
-    t = np.arange(len(e)) / fs
-    return float(np.polyfit(t, np.log(e), 1)[0])
-
-
-def _band_targets(cfg: Config, rpm: float, fc1_hz: float | None):
-    """Per band: (largest real part, its signed whirl frequency in Hz) of the analysis modes."""
-    lm = analysis.loop_modes(cfg, float(rpm), fc1_hz)
-    s = lm.s[np.abs(lm.s) < 2 * np.pi * 4500]
-    f = s.imag / (2 * np.pi)
-    out = {}
-    for b, (lo, hi) in BANDS_HZ.items():
-        sel = (np.abs(f) <= hi) & ((np.abs(f) >= lo) if b != "low" else True)
-        if sel.any():
-            k = np.argmax(np.where(sel, s.real, -np.inf))
-            out[b] = (float(s.real[k]), float(f[k]))
-        else:
-            out[b] = (-math.inf, math.nan)
-    return out
-
-
-def _whirl_burst(n: int, fs: float, f_signed_hz: float, amp_A: float, cycles: float
-                 ) -> np.ndarray:
-    """A tilt current burst whirling at ``f_signed_hz`` (forward > 0): x plane ``cos``, y plane
-    ``sin``, opposite on bearing b; Hann-tapered, ``cycles`` periods long."""
-    u = np.zeros((n, 4))
-    m = min(n, int(round(cycles / abs(f_signed_hz) * fs)))
-    t = np.arange(m) / fs
-    w = np.hanning(m)
-    ph = 2 * np.pi * f_signed_hz * t
-    ux, uy = amp_A * w * np.cos(ph), amp_A * w * np.sin(ph)
-    u[:m, 0], u[:m, 1], u[:m, 2], u[:m, 3] = ux, -ux, uy, -uy
-    return u
-
-
-def speed_scan(cfg: Config, fc1_hz: float | None = None, step_rpm: float = 1200.0,
-               duration_s: float = 0.5, low_duration_s: float = 2.0, pulse_A: float = 0.05,
-               pulse_s: float = 0.02, burst_A: float = 0.1, burst_cycles: float = 8.0) -> Scan:
-    """At each speed of the grid and for each band, a fresh loop (no noise) with an excitation
-    aimed at that band; the usable record ends where the DAC saturates or the ADC clips. Growth
-    rates from the whirl signals (complex ``x-plane + j y-plane`` tilt and translation of the
-    true sensor displacements):
-
-    * ``low`` (precession, cylindrical, integrator): a Hann current pulse (``pulse_s`` long,
-      peak ``pulse_A``) on all channels (different weights), a ``low_duration_s`` record; the
-      signals low-passed at 150 Hz (8th order, zero
-      phase) and decimated to 500 Hz, slope of log|.| after 50 ms, the larger of tilt and
-      translation;
-    * ``nutation``, ``env``: a Hann-tapered tilt burst whirling at the analysis' least-damped
-      mode of the band (``burst_cycles`` periods of ``burst_A``); the tilt demodulated at that
-      frequency and low-passed (zero phase) at 20 % of it (40 % with a lower order when the
-      record before saturation is short), slope of log|.| after the burst.
-
-    Aiming the excitation keeps the other (possibly unstable) whirls small, so each band gets a
-    long linear record. A band whose envelope is already below the loop's quantization floor
-    when the window opens has decayed: rate ``-inf`` (stable)."""
-    top = cfg.rotor.max_speed_rpm
-    speeds = np.arange(0.0, top + 0.5 * step_rpm, step_rpm)
-    speeds = speeds[speeds <= top + 1e-9]
-    fs = cfg.controller.fs_hz
-    n = int(round(duration_s * fs))
-    loop = _loop(cfg, 0.0, fc1_hz)
-    c = cfg.controller
-    dac_max = c.dac_max
-    adc_lo, adc_hi = c.adc_min, c.adc_max
-    q = 20
-    rate = {b: [] for b in BANDS_HZ}
-    arate = {b: [] for b in BANDS_HZ}
-    afreq = {b: [] for b in BANDS_HZ}
-    rec = []
-    idx = None if fc1_hz is None else notch_index(cfg, fc1_hz)
-    t = np.arange(n) / fs
-
-    def run(rpm, u):
-        loop.init()
-        if idx is not None:
-            loop.set_notch(idx)
-        loop.set_speed(rpm)
-        loop.reset_plant()
-        try:
-            blk = loop.run(u.shape[0], u_A=u)
-        except FloatingPointError:
-            return None, 0
-        bad = (np.any(np.abs(blk.dac) >= dac_max, axis=1)
-               | np.any((blk.adc <= adc_lo) | (blk.adc >= adc_hi), axis=1))
-        return blk.y_m, (int(np.argmax(bad)) if bad.any() else n)
-
-    for rpm in speeds:
-        tg = _band_targets(cfg, rpm, fc1_hz)
-        for b in BANDS_HZ:
-            arate[b].append(tg[b][0])
-            afreq[b].append(tg[b][1])
-        # low band: a smooth (Hann) pulse, so the fast whirls are hardly excited, and a long
-        # record (the slowest poles, e.g. the integrator's, decay at a few 1/s)
-        nl = int(round(low_duration_s * fs))
-        u = np.zeros((nl, 4))
-        m = int(pulse_s * fs)
-        u[:m] = np.outer(np.hanning(m), [pulse_A, 0.3 * pulse_A, -0.8 * pulse_A, 0.5 * pulse_A])
-        y, L = run(rpm, u)
-        rec.append(L / fs)
-        if y is not None and L >= int(0.15 * fs):
-            r = []
-            lp = signal.butter(8, 150.0, fs=fs, output="sos")
-            for sgl in (0.5 * (y[:L, 0] - y[:L, 1]) + 0.5j * (y[:L, 2] - y[:L, 3]),
-                        0.5 * (y[:L, 0] + y[:L, 1]) + 0.5j * (y[:L, 2] + y[:L, 3])):
-                # keep fast (possibly growing) whirls out: 8th-order 150 Hz low-pass, zero phase
-                sgl = signal.sosfiltfilt(lp, sgl.real) + 1j * signal.sosfiltfilt(lp, sgl.imag)
-                d = sgl[::q]
-                r.append(_log_slope(np.abs(d), fs / q, int(0.05 * fs / q), len(d) - 5,
-                                    5.0 * c.adc_m_per_lsb))
-            rate["low"].append(max(r))
-        else:
-            rate["low"].append(math.nan)
-        for b in ("nutation", "env"):
-            fa = tg[b][1]
-            if not math.isfinite(fa):
-                rate[b].append(math.nan)
-                continue
-            ub = _whirl_burst(n, fs, fa, burst_A, burst_cycles)
-            k_burst = int(round(burst_cycles / abs(fa) * fs))
-            y, L = run(rpm, ub)
-            r = math.nan
-            # narrow filter first; a wider, shorter one when the record is short (fast growth)
-            for rel_bw, order, edge in ((0.2, 8, 4.0), (0.4, 4, 2.0)):
-                bw = rel_bw * abs(fa)
-                k_edge = int(edge / bw * fs)
-                if y is None or L < k_burst + 3 * k_edge + 20:
-                    continue
-                tilt = 0.5 * (y[:L, 0] - y[:L, 1]) + 0.5j * (y[:L, 2] - y[:L, 3])
-                sos = signal.butter(order, bw, fs=fs, output="sos")
-                base = tilt * np.exp(-2j * np.pi * fa * t[:L])
-                env = np.abs(signal.sosfiltfilt(sos, base.real)
-                             + 1j * signal.sosfiltfilt(sos, base.imag))
-                r = _log_slope(env, fs, k_burst + k_edge, L - k_edge, 0.5 * c.adc_m_per_lsb)
-                break
-            rate[b].append(r)
-    return Scan(fc1_hz, speeds, {b: np.array(v) for b, v in rate.items()},
-                {b: np.array(v) for b, v in arate.items()},
-                {b: np.array(v) for b, v in afreq.items()}, np.array(rec))
+    return Residual(fc1, f_pk, a_pk, limit_cycle.reference_amplitude_m, f_t, a_t,
+                    (float(band[0]), float(band[1])), f, X, Xt)
 
 
 # ----------------------------------------------------------------------------- Fig. 13
@@ -712,9 +452,14 @@ def speed_scan(cfg: Config, fc1_hz: float | None = None, step_rpm: float = 1200.
 class NotchScan:
     """One continuous run at standstill through the notch table (amb_ctrl_set_notch)."""
     fc1_hz: np.ndarray
-    env_rms_m: np.ndarray            # 900..1600 Hz band rms of the x_xa reading, end of each hold
+    env_rms_m: np.ndarray            # ENV band rms of the x_xa reading, end of each hold
     saturated: np.ndarray
     analysis_zeta: np.ndarray        # flag-branch damping ratio per fc1
+    env_band_hz: tuple[float, float]  # the band-pass (hil.sim.windows)
+    hold_s: float
+    measure_s: float
+    noise_m_rms: float
+    u_rms_A: float
     t_s: np.ndarray = field(repr=False)
     x_m: np.ndarray = field(repr=False)
 
@@ -733,10 +478,8 @@ def notch_table_scan(cfg: Config, hold_s: float = 0.4, measure_s: float = 0.1,
     n = int(round(hold_s * fs))
     m = int(round(measure_s * fs))
     rng = np.random.default_rng(seed)
-    sos = signal.butter(4, BANDS_HZ["env"], btype="bandpass", fs=fs, output="sos")
-    c = cfg.controller
-    dac_max = c.dac_max
-    adc_lo, adc_hi = c.adc_min, c.adc_max
+    band = windows(cfg).env_band_hz
+    sos = signal.butter(4, band, btype="bandpass", fs=fs, output="sos")
     rms, sat, xs = [], [], []
     lost = False
     for i in idx:
@@ -758,13 +501,15 @@ def notch_table_scan(cfg: Config, hold_s: float = 0.4, measure_s: float = 0.1,
             continue
         xb = signal.sosfilt(sos, blk.x_m[:, 0])
         rms.append(float(np.sqrt(np.mean(xb[-m:] ** 2))))
-        sat.append(bool(np.any(np.abs(blk.dac[-m:]) >= dac_max)))
+        sat.append(bool(blk.dac_saturated[-m:].any()))
         xs.append(blk.x_m[:, 0])
-        if np.any((blk.adc <= adc_lo) | (blk.adc >= adc_hi)):
+        if blk.adc_clipped.any():
             lost = True                     # the ADC clipped: the saturated loop lost the rotor
     zeta = np.array([analysis.flag_branch(cfg, 0.0, float(grid[i])).damping_ratio for i in idx])
     x = np.concatenate(xs)
-    return NotchScan(grid[idx], np.array(rms), np.array(sat), zeta, np.arange(len(x)) / fs, x)
+    return NotchScan(grid[idx], np.array(rms), np.array(sat), zeta, band, float(hold_s),
+                     float(measure_s), float(noise_m_rms), float(u_rms_A),
+                     np.arange(len(x)) / fs, x)
 
 
 # ----------------------------------------------------------------------------- recovery
@@ -773,8 +518,8 @@ def notch_table_scan(cfg: Config, hold_s: float = 0.4, measure_s: float = 0.1,
 class Recovery:
     """A large sensor-side disturbance that saturates the DAC, and the way back.
 
-    In this design the ADC range (+-250 um) is reached by slow motion long before the DAC
-    (+-5 A through kp), so a force on the rotor clips the ADC first; what saturates the DAC is a
+    With a stiff PD design the ADC range is reached by slow motion long before the DAC limit
+    (through kp), so a force on the rotor clips the ADC first; what saturates the DAC is a
     fast disturbance through the derivative path: a burst at the sensor summing point (a probe
     glitch or a shock seen by the sensor). ``linear_*`` is the same burst scaled down by
     ``scale`` (no saturation) and the response scaled back up. Wind-up would show in the
@@ -792,16 +537,27 @@ class Recovery:
     linear_rigid_settle_s: float
     settle_band_m: float
     final_current_A: float           # mean |i| over the last 0.1 s
+    rigid_cutoff_hz: float
+    burst_start_s: float
     t_s: np.ndarray = field(repr=False)
     y_m: np.ndarray = field(repr=False)
     linear_y_m: np.ndarray = field(repr=False)
     i_A: np.ndarray = field(repr=False)
 
 
-def recovery(cfg: Config, burst_m: float = 200e-6, burst_s: float = 0.002,
-             duration_s: float = 1.0, settle_band_m: float = 2e-6, scale: float = 20.0,
-             rigid_cutoff_hz: float = 300.0) -> Recovery:
-    """At standstill: ``burst_m`` added to the xa sensor for ``burst_s`` from 0.05 s."""
+def recovery(cfg: Config, burst_m: float | None = None, burst_s: float = 0.002,
+             duration_s: float = 1.0, settle_band_m: float | None = None, scale: float = 20.0,
+             rigid_cutoff_hz: float | None = None) -> Recovery:
+    """At standstill: ``burst_m`` added to the xa sensor for ``burst_s`` from 0.05 s. Defaults:
+    ``burst_m`` 80 % of the ADC's reach (rounded to 1 um), ``settle_band_m`` 1 % of the burst,
+    ``rigid_cutoff_hz`` the rigid split of :mod:`hil.sim.windows`."""
+    if burst_m is None:
+        reach = min(-cfg.controller.adc_range_m[0], cfg.controller.adc_range_m[1])
+        burst_m = round(0.8 * reach, 6)
+    if settle_band_m is None:
+        settle_band_m = 0.01 * burst_m
+    if rigid_cutoff_hz is None:
+        rigid_cutoff_hz = windows(cfg).rigid_split_hz
     loop = SilLoop(cfg)
     fs = loop.fs_hz
     n = int(round(duration_s * fs))
@@ -817,11 +573,8 @@ def recovery(cfg: Config, burst_m: float = 200e-6, burst_s: float = 0.002,
 
     big = run(burst_m)
     lin = run(burst_m / scale)
-    c = cfg.controller
-    dac_max = c.dac_max
-    adc_lo, adc_hi = c.adc_min, c.adc_max
-    sat = int(np.sum(np.any(np.abs(big.dac) >= dac_max, axis=1)))
-    clip = int(np.sum(np.any((big.adc <= adc_lo) | (big.adc >= adc_hi), axis=1)))
+    sat = int(np.sum(big.dac_saturated))
+    clip = int(np.sum(big.adc_clipped))
     lp = signal.butter(4, rigid_cutoff_hz, fs=fs, output="sos")
 
     def settle(y):
@@ -833,5 +586,66 @@ def recovery(cfg: Config, burst_m: float = 200e-6, burst_s: float = 0.002,
     return Recovery(burst_m, burst_s, sat, clip, float(np.max(np.abs(big.y_m))),
                     settle(big.y_m), settle(signal.sosfiltfilt(lp, big.y_m, axis=0)),
                     settle(signal.sosfiltfilt(lp, y_lin, axis=0)), settle_band_m,
-                    float(np.mean(np.abs(big.i_A[last]))), np.arange(n) / fs, big.y_m,
-                    y_lin, big.i_A)
+                    float(np.mean(np.abs(big.i_A[last]))), float(rigid_cutoff_hz), k0 / fs,
+                    np.arange(n) / fs, big.y_m, y_lin, big.i_A)
+
+
+# ----------------------------------------------------------------------------- the virtual rig
+
+def iv_plant_estimate(u: np.ndarray, i: np.ndarray, x: np.ndarray, fs_hz: float,
+                      nperseg: int) -> tuple[np.ndarray, np.ndarray]:
+    """Closed-loop plant estimate with the excitation as instrument, ``P = S_xu S_iu^-1``
+    (Welch cross spectra, ``nperseg`` samples per segment): ``(f_hz, P)`` with P (nf, 4, 4),
+    m/A, current command -> sensor reading."""
+    nf = nperseg // 2 + 1
+    Sxu = np.empty((nf, 4, 4), complex)
+    Siu = np.empty_like(Sxu)
+    for c in range(4):
+        for r in range(4):
+            f, Sxu[:, r, c] = signal.csd(u[:, c], x[:, r], fs=fs_hz, nperseg=nperseg)
+            _, Siu[:, r, c] = signal.csd(u[:, c], i[:, r], fs=fs_hz, nperseg=nperseg)
+    return f, Sxu @ np.linalg.inv(Siu)
+
+
+@dataclass(frozen=True)
+class RigPlantCheck:
+    """The virtual rig with a hidden extra transport delay: ``P_xa,xa`` estimated from its log
+    (:func:`iv_plant_estimate`) beside the true and the design sampled plant, and their phases
+    at ``check_hz``."""
+    extra_delay_s: float
+    speed_rpm: float
+    duration_s: float
+    amplitude_A: float
+    noise_m_rms: float
+    check_hz: float
+    phase_estimate_deg: float
+    phase_true_deg: float
+    phase_design_deg: float
+    f_hz: np.ndarray = field(repr=False)
+    estimate: np.ndarray = field(repr=False)
+    true: np.ndarray = field(repr=False)
+    design: np.ndarray = field(repr=False)
+
+
+def rig_plant_check(cfg: Config, extra_delay_samples: float = 0.5, speed_rpm: float = 0.0,
+                    duration_s: float = 2.0, seed: int = 0, segment_s: float = 0.1
+                    ) -> RigPlantCheck:
+    """Record ``duration_s`` at ``speed_rpm`` with the firmware of ``cfg`` on a truth that has
+    ``extra_delay_samples`` more transport delay (in samples of ``cfg``'s board) and estimate
+    ``P_xa,xa`` from 20 Hz to 0.4 fs; the phases are compared at 0.2 fs, where the hidden delay
+    is a large phase and the estimate still coherent."""
+    from .rig import DEFAULT_AMPLITUDE_A, DEFAULT_NOISE_M_RMS, rig_records
+    fs = cfg.controller.fs_hz
+    delay = extra_delay_samples / fs
+    truth = cfg.replace(effects={"delay_s": cfg.effects.delay_s + delay})
+    rec, = rig_records(truth, (speed_rpm,), duration_s, seed, design_cfg=cfg)
+    f, P = iv_plant_estimate(rec.u, rec.i, rec.x, fs, int(round(segment_s * fs)))
+    sel = (f >= 20.0) & (f <= 0.4 * fs)
+    f, est = f[sel], P[sel, 0, 0]
+    tru = freqresp(sampled_plant(truth, speed_rpm), f)[:, 0, 0]
+    des = freqresp(sampled_plant(cfg, speed_rpm), f)[:, 0, 0]
+    k = int(np.argmin(np.abs(f - 0.2 * fs)))
+    ph = lambda z: float(np.degrees(np.angle(z[k])))  # noqa: E731
+    return RigPlantCheck(delay, float(speed_rpm), float(duration_s), DEFAULT_AMPLITUDE_A["random"],
+                         DEFAULT_NOISE_M_RMS, float(f[k]), ph(est), ph(tru), ph(des), f, est,
+                         tru, des)

@@ -1,0 +1,314 @@
+"""Figures of the ``sil`` report, one function per figure, each drawing a result object of
+:mod:`hil.sim.sil_study` (nothing is computed here beyond unit conversions).
+
+Conventions: one colour per condition (speed or notch entry), analysis as lines, SIL as markers;
+phases unwrapped along frequency; every marker and line is named in the legend or the title.
+"""
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+from matplotlib.lines import Line2D  # noqa: E402
+
+from codegen.model import CHANNELS  # noqa: E402
+from codegen.plots import save  # noqa: E402
+
+from .sil_study import SilStudy  # noqa: E402
+from .windows import BANDS  # noqa: E402
+
+__all__ = ["FIGURES", "draw_all"]
+
+_CH_MARKERS = ("o", "s", "^", "v")
+_BAND_TITLES = {"low": "low band: precession, cylindrical modes, integrators",
+                "nutation": "forward nutation (above the rigid split)",
+                "env": "ENV flag branch"}
+
+
+def _colors(n: int):
+    return [plt.get_cmap("tab10")(k % 10) for k in range(n)]
+
+
+def env_impulse(st: SilStudy, path: Path) -> None:
+    case = next(c for c in st.env_cases if c.fit is not None)
+    f = case.fit
+    fig, ax = plt.subplots(figsize=(7.5, 3.2))
+    ax.plot(f.t_s * 1e3, f.tilt_m * 1e6, lw=0.6, color="tab:blue",
+            label="SIL: tilt reading (x_xa - x_xb)/2")
+    # the analysis decay rate, through the reading's envelope where the fit window opens
+    t0, t1 = f.window_s
+    k0 = int(t0 * st.cfg.controller.fs_hz)
+    a0 = np.max(np.abs(f.tilt_m[k0: k0 + int(2 * st.cfg.controller.fs_hz / f.freq_hz)]))
+    t = np.linspace(t0, f.t_s[-1], 200)
+    rate = -f.analysis_damping_ratio * 2 * math.pi * f.analysis_freq_hz
+    env = a0 * np.exp(rate * (t - t0)) * 1e6
+    ax.plot(t * 1e3, env, "--", color="tab:red", lw=0.9,
+            label=f"analysis ENV decay, Re s = {rate:+.1f} 1/s")
+    ax.plot(t * 1e3, -env, "--", color="tab:red", lw=0.9)
+    ax.axvspan(t0 * 1e3, t1 * 1e3, color="0.9", zorder=0, label="fit window (matrix pencil)")
+    ax.set_xlabel("t (ms)")
+    ax.set_ylabel("tilt reading (um)")
+    ax.set_title(f"ENV free decay after a tilt current kick, {case.speed_rpm:g} rpm, "
+                 f"fc1 {case.fc1_hz:g} Hz")
+    ax.legend(fontsize=7, loc="upper right")
+    fig.tight_layout()
+    save(fig, path)
+
+
+def sensitivity(st: SilStudy, path: Path) -> None:
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7.5, 6.0), sharex=True)
+    runs = [s for s in st.sensitivities if s.stable]
+    for col, s in zip(_colors(len(runs)), runs):
+        for j in range(4):
+            a1.semilogx(s.f_hz, 20 * np.log10(np.abs(s.measured[:, j])), _CH_MARKERS[j],
+                        ms=2.5, mfc="none", mew=0.6, color=col)
+            a2.semilogx(s.f_hz, np.degrees(np.unwrap(np.angle(s.measured[:, j]))),
+                        _CH_MARKERS[j], ms=2.5, mfc="none", mew=0.6, color=col)
+            a1.semilogx(s.f_hz, 20 * np.log10(np.abs(s.analytic[:, j])), "-", lw=0.8,
+                        color=col)
+            a2.semilogx(s.f_hz, np.degrees(np.unwrap(np.angle(s.analytic[:, j]))), "-",
+                        lw=0.8, color=col)
+    zone = a1.axhline(20 * math.log10(3.0), color="tab:green", ls="--", lw=0.8)
+    handles = [Line2D([], [], color=col, lw=0.8, marker="o", ms=3, mfc="none",
+                      label=f"{s.speed_rpm:g} rpm") for col, s in zip(_colors(len(runs)), runs)]
+    handles += [Line2D([], [], color="k", ls="none", marker=m, ms=3, mfc="none",
+                       label=f"SIL {c}") for m, c in zip(_CH_MARKERS, CHANNELS)]
+    handles += [Line2D([], [], color="k", lw=0.8, label="analysis (I + PK)^-1, each channel"),
+                zone]
+    zone.set_label("ISO 14839-3 zone A limit, |S| = 3 (9.5 dB)")
+    fig.legend(handles=handles, fontsize=7, ncol=3, loc="lower center",
+               bbox_to_anchor=(0.5, -0.02))
+    a1.set_ylabel("|S_jj| (dB)")
+    a1.set_title("Sensitivity of each channel: SIL markers, analysis lines; colour = speed",
+                 fontsize=10)
+    a2.set_ylabel("phase of S_jj (deg, unwrapped)")
+    a2.set_xlabel("f (Hz)")
+    for a in (a1, a2):
+        a.grid(True, which="both", lw=0.3, alpha=0.5)
+    fig.tight_layout(rect=(0, 0.09, 1, 1))
+    save(fig, path)
+
+
+def fig2_fig14a(st: SilStudy, path: Path) -> None:
+    lc, bare, res = st.limit_cycle, st.bare, st.residual
+    fs = st.cfg.controller.fs_hz
+    fig, (a1, a2, a3) = plt.subplots(3, 1, figsize=(7.5, 8.5), layout="constrained")
+    t_end = 2.0 * lc.t_saturation_s
+    if bare is not None and math.isfinite(bare.t_adc_clip_s):
+        t_end = max(t_end, 1.15 * bare.t_adc_clip_s)
+    k = int(min(len(lc.t_s), t_end * fs))
+    a1.plot(lc.t_s[:k] * 1e3, lc.x_m[:k, 0] * 1e6, lw=0.6, label="with touchdown bearings")
+    if bare is not None:
+        kb = k if math.isinf(bare.t_adc_clip_s) else min(k, int(bare.t_adc_clip_s * fs) + 1)
+        a1.plot(bare.t_s[:kb] * 1e3, bare.x_m[:kb, 0] * 1e6, lw=0.6, alpha=0.7,
+                label="without touchdown bearings (to the ADC clip)")
+    a1.axvline(lc.t_saturation_s * 1e3, color="r", ls="--", lw=0.8, label="DAC saturates")
+    a1.set_xlabel("t (ms)")
+    a1.set_ylabel("x_xa reading (um)")
+    a1.legend(fontsize=7, loc="upper left")
+    a1.set_title("Fig. 2 in SIL: without notch the ENV grows, the DAC saturates", fontsize=10)
+    k0 = len(lc.t_s) - int(0.01 * fs)
+    a2.plot(lc.t_s[k0:] * 1e3, lc.x_m[k0:, 0] * 1e6, ".-", lw=0.6, ms=2,
+            label="x_xa reading, one dot per sample")
+    if lc.limit_cycle:
+        clr = lc.touchdown_clearance_m * st.cfg.rotor.ls_m / st.cfg.rotor.lm_m * 1e6
+        for sgn in (1, -1):
+            a2.axhline(sgn * clr, color="k", ls=":", lw=0.8,
+                       label="clearance seen at the sensor (pure tilt)" if sgn > 0 else None)
+    a2.set_xlabel("t (ms)")
+    a2.set_ylabel("x_xa reading (um)")
+    a2.legend(fontsize=7, loc="upper right")
+    a2.set_title("the last 10 ms: the limit cycle against the touchdown bearings", fontsize=10)
+    if res is not None:
+        a3.semilogy(res.f_hz, np.maximum(res.spectrum_m, 1e-14), lw=0.6,
+                    label="with notch: reading (sensor noise included)")
+        a3.semilogy(res.f_hz, np.maximum(res.true_spectrum_m, 1e-14), lw=0.6,
+                    label="with notch: true motion")
+        a3.axhline(lc.reference_amplitude_m, color="r", ls="--", lw=0.8,
+                   label="reference: no-notch amplitude")
+        a3.axvspan(*res.band_hz, color="tab:green", alpha=0.15, lw=0,
+                   label="where the ENV line is read")
+        a3.set_xlim(0, 1.25 * st.windows.env_band_hz[1])
+        a3.set_xlabel("f (Hz)")
+        a3.set_ylabel("amplitude spectrum (m)")
+        a3.legend(fontsize=7, loc="center right", bbox_to_anchor=(1.0, 0.62))
+        a3.set_title(f"Fig. 14a in SIL: with the notch (fc1 {res.fc1_hz:g} Hz), 0 rpm, "
+                     "sensor noise only", fontsize=10)
+    save(fig, path)
+
+
+def speed_ramp(st: SilStudy, path: Path) -> None:
+    ramps = (st.ramp_design,) + tuple(st.ramps)
+    fig, ax = plt.subplots(figsize=(7.5, 4.6))
+    for col, r in zip(_colors(len(ramps)), ramps):
+        lab = f"fc1 {r.fc1_hz:g} Hz" if r.fc1_hz is not None else \
+            f"fc1 {st.cfg.notch.fc1_hz:g} Hz (design)"
+        ax.plot(r.speeds_rpm, r.analysis_rate_per_s, "-", lw=0.9, color=col, label=lab)
+        ok = np.isfinite(r.rate_per_s) & ~r.saturated
+        ax.plot(r.speeds_rpm[ok], r.rate_per_s[ok], "o", ms=3, color=col)
+        ax.plot(r.speeds_rpm[r.saturated], np.full(int(r.saturated.sum()), 0.0), "x", ms=5,
+                color=col)
+    d = st.ramp_design.detect_rate_per_s
+    ax.axhline(d, color="k", ls=":", lw=0.8)
+    ax.axhline(0.0, color="k", lw=0.5)
+    ax.set_yscale("symlog", linthresh=2 * d)
+    lo, hi = ax.get_ylim()
+    ticks = [v for v in (-300, -100, -30, -10, -3, -1, 0, 1, 3, 10, 30, 100, 300, 1000)
+             if lo <= v <= hi]
+    ax.set_yticks(ticks)
+    ax.set_yticklabels([f"{v:g}" for v in ticks])
+    ax.minorticks_off()
+    handles, _ = ax.get_legend_handles_labels()
+    handles += [Line2D([], [], color="k", lw=0.9, label="analysis: largest Re s of the loop"),
+                Line2D([], [], color="k", ls="none", marker="o", ms=3,
+                       label="SIL: growth rate of the segment"),
+                Line2D([], [], color="k", ls="none", marker="x", ms=5,
+                       label="SIL: DAC saturated (lost), drawn at 0"),
+                Line2D([], [], color="k", ls=":", lw=0.8, label="detection threshold")]
+    fig.legend(handles=handles, fontsize=7, ncol=3, loc="lower center",
+               bbox_to_anchor=(0.5, -0.02))
+    ax.set_xlabel("speed (rpm)")
+    ax.set_ylabel(f"growth rate (1/s, linear within +-{2 * d:.1f})")
+    ax.set_title("Speed ramps: one continuous run per notch entry", fontsize=10)
+    ax.grid(True, lw=0.3, alpha=0.5)
+    fig.tight_layout(rect=(0, 0.12, 1, 1))
+    save(fig, path)
+
+
+def speed_scan(st: SilStudy, path: Path) -> None:
+    fig, axes = plt.subplots(len(BANDS), 1, figsize=(7.5, 2.9 * len(BANDS)), sharex=True)
+    cols = _colors(len(st.scans))
+    for ax, b in zip(axes, BANDS):
+        vals = []
+        for col, sc in zip(cols, st.scans):
+            ra = sc.analysis_rate[b]
+            fin = np.isfinite(ra)
+            ax.plot(sc.speeds_rpm[fin], ra[fin], "-", lw=0.9, color=col)
+            vals += list(ra[fin])
+            v = sc.verdict(b)
+            r = sc.sil_rate[b]
+            j = (v == "stable") | (v == "unstable")
+            j &= np.isfinite(r)
+            ax.plot(sc.speeds_rpm[j], r[j], "o", ms=3, color=col)
+            nv = v == "no verdict"
+            ax.plot(sc.speeds_rpm[nv], r[nv], "o", ms=4, mfc="none", color=col)
+            vals += list(r[j | nv])
+        vals = np.array([x for x in vals if np.isfinite(x)])
+        if vals.size:
+            lo, hi = float(vals.min()), float(vals.max())
+            pad = 0.12 * max(hi - lo, 1.0)
+            ax.set_ylim(min(lo, 0.0) - pad, max(hi, 0.0) + pad)
+        for col, sc in zip(cols, st.scans):
+            dec = sc.sil_rate[b] == -np.inf
+            if dec.any():
+                y0 = ax.get_ylim()[0]
+                ax.plot(sc.speeds_rpm[dec], np.full(int(dec.sum()), y0), "v", ms=4, color=col,
+                        clip_on=False)
+        ax.axhline(0.0, color="k", lw=0.5)
+        ax.set_ylabel("Re s (1/s)")
+        ax.set_title(_BAND_TITLES[b], fontsize=9)
+        ax.grid(True, lw=0.3, alpha=0.5)
+    handles = [Line2D([], [], color=col, lw=0.9, marker="o", ms=3, label=f"fc1 {sc.fc1_hz:g} Hz")
+               for col, sc in zip(cols, st.scans)]
+    handles += [Line2D([], [], color="k", lw=0.9, label="analysis: target mode's Re s"),
+                Line2D([], [], color="k", ls="none", marker="o", ms=3,
+                       label="SIL rate (a stability verdict)"),
+                Line2D([], [], color="k", ls="none", marker="o", ms=4, mfc="none",
+                       label="SIL rate within its resolution (no verdict)"),
+                Line2D([], [], color="k", ls="none", marker="v", ms=4,
+                       label="SIL: decayed below the quantization floor")]
+    fig.legend(handles=handles, fontsize=7, ncol=2, loc="lower center",
+               bbox_to_anchor=(0.5, -0.01))
+    axes[-1].set_xlabel("speed (rpm)")
+    axes[-1].set_xlim(-0.02 * st.cfg.rotor.max_speed_rpm, 1.02 * st.cfg.rotor.max_speed_rpm)
+    fig.suptitle("Speed scan: growth rate per band, a fresh start with an aimed excitation "
+                 "at each speed", fontsize=10)
+    fig.tight_layout(rect=(0, 0.07, 1, 1))
+    save(fig, path)
+
+
+def fig13(st: SilStudy, path: Path) -> None:
+    ns = st.notch_scan
+    fig, ax = plt.subplots(figsize=(7.5, 3.6))
+    l1, = ax.semilogy(ns.fc1_hz, ns.env_rms_m, "o-", ms=3, lw=0.8, color="tab:blue",
+                      label="SIL: ENV band rms of x_xa")
+    sat = ns.saturated & np.isfinite(ns.env_rms_m)
+    l2, = ax.semilogy(ns.fc1_hz[sat], ns.env_rms_m[sat], "x", ms=7, color="k",
+                      label="SIL: DAC saturated in the hold")
+    ax.set_xlabel("fc1 (Hz), ascending through the board's table in one run")
+    ax.set_ylabel("ENV band rms (m)")
+    ax2 = ax.twinx()
+    l3, = ax2.plot(ns.fc1_hz, ns.analysis_zeta, "--", lw=0.9, color="tab:red",
+                   label="analysis: flag-branch zeta")
+    ax2.axhline(0.0, color="tab:red", lw=0.4)
+    ax2.set_ylabel("flag-branch zeta", color="tab:red")
+    l4 = ax.axvline(st.cfg.notch.fc1_hz, color="tab:green", ls=":", lw=1.0,
+                    label=f"design fc1 {st.cfg.notch.fc1_hz:g} Hz")
+    ax.legend(handles=[l1, l2, l3, l4], fontsize=7, loc="center left")
+    ax.set_title("Fig. 13 in SIL: the notch table at standstill", fontsize=10)
+    fig.tight_layout()
+    save(fig, path)
+
+
+def recovery(st: SilStudy, path: Path) -> None:
+    rc = st.recovery
+    fs = st.cfg.controller.fs_hz
+    k = min(len(rc.t_s), int((rc.burst_start_s + 0.15) * fs))
+    fig, ax = plt.subplots(figsize=(7.5, 3.2))
+    ax.plot(rc.t_s[:k] * 1e3, rc.y_m[:k, 0] * 1e6, lw=0.7, label="saturating burst")
+    ax.plot(rc.t_s[:k] * 1e3, rc.linear_y_m[:k, 0] * 1e6, "--", lw=0.7,
+            label="the same burst scaled down (linear), scaled back up")
+    ax.axvspan(rc.burst_start_s * 1e3, (rc.burst_start_s + rc.burst_s) * 1e3, color="tab:red",
+               alpha=0.15, lw=0, label=f"burst at the xa sensor ({rc.burst_m * 1e6:g} um)")
+    ax.set_xlabel("t (ms)")
+    ax.set_ylabel("true y_xa (um)")
+    ax.legend(fontsize=7)
+    ax.set_title("Recovery after DAC saturation, 0 rpm", fontsize=10)
+    fig.tight_layout()
+    save(fig, path)
+
+
+def rig_plant(st: SilStudy, path: Path) -> None:
+    rg = st.rig
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(7.5, 5.0), sharex=True)
+    for P, st_, lab in ((rg.estimate, ".", "rig estimate S_xu S_iu^-1"),
+                        (rg.true, "-", "true plant (hidden delay)"),
+                        (rg.design, "--", "design plant")):
+        a1.loglog(rg.f_hz, np.abs(P), st_, ms=2, lw=0.8, label=lab)
+        a2.semilogx(rg.f_hz, np.degrees(np.unwrap(np.angle(P / rg.design))), st_, ms=2, lw=0.8)
+    for a in (a1, a2):
+        a.axvline(rg.check_hz, color="k", ls=":", lw=0.8)
+    a1.set_ylabel("|P_xa,xa| (m/A)")
+    a1.legend(fontsize=7)
+    a1.set_title(f"Virtual rig, {rg.extra_delay_s * 1e6:g} us hidden delay: plant estimate from "
+                 f"the log (dotted: {rg.check_hz:g} Hz)", fontsize=10)
+    a2.set_ylabel("phase against the design (deg)")
+    a2.set_xlabel("f (Hz)")
+    fig.tight_layout()
+    save(fig, path)
+
+
+FIGURES = {"env_impulse.png": env_impulse, "sensitivity.png": sensitivity,
+           "fig2_fig14a.png": fig2_fig14a, "speed_ramp.png": speed_ramp,
+           "speed_scan.png": speed_scan, "fig13.png": fig13, "recovery.png": recovery,
+           "rig_plant.png": rig_plant}
+
+
+def draw_all(st: SilStudy, out: Path) -> list[str]:
+    """Draw every figure that the study has data for into ``out``; returns the file names."""
+    names = []
+    for name, fn in FIGURES.items():
+        if name == "env_impulse.png" and not any(c.fit is not None for c in st.env_cases):
+            continue
+        if name == "fig2_fig14a.png" and st.limit_cycle is None:
+            continue
+        if name == "speed_scan.png" and not st.scans:
+            continue
+        fn(st, out / name)
+        names.append(name)
+    return names
