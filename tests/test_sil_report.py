@@ -1,23 +1,172 @@
-"""The ``sil`` command writes its Markdown report with the plots, atomically."""
+"""The ``sil`` report: what it prints is what the study computed, once, and agrees with itself.
+
+The study (:func:`hil.sim.sil_study.run_study`, quick mode) runs once for the module; the report
+is rendered from it and read back: the tables are parsed and checked against the study's
+objects and against an independent analysis computation, and the scan tables' disagreement
+lines are recomputed from their own cells (a "none" beside cells that contradict it fails).
+"""
+import math
+import os
+import re
 import subprocess
 import sys
 
+import numpy as np
+import pytest
 
-def test_sil_command_quick_report(tmp_path):
-    out = tmp_path / "sil"
-    r = subprocess.run([sys.executable, "-m", "codegen", "sil", "--quick", "--out", str(out)],
-                       capture_output=True, text=True)
-    assert r.returncode == 0, r.stderr
-    md = (out / "sil_report.md").read_text()
-    for png in ("env_impulse.png", "sensitivity.png", "fig2_fig14a.png", "speed_scan.png",
-                "fig13.png", "recovery.png", "rig_plant.png"):
-        assert (out / png).stat().st_size > 1000
-        assert f"({png})" in md
-    from codegen import analysis
-    from codegen.config import default_config
-    f_env = analysis.flag_branch(default_config(), 0.0).freq_hz
-    assert md.count(f"{f_env:.2f}") >= 2     # the ENV of the default design, SIL and analysis
+from codegen import analysis
+from codegen.config import default_config
+from hil.sim.sil_report import write_report
+from hil.sim.sil_study import run_study
+from hil.sim.windows import BANDS
+
+CFG = default_config()
+
+
+@pytest.fixture(scope="module")
+def report(tmp_path_factory):
+    st = run_study(CFG, quick=True)
+    out = tmp_path_factory.mktemp("sil") / "report"
+    md = write_report(CFG, out, study=st).read_text()
+    return st, md, out
+
+
+def _table_after(md: str, heading: str) -> list[list[str]]:
+    """The rows (cells) of the first Markdown table after ``heading``."""
+    lines = md[md.index(heading):].splitlines()
+    k = next(i for i, ln in enumerate(lines) if ln.startswith("|"))
+    rows = []
+    for ln in lines[k + 2:]:
+        if not ln.startswith("|"):
+            break
+        rows.append([c.strip() for c in ln.strip().strip("|").split("|")])
+    return rows
+
+
+def test_env_table_is_the_study_and_the_analysis(report):
+    st, md, _ = report
+    rows = _table_after(md, "## 1. Small signal")
+    assert len(rows) == len(st.env_cases)
+    for row, case in zip(rows, st.env_cases):
+        f = case.fit
+        assert row[:6] == [f"{case.speed_rpm:g}", f"{case.fc1_hz:g}", f"{f.freq_hz:.2f}",
+                           f"{f.analysis_freq_hz:.2f}", f"{f.damping_ratio:.5f}",
+                           f"{f.analysis_damping_ratio:.5f}"]
+        # SIL equals the analysis: measured within 0.02 Hz and 0.3 % of zeta
+        assert abs(f.freq_hz - f.analysis_freq_hz) < 0.05
+        assert abs(f.damping_ratio - f.analysis_damping_ratio) < 0.01 * abs(f.analysis_damping_ratio)
+    # the analysis column is the analysis (an independent call), not a copy of the SIL value
+    flag = analysis.flag_branch(CFG, 0.0)
+    assert rows[0][3] == f"{flag.freq_hz:.2f}"
+    assert rows[0][5] == f"{flag.damping_ratio:.5f}"
+
+
+def test_loop_boundary_is_one_number(report):
+    """The speed where the analysis loses the loop is computed once (the design's ramp) and
+    quoted in the sensitivity section and the ramp table alike; it is the analysis'."""
+    st, md, _ = report
+    b = st.loop_boundary_rpm
+    lo, hi = analysis.stable_speed_range(CFG, criterion="loop", tol_rpm=1.0)
+    assert abs(b - hi) < 2.0
+    txt = f"{b:.0f} rpm"
+    sec2 = md[md.index("## 2."):md.index("## 3.")]
+    assert f"with the design's notch: {txt}" in sec2
+    row = _table_after(md, "## 4.")[0]
+    assert row[0] == f"{CFG.notch.fc1_hz:g} (design)"
+    assert row[3] == txt
+    # the SIL ramp is lost at the first ramp speed above the boundary, as the analysis says
+    assert row[1] == row[4] and float(row[1].split()[0]) > b
+    # no other rounding of it anywhere in the report
+    near = {m for m in re.findall(r"\b(\d{5}(?:\.\d+)?) rpm", md) if abs(float(m) - b) < 50}
+    assert near == {f"{b:.0f}"}
+
+
+def _verdict(cell: str) -> str | None:
+    if cell.startswith("decayed"):
+        return "stable"
+    m = re.search(r"\((stable|unstable|no verdict)", cell)
+    return m.group(1) if m else None
+
+
+def test_scan_disagreement_lines_agree_with_their_cells(report):
+    """Recompute each scan's disagreements and counts from the printed cells: the summary line
+    above each table must say exactly that; every printed verdict has the sign of its rate."""
+    st, md, _ = report
+    assert len(st.scans) == 2
+    for sc in st.scans:
+        head = f"**fc1 = {sc.fc1_hz:g} Hz** - disagreements: "
+        line = md[md.index(head) + len(head):].splitlines()[0]
+        rows = _table_after(md, head)
+        assert [float(r[0]) for r in rows] == list(sc.speeds_rpm)
+        for k, b in enumerate(BANDS):
+            sil = [r[1 + 2 * k] for r in rows]
+            ana = [r[2 + 2 * k] for r in rows]
+            verdicts = [_verdict(c) for c in sil]
+            for c, v in zip(sil, verdicts):
+                if v in ("stable", "unstable") and not c.startswith("decayed"):
+                    assert (float(c.split()[0]) > 0) == (v == "unstable"), c
+            a_unst = np.array([a not in ("no mode",) and float(a) > 0 for a in ana])
+            near = np.zeros(len(rows), bool)
+            for i in np.flatnonzero(a_unst[1:] != a_unst[:-1]):
+                near[i] = near[i + 1] = True
+            dis = [rows[i][0] for i, v in enumerate(verdicts) if not near[i] and
+                   ((v == "unstable" and not a_unst[i]) or (v == "stable" and a_unst[i]))]
+            part = line.split("; ")[k]
+            assert part.startswith(f"{b}: ")
+            expect = ", ".join(f"{d} rpm" for d in dis) if dis else "none"
+            assert part[len(b) + 2:].startswith(expect + " ("), (b, part)
+            n_v = sum(v in ("stable", "unstable") for v in verdicts)
+            n_nv = sum(v == "no verdict" for v in verdicts)
+            n_nm = sum(c == "n/m" for c in sil)
+            assert f"({n_v} verdict{'' if n_v == 1 else 's'}, {n_nv} within the resolution, " \
+                   f"{n_nm} not measurable)" in part
+            # and the study says the same
+            assert [f"{d:g}" for d in sc.disagreements(b)] == dis
+
+
+def test_numbers_of_the_paper_figures_are_the_study(report):
+    st, md, _ = report
+    lc, res, rc = st.limit_cycle, st.residual, st.recovery
+    assert f"**{lc.growth_freq_hz:.2f} Hz, zeta {lc.growth_damping_ratio:+.4f}**" in md
+    assert f"bounded limit cycle at {lc.lc_freq_hz:.1f} Hz, amplitude " \
+           f"{lc.lc_amplitude_m * 1e6:.1f} um" in md
+    assert f"**{res.ratio_db:.1f} dB**" in md
+    assert f"**{rc.rigid_settle_s * 1e3:.1f} ms**" in md
+    w = st.windows
+    assert f"ENV band {w.env_band_hz[0]:.0f}..{w.env_band_hz[1]:.0f} Hz" in md
+    # the limit cycle and the ENV poles lie in the ENV band the report states
+    assert w.env_band_hz[0] < lc.lc_freq_hz < w.env_band_hz[1]
+    assert w.env_band_hz[0] < lc.analysis_freq_hz < w.env_band_hz[1]
+    # no default-rotor window left in the text
+    for stale in ("900..1600", "250..900", "2..120", "below 300 Hz", "at 2 kHz"):
+        assert stale not in md
+
+
+def test_every_figure_is_written_and_referenced(report):
+    st, md, out = report
+    pngs = sorted(p.name for p in out.glob("*.png"))
+    assert pngs == sorted(re.findall(r"\]\(([\w.]+\.png)\)", md))
+    assert {"env_impulse.png", "sensitivity.png", "fig2_fig14a.png", "speed_ramp.png",
+            "speed_scan.png", "fig13.png", "recovery.png", "rig_plant.png"} <= set(pngs)
+    for p in pngs:
+        assert (out / p).stat().st_size > 10000
     assert sorted(p.name for p in out.iterdir() if p.name.startswith(".")) == []
+    assert not math.isnan(st.max_sensitivity_error_db)
+
+
+def test_sil_command_quick_report_with_progress(tmp_path):
+    out = tmp_path / "sil"
+    env = dict(os.environ, AMB_PROGRESS="1")
+    r = subprocess.run([sys.executable, "-m", "codegen", "sil", "--quick", "--out", str(out)],
+                       capture_output=True, text=True, env=env)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout == ""
+    err = r.stderr.strip().splitlines()
+    assert err[-1] == f"wrote {out / 'sil_report.md'}"
+    prog = [ln for ln in err[:-1] if ln.startswith("[sil] ")]
+    assert len(prog) == len(err) - 1 >= 3
+    assert any("drawing the figures" in ln for ln in prog)
+    assert (out / "sil_report.md").is_file()
 
 
 def test_sil_command_bad_config_exit_2(tmp_path):

@@ -254,7 +254,7 @@ def run_rig(true_cfg: Config, out_dir: str | Path, speeds_rpm=(0.0, 10000.0, 200
         names.append(name)
     toml = [f"fs_hz = {fs!r}",
             f"# virtual rig: excitation {excitation} on {','.join(CHANNELS[c] for c in chans)}, "
-            f"{amp:g} A rms; sensor noise {noise_m_rms:g} m rms; seed {seed}",
+            f"{amp:g} A rms; sensor noise {noise_m_rms * 1e9:g} nm rms; seed {seed}",
             "# x = ADC code * adc_m_per_lsb (the board's reading); y = true sensor displacement",
             "", "[controller]", f'config_hash = "{config_hash(design)}"']
     for name, rec in zip(names, records):

@@ -234,7 +234,7 @@ def speed_scan(st: SilStudy, path: Path) -> None:
 
 def fig13(st: SilStudy, path: Path) -> None:
     ns = st.notch_scan
-    fig, ax = plt.subplots(figsize=(7.5, 3.6))
+    fig, ax = plt.subplots(figsize=(7.5, 4.2))
     l1, = ax.semilogy(ns.fc1_hz, ns.env_rms_m, "o-", ms=3, lw=0.8, color="tab:blue",
                       label="SIL: ENV band rms of x_xa")
     sat = ns.saturated & np.isfinite(ns.env_rms_m)
@@ -249,9 +249,10 @@ def fig13(st: SilStudy, path: Path) -> None:
     ax2.set_ylabel("flag-branch zeta", color="tab:red")
     l4 = ax.axvline(st.cfg.notch.fc1_hz, color="tab:green", ls=":", lw=1.0,
                     label=f"design fc1 {st.cfg.notch.fc1_hz:g} Hz")
-    ax.legend(handles=[l1, l2, l3, l4], fontsize=7, loc="center left")
+    fig.legend(handles=[l1, l2, l3, l4], fontsize=7, ncol=2, loc="lower center",
+               bbox_to_anchor=(0.5, -0.02))
     ax.set_title("Fig. 13 in SIL: the notch table at standstill", fontsize=10)
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0.13, 1, 1))
     save(fig, path)
 
 

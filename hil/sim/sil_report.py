@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from codegen.config import Config
+from codegen.config import Config, config_hash
 from codegen.fileio import atomic_dir
 from codegen.paper import measured
 from codegen.progress import Progress
@@ -323,10 +323,13 @@ def render_markdown(st: SilStudy, figures: list[str]) -> str:
 
 
 def write_report(cfg: Config, out_dir: str | Path, quick: bool = False,
-                 progress: Progress | None = None) -> Path:
-    """Run the SIL study on ``cfg`` and write the report; returns the Markdown path."""
+                 progress: Progress | None = None, study: SilStudy | None = None) -> Path:
+    """Run the SIL study on ``cfg`` (or take ``study``, already run on it) and write the
+    report; returns the Markdown path."""
     out = Path(out_dir)
-    st = run_study(cfg, quick, progress)
+    st = run_study(cfg, quick, progress) if study is None else study
+    if st.config_hash != config_hash(cfg):
+        raise ValueError("the study was run on another config")
     with atomic_dir(out) as tmp:
         if progress is not None:
             progress.update("drawing the figures", force=True)

@@ -1,0 +1,135 @@
+"""A second rotor, end to end through the command line: nothing of Table 2 is built in.
+
+The rotor: equatorial and polar inertias 25-40 % off Table 2 (J1e +30 %, J2e -30 %, J1z +40 %,
+J2z -25 %) and kk scaled so the free-free ENV sits at 1.9 kHz; the board at 20 kHz (1.5 samples
+of loop delay cost 51 deg at 1.9 kHz instead of 103 deg at 10 kHz) with a notch table
+1700..2200 Hz around the new ENV and fc1 = 1800 Hz, a little below it as the paper advises.
+In a temporary directory: ``analyze --quick``, ``firmware``, ``sil --quick``, ``rig`` with a
+hidden extra delay and ``diagnose``, which must name it without being told.
+"""
+import json
+import math
+import re
+import subprocess
+import sys
+import tomllib
+
+import numpy as np
+import pytest
+
+from codegen import analysis
+from codegen.config import config_hash, default_config, load_config
+
+D = default_config().rotor
+J1E, J2E, J1Z, J2Z = (round(v, 6) for v in (1.3 * D.J1e_kgm2, 0.7 * D.J2e_kgm2,
+                                             1.4 * D.J1z_kgm2, 0.75 * D.J2z_kgm2))
+ENV_HZ = 1900.0
+KK = round((2 * math.pi * ENV_HZ) ** 2 / (1 / J1E + 1 / J2E), -2)
+TOML = f"""# a second rotor: free-free ENV near 1.9 kHz, inertias 25-40 % off Table 2
+[rotor]
+J1e_kgm2 = {J1E!r}
+J2e_kgm2 = {J2E!r}
+J1z_kgm2 = {J1Z!r}
+J2z_kgm2 = {J2Z!r}
+kk_Nm_per_rad = {KK!r}
+
+[controller]
+fs_hz = 20000.0
+
+[notch]
+fc1_hz = 1800.0
+table_fc1_min_hz = 1700.0
+table_fc1_max_hz = 2200.0
+table_fc1_step_hz = 5.0
+"""
+HIDDEN_DELAY_S = 3e-5
+
+pytestmark = pytest.mark.slow
+
+
+def _cli(cwd, *args):
+    r = subprocess.run([sys.executable, "-m", "codegen", *args], cwd=cwd, capture_output=True,
+                       text=True)
+    assert r.returncode == 0, (args, r.stderr[-2000:])
+    return r
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory):
+    d = tmp_path_factory.mktemp("rotor2")
+    (d / "rotor2.toml").write_text(TOML)
+    return d
+
+
+def test_the_config_is_the_rotor_asked_for(work):
+    cfg = load_config(work / "rotor2.toml")
+    f0 = analysis.free_rotor_env_pole(cfg).imag / (2 * math.pi)
+    assert abs(f0 - ENV_HZ) < 2.0
+    for new, old in ((cfg.rotor.J1e_kgm2, D.J1e_kgm2), (cfg.rotor.J2e_kgm2, D.J2e_kgm2),
+                     (cfg.rotor.J1z_kgm2, D.J1z_kgm2), (cfg.rotor.J2z_kgm2, D.J2z_kgm2)):
+        assert 0.2 <= abs(new / old - 1.0) <= 0.4
+    n = cfg.notch
+    assert n.table_fc1_min_hz < n.fc1_hz < f0 < n.table_fc1_max_hz
+
+
+def test_analyze_quick(work):
+    _cli(work, "analyze", "--quick", "--config", "rotor2.toml", "--out", "analysis")
+    assert (work / "analysis" / "report.md").is_file()
+    assert list((work / "analysis").glob("*.png"))
+
+
+def test_firmware(work):
+    _cli(work, "firmware", "--config", "rotor2.toml", "--out", "fw")
+    coef = json.loads((work / "fw" / "coefficients.json").read_text())
+    assert coef["fs_hz"] == 20000.0
+    table = [e["fc1_hz"] for e in coef["notch_table"]]
+    assert table[0] == 1700.0 and table[-1] == 2200.0
+    assert table[coef["default_index"]] == 1800.0
+
+
+def test_sil_quick(work):
+    _cli(work, "sil", "--quick", "--config", "rotor2.toml", "--out", "sil")
+    md = (work / "sil" / "sil_report.md").read_text()
+    cfg = load_config(work / "rotor2.toml")
+    # the ENV of the notched loop at standstill: SIL and analysis, near the new rotor's ENV
+    row = md[md.index("## 1."):].split("\n| 0 | 1800 |")[1].split("|")
+    f_sil, f_ana = float(row[0]), float(row[1])
+    assert abs(f_sil - f_ana) < 0.05
+    assert f_ana == pytest.approx(analysis.flag_branch(cfg, 0.0).freq_hz, abs=0.006)
+    assert 0.95 * ENV_HZ < f_ana < 1.05 * ENV_HZ
+    # the windows the report states are this rotor's
+    m = re.search(r"ENV band (\d+)\.\.(\d+) Hz", md)
+    lo, hi = float(m.group(1)), float(m.group(2))
+    assert lo < f_ana < hi and lo > 1.3 * 1129.0
+    # without notch the ENV grows at the analysis pole and the touchdown limit cycle is in the band
+    m = re.search(r"the ENV grows at \*\*([\d.]+) Hz, zeta ([-+\d.]+)\*\* \(analysis ([\d.]+) Hz",
+                  md)
+    assert abs(float(m.group(1)) - float(m.group(3))) < 0.05 and float(m.group(2)) < 0
+    m = re.search(r"bounded limit cycle at ([\d.]+) Hz, amplitude ([\d.]+) um", md)
+    assert lo < float(m.group(1)) < hi and float(m.group(2)) > 10.0
+    # the speed experiments ran on this rotor's Table 1 entries and agree with the analysis
+    assert "Table 1 centres scaled" in md
+    heads = re.findall(r"\*\*fc1 = (\d+) Hz\*\* - disagreements: (.*)", md)
+    assert len(heads) == 2
+    for _, line in heads:
+        assert [p.split(" (")[0] for p in line.split("; ")] == \
+            ["low: none", "nutation: none", "env: none"]
+    # at 20 kHz the design keeps the loop over the whole range, in SIL and in the analysis
+    design = md[md.index("| 1800 (design) |"):].splitlines()[0]
+    assert design.count("stable to 24000 rpm") == 3
+
+
+def test_rig_and_diagnose_name_the_hidden_delay(work):
+    r = _cli(work, "rig", "--config", "rotor2.toml", "--out", "m", "--seed", "3", "--set",
+             f"effects.delay_s={HIDDEN_DELAY_S!r}")
+    assert "3 runs of 2 s (0, 10000, 20000 rpm)" in r.stderr
+    meta = tomllib.loads((work / "m" / "measurement.toml").read_text())
+    assert meta["fs_hz"] == 20000.0
+    assert meta["controller"]["config_hash"] == config_hash(load_config(work / "rotor2.toml"))
+    assert [run["speed_rpm"] for run in meta["run"]] == [0.0, 10000.0, 20000.0]
+    r = _cli(work, "diagnose", "m", "--config", "rotor2.toml", "--json")
+    res = json.loads(r.stdout)
+    assert res["cause"] == "delay", (res["cause"], res.get("warnings"))
+    assert res["parameters"]["delay_s"] == pytest.approx(HIDDEN_DELAY_S, rel=0.1)
+    assert res["error_extended"] < 1.5 < res["error_nominal"]
+    assert np.isfinite(res["gain"]) and res["gain"] > 3.0

@@ -1,0 +1,98 @@
+"""The SIL's frequency windows follow the rotor (hil.sim.windows): checked on Table 2 against
+the poles they must hold, and on a rotor with a stiffer joint and other inertias, where every
+window moves with the ENV."""
+import math
+
+import numpy as np
+import pytest
+
+from codegen import analysis
+from codegen.config import default_config
+from codegen.paper import TABLE1_FC1_HZ
+from hil.sim import sil_experiments as E
+from hil.sim.windows import ENV_BAND_MARGIN, band_targets, table1_fc1_hz, windows
+
+CFG = default_config()
+R = CFG.rotor
+# a second rotor: ENV at ~1.9 kHz, other inertias (tests/test_second_rotor.py runs it end to end)
+J1E, J2E = 1.3 * R.J1e_kgm2, 0.7 * R.J2e_kgm2
+CFG2 = CFG.replace(
+    rotor={"J1e_kgm2": J1E, "J2e_kgm2": J2E, "J1z_kgm2": 1.4 * R.J1z_kgm2,
+           "J2z_kgm2": 0.75 * R.J2z_kgm2,
+           "kk_Nm_per_rad": (2 * math.pi * 1900.0) ** 2 / (1 / J1E + 1 / J2E)},
+    controller={"fs_hz": 20000.0},
+    notch={"fc1_hz": 1800.0, "table_fc1_min_hz": 1700.0, "table_fc1_max_hz": 2200.0})
+
+
+@pytest.mark.parametrize("cfg", [CFG, CFG2], ids=["table2", "rotor2"])
+def test_env_band_holds_every_standstill_env_pole(cfg):
+    w = windows(cfg)
+    f0 = math.sqrt(cfg.rotor.kk_Nm_per_rad * (1 / cfg.rotor.J1e_kgm2 + 1 / cfg.rotor.J2e_kgm2))
+    assert w.env_free_hz == pytest.approx(f0 / (2 * math.pi), rel=1e-3)     # the closed form
+    lo, hi = w.env_band_hz
+    span = (w.env_free_hz,) + w.env_loop_hz
+    assert lo == pytest.approx(min(span) / ENV_BAND_MARGIN) and \
+        hi == pytest.approx(max(span) * ENV_BAND_MARGIN)
+    # the flag branch at every entry of the board's table, and without notch, lies inside
+    for fc1 in cfg.notch.table_fc1_hz()[::10]:
+        assert lo < analysis.flag_branch(cfg, 0.0, fc1).freq_hz < hi
+    # the rigid-body modes lie below the rigid split, the ENV family above it
+    lm = analysis.loop_modes(cfg, 0.0)
+    f = np.abs(lm.s.imag) / (2 * math.pi)
+    assert np.all(f[lm.env_family()] > w.rigid_split_hz)
+    rigid = [i for i in range(len(lm.s)) if lm.mode(i).kind in ("tilt", "translation")
+             and abs(lm.s[i].imag) > 0]
+    assert max(abs(lm.s[i]) for i in rigid) / (2 * math.pi) == pytest.approx(w.rigid_hz)
+    assert w.rigid_hz < w.rigid_split_hz < lo
+    assert w.sensitivity_band_hz == (10.0, 0.4 * cfg.controller.fs_hz)
+
+
+def test_windows_move_with_the_rotor():
+    w1, w2 = windows(CFG), windows(CFG2)
+    ratio = w2.env_free_hz / w1.env_free_hz
+    assert ratio == pytest.approx(1900.0 / 1129.13, rel=2e-3)
+    # the ENV band moves with the ENV (the loop's share differs a little with the board)
+    assert w2.env_band_hz[0] > w1.env_band_hz[1]
+    assert 0.8 * ratio < w2.env_band_hz[0] / w1.env_band_hz[0] < 1.2 * ratio
+
+
+def test_table1_entries_scale_with_the_free_free_env():
+    assert table1_fc1_hz(CFG) == TABLE1_FC1_HZ            # Table 2's rotor: the paper's own
+    assert table1_fc1_hz(CFG, quick=True) == (1090.0, 1190.0)
+    got = table1_fc1_hz(CFG2)
+    ratio = windows(CFG2).env_free_hz / windows(CFG).env_free_hz
+    assert len(got) == 4
+    grid = CFG2.notch.table_fc1_hz()
+    for g, f in zip(got, TABLE1_FC1_HZ):
+        assert g in grid
+        assert abs(g - f * ratio) <= CFG2.notch.table_fc1_step_hz / 2
+
+
+@pytest.mark.parametrize("rpm", [0.0, 12000.0, 24000.0])
+def test_band_targets_by_participation(rpm):
+    """env: the flag branch; nutation: the forward tilt whirl above the rigid split (none at
+    standstill); low: the least damped of the rest below the split."""
+    tg = band_targets(CFG, rpm)
+    flag = analysis.flag_branch(CFG, rpm)
+    assert tg["env"].rate_per_s == pytest.approx(flag.s.real)
+    assert abs(tg["env"].freq_hz) == pytest.approx(flag.freq_hz)
+    nut = analysis.whirl_modes(CFG, rpm)["nutation"]
+    if rpm == 0.0:
+        assert tg["nutation"].rate_per_s == -math.inf
+    else:
+        assert tg["nutation"].rate_per_s == pytest.approx(nut.s.real)
+        assert tg["nutation"].freq_hz > windows(CFG).rigid_split_hz
+    assert abs(tg["low"].freq_hz) < windows(CFG).rigid_split_hz
+    assert tg["low"].rate_per_s == max(tg["low"].band_rates_per_s)
+    # the loop's least damped pole is in one of the three bands
+    worst = analysis.loop_modes(CFG, rpm).worst_real_part_per_s
+    assert max(t.rate_per_s for t in tg.values()) == pytest.approx(worst)
+
+
+def test_touchdown_clearance_follows_the_adc_and_geometry():
+    c = CFG.controller
+    assert E.touchdown_clearance_m(CFG) == pytest.approx(125e-6)
+    # the sensor reading of a tilt against the clearance stays inside the ADC's reach
+    assert E.touchdown_clearance_m(CFG) * R.ls_m / R.lm_m < 0.8 * c.adc_range_m[1]
+    half = CFG.replace(controller={"adc_m_per_lsb": c.adc_m_per_lsb / 2})
+    assert E.touchdown_clearance_m(half) == pytest.approx(60e-6)
