@@ -169,7 +169,7 @@ def _check_ramp(r):
     assert not r.lost[below].any()
     fast = np.flatnonzero(~below & (r.analysis_rate_per_s > r.detect_rate_per_s))
     assert fast.size
-    assert r.lost_rpm == r.speeds_rpm[fast[0]]
+    assert r.lost_rpm == r.speeds_rpm[fast[0]] == r.predicted_lost_rpm
     k = fast[0]
     if not r.saturated[k]:
         assert abs(r.rate_per_s[k] - r.analysis_rate_per_s[k]) < 0.5

@@ -73,7 +73,7 @@ def _ramp_row(r: Ramp, label: str, top: float) -> str:
         k = int(np.flatnonzero(r.speeds_rpm == lost)[0])
         sil = f"{lost:.0f} rpm"
         rate = "DAC saturated" if r.saturated[k] else f"{r.rate_per_s[k]:+.1f}"
-    above = r.analysis_lost_rpm
+    above = r.predicted_lost_rpm
     if above is None:
         a_txt, a_rate = f"stable to {top:g} rpm", "-"
     else:
@@ -170,11 +170,11 @@ def render_markdown(st: SilStudy, figures: list[str]) -> str:
         elif bare is not None:
             add(f"- Without touchdown bearings: a limit cycle at {bare.lc_freq_hz:.1f} Hz, "
                 f"{bare.lc_amplitude_m * 1e6:.1f} um.")
-        quote = (' (the paper: the ENV "causes rotor to impact touchdown bearing violently")'
-                 if st.paper_rotor else "")
+        quote = ('; the paper\'s rig has them: the ENV "causes rotor to impact touchdown '
+                 'bearing violently"' if st.paper_rotor else "")
         td = (f"touchdown bearings (clearance {lc.touchdown_clearance_m * 1e6:.0f} um per axis "
               f"at each bearing, contact {_sci(lc.touchdown_stiffness_N_per_m)} N/m, "
-              f"{lc.touchdown_damping_Ns_per_m:g} N s/m){quote}")
+              f"{lc.touchdown_damping_Ns_per_m:g} N s/m{quote})")
         if lc.limit_cycle:
             add(f"- With {td}: a **bounded limit cycle at {lc.lc_freq_hz:.1f} Hz, amplitude "
                 f"{lc.lc_amplitude_m * 1e6:.1f} um** at the xa sensor (spectral line; peak |x| "
@@ -213,9 +213,10 @@ def render_markdown(st: SilStudy, figures: list[str]) -> str:
         "`amb_ctrl_set_notch`. A segment is lost when its readings' rms grows faster than "
         f"{r0.detect_rate_per_s:.1f} 1/s (3x from its second to its last quarter) or the DAC "
         "saturates; beside it the analysis: the speed where the loop (any pole) is lost, "
-        "bisected, and the first ramp speed above it with its largest real part.\n")
+        "bisected, and what it predicts the ramp shows: the first ramp speed whose largest "
+        "real part exceeds the detection rate.\n")
     hdr = ("| fc1 (Hz) | SIL loses the loop at | SIL growth there (1/s) | analysis boundary | "
-           "analysis: first ramp speed above | its Re s (1/s) |")
+           "analysis predicts the ramp lost at | its Re s (1/s) |")
     add(hdr)
     add("|---|---|---|---|---|---|")
     add(_ramp_row(r0, f"{cfg.notch.fc1_hz:g} (design)", top))

@@ -90,6 +90,13 @@ class Ramp:
         return float(self.speeds_rpm[k[0]]) if k.size else None
 
     @property
+    def predicted_lost_rpm(self) -> float | None:
+        """What the analysis predicts this ramp shows: the first ramp speed whose largest real
+        part exceeds the detection rate (None: none does)."""
+        k = np.flatnonzero(self.analysis_rate_per_s > self.detect_rate_per_s)
+        return float(self.speeds_rpm[k[0]]) if k.size else None
+
+    @property
     def analysis_lost_rpm(self) -> float | None:
         """The first ramp speed where the analysis has a pole in the right half plane."""
         k = np.flatnonzero(self.analysis_rate_per_s > 0)
