@@ -98,6 +98,7 @@ def test_scan_disagreement_lines_agree_with_their_cells(report):
         line = md[md.index(head) + len(head):].splitlines()[0]
         rows = _table_after(md, head)
         assert [float(r[0]) for r in rows] == list(sc.speeds_rpm)
+        assert all(len(r) == 1 + 2 * len(BANDS) for r in rows)      # no stray "|" in a cell
         for k, b in enumerate(BANDS):
             sil = [r[1 + 2 * k] for r in rows]
             ana = [r[2 + 2 * k] for r in rows]
@@ -105,7 +106,7 @@ def test_scan_disagreement_lines_agree_with_their_cells(report):
             for c, v in zip(sil, verdicts):
                 if v in ("stable", "unstable") and not c.startswith("decayed"):
                     assert (float(c.split()[0]) > 0) == (v == "unstable"), c
-            a_unst = np.array([a not in ("no mode",) and float(a) > 0 for a in ana])
+            a_unst = np.array([a != "no mode" and float(a.split()[0]) > 0 for a in ana])
             near = np.zeros(len(rows), bool)
             for i in np.flatnonzero(a_unst[1:] != a_unst[:-1]):
                 near[i] = near[i + 1] = True

@@ -53,6 +53,9 @@ def scan_cell(sc: Scan, band: str, i: int) -> tuple[str, str]:
     r = sc.sil_rate[band][i]
     a = sc.analysis_rate[band][i]
     ana = "no mode" if not np.isfinite(a) else f"{a:+.1f}"
+    near = sc.nearest_band_rate(band)[i]
+    if v in ("stable", "unstable") and np.isfinite(near) and f"{near:+.1f}" != ana:
+        ana += f" (nearest pole {near:+.1f})"
     if v == "no mode":
         return "-", ana
     if v == "not measurable":
@@ -60,7 +63,7 @@ def scan_cell(sc: Scan, band: str, i: int) -> tuple[str, str]:
     if r == -math.inf:
         return "decayed (stable)", ana
     if v == "no verdict":
-        return f"{r:+.1f} (no verdict: below {sc.resolution(band)[i]:.1f})", ana
+        return f"{r:+.1f} (no verdict: within +-{sc.resolution(band)[i]:.1f})", ana
     return f"{r:+.1f} ({v})", ana
 
 
@@ -235,7 +238,9 @@ def render_markdown(st: SilStudy, figures: list[str]) -> str:
             "at the band's least damped analysis mode (low band: every mode below the rigid "
             f"split at {w.rigid_split_hz:.0f} Hz that is not in the ENV family; nutation: the "
             "forward tilt whirl once above it; ENV: the flag branch; chosen by modal "
-            "participation), beside that mode's real part (1/s). A SIL rate smaller in "
+            "participation), beside that mode's real part (1/s) and, where the measurement "
+            "shows another pole of the band (the low band holds two integrator poles close "
+            "together), that pole's. A SIL rate smaller in "
             "magnitude than its resolution, 1/(length of the record fitted), gives no "
             "verdict (the envelope changed by less than a factor e). `n/m`: not "
             "measurable (the loop saturated first); `decayed`: below the quantization floor "
