@@ -40,6 +40,11 @@ def rpm_text(v: float | None, top_rpm: float) -> str:
     return f"{v:.0f} rpm"
 
 
+def _length(v_m: float) -> str:
+    """A length in nm below 1 um, else in um, three significant digits."""
+    return f"{v_m * 1e9:.3g} nm" if v_m < 1e-6 else f"{v_m * 1e6:.3g} um"
+
+
 def _sci(v: float) -> str:
     """``5e7`` rather than Python's ``5e+07``."""
     m, e = f"{v:.3g}".split("e") if "e" in f"{v:.3g}" else (f"{v:.3g}", "")
@@ -270,7 +275,6 @@ def render_markdown(st: SilStudy, figures: list[str]) -> str:
     ns = st.notch_scan
     add("\n## 5. Fig. 13 in SIL: one run through the notch table at standstill\n")
     ok = np.isfinite(ns.env_rms_m)
-    n_sat = int(ns.saturated.sum())
     neg = ns.fc1_hz[ns.analysis_zeta < 0]
     txt = (f"{plural(len(ns.fc1_hz), 'entry', 'entries')} held {ns.hold_s:g} s each (sensor "
            f"noise {ns.noise_m_rms * 1e9:g} nm rms, random current {ns.u_rms_A:g} A rms), ENV "
@@ -278,13 +282,19 @@ def render_markdown(st: SilStudy, figures: list[str]) -> str:
            f"last {ns.measure_s:g} s of each. ")
     if ok.any():
         txt += (f"Lowest at fc1 = {ns.fc1_hz[ok][np.argmin(ns.env_rms_m[ok])]:g} Hz "
-                f"({np.nanmin(ns.env_rms_m) * 1e9:.1f} nm), highest "
-                f"{np.nanmax(ns.env_rms_m) * 1e9:.1f} nm. ")
-    txt += (f"The DAC saturated in {plural(n_sat, 'hold')}"
-            + (f" (from fc1 = {ns.fc1_hz[ns.saturated][0]:g} Hz on; once the ADC clips the "
-               "rotor is lost and the rest of the run is void)" if n_sat else "") + ". ")
+                f"({_length(np.nanmin(ns.env_rms_m))}), highest "
+                f"{_length(np.nanmax(ns.env_rms_m))}. ")
+    sat = ns.saturated & ok
+    n_void = int(np.sum(~ok))
+    if sat.any():
+        txt += f"The DAC first saturates in the hold at fc1 = {ns.fc1_hz[sat][0]:g} Hz"
+    else:
+        txt += "The DAC never saturates"
+    txt += (f"; {plural(n_void, 'entry', 'entries')} after it {'is' if n_void == 1 else 'are'} "
+            "void (the ADC clipped: the rotor is lost, the run cannot go on). " if n_void else
+            ". ")
     txt += ("The analysis' flag-branch damping is negative "
-            + (f"from fc1 = {neg[0]:g} Hz ({plural(len(neg), 'entry', 'entries')})"
+            + (f"from fc1 = {neg[0]:g} Hz on ({plural(len(neg), 'entry', 'entries')})"
                if neg.size else "at no entry") + " (plotted beside it).\n")
     add(txt)
     fig("fig13.png", "Fig. 13")
