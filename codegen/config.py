@@ -22,7 +22,7 @@ __all__ = [
     "Config", "Rotor", "Bearing", "Controller", "Notch", "Effects", "Schedule", "Uncertainty",
     "Synthesis", "DesignSource", "ConfigError", "table_index", "MAX_BANDS", "MIN_SPEED_FACTOR",
     "default_config", "default_config_text", "load_config", "config_from_dict", "to_toml",
-    "with_overrides", "parse_override", "config_hash",
+    "with_overrides", "parse_override", "config_hash", "paper_design", "BUILTINS",
 ]
 
 INF = math.inf
@@ -543,10 +543,38 @@ def _strict_from_dict(data: Mapping[str, Any], source: str) -> Config:
     return _build(merged, f"{source}: ")
 
 
+BUILTIN_PREFIX = "builtin:"
+BUILTINS = ("default", "paper")
+
+
+def paper_design(cfg: Config) -> Config:
+    """``cfg`` with the paper's own controller structure (``codegen/data/paper_design.toml``: a
+    decentralized PID, two grades of the eq. 7 notch at 1095 Hz for every speed, no cross
+    feedback); the schedule's single band reaches ``synthesis.speed_factor`` x the rotor's
+    top speed."""
+    text = resources.files(__package__).joinpath("data", "paper_design.toml").read_text(
+        encoding="utf-8")
+    data = tomllib.loads(text)
+    top = max(cfg.synthesis.speed_factor, MIN_SPEED_FACTOR) * cfg.rotor.max_speed_rpm
+    data["schedule"]["band_edges_rpm"] = [0.0, top]
+    return config_from_dict(data, source="paper design", base=cfg)
+
+
 def load_config(path: str | Path | None) -> Config:
-    """Read a TOML config file; keys it omits keep their built-in default values."""
+    """Read a TOML config file; keys it omits keep their built-in default values.
+
+    ``builtin:default`` is the built-in default; ``builtin:paper`` the default rotor and board
+    with the paper's own controller (:func:`paper_design`)."""
     if path is None:
         return default_config()
+    if isinstance(path, str) and path.startswith(BUILTIN_PREFIX):
+        name = path[len(BUILTIN_PREFIX):]
+        if name == "default":
+            return default_config()
+        if name == "paper":
+            return paper_design(default_config())
+        raise ConfigError(f"--config {path}: no such built-in config; allowed: "
+                          + ", ".join(BUILTIN_PREFIX + b for b in BUILTINS))
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")

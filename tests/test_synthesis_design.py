@@ -1,0 +1,105 @@
+"""The synthesis end to end on short searches: it returns a valid config whose numbers re-evaluate
+to what it reports, the model hash tells a stale design, a stale design resolves to the
+synthesis for its own model (cache), the board requirements bracket the goal, and the report
+is written."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from codegen.config import default_config, paper_design, to_toml, with_overrides
+from codegen.synthesis import evaluate as E
+from codegen.synthesis.optimize import FREE_KEYS, margins, model_hash, synthesize
+from codegen.synthesis.params import params_of_config
+from codegen.synthesis.resolve import resolve_design
+
+
+@pytest.fixture(scope="module")
+def short():
+    return synthesize(default_config(), grades_options=(2,), maxiter=3, popsize=4, seed=1)
+
+
+@pytest.mark.slow
+def test_short_search_returns_a_design_that_reevaluates_to_its_numbers(short):
+    cfg = short.config
+    assert cfg.design.method == "synthesized" and cfg.design.model_hash == model_hash(cfg)
+    assert cfg.schedule.n_bands == cfg.synthesis.bands
+    assert cfg.schedule.top_rpm == pytest.approx(cfg.synthesis.speed_factor *
+                                                 cfg.rotor.max_speed_rpm)
+    grid = cfg.notch.table_fc1_hz()
+    for off in cfg.schedule.fc1_offset_hz:
+        assert min(abs(cfg.notch.fc1_hz + off - g) for g in grid) < 1e-9
+    # the config pins exactly the parameters reported, and they re-evaluate to the margins
+    p = params_of_config(cfg)
+    assert p == short.params
+    ev = E.evaluate_params(short.grid, p)
+    m = margins(ev, cfg)
+    assert m == short.margins
+    # and through TOML
+    import tomllib
+    from codegen.config import config_from_dict
+    assert config_from_dict(tomllib.loads(to_toml(cfg))) == cfg
+
+
+def test_model_hash_is_the_model_not_the_controller():
+    cfg = default_config()
+    h = model_hash(cfg)
+    changed_ctrl = cfg.replace(notch={"q_factor": 0.9, "fc1_hz": 1050.0},
+                               controller={"integral_corner_hz": 0.1},
+                               schedule={"cross_fraction": [0.3]},
+                               design={"method": "synthesized", "model_hash": "x"})
+    assert model_hash(changed_ctrl) == h
+    for over in (["rotor.kk_Nm_per_rad=500000"], ["effects.delay_s=3e-5"],
+                 ["uncertainty.kk_rel=0.15"], ["synthesis.peak_nominal_max=2.5"],
+                 ["controller.fs_hz=20000"], ["notch.table_fc1_min_hz=900"]):
+        assert model_hash(with_overrides(cfg, over)) != h, over
+    assert set(FREE_KEYS) == {"notch", "controller", "schedule", "design"}
+
+
+@pytest.mark.slow
+def test_stale_synthesized_design_resolves_to_its_models_synthesis(short, tmp_path,
+                                                                   monkeypatch):
+    monkeypatch.setenv("AMB_CODESIGN_CACHE", str(tmp_path))
+    designed = short.config
+    assert resolve_design(designed).how == "current"
+    assert resolve_design(paper_design(designed)).how == "manual"
+    # the model changes (a diagnosed effect): the pinned keys are stale
+    stale = designed.replace(rotor={"kk_Nm_per_rad": 0.9 * designed.rotor.kk_Nm_per_rad})
+    h = model_hash(stale)
+    assert stale.design.model_hash != h
+    # a cached synthesis for the new model (written as the resolver writes it) is used
+    other = synthesize(stale, grades_options=(2,), maxiter=2, popsize=4, seed=2)
+    from codegen.fileio import write_text_atomic
+    from codegen.synthesis.resolve import cache_dir
+    write_text_atomic(cache_dir() / f"{h}.toml", to_toml(other.config))
+    r = resolve_design(stale)
+    assert r.how == "cached" and r.config.design.model_hash == h
+    assert r.config.rotor == stale.rotor                     # the model is the config's
+    assert params_of_config(r.config) == params_of_config(other.config)
+    assert "made for model" in r.message()
+
+
+@pytest.mark.slow
+def test_board_requirements_bracket_the_goal(short):
+    from codegen.synthesis.board import board_requirements, meets_goal
+    cfg = short.config
+    b = board_requirements(cfg, fs_tol_hz=400.0, delay_tol_s=4e-6)
+    assert b.goal_met_at_board == meets_goal(cfg)
+    if b.goal_met_at_board:
+        assert meets_goal(cfg.replace(controller={"fs_hz": b.min_fs_hz}))
+        if b.min_fs_hz - b.fs_tol_hz > b.fs_floor_hz:
+            assert not meets_goal(cfg.replace(controller={"fs_hz": b.min_fs_hz - b.fs_tol_hz}))
+        assert meets_goal(cfg.replace(effects={"delay_s": b.max_extra_delay_s}))
+        assert not meets_goal(cfg.replace(effects={"delay_s": b.max_extra_delay_s
+                                                   + b.delay_tol_s}))
+
+
+@pytest.mark.slow
+def test_the_paper_design_fails_the_goal_where_the_analysis_says():
+    """The paper's structure (decentralized PID, one notch) loses the nutation near 22700 rpm
+    on the nominal model: the goal's damping test sees it, and no sooner."""
+    from codegen.synthesis.assess import assess
+    a = assess(paper_design(default_config()), "paper", campbell=False)
+    lost = a.speeds_rpm[np.flatnonzero(a.zeta_min[0] < 0)]
+    assert lost.min() == pytest.approx(22800.0)
+    assert not a.met()
