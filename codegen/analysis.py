@@ -47,18 +47,20 @@ from .design import controller_ss, design_controller
 from .discretize import discrete_controller_ss, discretize, notch_sections
 from .errors import InputError
 from .lti import StateSpace, feedback_closed_loop
-from .model import continuous_plant, sampled_plant
+from .model import CHANNELS, ROTOR_STATES, SECOND_MODE_STATES, continuous_plant, sampled_plant
 
 __all__ = [
-    "Mode", "LoopModes", "Sweep", "Calibration", "GROUPS",
+    "Mode", "LoopModes", "Sweep", "Windows", "Fc1Band", "SpeedLimit", "GROUPS",
     "closed_loop", "closed_loop_poles", "loop_modes", "env_family", "flag_branch",
-    "env_pole", "whirl_modes", "sweep", "stable_fc1_band", "stable_speed_range",
-    "optimum_fc1", "calibrate", "kk_for_env_frequency", "free_rotor_env_pole",
-    "track_branches", "speed_grid", "first_unstable_speed", "stable_run",
+    "env_pole", "whirl_modes", "sweep", "windows", "fc1_band", "stable_fc1_band", "speed_limit",
+    "stable_speed_range", "optimum_fc1", "free_rotor_env_pole", "track_branches", "speed_grid",
+    "first_unstable_speed", "stable_run",
 ]
 
 GROUPS = ("env", "tilt", "translation", "notch", "pid", "amplifier", "delay", "second_mode")
 _ENV_FAMILY_SHARE = 0.5          # env + notch participation for membership in the ENV family
+_TILT_SHARE = 0.3                # tilt participation of a rigid-body whirl mode
+_WHIRL_MIN_RAD_S = 2 * math.pi * 0.5   # a whirl oscillates (above 0.5 Hz)
 _Z_FLOOR = 1e-300                # z = 0 (pure delay states) mapped to a finite s
 
 
@@ -135,6 +137,33 @@ class LoopModes:
     def worst_real_part_per_s(self) -> float:
         return float(np.max(self.s.real))
 
+    def whirl_index(self) -> dict[str, int]:
+        """Indices of the rigid-body tilt modes: oscillatory (above 0.5 Hz) with tilt
+        participation >= 0.3; ``nutation`` / ``precession`` the forward / backward one with the
+        largest tilt participation, ``worst_tilt`` the one of largest real part."""
+        tilt = self.group("tilt")
+        ok = (np.abs(self.s.imag) > _WHIRL_MIN_RAD_S) & (tilt >= _TILT_SHARE)
+        out = {}
+        for name, sign in (("nutation", 1), ("precession", -1)):
+            cand = np.flatnonzero(ok & (np.sign(self.s.imag) == sign))
+            if cand.size:
+                out[name] = int(cand[np.argmax(tilt[cand])])
+        cand = np.flatnonzero(ok)
+        if cand.size:
+            out["worst_tilt"] = int(cand[np.argmax(self.s.real[cand])])
+        return out
+
+    def classify(self, i: int) -> str:
+        """What mode ``i`` is: ``"ENV"`` (a member of the ENV family), ``"nutation"`` or
+        ``"precession"`` (a rigid-body tilt whirl, forward or backward), else its dominant group
+        (``"translation"``, ``"pid"``, ...)."""
+        if i in set(self.env_family().tolist()):
+            return "ENV"
+        tilt = self.group("tilt")[i]
+        if tilt >= _TILT_SHARE and abs(self.s[i].imag) > _WHIRL_MIN_RAD_S:
+            return "nutation" if self.s[i].imag > 0 else "precession"
+        return self.mode(i).kind
+
 
 @dataclass(frozen=True)
 class Sweep:
@@ -160,26 +189,6 @@ class Sweep:
     def worst_damping(self) -> np.ndarray:
         """Worst-case ENV damping over the speeds, per fc1."""
         return self.flag_damping.min(axis=1)
-
-
-@dataclass(frozen=True)
-class Calibration:
-    """The paper's parameter evaluation on this loop.
-
-    ``config`` the calibrated config; ``kk``/``kv`` fitted values (Nm/rad, Nms/rad);
-    ``f_p1_model_hz`` the un-notched ENV frequency of the calibrated loop at standstill;
-    ``band_model_hz`` its stable fc1 band; residuals in Hz (model - measured).
-    """
-    config: Config
-    kk: float
-    kv: float
-    f_p1_target_hz: float
-    f_p1_model_hz: float
-    band_target_hz: tuple[float, float]
-    band_model_hz: tuple[float, float]
-    residual_f_p1_hz: float
-    residual_band_hz: tuple[float, float]
-    kv_scan: tuple[tuple[float, float, float], ...]      # (kv, lo, hi) for the record
 
 
 # --------------------------------------------------------------------------- loop assembly
@@ -277,20 +286,20 @@ def closed_loop_poles(cfg: Config, speed_rpm: float, fc1_hz: float | None = None
 
 # --------------------------------------------------------------------------- whirl coordinates
 
-_ROTOR_PAIRS = {"x_m": "y_m", "beta_rad": "minus_alpha_rad", "xdot_m_per_s": "ydot_m_per_s",
-                "betadot_rad_per_s": "minus_alphadot_rad_per_s",
-                "beta_disk_rad": "minus_alpha_disk_rad",
-                "betadot_disk_rad_per_s": "minus_alphadot_disk_rad_per_s",
-                "q_x": "q_y", "qdot_x": "qdot_y"}
-
-
-def _y_name(name: str) -> str | None:
-    if name in _ROTOR_PAIRS:
-        return _ROTOR_PAIRS[name]
-    for a, b in (("xa", "ya"), ("xb", "yb")):
-        if a in name:
-            return name.replace(a, b)
-    return None
+# The rotor states of codegen.model (ROTOR_STATES, SECOND_MODE_STATES): each x-plane state with
+# its y-plane partner and the group it belongs to (tilt and env become phi and delta after the
+# tilt transform).
+_ROTOR_X = {"x_m": ("y_m", "translation"), "xdot_m_per_s": ("ydot_m_per_s", "translation"),
+            "beta_rad": ("minus_alpha_rad", "tilt"),
+            "betadot_rad_per_s": ("minus_alphadot_rad_per_s", "tilt"),
+            "beta_disk_rad": ("minus_alpha_disk_rad", "env"),
+            "betadot_disk_rad_per_s": ("minus_alphadot_disk_rad_per_s", "env"),
+            "q_x": ("q_y", "second_mode"), "qdot_x": ("qdot_y", "second_mode")}
+assert {n for x, (y, _) in _ROTOR_X.items() for n in (x, y)} == set(ROTOR_STATES
+                                                                     + SECOND_MODE_STATES)
+# Channels: xa/xb are the x plane, ya/yb their y-plane partners (codegen.model.CHANNELS order).
+_X_CH, _Y_CH = CHANNELS[:2], CHANNELS[2:]
+_COIL = {f"i_coil_{x}_A": (f"i_coil_{y}_A", "amplifier") for x, y in zip(_X_CH, _Y_CH)}
 
 
 @dataclass(frozen=True)
@@ -303,48 +312,56 @@ class _Layout:
     tilt: tuple[int, int, int, int] | None
 
 
-def _layout(states: tuple[str, ...]) -> _Layout:
-    pos = {n: i for i, n in enumerate(states)}
-    xi, yi, grp = [], [], []
-    names = []
-    for i, n in enumerate(states):
-        y = _y_name(n)
-        if y is None or n in _ROTOR_PAIRS.values() or any(t in n for t in ("ya", "yb")):
+def _layout(plant: StateSpace, ctrl: StateSpace) -> _Layout:
+    """The x/y split of the loop state ``[plant; controller]`` and the group of every state.
+
+    Plant: the delay line's states are read from ``plant.delay`` (a
+    :class:`codegen.lti.DelayLine`: blocks of the four commands in channel order); the physical
+    states are the model's rotor states and the coil currents. Controller: four channel blocks
+    (``xa.``, ``xb.``, ``ya.``, ``yb.`` by :func:`codegen.lti.block_diag`) of notch and PID
+    states. A state this does not know is an error (its group would be a guess).
+    """
+    pairs: list[tuple[int, int, str]] = []
+    line = plant.delay
+    n_phys = plant.n_states if line is None else line.n_physical
+    pos = {n: i for i, n in enumerate(plant.states[:n_phys])}
+    known = {**_ROTOR_X, **_COIL}
+    partners = {y for y, _ in known.values()}
+    for i, n in enumerate(plant.states[:n_phys]):
+        if n in partners:
             continue
-        if y not in pos:
-            raise RuntimeError(f"state {n!r} has no y-plane partner {y!r}")
-        xi.append(i)
-        yi.append(pos[y])
-        names.append(n)
-    if 2 * len(xi) != len(states):
+        if n not in known or known[n][0] not in pos:
+            raise RuntimeError(f"plant state {n!r}: no x/y partner or group known to the analysis")
+        pairs.append((i, pos[known[n][0]], known[n][1]))
+    if line is not None:
+        x_in = [CHANNELS.index(c) for c in _X_CH]
+        y_in = [CHANNELS.index(c) for c in _Y_CH]
+        for k in range(1, line.blocks + 1):
+            s = line.block(k).start
+            pairs += [(s + a, s + b, "delay") for a, b in zip(x_in, y_in)]
+    off = plant.n_states
+    cpos = {n: off + i for i, n in enumerate(ctrl.states)}
+    for n in ctrl.states:
+        ch, _, sub = n.partition(".")
+        if ch in _Y_CH:
+            continue
+        group = "notch" if sub.startswith("notch") else "pid" if sub.startswith("pid") else None
+        y = f"{_Y_CH[_X_CH.index(ch)]}.{sub}" if ch in _X_CH else None
+        if group is None or y not in cpos:
+            raise RuntimeError(f"controller state {n!r}: no x/y partner or group known to the "
+                               f"analysis")
+        pairs.append((cpos[n], cpos[y], group))
+    if 2 * len(pairs) != plant.n_states + ctrl.n_states:
         raise RuntimeError("the loop's states do not split into x and y planes")
-
-    def group_of(n: str) -> str:
-        if n in ("x_m", "xdot_m_per_s"):
-            return "translation"
-        if n in ("beta_rad", "betadot_rad_per_s"):
-            return "tilt"                   # becomes phi after the transform
-        if n in ("beta_disk_rad", "betadot_disk_rad_per_s"):
-            return "env"                    # becomes delta after the transform
-        if n in ("q_x", "qdot_x"):
-            return "second_mode"
-        if "notch" in n:
-            return "notch"
-        if "pid" in n:
-            return "pid"
-        if n.startswith("i_coil"):
-            return "amplifier"
-        if n.startswith("v_"):
-            return "delay"
-        raise RuntimeError(f"state {n!r}: unknown group")
-
-    grp = np.array([GROUPS.index(group_of(n)) for n in names])
-    loc = {n: k for k, n in enumerate(names)}
+    xi = np.array([p[0] for p in pairs])
+    yi = np.array([p[1] for p in pairs])
+    grp = np.array([GROUPS.index(p[2]) for p in pairs])
+    loc = {int(x): k for k, x in enumerate(xi)}
     tilt = None
-    if "beta_rad" in loc:
-        tilt = (loc["beta_rad"], loc["beta_disk_rad"], loc["betadot_rad_per_s"],
-                loc["betadot_disk_rad_per_s"])
-    return _Layout(np.array(xi), np.array(yi), grp, tilt)
+    if "beta_rad" in pos:
+        tilt = tuple(loc[pos[n]] for n in ("beta_rad", "beta_disk_rad", "betadot_rad_per_s",
+                                            "betadot_disk_rad_per_s"))
+    return _Layout(xi, yi, grp, tilt)
 
 
 def _whirl_matrix(A: np.ndarray, lay: _Layout) -> np.ndarray:
@@ -400,10 +417,7 @@ def _modes_of(A: np.ndarray, dt_s: float | None, lay: _Layout, J1: float, J2: fl
 def loop_modes(cfg: Config, speed_rpm: float, fc1_hz: float | None = None,
                sampled: bool = True) -> LoopModes:
     """Whirl eigenvalues of the closed loop with their participations (see module doc)."""
-    T = closed_loop(cfg, speed_rpm, fc1_hz, sampled)
-    lay = _layout(T.states)
-    s, share = _modes_of(T.A, T.dt_s, lay, cfg.rotor.J1e_kgm2, cfg.rotor.J2e_kgm2)
-    return LoopModes(s, share, float(speed_rpm), fc1_hz, sampled)
+    return _SweepEngine(cfg, sampled).modes(speed_rpm, fc1_hz)
 
 
 def env_family(poles, cfg: Config | None = None) -> list[Mode]:
@@ -430,16 +444,16 @@ def env_family(poles, cfg: Config | None = None) -> list[Mode]:
 
 
 def flag_branch(cfg: Config, speed_rpm: float, fc1_hz: float | None = None,
-                sampled: bool = True) -> Mode:
+                sampled: bool = True, engine: "_SweepEngine | None" = None) -> Mode:
     """The least damped mode of the ENV family (the paper's flag branch); ``freq_hz`` is f1."""
-    lm = loop_modes(cfg, speed_rpm, fc1_hz, sampled)
+    lm = (engine or _SweepEngine(cfg, sampled)).modes(speed_rpm, fc1_hz)
     return lm.mode(lm.flag_index())
 
 
 def env_pole(cfg: Config, speed_rpm: float = 0.0, fc1_hz: float | None = None,
-             sampled: bool = True, whirl: int = 0) -> Mode:
+             sampled: bool = True, whirl: int = 0, engine: "_SweepEngine | None" = None) -> Mode:
     """The mode with the largest ENV participation (``whirl`` +1 forward / -1 backward only)."""
-    lm = loop_modes(cfg, speed_rpm, fc1_hz, sampled)
+    lm = (engine or _SweepEngine(cfg, sampled)).modes(speed_rpm, fc1_hz)
     env = lm.group("env").copy()
     if whirl:
         env[np.sign(lm.s.imag) != np.sign(whirl)] = -1.0
@@ -449,23 +463,13 @@ def env_pole(cfg: Config, speed_rpm: float = 0.0, fc1_hz: float | None = None,
 
 
 def whirl_modes(cfg: Config, speed_rpm: float, fc1_hz: float | None = None,
-                sampled: bool = True) -> dict[str, Mode]:
+                sampled: bool = True, engine: "_SweepEngine | None" = None) -> dict[str, Mode]:
     """Rigid-body tilt modes: ``nutation`` (forward) and ``precession`` (backward), each the
     tilt-dominated oscillatory mode of that whirl sense with the largest tilt participation;
     at standstill both are the conical mode. Also ``worst_tilt``: the tilt-dominated mode of
-    largest real part (the one that loses damping first)."""
-    lm = loop_modes(cfg, speed_rpm, fc1_hz, sampled)
-    tilt = lm.group("tilt")
-    osc = np.abs(lm.s.imag) > 2 * math.pi * 0.5
-    out = {}
-    for name, sign in (("nutation", 1), ("precession", -1)):
-        cand = np.flatnonzero(osc & (np.sign(lm.s.imag) == sign) & (tilt >= 0.3))
-        if cand.size:
-            out[name] = lm.mode(int(cand[np.argmax(tilt[cand])]))
-    cand = np.flatnonzero(osc & (tilt >= 0.3))
-    if cand.size:
-        out["worst_tilt"] = lm.mode(int(cand[np.argmax(lm.s.real[cand])]))
-    return out
+    largest real part (the one that loses damping first). See :meth:`LoopModes.whirl_index`."""
+    lm = (engine or _SweepEngine(cfg, sampled)).modes(speed_rpm, fc1_hz)
+    return {k: lm.mode(i) for k, i in lm.whirl_index().items()}
 
 
 def free_rotor_env_pole(cfg: Config, speed_rpm: float = 0.0, kk: float | None = None,
@@ -532,7 +536,7 @@ class _SweepEngine:
         A[n:, :n] = K.B @ P.C
         A[n:, n:] = K.A
         if self._layout is None:
-            self._layout = _layout(P.states + K.states)
+            self._layout = _layout(P, K)
         return A, self._layout
 
     def modes(self, speed_rpm: float, fc1_hz: float | None) -> LoopModes:
@@ -540,6 +544,18 @@ class _SweepEngine:
         s, share = _modes_of(A, 1.0 / self.cfg.controller.fs_hz if self.sampled else None, lay,
                              self.cfg.rotor.J1e_kgm2, self.cfg.rotor.J2e_kgm2)
         return LoopModes(s, share, float(speed_rpm), fc1_hz, self.sampled)
+
+    def for_joint(self, kk: float | None = None, kv: float | None = None) -> "_SweepEngine":
+        """An engine for the same config with another disk-axis joint (kk, kv in Nm/rad,
+        Nms/rad): new plants, the same controllers, which the joint does not enter (a kk/kv
+        fit evaluates many joints on one fc1 grid)."""
+        rotor = {k: float(v) for k, v in (("kk_Nm_per_rad", kk), ("kv_Nms_per_rad", kv))
+                 if v is not None}
+        new = object.__new__(_SweepEngine)
+        new.__dict__.update(self.__dict__)          # shares the controller cache
+        new.cfg = self.cfg.replace(rotor=rotor)
+        new._plants = {}
+        return new
 
 
 def speed_grid(cfg: Config, step_rpm: float) -> np.ndarray:
@@ -583,8 +599,8 @@ def sweep(cfg: Config, fc1_hz_list, speed_rpm_list, sampled: bool = True,
             fz[i, j] = _zeta(np.array([s]))[0]
             fw[i, j] = 0 if v == 0 else int(np.sign(s.imag))
             wr[i, j] = lm.worst_real_part_per_s
-            tilt = np.flatnonzero((lm.group("tilt") >= 0.3) & (np.abs(lm.s.imag) > 3.0))
-            ww[i, j] = lm.s[tilt[np.argmax(lm.s.real[tilt])]] if tilt.size else np.nan
+            wt = lm.whirl_index().get("worst_tilt")
+            ww[i, j] = lm.s[wt] if wt is not None else np.nan
             if keep_family:
                 fams[i][j] = lm.s[lm.env_family()]
     fam = None
@@ -632,6 +648,56 @@ def track_branches(family_s: np.ndarray) -> np.ndarray:
     return out
 
 
+# --------------------------------------------------------------------------- windows
+
+# Frequency windows of the analysis, in units of the rotor's free-free ENV frequency (so that
+# any rotor is scanned around its own ENV): the stable-band search and its step, and the fc1
+# window of the figures around the ENV.
+BAND_SCAN_REL = (0.1, 1.6)
+BAND_STEP_REL = 0.01
+NEAR_ENV_REL = (0.8, 1.15)
+_FC1_NYQUIST_MARGIN = 0.98       # fc1 * omega2_ratio stays this far below Nyquist
+
+
+@dataclass(frozen=True)
+class Windows:
+    """The analysis's frequency windows for one config, derived from its model (Hz).
+
+    ``env_free_hz``: the undamped free-free ENV at standstill,
+    ``sqrt(kk (1/J1e + 1/J2e))/(2 pi)`` (the scale of every ENV window; kv does not move the
+    windows). ``fc1_limit_hz``: the highest notch centre the board can realize
+    (``fc1 * omega2_ratio`` below Nyquist, with a 2 % margin). ``band_scan_hz`` and
+    ``band_step_hz``: where and how finely :func:`fc1_band` looks for the stable notch centres
+    (:data:`BAND_SCAN_REL` and :data:`BAND_STEP_REL` of the ENV, capped at ``fc1_limit_hz``).
+    ``near_env_hz``: the fc1 window of figures around the ENV (:data:`NEAR_ENV_REL`, widened to
+    hold the board's notch table). ``table_hz``: the board's notch table (min, max), its step
+    ``table_step_hz``. ``nutation_top_hz``: the rigid rotor's forward-nutation asymptote at the
+    top speed, ``(J1z + J2z)/(J1e + J2e) * Omega_max`` (Hz).
+    """
+    env_free_hz: float
+    fc1_limit_hz: float
+    band_scan_hz: tuple[float, float]
+    band_step_hz: float
+    near_env_hz: tuple[float, float]
+    table_hz: tuple[float, float]
+    table_step_hz: float
+    nutation_top_hz: float
+
+
+def windows(cfg: Config) -> Windows:
+    """The frequency windows of the analysis for ``cfg`` (see :class:`Windows`)."""
+    r, n = cfg.rotor, cfg.notch
+    f_env = math.sqrt(r.kk_Nm_per_rad * (1 / r.J1e_kgm2 + 1 / r.J2e_kgm2)) / (2 * math.pi)
+    limit = _FC1_NYQUIST_MARGIN * cfg.controller.fs_hz / 2 / n.omega2_ratio
+    table = (n.table_fc1_min_hz, n.table_fc1_max_hz)
+    near = (min(table[0], NEAR_ENV_REL[0] * f_env), min(limit, max(table[1],
+                                                                     NEAR_ENV_REL[1] * f_env)))
+    scan = (BAND_SCAN_REL[0] * f_env, min(limit, BAND_SCAN_REL[1] * f_env))
+    nut = (r.J1z_kgm2 + r.J2z_kgm2) / (r.J1e_kgm2 + r.J2e_kgm2) * r.max_speed_rpm / 60.0
+    return Windows(f_env, limit, scan, BAND_STEP_REL * f_env, near, table, n.table_fc1_step_hz,
+                   nut)
+
+
 # --------------------------------------------------------------------------- bands and ranges
 
 def _flag_zeta(eng: _SweepEngine, speed_rpm: float, fc1_hz: float) -> float:
@@ -651,58 +717,178 @@ def stable_run(z: np.ndarray) -> tuple[int, int]:
     return a, b
 
 
-def stable_fc1_band(cfg: Config, speed_rpm: float = 0.0, lo_hz: float = 200.0,
-                    hi_hz: float = 1600.0, step_hz: float = 10.0, tol_hz: float = 0.05,
-                    sampled: bool = True, engine: _SweepEngine | None = None
-                    ) -> tuple[float, float]:
+@dataclass(frozen=True)
+class Fc1Band:
     """The contiguous band of notch centres (Hz) that keeps the ENV stable at one speed.
 
-    Scans ``lo_hz..hi_hz`` in ``step_hz``, takes the stable run containing the best damping, and
-    refines both edges by bisection to ``tol_hz``. ``(nan, nan)`` if no fc1 is stable.
+    ``lo_hz``, ``hi_hz``: its edges, bisected to the sign change of the flag damping (NaN if no
+    centre of the scan is stable). ``lo_open`` / ``hi_open``: the stable run reaches the edge of
+    the scan ``scan_hz``, so the band goes on beyond it and ``lo_hz`` / ``hi_hz`` is only the
+    scan's edge (a bound, not an edge of the band). ``best_hz``: the scan point of best damping.
+    """
+    lo_hz: float
+    hi_hz: float
+    lo_open: bool
+    hi_open: bool
+    scan_hz: tuple[float, float]
+    best_hz: float
+    speed_rpm: float
+    grades: int
+
+    @property
+    def found(self) -> bool:
+        return not math.isnan(self.lo_hz)
+
+    def edges(self) -> tuple[float, float]:
+        return (self.lo_hz, self.hi_hz)
+
+    def describe(self, digits: int = 1) -> str:
+        """``"444.4 - 1177.9 Hz"``; an open edge reads ``"below 112.9 (scan edge)"``."""
+        if not self.found:
+            return f"none in {self.scan_hz[0]:.{digits}f} - {self.scan_hz[1]:.{digits}f} Hz"
+        lo = (f"below {self.lo_hz:.{digits}f} (scan edge)" if self.lo_open
+              else f"{self.lo_hz:.{digits}f}")
+        hi = (f"above {self.hi_hz:.{digits}f} (scan edge)" if self.hi_open
+              else f"{self.hi_hz:.{digits}f}")
+        return f"{lo} - {hi} Hz"
+
+
+def fc1_band(cfg: Config, speed_rpm: float = 0.0, scan_hz: tuple[float, float] | None = None,
+             step_hz: float | None = None, tol_hz: float = 0.05, sampled: bool = True,
+             engine: _SweepEngine | None = None) -> Fc1Band:
+    """The stable fc1 band at one speed (see :class:`Fc1Band`).
+
+    Scans ``scan_hz`` (default: :func:`windows`' ``band_scan_hz``, around the rotor's own ENV)
+    in ``step_hz`` (default ``band_step_hz``), takes the stable run containing the best
+    damping and refines both edges by Brent's method to ``tol_hz``.
     """
     if cfg.notch.grades == 0:
-        raise InputError("stable_fc1_band needs notch.grades >= 1")
+        raise InputError("the stable fc1 band needs notch.grades >= 1")
+    win = windows(cfg) if scan_hz is None or step_hz is None else None
+    lo_s, hi_s = win.band_scan_hz if scan_hz is None else scan_hz
+    step = win.band_step_hz if step_hz is None else step_hz
     eng = engine or _SweepEngine(cfg, sampled)
-    grid = np.arange(lo_hz, hi_hz + step_hz / 2, step_hz)
+    n = max(2, int(math.ceil((hi_s - lo_s) / step - 1e-9)) + 1)
+    grid = np.linspace(lo_s, hi_s, n)
     z = np.array([_flag_zeta(eng, speed_rpm, f) for f in grid])
     if not (z > 0).any():
-        return (math.nan, math.nan)
+        return Fc1Band(math.nan, math.nan, False, False, (float(lo_s), float(hi_s)), math.nan,
+                       float(speed_rpm), cfg.notch.grades)
     a, b = stable_run(z)
     g = lambda f: _flag_zeta(eng, speed_rpm, f)
     lo = grid[a] if a == 0 else brentq(g, grid[a - 1], grid[a], xtol=tol_hz)
     hi = grid[b] if b == len(grid) - 1 else brentq(g, grid[b], grid[b + 1], xtol=tol_hz)
-    return (float(lo), float(hi))
+    return Fc1Band(float(lo), float(hi), a == 0, b == len(grid) - 1,
+                   (float(lo_s), float(hi_s)), float(grid[int(np.argmax(z))]),
+                   float(speed_rpm), cfg.notch.grades)
+
+
+def stable_fc1_band(cfg: Config, speed_rpm: float = 0.0, lo_hz: float | None = None,
+                    hi_hz: float | None = None, step_hz: float | None = None,
+                    tol_hz: float = 0.05, sampled: bool = True,
+                    engine: _SweepEngine | None = None) -> tuple[float, float]:
+    """``(lo, hi)`` of :func:`fc1_band` (Hz; ``(nan, nan)`` if no fc1 is stable). The scan
+    window defaults to the one around the rotor's ENV; an open edge is the scan's edge."""
+    scan = None
+    if lo_hz is not None or hi_hz is not None:
+        w = windows(cfg).band_scan_hz
+        scan = (w[0] if lo_hz is None else lo_hz, w[1] if hi_hz is None else hi_hz)
+    return fc1_band(cfg, speed_rpm, scan, step_hz, tol_hz, sampled, engine).edges()
+
+
+SPEED_TOL_RPM = 0.01             # onset speeds are solved to this (rpm): every report quotes
+                                 # the same number for the same event, whatever grid found it
+
+
+@dataclass(frozen=True)
+class SpeedLimit:
+    """Where a loop loses stability as the speed rises from standstill (rpm).
+
+    ``onset_rpm`` maps ``"loop"`` (any closed-loop pole) and each asked mode (``"ENV"``: the
+    flag branch, Table 1's criterion; ``"nutation"``, ``"precession"``: the rigid-body whirls)
+    to the first speed where it turns unstable: ``None`` if it stays stable up to ``top_rpm``,
+    ``0.0`` if it is unstable at standstill. ``loop_mode`` names what crosses first (see
+    :meth:`LoopModes.classify`); that mode's onset *is* the loop's (one event, one number).
+    """
+    fc1_hz: float | None
+    top_rpm: float
+    loop_mode: str | None
+    onset_rpm: dict
+
+    @property
+    def loop_rpm(self) -> float | None:
+        return self.onset_rpm["loop"]
+
+    def onset(self, kind: str = "loop") -> float | None:
+        return self.onset_rpm[kind]
+
+    def stable_range(self, kind: str = "loop") -> tuple[float, float]:
+        """As :func:`stable_speed_range`: ``(0, v)``, ``(0, top)`` if never unstable,
+        ``(nan, nan)`` if unstable at standstill."""
+        v = self.onset_rpm[kind]
+        if v is None:
+            return (0.0, self.top_rpm)
+        if v == 0.0:
+            return (math.nan, math.nan)
+        return (0.0, v)
+
+
+def _margin(eng: _SweepEngine, kind: str, fc1_hz: float | None):
+    def m(speed_rpm: float) -> float:
+        lm = eng.modes(speed_rpm, fc1_hz)
+        if kind == "loop":
+            return -lm.worst_real_part_per_s
+        if kind == "ENV":
+            return float(_zeta(lm.s[[lm.flag_index()]])[0])
+        i = lm.whirl_index().get(kind)
+        return -float(lm.s[i].real) if i is not None else 1.0
+    return m
+
+
+def speed_limit(cfg: Config, fc1_hz: float | None = None,
+                kinds: tuple[str, ...] = ("ENV", "nutation", "precession"),
+                step_rpm: float = 600.0, tol_rpm: float = SPEED_TOL_RPM, sampled: bool = True,
+                engine: _SweepEngine | None = None) -> SpeedLimit:
+    """The loop's stability limit over 0..rotor.max_speed_rpm at one notch centre, and the
+    onset of each mode in ``kinds`` (see :class:`SpeedLimit`). Each onset is the first sign
+    change of its margin on a ``step_rpm`` grid, solved by Brent's method to ``tol_rpm``."""
+    eng = engine or _SweepEngine(cfg, sampled)
+    top = cfg.rotor.max_speed_rpm
+    loop = first_unstable_speed(_margin(eng, "loop", fc1_hz), top, step_rpm, tol_rpm)
+    mode = None
+    if loop is not None:
+        lm = eng.modes(min(loop + 10 * tol_rpm, top) if loop > 0 else 0.0, fc1_hz)
+        mode = lm.classify(int(np.argmax(lm.s.real)))
+    onset: dict = {"loop": loop}
+    for k in kinds:
+        onset[k] = loop if k == mode else first_unstable_speed(_margin(eng, k, fc1_hz), top,
+                                                                step_rpm, tol_rpm)
+    return SpeedLimit(fc1_hz, top, mode, onset)
 
 
 def stable_speed_range(cfg: Config, fc1_hz: float | None = None, step_rpm: float = 600.0,
-                       tol_rpm: float = 10.0, sampled: bool = True, criterion: str = "env",
+                       tol_rpm: float = SPEED_TOL_RPM, sampled: bool = True,
+                       criterion: str = "env",
                        engine: _SweepEngine | None = None) -> tuple[float, float]:
     """The speed range (rpm) from standstill up that a notch centre keeps stable.
 
     ``criterion="env"``: the flag branch (Table 1's criterion); ``"loop"``: every pole.
-    Returns ``(0, v)`` with v the first speed where stability is lost (bisected to ``tol_rpm``),
+    Returns ``(0, v)`` with v the first speed where stability is lost (solved to ``tol_rpm``),
     ``(0, max_speed_rpm)`` if it never is, ``(nan, nan)`` if unstable at standstill.
     """
+    if criterion not in ("env", "loop"):
+        raise ValueError(f"criterion = {criterion!r}: allowed 'env', 'loop'")
+    kind = "ENV" if criterion == "env" else "loop"
     eng = engine or _SweepEngine(cfg, sampled)
-    f = cfg.notch.fc1_hz if fc1_hz is None else fc1_hz
-
-    def margin(v: float) -> float:
-        lm = eng.modes(v, f)
-        if criterion == "env":
-            return float(_zeta(lm.s[[lm.flag_index()]])[0])
-        return -lm.worst_real_part_per_s
-
-    v = first_unstable_speed(margin, cfg.rotor.max_speed_rpm, step_rpm, tol_rpm)
-    if v is None:
-        return (0.0, cfg.rotor.max_speed_rpm)
-    if v == 0.0:
-        return (math.nan, math.nan)
-    return (0.0, v)
+    top = cfg.rotor.max_speed_rpm
+    v = first_unstable_speed(_margin(eng, kind, fc1_hz), top, step_rpm, tol_rpm)
+    return SpeedLimit(fc1_hz, top, None, {kind: v}).stable_range(kind)
 
 
 def first_unstable_speed(margin, top_rpm: float, step_rpm: float = 600.0,
-                         tol_rpm: float = 10.0) -> float | None:
-    """First speed (rpm) in 0..top where ``margin(speed)`` turns <= 0 (bisected), None if never."""
+                         tol_rpm: float = SPEED_TOL_RPM) -> float | None:
+    """First speed (rpm) in 0..top where ``margin(speed)`` turns <= 0 (Brent's method on the
+    first sign change of a ``step_rpm`` grid), None if never."""
     if margin(0.0) <= 0:
         return 0.0
     prev = 0.0
@@ -717,18 +903,24 @@ def first_unstable_speed(margin, top_rpm: float, step_rpm: float = 600.0,
 
 def optimum_fc1(cfg: Config, lo_hz: float | None = None, hi_hz: float | None = None,
                 step_hz: float = 10.0, speed_step_rpm: float = 1200.0, sampled: bool = True,
-                engine: _SweepEngine | None = None) -> tuple[float, float, Sweep]:
+                engine: _SweepEngine | None = None, sweep_result: "Sweep | None" = None
+                ) -> tuple[float, float, Sweep]:
     """The fc1 that maximises the worst-case ENV damping over 0..max_speed_rpm.
 
-    Coarse grid (the board's table range by default, ``step_hz``), then a bounded scalar
-    refinement around the best grid point. Returns ``(fc1_hz, worst_damping, coarse_sweep)``.
+    Coarse grid (the board's table range by default, ``step_hz``; or the fc1 x speed
+    ``sweep_result`` already computed), then a bounded scalar refinement around the best grid
+    point. Returns ``(fc1_hz, worst_damping, coarse_sweep)``.
     """
     eng = engine or _SweepEngine(cfg, sampled)
-    lo = cfg.notch.table_fc1_min_hz if lo_hz is None else lo_hz
-    hi = cfg.notch.table_fc1_max_hz if hi_hz is None else hi_hz
-    grid = np.arange(lo, hi + step_hz / 2, step_hz)
-    spd = speed_grid(cfg, speed_step_rpm)
-    sw = sweep(cfg, grid, spd, sampled, engine=eng)
+    if sweep_result is None:
+        lo = cfg.notch.table_fc1_min_hz if lo_hz is None else lo_hz
+        hi = cfg.notch.table_fc1_max_hz if hi_hz is None else hi_hz
+        grid = np.arange(lo, hi + step_hz / 2, step_hz)
+        spd = speed_grid(cfg, speed_step_rpm)
+        sw = sweep(cfg, grid, spd, sampled, engine=eng)
+    else:
+        sw = sweep_result
+        grid, spd = sw.fc1_hz, sw.speed_rpm
     worst = sw.worst_damping()
     k = int(np.argmax(worst))
 
@@ -742,110 +934,3 @@ def optimum_fc1(cfg: Config, lo_hz: float | None = None, hi_hz: float | None = N
         if -r.fun >= worst[k]:
             return float(r.x), float(-r.fun), sw
     return float(grid[k]), float(worst[k]), sw
-
-
-# --------------------------------------------------------------------------- calibration
-
-def kk_for_env_frequency(cfg: Config, f_hz: float, sampled: bool = True, loop: bool = True,
-                         lo: float = 1e4, hi: float = 1e8) -> float:
-    """The kk (Nm/rad) at which the un-notched ENV (standstill) sits at ``f_hz``.
-
-    ``loop=True``: the ENV pole of the closed loop without notch (sampled or continuous);
-    ``loop=False``: the free rotor (no bearings). Solved by Brent's method in log kk.
-    """
-    base = cfg.replace(notch={"grades": 0})
-
-    def f_of(kk: float) -> float:
-        if not loop:
-            return free_rotor_env_pole(base, 0.0, kk).imag / (2 * math.pi)
-        c = base.replace(rotor={"kk_Nm_per_rad": kk})
-        return env_pole(c, 0.0, None, sampled).freq_hz
-
-    g = lambda lk: f_of(math.exp(lk)) - f_hz
-    return float(math.exp(brentq(g, math.log(lo), math.log(hi), xtol=1e-7)))
-
-
-def calibrate(cfg: Config, f_p1_hz: float = 1140.0, band: tuple[float, float] = (1046.0, 1120.0),
-              grades: int = 2, kv_bounds: tuple[float, float] = (0.0, 20.0),
-              sampled: bool = True) -> Calibration:
-    """The paper's parameter evaluation on this loop (sampled-data DSP loop by default).
-
-    1. kk from the measured un-notched ENV frequency ``f_p1_hz`` at standstill (the frequency is
-       set by kk, the paper's Fig. 7 argument): root of ``f_ENV(kk) = f_p1`` (Brent).
-    2. kv from the measured stable fc1 band at standstill with ``grades`` notches. kv is one
-       parameter and the band has two edges, so each edge is solved for on its own: the kv that
-       puts the model's upper edge on ``band[1]`` and, if one exists in ``kv_bounds``, the kv that
-       puts the lower edge on ``band[0]``. If both exist, kv minimizes the squared edge errors
-       between them; if only one edge can be matched, kv matches that edge and the other edge's
-       residual is reported as it is (it is not hidden by a compromise that fits neither).
-    """
-    kv = cfg.rotor.kv_Nms_per_rad
-    lo_scan = max(50.0, band[0] - 900.0)
-    scan: dict[tuple[float, float], tuple[float, float]] = {}
-    # f_p1 depends weakly on kv and the band on kk: alternate the two fits to a fixed point.
-    try_lo = [True]
-    for _ in range(4):
-        kk = kk_for_env_frequency(cfg.replace(rotor={"kv_Nms_per_rad": kv}), f_p1_hz, sampled)
-        kv_new = _fit_kv(cfg.replace(rotor={"kk_Nm_per_rad": kk}, notch={"grades": grades}),
-                         band, kv_bounds, sampled, lo_scan, scan, kv, try_lo)
-        done = abs(kv_new - kv) <= 1e-4 * max(kv_new, 1e-3)
-        kv = kv_new
-        if done:
-            break
-    kk = kk_for_env_frequency(cfg.replace(rotor={"kv_Nms_per_rad": kv}), f_p1_hz, sampled)
-    c_fit = cfg.replace(rotor={"kk_Nm_per_rad": kk, "kv_Nms_per_rad": kv})
-    f_model = env_pole(c_fit.replace(notch={"grades": 0}), 0.0, None, sampled).freq_hz
-    c_kk = c_fit.replace(notch={"grades": grades})
-
-    def band_at(kv: float) -> tuple[float, float]:
-        return _band_cached(c_kk, kv, band, sampled, lo_scan, scan)
-
-    lo, hi = band_at(kv)
-    out_cfg = cfg.replace(rotor={"kk_Nm_per_rad": kk, "kv_Nms_per_rad": kv})
-    return Calibration(out_cfg, kk, kv, f_p1_hz, f_model, tuple(band), (lo, hi),
-                       f_model - f_p1_hz, (lo - band[0], hi - band[1]),
-                       tuple(sorted((k[1], v[0], v[1]) for k, v in scan.items())))
-
-
-def _band_cached(c_kk: Config, kv: float, band, sampled: bool, lo_scan: float,
-                 scan: dict) -> tuple[float, float]:
-    key = (c_kk.rotor.kk_Nm_per_rad, float(kv))
-    if key not in scan:
-        c = c_kk.replace(rotor={"kv_Nms_per_rad": float(kv)})
-        scan[key] = stable_fc1_band(c, 0.0, lo_hz=lo_scan, hi_hz=band[1] + 400.0,
-                                    step_hz=10.0, tol_hz=0.05, sampled=sampled)
-    return scan[key]
-
-
-def _fit_kv(c_kk: Config, band, kv_bounds, sampled: bool, lo_scan: float, scan: dict,
-            kv_guess: float, try_lo: list[bool]) -> float:
-    """kv matching the band edges (see :func:`calibrate`) at the kk of ``c_kk``."""
-    band_at = lambda kv: _band_cached(c_kk, kv, band, sampled, lo_scan, scan)
-
-    def edge_root(which: int, target: float) -> float | None:
-        def g(kv: float) -> float:
-            e = band_at(kv)[which]
-            return (e if not math.isnan(e) else -1e9) - target
-        near = [max(kv_bounds[0], kv_guess / 1.5), min(kv_bounds[1], kv_guess * 1.5)]
-        wide = list(np.concatenate([[kv_bounds[0]], np.geomspace(0.02, kv_bounds[1], 14)]))
-        for kvs in (near, wide):
-            vals = [g(k) for k in kvs]
-            for a, b, ga, gb in zip(kvs[:-1], kvs[1:], vals[:-1], vals[1:]):
-                if ga == 0.0:
-                    return float(a)
-                if ga * gb < 0:
-                    return float(brentq(g, a, b, xtol=1e-5))
-        return None
-
-    kv_hi = edge_root(1, band[1])
-    kv_lo = edge_root(0, band[0]) if try_lo[0] else None
-    try_lo[0] = kv_lo is not None       # the lower edge out of reach once: do not search again
-    cands = [k for k in (kv_hi, kv_lo) if k is not None]
-    if not cands:
-        raise RuntimeError(f"no kv in {kv_bounds} reproduces either edge of the band {band}")
-    if len(cands) == 2 and abs(cands[0] - cands[1]) > 1e-9:
-        cost = lambda kv: sum((e - t) ** 2 for e, t in zip(band_at(kv), band))
-        a, b = sorted(cands)
-        r = minimize_scalar(cost, bounds=(a, b), method="bounded", options={"xatol": 1e-4})
-        return float(r.x)
-    return float(cands[0])

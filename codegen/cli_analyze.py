@@ -3,16 +3,25 @@
 * ``amb-codesign analyze [--config FILE] --out DIR [--quick]`` writes the report folder:
   ``report.md`` (tables and findings), the PNG loci of Figs. 6, 7, 8, 9, 11, the fc1 x speed
   sweep maps, the whirl plot, ``table1.md`` and the calibrated config ``calibrated.toml``.
+  ``--quick``: the configured design alone on coarse grids (a few seconds).
 * ``amb-codesign calibrate [--config FILE] --out FILE [--f-p1-hz F] [--band LO,HI]`` writes
-  only the calibrated config (kk from f_p1, kv from the stable fc1 band).
+  only the calibrated config (kk from f_p1, kv from the stable fc1 band); the defaults are the
+  paper's measurements (:mod:`codegen.paper`).
+
+Both show progress on stderr (:class:`codegen.progress.Progress`).
 """
 from __future__ import annotations
 
 import math
 
+from . import paper
 from .cli_basic import add_config_arg
 from .config import config_hash, load_config, to_toml
 from .errors import InputError
+from .progress import Progress
+
+_F_P1 = paper.measured("f_p1").value
+_BAND = (paper.measured("stable_band_lo").value, paper.measured("stable_band_hi").value)
 
 
 def register(sub) -> None:
@@ -20,16 +29,19 @@ def register(sub) -> None:
                                        "calibration, whirl (report folder)")
     add_config_arg(p)
     p.add_argument("--out", metavar="DIR", required=True, help="report folder to write")
-    p.add_argument("--quick", action="store_true", help="coarse grids (a quick look)")
+    p.add_argument("--quick", action="store_true",
+                   help="the configured design alone on coarse grids (a quick look, seconds)")
     p.set_defaults(func=_analyze)
     p = sub.add_parser("calibrate", help="fit kk (from f_p1) and kv (from the stable fc1 band) "
                                          "and write the calibrated config")
     add_config_arg(p)
     p.add_argument("--out", metavar="FILE", required=True, help="calibrated config (TOML)")
-    p.add_argument("--f-p1-hz", type=float, default=1140.0,
-                   help="measured un-notched ENV frequency at standstill, Hz (default 1140)")
-    p.add_argument("--band", default="1046,1120",
-                   help="measured stable fc1 band at standstill LO,HI in Hz (default 1046,1120)")
+    p.add_argument("--f-p1-hz", type=float, default=_F_P1,
+                   help=f"measured un-notched ENV frequency at standstill, Hz (default {_F_P1:g}, "
+                        f"the paper's)")
+    p.add_argument("--band", default=f"{_BAND[0]:g},{_BAND[1]:g}",
+                   help=f"measured stable fc1 band at standstill LO,HI in Hz (default "
+                        f"{_BAND[0]:g},{_BAND[1]:g}, the paper's)")
     p.add_argument("--band-grades", type=int, default=2,
                    help="notch grades in series when the band was measured (default 2, as the "
                         "issue states; the paper's text says one grade was used)")
@@ -39,7 +51,9 @@ def register(sub) -> None:
 def _analyze(args) -> int:
     from .report_analysis import build_report
     cfg = load_config(args.config)
-    out = build_report(cfg, args.out, quick=args.quick)
+    with Progress("analyze") as prog:
+        out = build_report(cfg, args.out, quick=args.quick, progress=prog)
+        prog.done("report written")
     print(f"wrote the analysis report to {out}/report.md (config {config_hash(cfg)})")
     return 0
 
@@ -48,14 +62,17 @@ def _parse_band(text: str) -> tuple[float, float]:
     try:
         lo, hi = (float(v) for v in text.split(","))
     except ValueError:
-        raise InputError(f"--band {text!r}: expected LO,HI in Hz, e.g. 1046,1120") from None
+        raise InputError(f"--band {text!r}: expected LO,HI in Hz, e.g. "
+                         f"{_BAND[0]:g},{_BAND[1]:g}") from None
     if not (0 < lo < hi and math.isfinite(hi)):
         raise InputError(f"--band {text!r}: need 0 < LO < HI (Hz)")
     return lo, hi
 
 
 def _calibrate(args) -> int:
-    from .analysis import calibrate
+    from threadpoolctl import threadpool_limits
+
+    from .calibration import calibrate
     from .fileio import write_text_atomic
     cfg = load_config(args.config)
     band = _parse_band(args.band)
@@ -65,7 +82,8 @@ def _calibrate(args) -> int:
     if not 1 <= args.band_grades <= 4:
         raise InputError(f"--band-grades {args.band_grades}: allowed 1..4")
     try:
-        cal = calibrate(cfg, f, band, grades=args.band_grades)
+        with Progress("calibrate") as prog, threadpool_limits(limits=1, user_api="blas"):
+            cal = calibrate(cfg, f, band, grades=args.band_grades, progress=prog)
     except RuntimeError as exc:
         raise InputError(f"calibration failed: {exc}") from None
     write_text_atomic(args.out, to_toml(cal.config, header=(
@@ -73,7 +91,5 @@ def _calibrate(args) -> int:
         f"{band[0]:g}-{band[1]:g} Hz with {args.band_grades} notch grade(s) (sampled-data loop, "
         f"standstill)")))
     print(f"kk = {cal.kk:.0f} Nm/rad (f_p1 residual {cal.residual_f_p1_hz:+.3f} Hz), "
-          f"kv = {cal.kv:.4f} Nms/rad (band {cal.band_model_hz[0]:.1f}-{cal.band_model_hz[1]:.1f}"
-          f" Hz, residuals {cal.residual_band_hz[0]:+.1f} / {cal.residual_band_hz[1]:+.2f} Hz); "
-          f"wrote {args.out}")
+          f"kv = {cal.kv:.4f} Nms/rad; {cal.band_text()}; wrote {args.out}")
     return 0

@@ -20,10 +20,13 @@ from pathlib import Path
 from typing import Any, Mapping
 
 __all__ = ["Quantity", "MEASURED", "TABLE1", "TABLE1_FC1_HZ", "TABLE2_KK_NM_PER_RAD",
-           "TABLE2_KV_NMS_PER_RAD", "MEASUREMENTS_PATH", "measured", "load_summary_toml"]
+           "TABLE2_KV_NMS_PER_RAD", "FIG8_STABLE_BAND_HZ", "MEASUREMENTS_PATH", "measured",
+           "load_summary_toml"]
 
 TABLE2_KK_NM_PER_RAD = 540000.0
 TABLE2_KV_NMS_PER_RAD = 0.8
+# Fig. 8 (its simulation, section 4): the stable fc1 band at kv = 0.8 Nms/rad, standstill (Hz).
+FIG8_STABLE_BAND_HZ = (1040.0, 1150.0)
 
 # Table 1: fc1 (Hz) -> (flag branch, f1 tendency, ENV stability), as printed.
 TABLE1: dict[float, tuple[str, str, str]] = {

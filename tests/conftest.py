@@ -30,6 +30,15 @@ def build_firmware(cfg: Config, root: Path) -> FirmwareBuild:
     return FirmwareBuild(gen, lib, cfg, qd)
 
 
+@pytest.fixture(scope="session", autouse=True)
+def one_blas_thread():
+    """The whole session on one BLAS thread: the models are 20-50 states, where BLAS threads
+    only contend (a 20-state expm: 12 ms with two threads on a loaded machine, 0.05 ms with one)."""
+    from threadpoolctl import threadpool_limits
+    with threadpool_limits(limits=1, user_api="blas"):
+        yield
+
+
 @pytest.fixture(scope="session")
 def firmware_build(tmp_path_factory) -> FirmwareBuild:
     """The default config's firmware: generated files and the host shared library."""

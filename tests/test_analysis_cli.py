@@ -1,4 +1,6 @@
-"""The analyze and calibrate commands end to end (quick grids)."""
+"""The analyze and calibrate commands end to end: the quick report (the configured design), the
+full report (slow: calibration, Figs. 6-8, whirl fixes), every number quoted from one place."""
+import re
 import subprocess
 import sys
 
@@ -8,66 +10,115 @@ from codegen import analysis as an
 from codegen.cli import main
 from codegen.config import default_config, load_config
 
-FIGS = ("fig6_kv_locus.png", "fig7_kk_locus.png", "fig8_fc1_locus.png",
-        "fig13_damping_vs_fc1.png",
-        "fig9_speed_no_notch.png", "fig11_default.png", "fig11_calibrated.png", "whirl.png")
+QUICK_FIGS = ("fig13_damping_vs_fc1.png", "fig9_speed_no_notch.png", "fig11_configured.png",
+              "sweep_configured.png", "whirl.png")
+FULL_FIGS = QUICK_FIGS + ("fig6_kv_locus.png", "fig7_kk_locus.png", "fig8_fc1_locus.png",
+                          "fig11_calibrated.png", "sweep_calibrated.png")
+CFG = default_config()
 
 
 @pytest.fixture(scope="module")
-def report(tmp_path_factory):
+def quick(tmp_path_factory):
     out = tmp_path_factory.mktemp("analysis")
     assert main(["analyze", "--out", str(out), "--quick"]) == 0
     return out
 
 
-def test_analyze_writes_the_report_folder(report):
-    for name in FIGS + ("report.md", "table1.md", "calibrated.toml"):
-        p = report / name
-        assert p.is_file() and p.stat().st_size > 0, name
-    for name in FIGS:
-        assert (report / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
-    text = (report / "report.md").read_text()
-    for name in FIGS:
-        assert f"]({name})" in text
-    t1 = (report / "table1.md").read_text()
+def _check_folder(out, figs):
+    text = (out / "report.md").read_text()
+    for name in figs:
+        data = (out / name).read_bytes()
+        assert data[:8] == b"\x89PNG\r\n\x1a\n", name
+        assert f"]({name})" in text, name
+    linked = set(re.findall(r"\]\(([\w.]+\.png)\)", text))
+    assert linked == set(figs)
+    assert sorted(p.name for p in out.glob("*.png")) == sorted(figs)
+    return text
+
+
+def _check_wording(text):
+    """Lines a reader trips over: an empty value, 'none up to', doubled brackets, NaN, a
+    Python None."""
+    for bad in (r"from -[. ]", r"none up to", r"\(\(", r"\bnan\b", r"\bNone\b", r"= True",
+                r"\bNaN\b", r" , "):
+        m = re.search(bad, text)
+        assert not m, (bad, text[max(m.start() - 80, 0):m.end() + 80])
+    heads = re.findall(r"^## (\d+)\. ", text, flags=re.M)
+    assert heads == [str(k) for k in range(1, len(heads) + 1)]       # numbered as they come
+
+
+def _one_number(text, value, span=50.0):
+    """Every integer in ``text`` within ``span`` of ``value`` is ``value`` rounded: one event,
+    one number (no 22681 beside 22684)."""
+    near = {int(x) for x in re.findall(r"(?<![\d.])(\d{4,6})(?![\d.])", text)
+            if abs(int(x) - value) <= span}
+    assert near == {round(value)}, near
+
+
+def test_quick_report_is_one_design(quick):
+    text = _check_folder(quick, QUICK_FIGS)
+    assert "Quick mode" in text
+    assert not (quick / "calibrated.toml").exists()
+    t1 = (quick / "table1.md").read_text()
     for fc1 in ("1040", "1090", "1140", "1190"):
-        assert f"| {fc1} |" in t1
+        assert f"| configured | {fc1} |" in t1
+    _check_wording(text)
 
 
-def test_calibrated_config_is_accepted_and_reproduces_f_p1(report):
-    cal = load_config(report / "calibrated.toml")
-    d = default_config()
-    assert cal.rotor.kk_Nm_per_rad != d.rotor.kk_Nm_per_rad
-    # everything but kk and kv is the input config
-    assert cal.replace(rotor={"kk_Nm_per_rad": d.rotor.kk_Nm_per_rad,
-                              "kv_Nms_per_rad": d.rotor.kv_Nms_per_rad}) == d
-    f = an.env_pole(cal.replace(notch={"grades": 0}), 0.0).freq_hz
-    assert f == pytest.approx(1140.0, abs=0.01)
-    # the report quotes the fitted kk
-    assert f"{cal.rotor.kk_Nm_per_rad:.0f} Nm/rad" in (report / "report.md").read_text()
-    # every command accepts it: the analysis command itself and config printing
-    r = subprocess.run([sys.executable, "-m", "codegen", "config", "--config",
-                        str(report / "calibrated.toml")], capture_output=True, text=True)
-    assert r.returncode == 0 and "kk_Nm_per_rad" in r.stdout
+def test_quick_report_quotes_each_number_once(quick):
+    text = (quick / "report.md").read_text()
+    lim = an.speed_limit(CFG)
+    assert lim.loop_mode == "nutation"
+    _one_number(text, lim.loop_rpm)
+    assert text.count(f"{lim.loop_rpm:.0f} rpm") >= 5        # table, text, whirl table, figure
+    band = an.fc1_band(CFG, 0.0)
+    assert f"| stable fc1 band at 0 rpm, 2 grades | {band.describe()} |" in text
 
 
 def test_calibrate_command_and_bad_input(tmp_path, capsys):
     out = tmp_path / "cal.toml"
     assert main(["calibrate", "--out", str(out), "--f-p1-hz", "1180"]) == 0
+    line = capsys.readouterr().out
     cal = load_config(out)
     f = an.env_pole(cal.replace(notch={"grades": 0}), 0.0).freq_hz
-    assert f == pytest.approx(1180.0, abs=0.01)
+    assert f == pytest.approx(1180.0, abs=1e-4)
+    band = an.fc1_band(cal.replace(notch={"grades": 2}), 0.0)
+    assert f"; band {band.describe()}: " in line               # the band of the written config
     assert main(["calibrate", "--out", str(out), "--band", "1120,1046"]) == 2
     assert "--band" in capsys.readouterr().err
     assert main(["calibrate", "--out", str(out), "--f-p1-hz", "9000"]) == 2
 
 
 @pytest.mark.slow
-def test_full_report_grids(tmp_path):
-    """The full-resolution report (what `make analyze` writes)."""
-    from codegen.report_analysis import build_report
-    out = build_report(default_config(), tmp_path / "full")
-    text = (out / "report.md").read_text()
+def test_full_report(tmp_path, capsys):
+    """The full-resolution report (what `make analyze` writes): the calibrated config is valid,
+    reproduces f_p1, and its band is quoted the same in the report and by `calibrate`."""
+    out = tmp_path / "full"
+    assert main(["analyze", "--out", str(out)]) == 0
+    text = _check_folder(out, FULL_FIGS)
+    _check_wording(text)
     assert "Quick mode" not in text
-    for name in FIGS:
-        assert (out / name).stat().st_size > 10000
+    cal = load_config(out / "calibrated.toml")
+    d = default_config()
+    assert cal.replace(rotor={"kk_Nm_per_rad": d.rotor.kk_Nm_per_rad,
+                              "kv_Nms_per_rad": d.rotor.kv_Nms_per_rad}) == d
+    f = an.env_pole(cal.replace(notch={"grades": 0}), 0.0).freq_hz
+    assert f == pytest.approx(1140.0, abs=1e-4)
+    assert f"**{cal.rotor.kk_Nm_per_rad:.0f} Nm/rad**" in text
+    lim = an.speed_limit(d)
+    # the configured design's limit, one number (the whirl table's other variants are other
+    # designs with limits of their own)
+    own = "\n".join(ln for ln in text.splitlines()
+                    if not re.match(r"\| [\w.]+ = ", ln))
+    _one_number(own, lim.loop_rpm)
+    capsys.readouterr()
+    assert main(["calibrate", "--out", str(tmp_path / "c.toml")]) == 0
+    line = capsys.readouterr().out
+    band = re.search(r"; (band .*); wrote", line).group(1)
+    assert band in text                                         # the command's words, verbatim
+    desc = re.match(r"band (.*?): ", band).group(1)
+    assert f"| {desc} |" in text                                # the side-by-side table
+    assert load_config(tmp_path / "c.toml") == cal
+    r = subprocess.run([sys.executable, "-m", "codegen", "config", "--config",
+                        str(out / "calibrated.toml")], capture_output=True, text=True)
+    assert r.returncode == 0 and "kk_Nm_per_rad" in r.stdout

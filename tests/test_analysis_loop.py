@@ -31,7 +31,7 @@ def test_whirl_reduction_gives_every_pole(speed, sampled):
         ts = 1.0 / CFG.controller.fs_hz
         full, both = np.exp(full * ts), np.exp(both * ts)
     err = _match_max_err(full, both)
-    assert err.max() < 1e-6 * np.abs(full).max()
+    assert err.max() < 5e-14 * np.abs(full).max()      # measured: 8e-15
 
 
 def test_fast_sweep_equals_per_point_analysis():
@@ -43,8 +43,8 @@ def test_fast_sweep_equals_per_point_analysis():
             m = an.flag_branch(CFG, v, f)
             assert sw.flag_freq_hz[i, j] == pytest.approx(m.freq_hz, rel=1e-9)
             assert sw.flag_damping[i, j] == pytest.approx(m.damping_ratio, rel=1e-6, abs=1e-9)
-            poles = an.closed_loop_poles(CFG, v, f)
-            assert sw.worst_real_part_per_s[i, j] == pytest.approx(poles.real.max(), abs=1e-6)
+            poles = an.closed_loop_poles(CFG, v, f)      # eigenvalues of the real loop
+            assert abs(sw.worst_real_part_per_s[i, j] - poles.real.max()) < 4e-10  # 3.5e-11
 
 
 def test_unnotched_env_unstable_at_standstill():
@@ -93,10 +93,12 @@ def test_sampled_loop_tends_to_continuous_loop_as_fs_grows():
         if fs == 200e3:
             w_s = an.whirl_modes(c, 12000.0, sampled=True)
             w_c = an.whirl_modes(c, 12000.0, sampled=False)
-            for k in ("nutation", "precession"):
-                assert abs(w_s[k].s - w_c[k].s) < 0.02 * abs(w_c[k].s)
-    assert errs[2] < 5e-3
-    assert errs[1] < 0.7 * errs[0] and errs[2] < 0.7 * errs[1]
+            for k in ("nutation", "precession"):          # measured 1.8e-3, 2.3e-4
+                assert abs(w_s[k].s - w_c[k].s) < 4e-3 * abs(w_c[k].s)
+    assert errs[2] < 5e-3                                  # measured 3.3e-3
+    # first order in Ts: halving Ts halves the error (measured ratios 0.494, 0.497)
+    assert errs[1] / errs[0] == pytest.approx(0.5, abs=0.02)
+    assert errs[2] / errs[1] == pytest.approx(0.5, abs=0.02)
 
 
 def test_env_splits_into_forward_and_backward_whirl():
@@ -108,29 +110,39 @@ def test_env_splits_into_forward_and_backward_whirl():
 
 
 def test_nutation_follows_polar_over_equatorial_inertia():
-    """At high speed the (forward) nutation of the rigid rotor tends to Jz/Je * Omega."""
+    """At high speed the (forward) nutation of the rigid rotor tends to Jz/Je * Omega and the
+    gyroscopic split nutation - precession to Jz/Je * Omega too (continuous loop, where the
+    bearings' frequency-dependent stiffness is the only other term; measured 1.6 % and 0.7 %
+    off at 24000 rpm). The DSP loop's delay moves the nutation up (12 % at 24000 rpm)."""
     r = CFG.rotor
     omega_hz = 24000.0 / 60.0
     expect = (r.J1z_kgm2 + r.J2z_kgm2) / (r.J1e_kgm2 + r.J2e_kgm2) * omega_hz
-    w = an.whirl_modes(NO_NOTCH, 24000.0)
-    assert w["nutation"].whirl == "forward"
-    assert w["nutation"].freq_hz == pytest.approx(expect, rel=0.15)
-    assert w["precession"].whirl == "backward"
-    assert w["precession"].freq_hz < 0.1 * expect
+    w = an.whirl_modes(NO_NOTCH, 24000.0, sampled=False)
+    assert w["nutation"].whirl == "forward" and w["precession"].whirl == "backward"
+    assert w["nutation"].freq_hz == pytest.approx(expect, rel=0.03)
+    assert w["nutation"].freq_hz - w["precession"].freq_hz == pytest.approx(expect, rel=0.015)
+    assert w["precession"].freq_hz < 0.01 * expect
+    ws = an.whirl_modes(NO_NOTCH, 24000.0)
+    assert expect < ws["nutation"].freq_hz < 1.15 * expect
 
 
 def test_stable_band_edges_are_sign_changes_of_the_flag_damping():
     lo, hi = an.stable_fc1_band(CFG, 0.0, lo_hz=900.0, hi_hz=1400.0, step_hz=20.0, tol_hz=0.01)
-    assert lo < 1095.0 < hi
-    assert an.flag_branch(CFG, 0.0, hi - 0.5).damping_ratio > 0
-    assert an.flag_branch(CFG, 0.0, hi + 0.5).damping_ratio < 0
+    assert lo == 900.0 and lo < 1095.0 < hi                  # the run reaches the scan's edge
+    assert an.flag_branch(CFG, 0.0, hi - 0.02).damping_ratio > 0
+    assert an.flag_branch(CFG, 0.0, hi + 0.02).damping_ratio < 0
+    b = an.fc1_band(CFG, 0.0, tol_hz=0.01)                   # the rotor's own window: both edges
+    assert not (b.lo_open or b.hi_open) and b.hi_hz == pytest.approx(hi, abs=0.02)
+    for e in b.edges():
+        assert an.flag_branch(CFG, 0.0, e - 0.02).damping_ratio * \
+            an.flag_branch(CFG, 0.0, e + 0.02).damping_ratio < 0
 
 
 def test_stable_speed_range_ends_where_the_flag_damping_crosses_zero():
-    lo, hi = an.stable_speed_range(CFG, 1140.0, step_rpm=2400.0, tol_rpm=5.0)
+    lo, hi = an.stable_speed_range(CFG, 1140.0, step_rpm=2400.0)
     assert lo == 0.0 and hi < CFG.rotor.max_speed_rpm
-    assert an.flag_branch(CFG, hi - 50.0, 1140.0).damping_ratio > 0
-    assert an.flag_branch(CFG, hi + 50.0, 1140.0).damping_ratio < 0
+    assert an.flag_branch(CFG, hi - 0.1, 1140.0).damping_ratio > 0
+    assert an.flag_branch(CFG, hi + 0.1, 1140.0).damping_ratio < 0
     # the paper's fc1 = 1190 Hz: unstable already at standstill
     assert np.isnan(an.stable_speed_range(CFG, 1190.0, step_rpm=2400.0)[0])
 

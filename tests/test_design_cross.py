@@ -115,9 +115,9 @@ def test_loop_with_cross_feedback_keeps_its_rotational_symmetry():
     the skew cross coupling keeps it; its eigenvalues equal the real loop's."""
     cfg = with_overrides(default_config(), SCHED)
     dd = discretize(design_controller(cfg))
-    T = feedback_closed_loop(sampled_plant(cfg, 20000.0),
-                             discrete_controller_ss(dd, speed_rpm=20000.0))
-    lay = an._layout(T.states)
+    P, K = sampled_plant(cfg, 20000.0), discrete_controller_ss(dd, speed_rpm=20000.0)
+    T = feedback_closed_loop(P, K)
+    lay = an._layout(P, K)
     M = an._whirl_matrix(T.A, lay)                 # raises if not symmetric
     ev_whirl = np.linalg.eigvals(M)
     ev_real = np.linalg.eigvals(T.A)
