@@ -1,9 +1,10 @@
 """A second rotor, end to end through the command line: nothing of Table 2 is built in.
 
-The rotor: equatorial and polar inertias 25-40 % off Table 2 (J1e +30 %, J2e -30 %, J1z +40 %,
-J2z -25 %) and kk scaled so the free-free ENV sits at 1.9 kHz; the board at 20 kHz (1.5 samples
-of loop delay cost 51 deg at 1.9 kHz instead of 103 deg at 10 kHz) with a notch table
-1700..2200 Hz around the new ENV and fc1 = 1800 Hz, a little below it as the paper advises.
+The rotor of ``tests/data/rotor_env1900.toml`` (kk scaled so the free-free ENV sits at 1.9 kHz;
+J1e +30 %, J2e -25 %, J1z +40 %, J2z -30 % of Table 2; its notch table 1650..2150 Hz around the
+new ENV, fc1 = 1750 Hz) on a 20 kHz board: at 10 kHz 1.5 samples of loop delay cost 103 deg at
+1.9 kHz and the hidden delay below makes the ENV unstable at 20000 rpm (zeta -0.002, so the rig
+would refuse the speed); at 20 kHz they cost 51 deg and the loop is stable over the whole range.
 In a temporary directory: ``analyze --quick``, ``firmware``, ``sil --quick``, ``rig`` with a
 hidden extra delay and ``diagnose``, which must name it without being told.
 """
@@ -13,35 +14,19 @@ import re
 import subprocess
 import sys
 import tomllib
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from codegen import analysis
-from codegen.config import config_hash, default_config, load_config
+from codegen.config import config_hash, default_config, load_config, to_toml
 
 D = default_config().rotor
-J1E, J2E, J1Z, J2Z = (round(v, 6) for v in (1.3 * D.J1e_kgm2, 0.7 * D.J2e_kgm2,
-                                             1.4 * D.J1z_kgm2, 0.75 * D.J2z_kgm2))
 ENV_HZ = 1900.0
-KK = round((2 * math.pi * ENV_HZ) ** 2 / (1 / J1E + 1 / J2E), -2)
-TOML = f"""# a second rotor: free-free ENV near 1.9 kHz, inertias 25-40 % off Table 2
-[rotor]
-J1e_kgm2 = {J1E!r}
-J2e_kgm2 = {J2E!r}
-J1z_kgm2 = {J1Z!r}
-J2z_kgm2 = {J2Z!r}
-kk_Nm_per_rad = {KK!r}
-
-[controller]
-fs_hz = 20000.0
-
-[notch]
-fc1_hz = 1800.0
-table_fc1_min_hz = 1700.0
-table_fc1_max_hz = 2200.0
-table_fc1_step_hz = 5.0
-"""
+ROTOR2 = load_config(Path(__file__).parent / "data" / "rotor_env1900.toml")
+CFG2 = ROTOR2.replace(controller={"fs_hz": 20000.0})
+FC1 = CFG2.notch.fc1_hz
 HIDDEN_DELAY_S = 3e-5
 
 pytestmark = pytest.mark.slow
@@ -57,12 +42,13 @@ def _cli(cwd, *args):
 @pytest.fixture(scope="module")
 def work(tmp_path_factory):
     d = tmp_path_factory.mktemp("rotor2")
-    (d / "rotor2.toml").write_text(TOML)
+    (d / "rotor2.toml").write_text(to_toml(CFG2, "the second rotor (tests/data/rotor_env1900.toml) on a 20 kHz board"))
     return d
 
 
 def test_the_config_is_the_rotor_asked_for(work):
     cfg = load_config(work / "rotor2.toml")
+    assert cfg == CFG2
     f0 = analysis.free_rotor_env_pole(cfg).imag / (2 * math.pi)
     assert abs(f0 - ENV_HZ) < 2.0
     for new, old in ((cfg.rotor.J1e_kgm2, D.J1e_kgm2), (cfg.rotor.J2e_kgm2, D.J2e_kgm2),
@@ -83,8 +69,8 @@ def test_firmware(work):
     coef = json.loads((work / "fw" / "coefficients.json").read_text())
     assert coef["fs_hz"] == 20000.0
     table = [e["fc1_hz"] for e in coef["notch_table"]]
-    assert table[0] == 1700.0 and table[-1] == 2200.0
-    assert table[coef["default_index"]] == 1800.0
+    assert (table[0], table[-1]) == (CFG2.notch.table_fc1_min_hz, CFG2.notch.table_fc1_max_hz)
+    assert table[coef["default_index"]] == FC1
 
 
 def test_sil_quick(work):
@@ -92,7 +78,7 @@ def test_sil_quick(work):
     md = (work / "sil" / "sil_report.md").read_text()
     cfg = load_config(work / "rotor2.toml")
     # the ENV of the notched loop at standstill: SIL and analysis, near the new rotor's ENV
-    row = md[md.index("## 1."):].split("\n| 0 | 1800 |")[1].split("|")
+    row = md[md.index("## 1."):].split(f"\n| 0 | {FC1:g} |")[1].split("|")
     f_sil, f_ana = float(row[0]), float(row[1])
     assert abs(f_sil - f_ana) < 0.05
     assert f_ana == pytest.approx(analysis.flag_branch(cfg, 0.0).freq_hz, abs=0.006)
@@ -115,7 +101,7 @@ def test_sil_quick(work):
         assert [p.split(" (")[0] for p in line.split("; ")] == \
             ["low: none", "nutation: none", "env: none"]
     # at 20 kHz the design keeps the loop over the whole range, in SIL and in the analysis
-    design = md[md.index("| 1800 (design) |"):].splitlines()[0]
+    design = md[md.index(f"| {FC1:g} (design) |"):].splitlines()[0]
     assert design.count("stable to 24000 rpm") == 3
 
 

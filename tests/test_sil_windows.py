@@ -2,29 +2,26 @@
 the poles they must hold, and on a rotor with a stiffer joint and other inertias, where every
 window moves with the ENV."""
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from codegen import analysis
-from codegen.config import default_config
-from codegen.paper import TABLE1_FC1_HZ
+from codegen.config import default_config, load_config
+from codegen.paper import TABLE1_FC1_HZ, measured
 from hil.sim import sil_experiments as E
 from hil.sim.windows import ENV_BAND_MARGIN, band_targets, table1_fc1_hz, windows
 
 CFG = default_config()
 R = CFG.rotor
-# a second rotor: ENV at ~1.9 kHz, other inertias (tests/test_second_rotor.py runs it end to end)
-J1E, J2E = 1.3 * R.J1e_kgm2, 0.7 * R.J2e_kgm2
-CFG2 = CFG.replace(
-    rotor={"J1e_kgm2": J1E, "J2e_kgm2": J2E, "J1z_kgm2": 1.4 * R.J1z_kgm2,
-           "J2z_kgm2": 0.75 * R.J2z_kgm2,
-           "kk_Nm_per_rad": (2 * math.pi * 1900.0) ** 2 / (1 / J1E + 1 / J2E)},
-    controller={"fs_hz": 20000.0},
-    notch={"fc1_hz": 1800.0, "table_fc1_min_hz": 1700.0, "table_fc1_max_hz": 2200.0})
+# the second rotor of the "any rotor" tests (ENV 1.9 kHz, other inertias), on its own 10 kHz
+# board and on the 20 kHz board of tests/test_second_rotor.py
+CFG2 = load_config(Path(__file__).parent / "data" / "rotor_env1900.toml")
+CFG2_20K = CFG2.replace(controller={"fs_hz": 20000.0})
 
 
-@pytest.mark.parametrize("cfg", [CFG, CFG2], ids=["table2", "rotor2"])
+@pytest.mark.parametrize("cfg", [CFG, CFG2, CFG2_20K], ids=["table2", "rotor2", "rotor2_20k"])
 def test_env_band_holds_every_standstill_env_pole(cfg):
     w = windows(cfg)
     f0 = math.sqrt(cfg.rotor.kk_Nm_per_rad * (1 / cfg.rotor.J1e_kgm2 + 1 / cfg.rotor.J2e_kgm2))
@@ -50,7 +47,7 @@ def test_env_band_holds_every_standstill_env_pole(cfg):
 def test_windows_move_with_the_rotor():
     w1, w2 = windows(CFG), windows(CFG2)
     ratio = w2.env_free_hz / w1.env_free_hz
-    assert ratio == pytest.approx(1900.0 / 1129.13, rel=2e-3)
+    assert ratio == pytest.approx(1900.0 / 1129.15, rel=2e-3)
     # the ENV band moves with the ENV (the loop's share differs a little with the board)
     assert w2.env_band_hz[0] > w1.env_band_hz[1]
     assert 0.8 * ratio < w2.env_band_hz[0] / w1.env_band_hz[0] < 1.2 * ratio
@@ -60,12 +57,15 @@ def test_table1_entries_scale_with_the_free_free_env():
     assert table1_fc1_hz(CFG) == TABLE1_FC1_HZ            # Table 2's rotor: the paper's own
     assert table1_fc1_hz(CFG, quick=True) == (1090.0, 1190.0)
     got = table1_fc1_hz(CFG2)
-    ratio = windows(CFG2).env_free_hz / windows(CFG).env_free_hz
+    ratio = windows(CFG2).env_free_hz / measured("f_p1").value
     assert len(got) == 4
     grid = CFG2.notch.table_fc1_hz()
     for g, f in zip(got, TABLE1_FC1_HZ):
         assert g in grid
         assert abs(g - f * ratio) <= CFG2.notch.table_fc1_step_hz / 2
+    # an entry the board's table cannot hold is not used
+    narrow = CFG2.replace(notch={"table_fc1_max_hz": 1900.0})
+    assert table1_fc1_hz(narrow) == got[:3]
 
 
 @pytest.mark.parametrize("rpm", [0.0, 12000.0, 24000.0])

@@ -29,13 +29,11 @@ __all__ = ["Ramp", "speed_ramp", "ramp_speeds", "loop_boundary_rpm", "Scan", "sp
 
 
 def loop_boundary_rpm(cfg: Config, fc1_hz: float | None = None) -> float | None:
-    """The speed (rpm) at which the analysis loses loop stability (any pole), bisected to 1 rpm
-    (:func:`codegen.analysis.stable_speed_range`, ``criterion="loop"``): 0.0 if the loop is
-    unstable at standstill, None if it stays stable to ``rotor.max_speed_rpm``."""
-    lo, hi = analysis.stable_speed_range(cfg, fc1_hz, tol_rpm=1.0, criterion="loop")
-    if math.isnan(hi):
-        return 0.0
-    return None if hi >= cfg.rotor.max_speed_rpm else float(hi)
+    """The speed (rpm) at which the analysis loses loop stability (any pole):
+    :func:`codegen.analysis.speed_limit`'s ``loop_rpm``, the number the analysis report quotes
+    for the same event; 0.0 if the loop is unstable at standstill, None if it stays stable to
+    ``rotor.max_speed_rpm``."""
+    return analysis.speed_limit(cfg, fc1_hz, kinds=()).loop_rpm
 
 
 def _loop_rate(cfg: Config, fc1_hz: float | None, speeds) -> np.ndarray:

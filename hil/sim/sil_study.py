@@ -20,8 +20,9 @@ import math
 import time
 from dataclasses import dataclass
 
-from codegen.config import Config, config_hash, default_config
+from codegen.config import Config, config_hash
 from codegen.progress import Progress
+from codegen.study import paper_comparable
 
 from . import sil_experiments as E
 from . import sil_speed as S
@@ -48,7 +49,8 @@ class SilStudy:
     analysis speed at which the loop is lost (quoted wherever the report names it).
     ``bare``/``limit_cycle`` are the no-notch runs without/with touchdown bearings (None, and
     ``*_error`` saying why, if a run failed). ``ramps_pd`` is None when the design has no
-    integral action to remove.
+    integral action to remove. ``paper_rotor``: the paper's measured numbers apply to this
+    rotor (:func:`codegen.study.paper_comparable`), so the report quotes them.
     """
     cfg: Config
     quick: bool
@@ -172,7 +174,6 @@ def run_study(cfg: Config, quick: bool = False, progress: Progress | None = None
     step("virtual rig")
     rig = E.rig_plant_check(cfg)
     p.update("experiments done", steps, steps)
-    return SilStudy(cfg, quick, config_hash(cfg), lib.name, w,
-                    cfg.rotor == default_config().rotor, fc1_list, step_rpm, tuple(env_cases),
+    return SilStudy(cfg, quick, config_hash(cfg), lib.name, w, paper_comparable(cfg), fc1_list, step_rpm, tuple(env_cases),
                     ramp_design, speeds_s, sens, bare, bare_err, lc, lc_err, clearance, res,
                     ramps, ramps_pd, tuple(scans), ns, rc, rig, time.perf_counter() - t0)

@@ -5,8 +5,8 @@ and the notch table of the config, through :mod:`codegen.analysis`, so the exper
 any rotor (a test runs them on a second rotor whose ENV sits near 1.9 kHz).
 
 * ``env_band_hz``: where the ENV can sit at standstill on this board. It spans the free-free
-  ENV (:func:`codegen.analysis.free_rotor_env_pole`, what the loop tends to as its gain goes to
-  zero) and the flag branch of the loop without notch and with the notch at both ends of the
+  ENV (``codegen.analysis.windows(cfg).env_free_hz``, what the loop tends to as its gain goes
+  to zero) and the flag branch of the loop without notch and with the notch at both ends of the
   board's table and at the config's ``fc1``; widened by :data:`ENV_BAND_MARGIN` on each side
   (a saturated loop's limit cycle sits a few per cent off the linear pole: 1190 Hz for a pole
   at 1278 Hz on Table 2, -7 %).
@@ -31,7 +31,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from codegen import analysis
-from codegen.config import Config, config_hash, default_config
+from codegen.config import Config, config_hash
 
 __all__ = ["Windows", "windows", "ENV_BAND_MARGIN", "BANDS", "BandTarget", "band_targets",
            "table1_fc1_hz", "on_table"]
@@ -58,7 +58,7 @@ class Windows:
 
 @functools.lru_cache(maxsize=32)
 def _windows(key: str, cfg: Config) -> Windows:
-    f0 = float(analysis.free_rotor_env_pole(cfg).imag / (2 * math.pi))
+    f0 = float(analysis.windows(cfg).env_free_hz)
     n = cfg.notch
     loop = [analysis.flag_branch(cfg.replace(notch={"grades": 0}), 0.0).freq_hz]
     if n.grades > 0:
@@ -148,21 +148,17 @@ def on_table(cfg: Config, fc1_hz: float) -> float:
 
 
 def table1_fc1_hz(cfg: Config, quick: bool = False) -> tuple[float, ...]:
-    """The notch centres of the paper's Table 1 for this rotor: Table 1's fc1 scaled by this
-    rotor's free-free ENV over Table 2's, snapped to the board's table (the Table 2 rotor gets
-    1040, 1090, 1140, 1190 Hz exactly); ``quick``: the second and the last. Entries outside the
-    table are dropped."""
-    from codegen.paper import TABLE1_FC1_HZ
-    ref = analysis.free_rotor_env_pole(default_config()).imag
-    f0 = analysis.free_rotor_env_pole(cfg).imag
-    pick = (TABLE1_FC1_HZ[1], TABLE1_FC1_HZ[-1]) if quick else TABLE1_FC1_HZ
+    """The notch centres of the paper's Table 1 for this rotor (:func:`codegen.study.table1_fc1`:
+    the paper's own where its numbers apply, else the same ratios to this rotor's free-free ENV,
+    on the table grid), those the board's table holds; ``quick``: the second and the last."""
+    from codegen.study import table1_fc1
+    fs = table1_fc1(cfg)
+    pick = (fs[1], fs[-1]) if quick else fs
     n = cfg.notch
-    step = n.table_fc1_step_hz
     out = []
     for f in pick:
-        g = f * f0 / ref
-        if n.table_fc1_min_hz - step / 2 <= g <= n.table_fc1_max_hz + step / 2:
-            e = on_table(cfg, g)
+        if n.table_fc1_min_hz - 1e-9 <= f <= n.table_fc1_max_hz + 1e-9:
+            e = on_table(cfg, f)
             if e not in out:
                 out.append(e)
     return tuple(out)
