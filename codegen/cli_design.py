@@ -5,6 +5,10 @@
   synthesized controller keys and ``design.method = "synthesized"``, ``design.model_hash``),
   the report ``DIR/report.md`` with its figures, and the board requirements.
 * ``--assess-only``: no synthesis; the report on the design the config already pins.
+* ``--baseline FILE``: the design to put beside the new one (its controller keys on the new
+  config's model), e.g. the design that ran when the data behind an ``extended.toml`` were
+  recorded: the report then shows the control gain of the redesign on the better model. The
+  default baseline is the paper's design.
 
 ``make firmware CONFIG=DIR/designed.toml`` then builds the firmware of the synthesized design.
 """
@@ -30,6 +34,9 @@ def register(sub) -> None:
     p.add_argument("--seed", type=int, default=0, help="seed of the search (default 0)")
     p.add_argument("--assess-only", action="store_true",
                    help="no synthesis: report the design the config pins")
+    p.add_argument("--baseline", metavar="FILE", default=None,
+                   help="config whose controller to report beside the new one, on the new "
+                        "model (default: the paper's design)")
     p.set_defaults(func=_design)
 
 
@@ -47,8 +54,13 @@ def _design(args) -> int:
         kw = dict(grades_options=(2,), maxiter=10, popsize=6) if args.quick else {}
         result = synthesize(cfg, seed=args.seed, progress=prog, **kw)
         designed = result.config
-    prog.update("assessing the paper's design and the synthesized one")
-    paper = assess(paper_design(designed), "paper's design")
+    prog.update("assessing the baseline and the new design")
+    if args.baseline is None:
+        paper = assess(paper_design(designed), "paper's design")
+    else:
+        from .synthesis.resolve import apply_controller
+        base = apply_controller(designed, load_config(args.baseline))
+        paper = assess(base, f"baseline ({Path(args.baseline).name})")
     synth = assess(designed, "synthesized" if result is not None else "this config's design",
                    grid=result.grid if result is not None else None)
     prog.update("board requirements")

@@ -8,7 +8,7 @@ import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["write_text_atomic", "write_bytes_atomic", "atomic_dir"]
+__all__ = ["write_text_atomic", "write_bytes_atomic", "atomic_dir", "user_cache_dir"]
 
 
 def _umask() -> int:
@@ -60,3 +60,13 @@ def atomic_dir(path: str | Path):
                 os.replace(item, dest)
     finally:
         shutil.rmtree(tmp, ignore_errors=True)
+
+
+def user_cache_dir(*parts: str) -> Path:
+    """The package's cache folder (compiled libraries, synthesis results):
+    ``$AMB_CODESIGN_CACHE`` if set, else ``$XDG_CACHE_HOME/amb-codesign`` or
+    ``~/.cache/amb-codesign``; never inside the installed package, which may be read-only."""
+    env = os.environ.get("AMB_CODESIGN_CACHE")
+    base = Path(env) if env else Path(os.environ.get("XDG_CACHE_HOME") or
+                                      Path.home() / ".cache") / "amb-codesign"
+    return base.joinpath(*parts)

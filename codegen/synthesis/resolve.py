@@ -12,17 +12,16 @@ once per model.
 """
 from __future__ import annotations
 
-import os
 import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
 from ..config import Config, config_from_dict, to_toml
-from ..fileio import write_text_atomic
+from ..fileio import user_cache_dir, write_text_atomic
 from ..progress import Progress
 from .optimize import FREE_KEYS, model_hash
 
-__all__ = ["Resolved", "resolve_design", "cache_dir"]
+__all__ = ["Resolved", "resolve_design", "cache_dir", "apply_controller", "load_design_config"]
 
 
 @dataclass(frozen=True)
@@ -45,15 +44,12 @@ class Resolved:
 
 
 def cache_dir() -> Path:
-    env = os.environ.get("AMB_CODESIGN_CACHE")
-    base = Path(env) if env else Path(os.environ.get("XDG_CACHE_HOME") or
-                                      Path.home() / ".cache") / "amb-codesign"
-    return base / "synthesis"
+    return user_cache_dir("synthesis")
 
 
-def _apply(cfg: Config, designed: Config) -> Config:
-    """``cfg`` with the controller keys (:data:`FREE_KEYS`, the schedule, the design source)
-    of ``designed``."""
+def apply_controller(cfg: Config, designed: Config) -> Config:
+    """``cfg`` (its model) with the controller keys (:data:`FREE_KEYS`: notch shape and centre,
+    PID corners, the schedule, the design source) of ``designed``."""
     d = designed.to_dict()
     over = {sec: (d[sec] if keys is None else {k: d[sec][k] for k in keys})
             for sec, keys in FREE_KEYS.items()}
@@ -71,11 +67,24 @@ def resolve_design(cfg: Config, progress: Progress | None = None) -> Resolved:
     if path.is_file():
         with open(path, "rb") as fh:
             cached = config_from_dict(tomllib.load(fh), source=str(path), base=cfg)
-        out = _apply(cfg, cached)
+        out = apply_controller(cfg, cached)
         if out.design.model_hash == h:
             return Resolved(out, "cached", cfg.design.model_hash)
     from .optimize import synthesize
     res = synthesize(cfg, progress=progress)
-    out = _apply(cfg, res.config)
+    out = apply_controller(cfg, res.config)
     write_text_atomic(path, to_toml(out, header=f"amb-codesign synthesis for model {h}"))
     return Resolved(out, "synthesized", cfg.design.model_hash)
+
+
+def load_design_config(path, progress: Progress | None = None) -> Config:
+    """:func:`codegen.config.load_config` and :func:`resolve_design`: the config whose
+    controller the firmware, the analysis, the SIL and the rig build. A stale synthesized
+    design is replaced by the synthesis for the config's model, with a line on stderr saying
+    so. (``diagnose`` does not use it: it fits with the controller that ran.)"""
+    import sys
+    from ..config import load_config
+    r = resolve_design(load_config(path), progress)
+    if r.message():
+        print(f"amb-codesign: {r.message()}", file=sys.stderr)
+    return r.config

@@ -19,6 +19,7 @@ import tempfile
 from pathlib import Path
 from typing import Iterable, Sequence
 
+from codegen.fileio import user_cache_dir
 from firmware import RUNTIME_DIR
 
 __all__ = ["STRICT_FLAGS", "SANITIZE_FLAGS", "HOST_DIR", "DEFAULT_CACHE", "build_shared_library",
@@ -31,18 +32,7 @@ SANITIZE_FLAGS = ("-fsanitize=undefined,address", "-fno-sanitize-recover=all", "
 HOST_DIR = Path(__file__).resolve().parent / "csrc"
 
 
-def _default_cache() -> Path:
-    """Where compiled libraries are cached: ``$AMB_CODESIGN_CACHE``, else the user's cache
-    directory (``$XDG_CACHE_HOME`` or ``~/.cache``) under ``amb-codesign/build``: never inside the
-    installed package, which may be read-only."""
-    env = os.environ.get("AMB_CODESIGN_CACHE")
-    if env:
-        return Path(env)
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base) / "amb-codesign" / "build"
-
-
-DEFAULT_CACHE = _default_cache()
+DEFAULT_CACHE = user_cache_dir("build")   # $AMB_CODESIGN_CACHE or ~/.cache/amb-codesign
 HOST_HELPER = HOST_DIR / "amb_host.c"
 VECTOR_DRIVER = HOST_DIR / "amb_vector_driver.c"
 
