@@ -178,18 +178,31 @@ def discretize(design: Design) -> DiscreteDesign:
     return DiscreteDesign(design, fs, chans, table, default_index, sched)
 
 
-def _pid_discrete_ss(p: DiscretePid, dt_s: float, cross_outputs: bool = False) -> StateSpace:
-    """Linear (unsaturated) discrete PID. States: integrator I[k-1], D[k-1], e[k-1].
-    ``cross_outputs=True`` adds the derivative part ``D[k]`` and the proportional part
-    ``kp e[k]`` (A) as second and third outputs (for the cross feedback)."""
+def _pid_discrete_ss(p: DiscretePid, dt_s: float, cross_outputs: bool = False,
+                     minimal: bool = False) -> StateSpace:
+    """Linear (unsaturated) discrete PID. States: integrator I[k-1], D[k-1], e[k-1], as the
+    firmware keeps them. ``minimal=True``: the same transfer function with two states (the
+    integrator and one for the derivative section ``db (z - 1)/(z + da) = db - db (1 + da)/(z
+    + da)``), for eigenvalue work. ``cross_outputs=True`` adds the derivative part ``D[k]`` and
+    the proportional part ``kp e[k]`` (A) as second and third outputs (for the cross
+    feedback)."""
     kiT, db, da = p.ki_ts_A_per_m, p.d_b_A_per_m, p.d_a1
-    A = np.array([[1.0, 0.0, 0.0], [0.0, -da, -db], [0.0, 0.0, 0.0]])
-    B = np.array([[kiT], [db], [1.0]])
-    C = np.array([[1.0, -da, -db]])
+    if minimal:
+        A = np.array([[1.0, 0.0], [0.0, -da]])
+        B = np.array([[kiT], [1.0]])
+        g = -db * (1.0 + da)
+        C = np.array([[1.0, g]])
+        Cd = np.array([[0.0, g]])
+        Cp = np.zeros((1, 2))
+        states = ("pid.int", "pid.dx")
+    else:
+        A = np.array([[1.0, 0.0, 0.0], [0.0, -da, -db], [0.0, 0.0, 0.0]])
+        B = np.array([[kiT], [db], [1.0]])
+        C = np.array([[1.0, -da, -db]])
+        Cd = np.array([[0.0, -da, -db]])
+        Cp = np.zeros((1, 3))
+        states = ("pid.int", "pid.d", "pid.e1")
     D = np.array([[p.kp_A_per_m + kiT + db]])
-    Cd = np.array([[0.0, -da, -db]])
-    Cp = np.zeros((1, 3))
-    states = ("pid.int", "pid.d", "pid.e1")
     if kiT == 0.0:
         A, B, C, Cd, Cp = A[1:, 1:], B[1:], C[:, 1:], Cd[:, 1:], Cp[:, 1:]
         states = states[1:]
@@ -200,10 +213,10 @@ def _pid_discrete_ss(p: DiscretePid, dt_s: float, cross_outputs: bool = False) -
 
 
 def discrete_channel_ss(ch: DiscreteChannel, dt_s: float, notch: tuple[Biquad, ...] | None = None,
-                        cross_outputs: bool = False) -> StateSpace:
+                        cross_outputs: bool = False, minimal: bool = False) -> StateSpace:
     """One channel, discrete and linear: notch sections (``notch`` overrides) then the PID
-    (``cross_outputs``: see :func:`_pid_discrete_ss`)."""
-    sys = _pid_discrete_ss(ch.pid, dt_s, cross_outputs)
+    (``cross_outputs``, ``minimal``: see :func:`_pid_discrete_ss`)."""
+    sys = _pid_discrete_ss(ch.pid, dt_s, cross_outputs, minimal)
     sections = ch.notch if notch is None else notch
     if sections:
         casc = tf2ss_small(sections[0].b, sections[0].a, dt_s, "notch0.")

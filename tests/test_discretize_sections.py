@@ -124,3 +124,17 @@ def test_no_notch_grades_zero():
     dd0 = discretize(design_controller(cfg))
     assert all(ch.notch == () for ch in dd0.channels)
     assert all(e.sections == () for e in dd0.notch_table)
+
+
+def test_minimal_pid_realization_is_the_same_controller():
+    """The two-state PID the synthesis's eigenvalue work uses has the firmware's three-state
+    realization's transfer functions (command, derivative and proportional parts)."""
+    from codegen.discretize import discrete_channel_ss
+    dd = discretize(design_controller(CFG))
+    ch = dd.channels[0]
+    dt = 1.0 / dd.fs_hz
+    full = discrete_channel_ss(ch, dt, cross_outputs=True)
+    mini = discrete_channel_ss(ch, dt, cross_outputs=True, minimal=True)
+    assert mini.n_states == full.n_states - 1
+    f = np.geomspace(0.1, 4990.0, 200)
+    np.testing.assert_allclose(freqresp(mini, f), freqresp(full, f), rtol=1e-10)

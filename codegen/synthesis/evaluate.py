@@ -19,10 +19,12 @@ Per point: ``zeta_min``, the least damping ratio ``-Re s / |s|`` over every clos
 (``s = fs ln z``; negative: unstable), and ``peak``, ``max_w |S_jj(e^{jwTs})|`` of a channel's
 output sensitivity ``S = (I + P K)^-1`` (all four channels have the same by symmetry):
 ``S_jj = (S_t + (S_rho(w) + conj(S_rho(-w)))/2) / 2``. The grid is log-spaced from 1 Hz to
-Nyquist plus a dense band around the ENV, and also exactly at the frequencies of the least
-damped closed-loop poles (a lightly damped ENV pole gives a peak narrower than any fixed grid:
-``|S|`` at the pole's frequency is its peak to within ``zeta^2``), so the maximum is read to
-well under 1 %. tests/test_synthesis_evaluate.py checks every number against the full 4x4 loop
+Nyquist plus a band around the ENV, and also exactly at the frequencies of the least damped
+closed-loop poles and at +-zeta f/2, +-zeta f around the one of them that gives the largest
+value (a lightly damped ENV pole gives a peak narrower than any fixed grid, up to about
+``zeta f`` off the pole's frequency where a nearby zero pulls it). Every value is an exact
+sample, so the maximum never exceeds the true peak; tests/test_synthesis_evaluate.py measures
+how far below it can be. tests/test_synthesis_evaluate.py checks every number against the full 4x4 loop
 (python-control's interconnection and the analysis's eigenvalues).
 """
 from __future__ import annotations
@@ -77,7 +79,7 @@ def uncertainty_corners(cfg: Config, kk_steps: int = 3) -> tuple[Corner, ...]:
 
 
 def frequency_grid(cfg: Config, n_log: int = 200, env_span: tuple[float, float] = (0.7, 1.35),
-                   env_step_rel: float = 2e-3) -> np.ndarray:
+                   env_step_rel: float = 5e-3) -> np.ndarray:
     """The sensitivity grid (Hz): log-spaced 1 Hz .. 0.499 fs, plus a dense band
     ``env_span`` x the free-free ENV frequency of the config's rotor at steps of
     ``env_step_rel`` of it (the ENV's lightly damped peaks are a few Hz wide)."""
@@ -195,7 +197,7 @@ def channel_controller(pid: DiscretePid, sections: tuple[Biquad, ...], fs_hz: fl
     the controller), its cross signal ``D + xmix P`` (``xmix = inf``: ``P`` alone), and both on
     the grid."""
     ss = discrete_channel_ss(DiscreteChannel("ch", tuple(sections), pid), 1.0 / fs_hz,
-                             cross_outputs=True)
+                             cross_outputs=True, minimal=True)
     z = np.exp(2j * np.pi * np.asarray(f_hz) / fs_hz)
     Ci = ss.C[0:1]
     if math.isinf(xmix):
@@ -298,15 +300,25 @@ def evaluate_band(grid: PlantGrid, ctrl: ChannelController, ratio_per_rpm: float
     peak, peak_hz = S[rows, j], grid.f_hz[j]
     # ... and exactly at the lightly damped closed-loop poles (a narrow peak between lines)
     n_at = min(PEAK_POLES, ev.shape[1])
-    order = np.argsort(zeta, axis=1)[:, :n_at]
+    order = np.argpartition(zeta, n_at - 1, axis=1)[:, :n_at] if n_at < zeta.shape[1] \
+        else np.argsort(zeta, axis=1)
     zsel = np.take_along_axis(zeta, order, axis=1)
     fsel = np.abs(np.angle(np.take_along_axis(ev, order, axis=1))) * fs / (2 * np.pi)
     fsel = np.where((zsel < PEAK_POLE_ZETA) & (fsel > 0.1), fsel, grid.f_hz[j][:, None])
     Sq = _sens_at(grid, ctrl, r, index, fsel)
     q = np.argmax(Sq, axis=1)
+    # a lightly damped pole's peak sits up to ~zeta f off its frequency (the nearby zero pulls
+    # it): sample +-zeta f/2 and +-zeta f around the pole that gave the largest value
+    zq = np.take_along_axis(zsel, q[:, None], axis=1)
+    fq = np.take_along_axis(fsel, q[:, None], axis=1)
+    fr = fq * (1.0 + np.clip(zq, 1e-4, PEAK_POLE_ZETA) * np.array([[-1.0, -0.5, 0.5, 1.0]]))
+    Sr = _sens_at(grid, ctrl, r, index, fr)
+    Sq = np.concatenate([Sq, Sr], axis=1)
+    fall = np.concatenate([fsel, fr], axis=1)
+    q = np.argmax(Sq, axis=1)
     better = Sq[rows, q] > peak
     peak = np.where(better, Sq[rows, q], peak)
-    peak_hz = np.where(better, fsel[rows, q], peak_hz)
+    peak_hz = np.where(better, fall[rows, q], peak_hz)
     return BandResult(index, np.minimum(zmin, tz.min()), zhz, peak, peak_hz, float(tz.min()))
 
 
