@@ -30,7 +30,7 @@ import numpy as np
 
 from codegen.config import Config
 
-__all__ = ["Candidate", "candidates", "CAUSES", "SEPARATING_DATA"]
+__all__ = ["Candidate", "candidates", "CAUSES", "SEPARATING_DATA", "fmt_params"]
 
 CAUSES = ("delay", "amplifier_bandwidth", "env_stiffness", "env_damping", "disk_polar_inertia",
           "speed_softening", "negative_stiffness", "current_gain", "second_mode")
@@ -165,3 +165,8 @@ SEPARATING_DATA = {
     frozenset({"env_damping", "second_mode"}):
         "finer frequency resolution around the ENV (longer records)",
 }
+
+
+def fmt_params(p: dict[str, float]) -> str:
+    """``name = value, ...`` of fitted parameters (SI, 4 significant digits) for messages."""
+    return ", ".join(f"{k} = {v:.4g}" for k, v in p.items())

@@ -29,7 +29,8 @@ from codegen.config import to_toml  # noqa: E402
 from codegen.fileio import atomic_dir  # noqa: E402
 from codegen.model import CHANNELS, sampled_plant  # noqa: E402
 
-from .diagnose import METRIC, Diagnosis, plant_freqresp  # noqa: E402
+from .decision import METRIC, Diagnosis  # noqa: E402
+from .response import plant_freqresp  # noqa: E402
 
 __all__ = ["write_report", "extended_toml_text", "pair_table"]
 
@@ -228,7 +229,7 @@ def _clean(obj):
 
 def write_summary_report(res, out_dir: str | Path) -> Path:
     """The summary form's report: ``diagnosis.md``, ``extended.toml``, ``diagnosis.json``."""
-    from .diagnose import SUMMARY_METRIC
+    from .summary import SUMMARY_METRIC
     out = Path(out_dir)
     L = ["# Diagnosis of a summary of measured numbers", "",
          f"Source: {res.meta.get('source', '')}", "",

@@ -1,0 +1,139 @@
+"""The data the fit works on: the FRF of every speed of a measurement set and its informative
+lines, with the design controller and the residual weights.
+
+Lines used: the lines of the plant estimate between ``f_lo`` and ``f_hi`` whose median relative
+uncertainty over the 16 pairs is below ``max_rel_sigma`` (the informative band: from 15 Hz to
+2-4.5 kHz with the rig's default excitation); all of them around the ENV (700-1600 Hz), every
+second one elsewhere (:func:`prepare`).
+
+Weights: the plant variance of :mod:`hil.ident.frf` propagated to first order into the
+closed-loop residual ``dT = S dP Si``; the variance estimated from ``nu = 2 (M - 4)`` real
+degrees of freedom is inflated by ``nu / (nu - 2)`` so that a model that is right gives
+``E[error^2] = 1``.
+
+The data must suit the estimate: :mod:`hil.ident.excitation_check` refuses line spectra and sweeps
+(their bias is invisible to the variance).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from codegen.config import Config
+from codegen.design import design_controller
+from codegen.discretize import discrete_controller_ss, discretize
+from codegen.lti import freqresp
+
+from .excitation_check import BURST_MAX, SPREAD_MIN, kernel_half_width_hz
+from .frf import Frf, WelchImage, estimate_set, excitation_band_hz, welch_image
+from .measurement import MeasurementSet
+
+__all__ = ["SpeedData", "FitData", "prepare", "EXCITATION_FAIL_MAX"]
+
+
+@dataclass(frozen=True)
+class SpeedData:
+    speed_rpm: float
+    f_hz: np.ndarray            # used lines
+    P: np.ndarray               # (nf, 4, 4) measured plant
+    w: np.ndarray               # (nf, 4, 4) sqrt(2/var_T): real residual weight (closed loop)
+    frf: Frf                    # the full estimate (all lines)
+    K: np.ndarray               # (nf, 4, 4) the design controller (v = -K y)
+    S: np.ndarray               # (nf, 4, 4) measured output sensitivity (I + P K)^-1
+    dense: np.ndarray | None = None     # positions (in f_hz) of the lines read as Welch images
+    image: WelchImage | None = None     # their fine grid and kernel
+    K_fine: np.ndarray | None = None    # the design controller on image.f_fine_hz
+    dropped_biased: int = 0             # band lines the excitation check dropped (lines, burst)
+    band_hz: tuple[float, float] = (0.0, math.inf)   # the analysed band (f_lo, f_hi)
+
+
+@dataclass(frozen=True)
+class FitData:
+    cfg: Config
+    speeds: tuple[SpeedData, ...]
+
+    @property
+    def n_real(self) -> int:
+        return int(sum(2 * s.P.size for s in self.speeds))
+
+
+
+def prepare(ms: MeasurementSet, cfg: Config, resolution_hz: float = 5.0, f_lo: float = 15.0,
+            f_hi: float | None = None, max_rel_sigma: float = 0.35, decimate: int = 2,
+            dense_band_hz: tuple[float, float] = (700.0, 1600.0)) -> FitData:
+    """FRF of every run and the informative lines (see the module doc).
+
+    Every line inside ``dense_band_hz`` (the ENV, where the lines are 1-2 per half-power width)
+    is kept; outside it every ``decimate``-th line (the response is smooth there: the fit loses
+    little and runs twice as fast)."""
+    frfs = estimate_set(ms, resolution_hz)
+    ctrl = discrete_controller_ss(discretize(design_controller(cfg)))
+    f_hi = excitation_band_hz(ms.fs_hz)[1] if f_hi is None else f_hi   # 0.9 fs/2
+    speeds = []
+    for fr in frfs:
+        nu = 2.0 * fr.dof
+        var = fr.var_P * (nu / (nu - 2.0))
+        rel = np.sqrt(np.median(var, axis=(1, 2))) / np.median(np.abs(fr.P), axis=(1, 2))
+        band = (fr.f_hz >= f_lo) & (fr.f_hz <= f_hi)
+        _check_excitation_fit(ms, fr, band)
+        use = band & (rel < max_rel_sigma) & fr.excitation.ok
+        dense = (fr.f_hz >= dense_band_hz[0]) & (fr.f_hz <= dense_band_hz[1])
+        use &= dense | (np.arange(len(fr.f_hz)) % max(int(decimate), 1) == 0)
+        if use.sum() < 10:
+            from codegen.errors import InputError
+            raise InputError(f"{ms.path}: run at {fr.speed_rpm:g} rpm has only {int(use.sum())} "
+                             f"frequency lines with a relative uncertainty below "
+                             f"{max_rel_sigma:g}: excitation too weak for a diagnosis")
+        f, P, var_u = fr.f_hz[use], fr.P[use], var[use]
+        K = freqresp(ctrl, f)
+        dpos = np.flatnonzero(dense[use])
+        image = K_fine = None
+        if dpos.size:
+            image = welch_image(f[dpos], fr.nperseg, ms.fs_hz)
+            K_fine = freqresp(ctrl, image.f_fine_hz)
+        eye = np.eye(P.shape[1])
+        S = np.linalg.inv(eye + P @ K)
+        Si = np.linalg.inv(eye + K @ P)
+        # first-order propagation of the plant variance into dT = S dP Si (pairs independent)
+        var_T = (np.abs(S) ** 2) @ var_u @ (np.abs(Si) ** 2)
+        speeds.append(SpeedData(fr.speed_rpm, f, P, np.sqrt(2.0 / var_T), fr, K, S,
+                                dpos if dpos.size else None, image, K_fine,
+                                int((band & fr.excitation.biased).sum()), (f_lo, f_hi)))
+    return FitData(cfg, tuple(speeds))
+
+
+_EXCITATION_WHY = {
+    "lines": "is a line spectrum (a multisine?): within +-{k:g} Hz of an analysis line, under "
+             f"{SPREAD_MIN:.0%} of the record's DFT bins hold 90 % of its energy, so the estimate "
+             "there is the plant at the nearest excited frequency",
+    "burst": "is not stationary (a sweep or a burst?): over "
+             f"{BURST_MAX:.0%} of each line's energy falls in 2 of the {{m}} segments, so the "
+             "estimate there is a windowed transient, not an average",
+}
+EXCITATION_FAIL_MAX = 0.2      # fraction of the band's lines the excitation check may drop
+
+
+def _check_excitation_fit(ms: MeasurementSet, fr: Frf, band: np.ndarray) -> None:
+    """Refuse a speed whose excitation biases the Welch estimate (hil.ident.excitation_check) on more
+    than EXCITATION_FAIL_MAX of the band's lines: that bias is invisible to the variance, so
+    the fit would misread it as a cause. Fewer such lines are dropped (as are unexcited ones)."""
+    ex = fr.excitation
+    bad = band & ex.biased
+    if bad.sum() <= EXCITATION_FAIL_MAX * band.sum():
+        return
+    why = "lines" if (band & ex.lines).sum() >= (band & ex.burst).sum() else "burst"
+    sel = band & getattr(ex, why)
+    wh, wc = np.unique(ex.where[sel], return_counts=True)
+    f = fr.f_hz[sel]
+    from codegen.errors import InputError
+    k = kernel_half_width_hz(fr.f_hz[1] - fr.f_hz[0])
+    raise InputError(
+        f"{ms.path}: {wh[np.argmax(wc)]} ({fr.speed_rpm:g} rpm) "
+        f"{_EXCITATION_WHY[why].format(k=k, m=fr.n_segments)}; {bad.sum()} of {band.sum()} lines "
+        f"in {fr.f_hz[band][0]:g}-{fr.f_hz[band][-1]:g} Hz fail ({f.min():g}-{f.max():g} Hz), "
+        f"over the {EXCITATION_FAIL_MAX:.0%} allowed: the 4x4 Welch estimate needs stationary "
+        f"broadband excitation on every channel, e.g. random noise (amb-codesign rig "
+        f"--excitation random)")
+
