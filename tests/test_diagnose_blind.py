@@ -26,6 +26,7 @@ import numpy as np
 import pytest
 
 from hil.ident.candidates import CAUSES
+from hil.ident.decision import FIT_TOL
 from hil.ident.diagnose import diagnose_path
 from hil.sim.rig import run_rig
 
@@ -135,14 +136,19 @@ def test_combined_effects_are_not_a_confident_single_cause(tmp_path):
 
 
 @pytest.mark.parametrize("f2_hz", [4800.0, 20000.0])
-def test_second_mode_outside_the_band_is_not_a_wrong_cause(f2_hz, tmp_path):
+def test_second_mode_outside_the_band_is_none(f2_hz, tmp_path):
+    """A bending mode above the analysed band (15 Hz - 0.45 fs = 4500 Hz) leaves only its
+    quasi-static tail in it: the data are the design model's within the noise, so the answer is
+    ``none``, never a wrong cause. At 4800 Hz the tail is visible to the second-mode fit (Delta
+    chi2 38-52 over seeds 5-7) but far below the 1 % floor of the selection (about 450); at
+    20 kHz it is nothing."""
     true_cfg = DESIGN.replace(effects={"second_mode_hz": f2_hz, "second_mode_damping_ratio": 0.02,
                                        "second_mode_gain_per_kg": 0.005})
     d = run_rig(true_cfg, tmp_path / "set", speeds_rpm=SPEEDS, seed=5, design_cfg=DESIGN)
     dg = diagnose_path(d, DESIGN, with_design_effect=False)
-    assert dg.cause in ("none", "unexplained", "second_mode"), (dg.cause, dg.parameters)
-    if dg.cause == "second_mode":       # detected after all: then it must be the right mode
-        assert abs(dg.parameters["second_mode_hz"] - f2_hz) < 0.1 * f2_hz
+    assert dg.cause == "none", (dg.cause, dg.parameters, [(c.cause, c.lr) for c in dg.candidates])
+    assert dg.error_nominal ** 2 <= FIT_TOL
+    assert not any(c.significant for c in dg.candidates)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -13,6 +13,7 @@ from codegen.config import load_config, to_toml
 from codegen.lti import feedback_closed_loop
 from codegen.model import sampled_plant
 from hil.ident.diagnose import diagnose_summary, env_mode
+from hil.ident.windows import env_band_hz
 from hil.sim.rig import run_rig
 
 from test_diagnose_synth import SPEEDS, synth_config
@@ -48,9 +49,18 @@ def test_json_report_and_extended_config(delay_set, capsys):
     for c in js["candidates"]:
         assert set(c) >= {"cause", "parameters", "error", "score"}
     assert all(cc["ok"] and cc["sign"] == 1 for cc in js["controller_check"])
-    # what the extension changes for the design (codegen.analysis on both models)
+    # what the extension changes for the design (codegen.analysis on both models): the
+    # design's own notch lies inside each model's stable band, which lies inside its scan, and
+    # the flag branch the rig ran at every speed is stable and inside that speed's ENV band
     de = js["design_effect"]
-    assert len(de["nominal"]["flag_branch"]) == len(SPEEDS)
+    for name in ("nominal", "extended"):
+        lo, hi = de[name]["stable_fc1_band_hz"]
+        s_lo, s_hi = de[name]["scan_hz"]
+        assert s_lo <= lo < DESIGN.notch.fc1_hz < hi <= s_hi, (name, de[name])
+        assert [r["speed_rpm"] for r in de[name]["flag_branch"]] == list(SPEEDS)
+        for r in de[name]["flag_branch"]:
+            b_lo, b_hi = env_band_hz(DESIGN, r["speed_rpm"])
+            assert r["damping_ratio"] > 0 and b_lo < r["freq_hz"] < b_hi, (name, r)
     # the report and the extended config
     md = (out / "diagnosis.md").read_text()
     assert "Cause: `delay`" in md and "frf_0rpm.png" in md
@@ -191,7 +201,8 @@ def test_measured_env_damping_reads_through_the_welch_kernel(tmp_path):
         assert row["design_damping"] == pytest.approx(m.damping_ratio, rel=0.01)
         with_k.append(row["measured_damping"])
         fr = data.speeds[0].frf
-        band = (fr.f_hz >= 700) & (fr.f_hz <= 1600)
+        lo, hi = data.speeds[0].env_band_hz
+        band = (fr.f_hz >= lo) & (fr.f_hz <= hi)
         without.append(env_mode(fr.f_hz[band], fr.T[band])[1])
         nu, w = spectral_kernel(2000, 1e4)
         assert w.sum() == pytest.approx(1.0) and np.all(w >= 0) and nu[np.argmax(w)] == 0.0

@@ -2,8 +2,9 @@
 used where the compiled-firmware rig is not needed, and the FRF estimator checked on it.
 
 The loop: ``x[k]`` from ``codegen.model.sampled_plant`` of the TRUE config plus white sensor
-noise, ADC-quantized; the DESIGN config's ``discrete_controller_ss`` gives ``c[k]``; the command
-is ``i[k] = -c[k] + u[k]`` with ``u`` white Gaussian on all four channels.
+noise, quantized and clipped by the ADC (the config's converter ranges); the DESIGN config's
+``discrete_controller_ss`` gives ``c[k]``; the command is ``i[k] = -c[k] + u[k]`` with ``u``
+white Gaussian on all four channels, saturated by the DAC.
 """
 from __future__ import annotations
 
@@ -41,8 +42,9 @@ def simulate_set(true_cfg, out_dir, speeds_rpm=SPEEDS, duration_s=2.0, seed=0,
     design_cfg = design_cfg or synth_config()
     dd = discretize(design_controller(design_cfg))
     K = discrete_controller_ss(dd)
-    fs = design_cfg.controller.fs_hz
-    lsb = design_cfg.controller.adc_m_per_lsb
+    cc = design_cfg.controller
+    fs = cc.fs_hz
+    lsb, i_max = cc.adc_m_per_lsb, cc.dac_limit_A
     rng = np.random.default_rng(seed)
     n = int(round(duration_s * fs))
     nw = int(round(warmup_s * fs))
@@ -59,10 +61,10 @@ def simulate_set(true_cfg, out_dir, speeds_rpm=SPEEDS, duration_s=2.0, seed=0,
         Icmd = np.empty((n + nw, 4))
         for k in range(n + nw):
             y = Cp @ xp + noise[k]
-            y = np.round(y / lsb) * lsb
+            y = np.clip(np.round(y / lsb), cc.adc_min, cc.adc_max) * lsb     # the ADC
             c = Ck @ xk + Dk @ y
             xk = Ak @ xk + Bk @ y
-            i = -c + u[k]
+            i = np.clip(-c + u[k], -i_max, i_max)                            # the DAC
             xp = Ap @ xp + Bp @ i
             X[k] = y
             Icmd[k] = i

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from codegen import analysis
 from codegen.model import sampled_plant
 from hil.ident.diagnose import diagnose_path, model_estimate, plant_freqresp, prepare
 from hil.ident.frf import spectral_kernel, welch_image
@@ -44,7 +45,8 @@ def test_model_estimate_explains_the_smoothed_peak(tmp_path):
                                   seed=5, design_cfg=DESIGN))
     s = prepare(ms, DESIGN).speeds[0]
     plant = sampled_plant(DESIGN, 0.0)
-    near = np.abs(s.f_hz[s.dense] - 1126.0) < 30.0
+    f_env = analysis.flag_branch(DESIGN, 0.0).freq_hz        # the loop's ENV peak
+    near = np.abs(s.f_hz[s.dense] - f_env) < 30.0
     chi = {}
     for name, Pm in (("exact", plant_freqresp(plant, s.f_hz)), ("image", model_estimate(plant, s))):
         Si = np.linalg.inv(np.eye(4) + s.K @ Pm)

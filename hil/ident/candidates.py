@@ -28,9 +28,14 @@ from typing import Callable
 
 import numpy as np
 
-from codegen.config import Config
+from codegen.config import SCHEMA, Config
+from codegen.errors import InputError
 
-__all__ = ["Candidate", "candidates", "CAUSES", "SEPARATING_DATA", "fmt_params"]
+__all__ = ["Candidate", "candidates", "CAUSES", "SEPARATING_DATA", "fmt_params", "KK_RANGE"]
+
+#: The env_stiffness fit range, as factors of the config's kk (the ENV band of
+#: :mod:`hil.ident.windows` holds the ENV of every kk in it).
+KK_RANGE = (0.4, 2.5)
 
 CAUSES = ("delay", "amplifier_bandwidth", "env_stiffness", "env_damping", "disk_polar_inertia",
           "speed_softening", "negative_stiffness", "current_gain", "second_mode")
@@ -77,12 +82,30 @@ def _one(section: str, key: str):
     return lambda cfg, v: cfg.replace(**{section: {key: float(v[0])}})
 
 
+def _within_schema(section: str, key: str, lo: float, hi: float) -> tuple[float, float]:
+    """A fit range clipped to what the config accepts for the key (:data:`codegen.config.SCHEMA`),
+    so that no value the fit tries is refused by ``cfg.replace``: a design config near the edge
+    of a key's range narrows the candidate instead of failing it. A clipped open end (and the
+    upper end, which the log transform's round trip may overshoot) stays 1e-9 of the range
+    inside."""
+    spec = SCHEMA[section][key]
+    if lo < spec.lo or (spec.lo_open and lo <= spec.lo):
+        lo = spec.lo + (1e-9 * (hi - spec.lo) if spec.lo_open else 0.0)
+    if hi >= spec.hi:
+        hi = spec.hi - 1e-9 * (spec.hi - lo)
+    if not lo < hi:
+        raise InputError(f"{section}.{key}: the design config leaves the {key} candidate no fit "
+                         f"range ({lo:g}..{hi:g}; the key allows {spec.describe()})")
+    return lo, hi
+
+
 def candidates(cfg: Config) -> tuple[Candidate, ...]:
     """All candidates of section 5 around the design config ``cfg``."""
     r, b, c, e = cfg.rotor, cfg.bearing, cfg.controller, cfg.effects
     out = []
 
     def scalar(cause, name, section, key, nom, lo, hi, grid, log, one_sided=False):
+        lo, hi = _within_schema(section, key, lo, hi)
         if log:
             tx, fx = _log, _exp
         else:
@@ -102,7 +125,8 @@ def candidates(cfg: Config) -> tuple[Candidate, ...]:
     scalar("amplifier_bandwidth", "amplifier_bandwidth_hz", "bearing", "amplifier_bandwidth_hz",
            fa, 300.0, 1e5, [fa * g for g in (0.15, 0.25, 0.4, 0.6, 0.8, 1.0, 1.5, 3.0, 10.0)], True)
     kk = r.kk_Nm_per_rad
-    scalar("env_stiffness", "kk_Nm_per_rad", "rotor", "kk_Nm_per_rad", kk, 0.4 * kk, 2.5 * kk,
+    scalar("env_stiffness", "kk_Nm_per_rad", "rotor", "kk_Nm_per_rad", kk, KK_RANGE[0] * kk,
+           KK_RANGE[1] * kk,
            [kk * g for g in np.geomspace(0.45, 2.2, 25)], True)
     kv = r.kv_Nms_per_rad if r.kv_Nms_per_rad > 0 else 0.1
     scalar("env_damping", "kv_Nms_per_rad", "rotor", "kv_Nms_per_rad", r.kv_Nms_per_rad,

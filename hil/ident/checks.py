@@ -4,27 +4,29 @@ the design (stable notch band, flag branch). They fill the report; the decision 
 them."""
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 from scipy import optimize
 
+from codegen import analysis
 from codegen.config import Config
-from codegen.design import design_controller
-from codegen.discretize import discrete_controller_ss, discretize
 from codegen.lti import freqresp
 from codegen.model import sampled_plant
 
 from .fitdata import FitData
 from .frf import spectral_kernel
 from .response import closed_loop_response, plant_freqresp
+from .windows import env_peak_band_hz, notch_scan_hz
 
 __all__ = ["controller_check", "env_mode", "env_comparison", "design_effect"]
 
 
 def controller_check(data: FitData) -> list[dict[str, Any]]:
-    """The controller the board runs (from the same data) against the discrete design."""
-    K = discrete_controller_ss(discretize(design_controller(data.cfg)))
+    """The controller the board runs (from the same data) against the one the fit assumes
+    (``data.controller``: the discretized design)."""
+    K = data.controller
     out = []
     for s in data.speeds:
         fr = s.frf
@@ -41,25 +43,36 @@ def controller_check(data: FitData) -> list[dict[str, Any]]:
     return out
 
 
-def env_mode(f_hz: np.ndarray, H: np.ndarray, band=(800.0, 1500.0), half_width_hz: float = 30.0,
+#: The local fit's window: +-this fraction of the peak frequency (the same number of half-power
+#: widths for any ENV of the same damping), at least ENV_FIT_MIN_LINES lines either side.
+ENV_FIT_HALF_WIDTH_REL = 1.0 / 40.0
+ENV_FIT_MIN_LINES = 6
+
+
+def env_mode(f_hz: np.ndarray, H: np.ndarray, band: tuple[float, float] | None = None,
+             half_width_hz: float | None = None,
              kernel: tuple[np.ndarray, np.ndarray] | None = None) -> tuple[float, float]:
     """ENV resonance (frequency Hz, damping ratio) from a local fit of the closed-loop response.
 
-    Around the largest peak of ``sum_j |H_jj|`` in ``band`` one pole pair ``p`` is fitted to the
-    four diagonal elements, ``H_jj(s) = r_j / (s - p) + a_j + b_j s`` (residues and background
-    linear, solved inside; ``p`` by least squares). ``kernel`` (offsets Hz, weights:
+    Around the largest peak of ``sum_j |H_jj|`` in ``band`` (Hz; all of ``f_hz`` if None) one
+    pole pair ``p`` is fitted to the four diagonal elements, ``H_jj(s) = r_j / (s - p) + a_j +
+    b_j s`` (residues and background linear, solved inside; ``p`` by least squares) over the
+    lines within ``half_width_hz`` of the peak (default: ``ENV_FIT_HALF_WIDTH_REL`` of its
+    frequency, at least ``ENV_FIT_MIN_LINES`` lines). ``kernel`` (offsets Hz, weights:
     :func:`hil.ident.frf.spectral_kernel`): ``H`` is a Welch estimate, so the pole term is fitted
     smoothed by the same kernel (the linear background is unchanged by a symmetric one); without
-    it a peak 12 Hz wide read through 5 Hz Hann lines comes out ~30 % too damped."""
+    it a peak a few lines wide comes out too damped (the window's smoothing read as damping)."""
     diag = np.arange(4)
     Hd = H[:, diag, diag]
-    inb = (f_hz >= band[0]) & (f_hz <= band[1])
+    inb = np.ones(len(f_hz), bool) if band is None else (f_hz >= band[0]) & (f_hz <= band[1])
     if inb.sum() < 3:
         return float("nan"), float("nan")
     mag = np.abs(Hd).sum(axis=1)
     k = np.flatnonzero(inb)[np.argmax(mag[inb])]
     fpk = f_hz[k]
-    sel = np.abs(f_hz - fpk) <= half_width_hz
+    if half_width_hz is None:
+        half_width_hz = max(ENV_FIT_HALF_WIDTH_REL * fpk, ENV_FIT_MIN_LINES * (f_hz[1] - f_hz[0]))
+    sel = np.abs(f_hz - fpk) <= half_width_hz + 1e-9
     s = 2j * np.pi * f_hz[sel]
     Y = Hd[sel]
 
@@ -91,23 +104,28 @@ def env_comparison(data: FitData, cfgs: dict[str, Config]) -> list[dict[str, Any
     estimate excitation -> sensor) against the models (model P with the designed K), the same
     local fit on the same lines.
 
-    The measured response is a Welch estimate: the fit reads it through the estimate's own
-    spectral kernel (:func:`hil.ident.frf.spectral_kernel`), without which the damping came out 28 %
-    high at 5 Hz lines on rig data where the model is right (0.0068 against 0.0053 at
-    standstill; 7 % at 2.5 Hz, 0.2 % at 0.625 Hz: window smoothing, not noise). The decision
-    uses the weighted complex fit, not this number."""
-    K = discrete_controller_ss(discretize(design_controller(data.cfg)))
+    The lines are the ENV band of the speed (:func:`hil.ident.windows.env_band_hz`), the peak is
+    looked for above the nutation (:func:`hil.ident.windows.env_peak_band_hz`, of the design
+    config for every model, so all read the same lines). The measured response is a Welch
+    estimate: the fit reads it through the estimate's own spectral kernel
+    (:func:`hil.ident.frf.spectral_kernel`), without which a correct model's ENV reads too
+    damped at coarse lines (window smoothing, not noise; ``tests/test_diagnose_cli.py`` measures
+    it). The decision uses the weighted complex fit, not this number."""
+    K = data.controller
     out = []
     for s in data.speeds:
         fr = s.frf
-        band = (fr.f_hz >= 700) & (fr.f_hz <= 1600)
+        band = (fr.f_hz >= s.env_band_hz[0]) & (fr.f_hz <= s.env_band_hz[1])
+        peak = env_peak_band_hz(data.cfg, s.speed_rpm)
         f = fr.f_hz[band]
         Km = freqresp(K, f)
         kern = spectral_kernel(fr.nperseg, fr.fs_hz)
-        f_m, z_m = env_mode(f, fr.T[band], kernel=kern)
-        row = {"speed_rpm": s.speed_rpm, "measured_hz": f_m, "measured_damping": z_m}
+        f_m, z_m = env_mode(f, fr.T[band], peak, kernel=kern)
+        row = {"speed_rpm": s.speed_rpm, "band_hz": [float(peak[0]), float(peak[1])],
+               "measured_hz": f_m, "measured_damping": z_m}
         for name, c in cfgs.items():
-            fp, zp = env_mode(f, closed_loop_response(plant_freqresp(sampled_plant(c, s.speed_rpm), f), Km))
+            Pm = plant_freqresp(sampled_plant(c, s.speed_rpm), f)
+            fp, zp = env_mode(f, closed_loop_response(Pm, Km), peak)
             row[f"{name}_hz"] = fp
             row[f"{name}_damping"] = zp
         out.append(row)
@@ -115,27 +133,32 @@ def env_comparison(data: FitData, cfgs: dict[str, Config]) -> list[dict[str, Any
 
 
 def design_effect(nominal: Config, extended: Config, speeds_rpm) -> dict[str, Any]:
-    """Stable fc1 band and flag branch over speed, nominal next to extended (codegen.analysis)."""
-    try:
-        from codegen import analysis
-    except ImportError:
-        return {"note": "codegen.analysis not available: stable band and flag branch not computed"}
+    """Stable fc1 band at standstill and flag branch over speed, nominal next to extended
+    (:mod:`codegen.analysis`). The fc1 scan is each model's own
+    (:func:`hil.ident.windows.notch_scan_hz`); ``stable_fc1_band_hz`` is a string where no band
+    exists (no notch in the config, or no notch centre of the scan keeps the ENV stable), a flag
+    branch entry carries ``error`` where the loop has no ENV-dominated mode."""
     out: dict[str, Any] = {}
     for name, c in (("nominal", nominal), ("extended", extended)):
         row: dict[str, Any] = {}
-        try:
-            lo, hi = analysis.stable_fc1_band(c, 0.0)
-            row["stable_fc1_band_hz"] = [float(lo), float(hi)]
-        except Exception as exc:  # noqa: BLE001 - reported, not hidden
-            row["stable_fc1_band_hz"] = f"not computed: {exc}"
+        lo_hz, hi_hz = notch_scan_hz(c)
+        row["scan_hz"] = [float(lo_hz), float(hi_hz)]
+        if c.notch.grades == 0:
+            row["stable_fc1_band_hz"] = "not computed: the config has no notch (grades = 0)"
+        else:
+            lo, hi = analysis.stable_fc1_band(c, 0.0, lo_hz, hi_hz)
+            row["stable_fc1_band_hz"] = ([float(lo), float(hi)] if math.isfinite(lo) else
+                                         f"none: no fc1 in {lo_hz:.0f}-{hi_hz:.0f} Hz keeps the "
+                                         f"ENV stable")
         flags = []
         for sp in speeds_rpm:
-            try:
-                m = analysis.flag_branch(c, sp)
-                flags.append({"speed_rpm": sp, "freq_hz": float(m.freq_hz),
-                              "damping_ratio": float(m.damping_ratio)})
-            except Exception as exc:  # noqa: BLE001
-                flags.append({"speed_rpm": sp, "error": str(exc)})
+            lm = analysis.loop_modes(c, sp)
+            if lm.env_family().size == 0:
+                flags.append({"speed_rpm": sp, "error": "no ENV-dominated mode in the loop"})
+                continue
+            m = lm.mode(lm.flag_index())
+            flags.append({"speed_rpm": sp, "freq_hz": float(m.freq_hz),
+                          "damping_ratio": float(m.damping_ratio)})
         row["flag_branch"] = flags
         out[name] = row
     return out

@@ -1,48 +1,91 @@
-"""``amb-codesign diagnose MEASUREMENT_DIR [--config FILE] [--json] [--out DIR]``.
+"""``amb-codesign diagnose (MEASUREMENT_DIR | --paper) [--config FILE] [--json] [--out DIR]``.
 
-MEASUREMENT_DIR is a measurement set (interfaces.md section 5) or a summary of measured numbers
-(a TOML with ``kind = "summary"``, e.g. ``codegen/data/paper_measurements.toml``; the directory or
-the file). ``--config`` is the design model (default: the built-in config). ``--json`` prints
-exactly one JSON object on stdout; ``--out DIR`` writes the Markdown report with PNG overlays
-and ``extended.toml``.
+MEASUREMENT_DIR is a measurement set (a directory with ``measurement.toml`` and one CSV per run)
+or a summary of measured numbers (a TOML with ``kind = "summary"``; the directory or the file).
+``--paper`` diagnoses the paper's own measured numbers, shipped with the package
+(:data:`codegen.paper.MEASUREMENTS_PATH`), so an installed wheel needs no checkout.
+``--config`` is the design model (default: the built-in config). ``--json`` prints exactly one
+JSON object on stdout; ``--out DIR`` writes the Markdown report with PNG overlays and
+``extended.toml``. Progress goes to stderr when it is a terminal.
 """
 from __future__ import annotations
 
+import argparse
 import json
 import sys
 
 from codegen.cli_basic import add_config_arg
 from codegen.config import load_config
 from codegen.errors import InputError
+from codegen.paper import MEASUREMENTS_PATH
+from codegen.progress import Progress
+
+DESCRIPTION = """\
+Compare measured data with the design model, name the cause of the difference, write the
+extended model and measure the gain.
+
+Input, one of:
+  MEASUREMENT_DIR  a measurement set: a directory with measurement.toml and one CSV per run
+                   (columns t_s, u_*_A, i_*_A, x_*_m for the channels xa, xb, ya, yb), recorded
+                   with stationary broadband excitation (random noise or a random-phase
+                   multisine on every line), e.g. by `amb-codesign rig`;
+                   or a summary of measured numbers (a TOML with kind = "summary").
+  --paper          the paper's measured numbers (f_p1, the stable and the optimum fc1 band, the
+                   residual ENV at 0 and 10000 rpm and its amplitude rise), shipped with the
+                   package: no file needed. Takes a few minutes.
+
+Exit codes: 0 done, 2 bad input (one line on stderr naming the file, column or value),
+1 internal failure."""
 
 
 def register(sub) -> None:
     p = sub.add_parser("diagnose", help="what the design model gets wrong: measured vs predicted, "
-                                        "the cause, the extended model, the gain")
-    p.add_argument("measurement", metavar="MEASUREMENT_DIR",
+                                        "the cause, the extended model, the gain",
+                       description=DESCRIPTION,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("measurement", metavar="MEASUREMENT_DIR", nargs="?", default=None,
                    help="measurement set directory (or a summary TOML, kind = \"summary\")")
+    p.add_argument("--paper", action="store_true",
+                   help="diagnose the paper's measured numbers shipped with the package "
+                        f"({MEASUREMENTS_PATH.name}) instead of MEASUREMENT_DIR")
     add_config_arg(p)
-    p.add_argument("--json", action="store_true", help="print one JSON object (interfaces.md 5)")
+    p.add_argument("--json", action="store_true",
+                   help="print one JSON object on stdout (cause, parameters, errors, gain, "
+                        "candidates, ...)")
     p.add_argument("--out", metavar="DIR", default=None,
-                   help="write diagnosis.md, PNG overlays and extended.toml here")
+                   help="write diagnosis.md, PNG overlays, diagnosis.json and extended.toml here")
     p.add_argument("--resolution-hz", type=float, default=5.0, metavar="DF",
                    help="FRF line spacing, Hz (default 5; finer needs longer records)")
     p.set_defaults(func=_diagnose)
 
 
+def _source(args) -> str:
+    if args.paper and args.measurement is not None:
+        raise InputError(f"give MEASUREMENT_DIR ({args.measurement}) or --paper, not both")
+    if args.paper:
+        return str(MEASUREMENTS_PATH)
+    if args.measurement is None:
+        raise InputError("missing MEASUREMENT_DIR (a measurement set directory or a summary "
+                         "TOML), or --paper for the paper's measured numbers")
+    return args.measurement
+
+
 def _diagnose(args) -> int:
     from hil.ident.diagnose_report import _clean
     from hil.ident.measurement import is_summary
+    source = _source(args)
     cfg = load_config(args.config)
     if not (args.resolution_hz > 0 and args.resolution_hz < cfg.controller.fs_hz / 16):
         raise InputError(f"--resolution-hz {args.resolution_hz:g}: allowed (0, fs/16 = "
                          f"{cfg.controller.fs_hz / 16:g}) Hz")
-    if is_summary(args.measurement):
+    progress = Progress("diagnose")
+    if is_summary(source):
         from hil.ident.diagnose import diagnose_summary
         from hil.ident.diagnose_report import write_summary_report
-        res = diagnose_summary(args.measurement, cfg)
+        res = diagnose_summary(source, cfg, progress)
         if args.out:
             write_summary_report(res, args.out)
+        progress.done(f"done: cause {res.cause}" + (f", report in {args.out}" if args.out else ""))
         if args.json:
             json.dump(_clean(res.to_json()), sys.stdout)
             sys.stdout.write("\n")
@@ -51,9 +94,11 @@ def _diagnose(args) -> int:
         return 0
     from hil.ident.diagnose import diagnose_path
     from hil.ident.diagnose_report import write_report
-    d = diagnose_path(args.measurement, cfg, args.resolution_hz)
+    d = diagnose_path(source, cfg, args.resolution_hz, progress=progress)
     if args.out:
-        write_report(d, args.out, str(args.measurement))
+        progress.update("writing the report", force=True)
+        write_report(d, args.out, str(source))
+    progress.done(f"done: cause {d.cause}" + (f", report in {args.out}" if args.out else ""))
     if args.json:
         json.dump(_clean(d.to_json()), sys.stdout)
         sys.stdout.write("\n")

@@ -36,6 +36,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from codegen.config import Config
+from codegen.progress import Progress
 
 from .candidates import SEPARATING_DATA, candidates, fmt_params
 from .checks import controller_check, design_effect, env_comparison
@@ -102,22 +103,28 @@ class Diagnosis:
         return out
 
 
-
-def decide(data: FitData, with_design_effect: bool = True, t0: float | None = None) -> Diagnosis:
+def decide(data: FitData, with_design_effect: bool = True, t0: float | None = None,
+           progress: Progress | None = None) -> Diagnosis:
     """Fit every candidate to prepared data and decide (see the module doc). ``t0``: the
-    ``time.perf_counter()`` the diagnosis started at (default now), for ``fit_time_s``."""
+    ``time.perf_counter()`` the diagnosis started at (default now), for ``fit_time_s``;
+    ``progress``: where to report the stages (default: quiet)."""
     t0 = time.perf_counter() if t0 is None else t0
+    progress = Progress("diagnose", enabled=False) if progress is None else progress
     cfg = data.cfg
     cache = PlantCache(data)
     N = data.n_real
     chi2_nom = chi2_of(cache, cfg)
     err_nom = math.sqrt(chi2_nom / N)
-    fits = [fit_candidate(c, cache, chi2_nom) for c in candidates(cfg)]
+    cands = candidates(cfg)
+    fits = []
+    for i, c in enumerate(cands):
+        progress.update(f"fitting {c.cause}", i + 1, len(cands), force=True)
+        fits.append(fit_candidate(c, cache, chi2_nom))
     fit_time = time.perf_counter() - t0
     fits.sort(key=lambda f: f.bic)
     best = fits[0]
     sig = [f for f in fits if f.significant]
-    warnings: list[str] = []
+    warnings: list[str] = list(data.converter_warnings)
     for s in data.speeds:
         if s.dropped_biased:
             warnings.append(f"{s.speed_rpm:g} rpm: {s.dropped_biased} lines dropped where the "
@@ -145,6 +152,7 @@ def decide(data: FitData, with_design_effect: bool = True, t0: float | None = No
             warnings.append(f"best single cause {top.cause} ({fmt_params(top.parameters)}) "
                             f"leaves error {top.error:.3g} (> {math.sqrt(FIT_TOL):.3g}, noise level "
                             f"1): more than one effect, or one not in the list")
+            progress.update(f"forward step from {top.cause}", force=True)
             combo = best_combination(sig, cache, chi2_nom, cfg)
             if combo is not None:
                 combination = combo
@@ -168,6 +176,7 @@ def decide(data: FitData, with_design_effect: bool = True, t0: float | None = No
                   fits, ext, data, ties, warnings, notes, fit_time, best)
     d.combination = combination
     d.fit_time_s = time.perf_counter() - t0
+    progress.update("board check and ENV resonance", force=True)
     d.controller_check = controller_check(data)
     for cc in d.controller_check:
         if not cc["ok"]:
@@ -176,6 +185,8 @@ def decide(data: FitData, with_design_effect: bool = True, t0: float | None = No
                             f"sign {cc['sign']:+d}): the board may not run this config")
     d.env = env_comparison(data, {"nominal": cfg, "extended": ext})
     if with_design_effect:
+        progress.update("design effect (stable fc1 band, flag branch)", force=True)
         d.design_effect = design_effect(cfg, ext, [s.speed_rpm for s in data.speeds])
+    progress.update(f"cause {cause}", force=True)
     return d
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 import time
 
 from codegen.config import Config
+from codegen.progress import Progress
 
 from .checks import controller_check, design_effect, env_comparison, env_mode
 from .decision import FIT_TOL, METRIC, TIE_MARGIN, Diagnosis, decide
@@ -38,18 +39,27 @@ __all__ = ["FitData", "CandidateFit", "Diagnosis", "prepare", "fit_candidate", "
 
 
 def diagnose(ms: MeasurementSet, cfg: Config, resolution_hz: float = 5.0,
-             with_design_effect: bool = True) -> Diagnosis:
-    """Fit every candidate to a measurement set and decide (:mod:`hil.ident.decision`)."""
+             with_design_effect: bool = True, progress: Progress | None = None) -> Diagnosis:
+    """Fit every candidate to a measurement set and decide (:mod:`hil.ident.decision`).
+
+    ``progress`` reports the stages (:class:`codegen.progress.Progress`; default quiet)."""
     with single_thread_blas():
         t0 = time.perf_counter()
+        if progress is not None:
+            n = len(ms.runs)
+            progress.update(f"FRF estimate of {n} run{'' if n == 1 else 's'}", force=True)
         data = prepare(ms, cfg, resolution_hz)
-        return decide(data, with_design_effect, t0)
+        return decide(data, with_design_effect, t0, progress)
 
 
-def diagnose_path(path, cfg: Config, resolution_hz: float = 5.0, **kw) -> Diagnosis:
-    """Read, validate and diagnose a measurement set directory."""
+def diagnose_path(path, cfg: Config, resolution_hz: float = 5.0,
+                  progress: Progress | None = None, **kw) -> Diagnosis:
+    """Read, validate and diagnose a measurement set directory (``progress`` as
+    :func:`diagnose`)."""
     from .measurement import resolve_toml, _load_toml
+    if progress is not None:
+        progress.update(f"reading {path}", force=True)
     fs = _load_toml(resolve_toml(path)).get("fs_hz")
     nper = nperseg_for(float(fs), resolution_hz) if isinstance(fs, (int, float)) and fs > 0 else None
     ms = read_measurement(path, nperseg=nper, max_speed_rpm=max(cfg.rotor.max_speed_rpm, 1.0))
-    return diagnose(ms, cfg, resolution_hz, **kw)
+    return diagnose(ms, cfg, resolution_hz, progress=progress, **kw)

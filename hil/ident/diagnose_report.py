@@ -29,7 +29,10 @@ from codegen.config import to_toml  # noqa: E402
 from codegen.fileio import atomic_dir  # noqa: E402
 from codegen.model import CHANNELS, sampled_plant  # noqa: E402
 
-from .decision import METRIC, Diagnosis  # noqa: E402
+from .candidates import fmt_params  # noqa: E402
+from .decision import FIT_TOL, METRIC, Diagnosis  # noqa: E402
+from .fit import BIC_MARGIN, REL_FLOOR  # noqa: E402
+from .fitdata import EXCITATION_FAIL_MAX  # noqa: E402
 from .response import plant_freqresp  # noqa: E402
 
 __all__ = ["write_report", "extended_toml_text", "pair_table"]
@@ -78,99 +81,181 @@ def _f(v, fmt):
     return "-" if v is None else format(v, fmt)
 
 
+def _changed(d: Diagnosis) -> bool:
+    """True when the extended model differs from the design config (a cause, or the best
+    candidate of an unexplained set, was applied)."""
+    return d.extended != d.data.cfg
+
+
+def _model_label(d: Diagnosis) -> str:
+    return f"extended: {d.cause if d.cause != 'unexplained' else 'best fit'} ({fmt_params(d.parameters)})"
+
+
+def _unwrapped_deg(H: np.ndarray) -> np.ndarray:
+    return np.degrees(np.unwrap(np.angle(H)))
+
+
+#: Points per decade of the model curves in the overlays (the lightly damped ENV's phase turns
+#: by 180 deg within a few Hz: a grid this fine keeps the unwrapped phase continuous).
+FINE_PER_DECADE = 2000
+
+
 def _figure(d: Diagnosis, s) -> bytes:
+    """Plant estimate against the models at one speed: magnitude and phase of the direct
+    (xa -> xa) and the cross-bearing (xa -> xb) pair. Phases are unwrapped: the models on a fine
+    grid, the measured points as the nominal model's unwrapped phase plus their angle to it,
+    so that noise never wraps a point by 360 deg."""
     fr = s.frf
     use = (fr.f_hz >= s.f_hz.min()) & (fr.f_hz <= s.f_hz.max())
     f = fr.f_hz[use]
-    Pn = plant_freqresp(sampled_plant(d.data.cfg, s.speed_rpm), f)
-    Pe = plant_freqresp(sampled_plant(d.extended, s.speed_rpm), f)
+    n_fine = int(FINE_PER_DECADE * np.log10(f[-1] / f[0])) + 1
+    f_fine = np.geomspace(f[0], f[-1], n_fine)
+    nominal = sampled_plant(d.data.cfg, s.speed_rpm)
+    Pn_fine = plant_freqresp(nominal, f_fine)
+    Pn = plant_freqresp(nominal, f)
+    changed = _changed(d)
+    Pe_fine = plant_freqresp(sampled_plant(d.extended, s.speed_rpm), f_fine) if changed else None
     fig, axes = plt.subplots(2, 2, figsize=(11, 6.5), sharex=True)
+    lo, hi = s.env_band_hz
     for col, (o, i) in enumerate(((0, 0), (1, 0))):
         m = fr.P[use][:, o, i]
         sig = np.sqrt(fr.var_P[use][:, o, i])
+        ph_n = _unwrapped_deg(Pn_fine[:, o, i])
         ax = axes[0, col]
+        ax.axvspan(lo, hi, color="C2", alpha=0.07, lw=0,
+                   label=f"ENV band of this speed, {lo:.0f}-{hi:.0f} Hz")
         ax.fill_between(f, 20 * np.log10(np.maximum(np.abs(m) - sig, 0.1 * np.abs(m))),
-                        20 * np.log10(np.abs(m) + sig), color="0.8", label="measured +-1 sigma")
+                        20 * np.log10(np.abs(m) + sig), color="0.75", lw=0,
+                        label="measured +-1 sigma")
         ax.semilogx(f, 20 * np.log10(np.abs(m)), "k.", ms=2.5, label="measured")
-        ax.semilogx(f, 20 * np.log10(np.abs(Pn[:, o, i])), "C0-", lw=1.2, label="nominal")
-        ax.semilogx(f, 20 * np.log10(np.abs(Pe[:, o, i])), "C3--", lw=1.2,
-                    label=f"extended ({d.cause if d.cause not in ('none',) else 'nominal'})")
+        ax.semilogx(f_fine, 20 * np.log10(np.abs(Pn_fine[:, o, i])), "C0-", lw=1.0,
+                    label="design model (nominal)")
+        if changed:
+            ax.semilogx(f_fine, 20 * np.log10(np.abs(Pe_fine[:, o, i])), "C3--", lw=1.0,
+                        label=_model_label(d))
         ax.set_ylabel("|P| (dB re 1 m/A)")
         ax.set_title(f"{CHANNELS[i]} command -> {CHANNELS[o]} sensor, {s.speed_rpm:g} rpm")
         ax.grid(True, which="both", alpha=0.3)
-        if col == 0:
-            ax.legend(fontsize=8)
         ax = axes[1, col]
-        ax.semilogx(f, np.degrees(np.angle(m)), "k.", ms=2.5)
-        ax.semilogx(f, np.degrees(np.angle(Pn[:, o, i])), "C0-", lw=1.2)
-        ax.semilogx(f, np.degrees(np.angle(Pe[:, o, i])), "C3--", lw=1.2)
-        ax.set_ylabel("phase (deg)")
+        ax.axvspan(lo, hi, color="C2", alpha=0.07, lw=0)
+        ref = np.interp(np.log(f), np.log(f_fine), ph_n)
+        ax.semilogx(f, ref + np.degrees(np.angle(m / Pn[:, o, i])), "k.", ms=2.5)
+        ax.semilogx(f_fine, ph_n, "C0-", lw=1.0)
+        if changed:
+            ph_e = ph_n + np.degrees(np.unwrap(np.angle(Pe_fine[:, o, i] / Pn_fine[:, o, i])))
+            ax.semilogx(f_fine, ph_e, "C3--", lw=1.0)
+        ax.set_ylabel("phase, unwrapped (deg)")
         ax.set_xlabel("frequency (Hz)")
         ax.grid(True, which="both", alpha=0.3)
+    fig.suptitle("Plant estimate P (current command -> sensor) against the models", fontsize=11)
+    handles, labels = axes[0, 0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=8.5, frameon=False,
+               bbox_to_anchor=(0.5, -0.06))
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
     plt.close(fig)
     return buf.getvalue()
 
 
+def _headline(d: Diagnosis) -> list[str]:
+    p = (" (" + ", ".join(f"{k} = {v:.5g}" for k, v in d.parameters.items()) + ")"
+         if d.parameters else "")
+    if d.cause == "none":
+        return [f"**Cause: `none`**: the design model explains the data within its noise "
+                f"(error {d.error_nominal:.3g}; 1 = the noise level) and no candidate improves "
+                f"it significantly.", ""]
+    if d.cause == "unexplained":
+        what = (f" The best model found{p} leaves error {d.error_extended:.3g} (from "
+                f"{d.error_nominal:.3g} for the design model)." if _changed(d) else "")
+        return [f"**Cause: `unexplained`**: no candidate explains the data within its noise.{what}",
+                ""]
+    return [f"**Cause: `{d.cause}`**{p}: error {d.error_nominal:.4g} for the design model, "
+            f"{d.error_extended:.4g} for the extended one (1 = the noise level), gain "
+            f"{d.gain:.4g}.", ""]
+
+
 def _markdown(d: Diagnosis, source: str, figs: list[str]) -> str:
-    L = [f"# Diagnosis of {source}", "",
-         f"**Cause: `{d.cause}`**" + (f" ({', '.join(f'{k} = {v:.5g}' for k, v in d.parameters.items())})"
-                                       if d.parameters else ""), "",
-         f"- error_nominal = {d.error_nominal:.4g}, error_extended = {d.error_extended:.4g}, "
-         f"gain = {d.gain:.4g}",
+    N = d.data.n_real
+    chi2_nom = d.error_nominal ** 2 * N
+    changed = _changed(d)
+    L = [f"# Diagnosis of {source}", ""] + _headline(d) + [
          f"- metric: {METRIC}",
-         f"- {sum(len(s.f_hz) for s in d.data.speeds)} frequency lines at speeds "
-         f"{', '.join(f'{s.speed_rpm:g}' for s in d.data.speeds)} rpm; fit time {d.fit_time_s:.2f} s", ""]
+         f"- {sum(len(s.f_hz) for s in d.data.speeds)} frequency lines ({N} real residuals) at "
+         f"speeds {', '.join(f'{s.speed_rpm:g}' for s in d.data.speeds)} rpm; fit time "
+         f"{d.fit_time_s:.2f} s", ""]
     for w in d.warnings:
         L.append(f"> **Warning:** {w}")
     for n in d.notes:
         L.append(f"> {n}")
+    b0 = d.data.speeds[0].band_hz
     L += ["", "## Excitation and lines", "",
-          "Lines of the 4x4 Welch estimate in the analysed band "
-          f"({d.data.speeds[0].band_hz[0]:g}-{d.data.speeds[0].band_hz[1]:g} Hz), and what the excitation check "
-          "(`hil/excitation_check.py`) made of them: *biased* where the excitation within the "
-          "estimate's kernel sits in a few DFT bins or a few segments (dropped; over 20 % of the "
-          "band refuses the run), *unexcited* where a channel has no energy there (dropped); "
-          "*used* after the uncertainty filter (and every second line outside 700-1600 Hz).", "",
-          "| speed (rpm) | segments | lines in band | biased | unexcited | used |",
-          "|---|---|---|---|---|---|"]
+          f"Lines of the 4x4 Welch estimate in the analysed band ({b0[0]:g}-{b0[1]:g} Hz), and what "
+          "the excitation check (`hil/ident/excitation_check.py`) made of them: *biased* where the "
+          "excitation within the estimate's kernel sits in a few DFT bins or a few segments "
+          f"(dropped; over {EXCITATION_FAIL_MAX:.0%} of the band refuses the run), *unexcited* "
+          "where a channel has no energy there (dropped); *used* after the uncertainty filter: "
+          "every line in the speed's ENV band (where the ENV of every kk the fit tries can sit, "
+          "compared as the Welch estimate forms it), every second line outside it.", "",
+          "| speed (rpm) | segments | lines in band | biased | unexcited | ENV band (Hz) | used |",
+          "|---|---|---|---|---|---|---|"]
     for s in d.data.speeds:
         fr, ex = s.frf, s.frf.excitation
         band = (fr.f_hz >= s.band_hz[0]) & (fr.f_hz <= s.band_hz[1])
         L.append(f"| {s.speed_rpm:g} | {fr.n_segments} | {int(band.sum())} | "
                  f"{int((band & ex.biased).sum())} | {int((band & ex.unexcited).sum())} | "
-                 f"{len(s.f_hz)} |")
+                 f"{s.env_band_hz[0]:.0f}-{s.env_band_hz[1]:.0f} | {len(s.f_hz)} |")
     L += ["", "## Candidates", "",
-          "| cause | parameters | error | BIC | Delta chi2 | significant |",
+          f"Each cause fitted alone, best first. *significant*: it beats the design model by "
+          f"BIC - BIC_nominal < -{BIC_MARGIN:g}, its Delta chi2 = chi2_nominal - chi2 passes the 5 % "
+          f"likelihood-ratio threshold, and it removes more than {REL_FLOOR:.0%} of N "
+          f"(Delta chi2 > {REL_FLOOR * N:.0f}). Significant is not explained: the cause is the best "
+          f"significant candidate only if its error^2 is at most {FIT_TOL:g}.", "",
+          "| cause | parameters | error | BIC - BIC_nominal | Delta chi2 | significant |",
           "|---|---|---|---|---|---|"]
     for c in d.candidates:
-        p = ", ".join(f"{k} = {v:.5g}" for k, v in c.parameters.items())
-        L.append(f"| {c.cause} | {p} | {c.error:.4g} | {c.bic:.6g} | {c.lr:.4g} | "
-                 f"{'yes' if c.significant else 'no'} |")
+        lr = c.lr if abs(c.lr) >= 1e-3 else 0.0
+        L.append(f"| {c.cause} | {fmt_params(c.parameters)} | {c.error:.4g} | "
+                 f"{c.bic - chi2_nom:+.4g} | {lr:.4g} | {'yes' if c.significant else 'no'} |")
     L += ["", "## Discrepancy per channel pair and speed", "",
-          "RMS magnitude error (dB) and phase error (deg) of the measured plant against each model "
-          "over the lines where the measurement stands 3 sigma above its noise ('-': the pair is "
+          "RMS magnitude error (dB) and phase error (deg) of the measured plant against "
+          + ("each model" if changed else "the design model") +
+          " over the lines where the measurement stands 3 sigma above its noise ('-': the pair is "
           "noise only), and the weighted residual over all used lines (1 = within the "
-          "uncertainty).", "",
-          "| speed (rpm) | pair (cmd -> sensor) | mag nominal (dB) | mag extended (dB) | "
-          "phase nominal (deg) | phase extended (deg) | resid nominal | resid extended |",
-          "|---|---|---|---|---|---|---|---|"]
-    for r in pair_table(d):
-        L.append(f"| {r[0]:g} | {r[2]} -> {r[1]} | {_f(r[3], '.3f')} | {_f(r[4], '.3f')} | "
-                 f"{_f(r[5], '.2f')} | {_f(r[6], '.2f')} | {r[7]:.3g} | {r[8]:.3g} |")
+          "uncertainty).", ""]
+    if changed:
+        L += ["| speed (rpm) | pair (cmd -> sensor) | mag nominal (dB) | mag extended (dB) | "
+              "phase nominal (deg) | phase extended (deg) | resid nominal | resid extended |",
+              "|---|---|---|---|---|---|---|---|"]
+        for r in pair_table(d):
+            L.append(f"| {r[0]:g} | {r[2]} -> {r[1]} | {_f(r[3], '.3f')} | {_f(r[4], '.3f')} | "
+                     f"{_f(r[5], '.2f')} | {_f(r[6], '.2f')} | {r[7]:.3g} | {r[8]:.3g} |")
+    else:
+        L += ["| speed (rpm) | pair (cmd -> sensor) | magnitude (dB) | phase (deg) | residual |",
+              "|---|---|---|---|---|"]
+        for r in pair_table(d):
+            L.append(f"| {r[0]:g} | {r[2]} -> {r[1]} | {_f(r[3], '.3f')} | {_f(r[5], '.2f')} | "
+                     f"{r[7]:.3g} |")
     L += ["", "## ENV resonance (closed loop), measured against predicted", "",
-          "Local one-pole-pair fit around the largest closed-loop peak in 800-1500 Hz "
-          "(measured: the closed-loop estimate excitation -> sensor, fitted through the Welch "
-          "window's spectral kernel so that its smoothing does not read as damping; predicted: "
-          "the model plant with the designed controller).", "",
-          "| speed (rpm) | measured (Hz) | nominal (Hz) | extended (Hz) | measured zeta | "
-          "nominal zeta | extended zeta |", "|---|---|---|---|---|---|---|"]
+          "Local one-pole-pair fit around the largest closed-loop peak of the speed's ENV band "
+          "above the nutation (the band column; measured: the closed-loop estimate excitation -> "
+          "sensor, fitted through the Welch window's spectral kernel so that its smoothing does "
+          "not read as damping; predicted: the model plant with the designed controller, the "
+          "same fit on the same lines).", ""]
+    ext_cols = " extended (Hz) |" if changed else ""
+    L += [f"| speed (rpm) | peak looked for in (Hz) | measured (Hz) | nominal (Hz) |{ext_cols} "
+          f"measured zeta | nominal zeta |" + (" extended zeta |" if changed else ""),
+          "|---" * (8 if changed else 6) + "|"]
     for e in d.env:
-        L.append(f"| {e['speed_rpm']:g} | {e['measured_hz']:.1f} | {e['nominal_hz']:.1f} | "
-                 f"{e['extended_hz']:.1f} | {e['measured_damping']:.4f} | "
-                 f"{e['nominal_damping']:.4f} | {e['extended_damping']:.4f} |")
+        ext_f = f" {e['extended_hz']:.1f} |" if changed else ""
+        ext_z = f" {e['extended_damping']:.4f} |" if changed else ""
+        L.append(f"| {e['speed_rpm']:g} | {e['band_hz'][0]:.0f}-{e['band_hz'][1]:.0f} | "
+                 f"{e['measured_hz']:.1f} | {e['nominal_hz']:.1f} |{ext_f} "
+                 f"{e['measured_damping']:.4f} | {e['nominal_damping']:.4f} |{ext_z}")
     L += ["", "## Board check: the controller estimated from the same data against the design", "",
+          "The board's controller K = -G_cu G_xu^-1 (the command's controller part against the "
+          "excitation) on the diagonal, against the discretized design: median relative error "
+          "over the used lines, chi2/dof against its variance (about 1 when they agree), and "
+          "the sign of the feedback. *ok*: error below 5 % and positive sign.", "",
           "| speed (rpm) | median relative error | chi2/dof | sign | ok |", "|---|---|---|---|---|"]
     for c in d.controller_check:
         L.append(f"| {c['speed_rpm']:g} | {c['median_rel_error']:.3g} | {c['chi2_per_dof']:.3g} | "
@@ -178,24 +263,46 @@ def _markdown(d: Diagnosis, source: str, figs: list[str]) -> str:
     if d.design_effect:
         L += ["", "## What the extension changes for the design", ""]
         de = d.design_effect
-        if "note" in de:
-            L.append(de["note"])
-        else:
-            L += ["| model | stable fc1 band at 0 rpm (Hz) | flag branch over speed (Hz, zeta) |",
-                  "|---|---|---|"]
-            for name in ("nominal", "extended"):
-                row = de[name]
-                band = row["stable_fc1_band_hz"]
-                bs = f"{band[0]:.1f} - {band[1]:.1f}" if isinstance(band, list) else str(band)
-                fl = "; ".join(f"{x['speed_rpm']:g} rpm: {x['freq_hz']:.1f} Hz, {x['damping_ratio']:.4f}"
-                               if "freq_hz" in x else f"{x['speed_rpm']:g} rpm: {x['error']}"
-                               for x in row["flag_branch"])
-                L.append(f"| {name} | {bs} | {fl} |")
-    L += ["", "## Overlays", ""]
+        names = ("nominal", "extended") if changed else ("nominal",)
+        if not changed:
+            L += ["The design model stands (no cause applied): the design as analysed below is "
+                  "unchanged.", ""]
+        L += ["Stable notch centres at standstill (codegen.analysis, scanned an octave either "
+              "side of each model's free-free ENV and over the board's table; an edge at the end "
+              "of the scan is marked) and the flag branch at the measured speeds.", "",
+              "| model | stable fc1 band at 0 rpm (Hz) | flag branch over speed (Hz, zeta) |",
+              "|---|---|---|"]
+        for name in names:
+            row = de[name]
+            L.append(f"| {name} | {_band_text(row['stable_fc1_band_hz'], row.get('scan_hz'))} | "
+                     + "; ".join(f"{x['speed_rpm']:g} rpm: {x['freq_hz']:.1f} Hz, "
+                                 f"{x['damping_ratio']:.4f}" if "freq_hz" in x else
+                                 f"{x['speed_rpm']:g} rpm: {x['error']}"
+                                 for x in row["flag_branch"]) + " |")
+    L += ["", "## Overlays", "",
+          "The plant estimate P (current command -> sensor) at each speed against the design "
+          "model" + (" and the extended one" if changed else "") + ": magnitude with the "
+          "measurement's 1-sigma band, and the phase unwrapped (the measured points drawn "
+          "relative to the design model's phase, so noise never wraps them); the steps of 180 deg "
+          "are the plant's lightly damped poles and zeros (the free rotor's whirl modes and the "
+          "ENV). The shaded span is the speed's ENV band. The fit itself compares the closed "
+          "loop (see the metric).", ""]
     L += [f"![{f}]({f})" for f in figs]
-    L += ["", "`extended.toml` holds the extended config: `amb-codesign analyze --config "
-          "extended.toml` and `amb-codesign firmware --config extended.toml` re-design on it.", ""]
+    if changed:
+        L += ["", "`extended.toml` holds the extended config: `amb-codesign analyze --config "
+              "extended.toml` and `amb-codesign firmware --config extended.toml` re-design on it.",
+              ""]
+    else:
+        L += ["", "`extended.toml` is the design config unchanged (no cause was applied).", ""]
     return "\n".join(L)
+
+
+def _band_text(band, scan) -> str:
+    if not isinstance(band, list):
+        return str(band)
+    at = [scan is not None and abs(v - lim) < 1e-6 for v, lim in zip(band, scan)]
+    return (f"{band[0]:.1f}{' (scan limit)' if at[0] else ''} - "
+            f"{band[1]:.1f}{' (scan limit)' if at[1] else ''}")
 
 
 def write_report(d: Diagnosis, out_dir: str | Path, source: str) -> Path:
@@ -231,30 +338,33 @@ def write_summary_report(res, out_dir: str | Path) -> Path:
     """The summary form's report: ``diagnosis.md``, ``extended.toml``, ``diagnosis.json``."""
     from .summary import SUMMARY_METRIC
     out = Path(out_dir)
+    ext = ("extended" if res.extended_cause == "none" else
+           f"extended ({res.extended_cause.replace('+', ' + ')})")
     L = ["# Diagnosis of a summary of measured numbers", "",
          f"Source: {res.meta.get('source', '')}", "",
-         f"**Cause: `{res.cause}`**" + (f" ({', '.join(f'{k} = {v:.5g}' for k, v in res.parameters.items())})"
-                                        if res.parameters else ""), "",
-         f"- error (design model on the board) = {res.error_nominal:.4g}, error (extended) = "
-         f"{res.error_extended:.4g}, gain = {res.error_nominal / res.error_extended:.4g}",
+         f"**{res.headline()[0].upper()}{res.headline()[1:]}.**", "",
+         f"- error of the design model on the board = {res.error_nominal:.4g}; of the "
+         f"{ext} model = {res.error_extended:.4g}",
          f"- error of the same rotor under an ideal continuous controller = "
          f"{res.errors['continuous']:.4g}",
          f"- metric: {SUMMARY_METRIC}", "",
-         "| quantity | measured | sigma | board (design model) | ideal continuous | extended | note |",
+         "Predictions in the unit of the measured number; `-`: the model cannot produce it (see "
+         "the notes); `<` / `>`: a band edge at the limit of the fc1 scan (the band extends "
+         "beyond it).", "",
+         f"| quantity | measured | sigma | board (design model) | ideal continuous | {ext} | note |",
          "|---|---|---|---|---|---|---|"]
     for i, q in enumerate(res.quantities):
-        L.append(f"| {q.name} | {q.value:g} {q.unit} | {q.sigma:g} | {res.predictions['board'][i]:.1f} | "
-                 f"{res.predictions['continuous'][i]:.1f} | {res.predictions['extended'][i]:.1f} | "
-                 f"{q.note} |")
+        L.append(f"| {q.name} | {q.value:g} {q.unit} | {q.sigma:g} | {res.cell('board', i)} | "
+                 f"{res.cell('continuous', i)} | {res.cell('extended', i)} | {q.note} |")
     L += ["", "## Largest discrepancies (design model on the board)", ""]
     for n, v, p, z in res.discrepancies()[:4]:
         L.append(f"- {n}: measured {v:g}, predicted {p:.1f} ({z:+.1f} sigma)")
-    L += ["", "## Candidates (fitted on the board model)", "", "| cause | parameters | error |",
-          "|---|---|---|"]
+    L += ["", "## Candidates (each fitted alone on the board model)", "",
+          "| cause | parameters | error |", "|---|---|---|"]
     for c in res.candidates:
         L.append(f"| {c['cause']} | {', '.join(f'{k} = {v:.5g}' for k, v in c['parameters'].items())} "
                  f"| {c['error']:.4g} |")
-    L += [""] + [f"> {n}" for n in res.notes] + [""]
+    L += ["", "## Notes", ""] + [f"- {n}" for n in res.notes] + [""]
     with atomic_dir(out) as tmp:
         (tmp / "diagnosis.md").write_text("\n".join(L), encoding="utf-8")
         head = (f"extended config written by amb-codesign diagnose (summary form)\ncause: {res.cause}"

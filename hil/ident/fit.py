@@ -46,7 +46,6 @@ class CandidateFit:
     config: Config
 
 
-
 def _lr_threshold(cand: Candidate) -> float:
     if cand.one_sided and cand.n_params == 1:
         return 2.71
@@ -159,7 +158,6 @@ def fit_combination(cands: list[Candidate], singles: list[CandidateFit], cache: 
                         cfg_at(res.x))
 
 
-
 def best_combination(sig: list[CandidateFit], cache: PlantCache, chi2_nom: float,
                       cfg: Config) -> CandidateFit | None:
     """Forward step: the best single cause plus each other significant one-parameter cause.
@@ -177,15 +175,9 @@ def best_combination(sig: list[CandidateFit], cache: PlantCache, chi2_nom: float
             continue
         if cb.cause == "second_mode":
             continue                        # three more parameters: not in the forward step
-        scored = []
-        for g in cb.grid:
-            try:
-                c2 = chi2_of(cache, cb.apply(top.config, cb.from_x(g)))
-            except Exception:  # noqa: BLE001 - a grid point outside the config's range
-                continue
-            scored.append((c2, g))
-        if not scored:
+        if not cb.grid:
             continue
+        scored = [(chi2_of(cache, cb.apply(top.config, cb.from_x(g))), g) for g in cb.grid]
         g = min(scored)[1]
         start = CandidateFit(cb.cause, {n: v for n, v in zip(cb.names, cb.from_x(g))}, 0.0,
                              cb.n_params, 0.0, 0.0, 0.0, False, 0, top.config)

@@ -3,7 +3,8 @@ lines, with the design controller and the residual weights.
 
 Lines used: the lines of the plant estimate between ``f_lo`` and ``f_hi`` whose median relative
 uncertainty over the 16 pairs is below ``max_rel_sigma`` (the informative band: from 15 Hz to
-2-4.5 kHz with the rig's default excitation); all of them around the ENV (700-1600 Hz), every
+2-4.5 kHz with the rig's default excitation); all of them in the ENV band of the speed
+(:func:`hil.ident.windows.env_band_hz`: where the ENV of every kk the fit tries can sit), every
 second one elsewhere (:func:`prepare`).
 
 Weights: the plant variance of :mod:`hil.ident.frf` propagated to first order into the
@@ -24,13 +25,15 @@ import numpy as np
 from codegen.config import Config
 from codegen.design import design_controller
 from codegen.discretize import discrete_controller_ss, discretize
-from codegen.lti import freqresp
+from codegen.lti import StateSpace, freqresp
+from codegen.model import CHANNELS
 
 from .excitation_check import BURST_MAX, SPREAD_MIN, kernel_half_width_hz
 from .frf import Frf, WelchImage, estimate_set, excitation_band_hz, welch_image
 from .measurement import MeasurementSet
+from .windows import env_band_hz
 
-__all__ = ["SpeedData", "FitData", "prepare", "EXCITATION_FAIL_MAX"]
+__all__ = ["SpeedData", "FitData", "prepare", "converter_warnings", "EXCITATION_FAIL_MAX"]
 
 
 @dataclass(frozen=True)
@@ -47,29 +50,33 @@ class SpeedData:
     K_fine: np.ndarray | None = None    # the design controller on image.f_fine_hz
     dropped_biased: int = 0             # band lines the excitation check dropped (lines, burst)
     band_hz: tuple[float, float] = (0.0, math.inf)   # the analysed band (f_lo, f_hi)
+    env_band_hz: tuple[float, float] = (0.0, 0.0)    # the ENV band: every line, Welch images
 
 
 @dataclass(frozen=True)
 class FitData:
     cfg: Config
     speeds: tuple[SpeedData, ...]
+    controller: StateSpace                      # the board's controller the fit assumes (m -> A)
+    converter_warnings: tuple[str, ...] = ()    # samples at the ADC's or the DAC's limit
 
     @property
     def n_real(self) -> int:
         return int(sum(2 * s.P.size for s in self.speeds))
 
 
-
 def prepare(ms: MeasurementSet, cfg: Config, resolution_hz: float = 5.0, f_lo: float = 15.0,
             f_hi: float | None = None, max_rel_sigma: float = 0.35, decimate: int = 2,
-            dense_band_hz: tuple[float, float] = (700.0, 1600.0)) -> FitData:
+            dense_band_hz: tuple[float, float] | None = None) -> FitData:
     """FRF of every run and the informative lines (see the module doc).
 
-    Every line inside ``dense_band_hz`` (the ENV, where the lines are 1-2 per half-power width)
-    is kept; outside it every ``decimate``-th line (the response is smooth there: the fit loses
-    little and runs twice as fast)."""
+    Every line inside the ENV band (where the lines are 1-2 per half-power width of the ENV
+    peak; ``dense_band_hz``, Hz, or per speed :func:`hil.ident.windows.env_band_hz` of the
+    config) is kept and compared as the Welch estimate forms it; outside it every
+    ``decimate``-th line (the response is smooth there: the fit loses little and runs twice as
+    fast)."""
     frfs = estimate_set(ms, resolution_hz)
-    ctrl = discrete_controller_ss(discretize(design_controller(cfg)))
+    ctrl = discrete_controller_ss(discretize(design_controller(cfg)))   # the design's, 4x4
     f_hi = excitation_band_hz(ms.fs_hz)[1] if f_hi is None else f_hi   # 0.9 fs/2
     speeds = []
     for fr in frfs:
@@ -79,7 +86,8 @@ def prepare(ms: MeasurementSet, cfg: Config, resolution_hz: float = 5.0, f_lo: f
         band = (fr.f_hz >= f_lo) & (fr.f_hz <= f_hi)
         _check_excitation_fit(ms, fr, band)
         use = band & (rel < max_rel_sigma) & fr.excitation.ok
-        dense = (fr.f_hz >= dense_band_hz[0]) & (fr.f_hz <= dense_band_hz[1])
+        env = env_band_hz(cfg, fr.speed_rpm) if dense_band_hz is None else dense_band_hz
+        dense = (fr.f_hz >= env[0]) & (fr.f_hz <= env[1])
         use &= dense | (np.arange(len(fr.f_hz)) % max(int(decimate), 1) == 0)
         if use.sum() < 10:
             from codegen.errors import InputError
@@ -100,8 +108,34 @@ def prepare(ms: MeasurementSet, cfg: Config, resolution_hz: float = 5.0, f_lo: f
         var_T = (np.abs(S) ** 2) @ var_u @ (np.abs(Si) ** 2)
         speeds.append(SpeedData(fr.speed_rpm, f, P, np.sqrt(2.0 / var_T), fr, K, S,
                                 dpos if dpos.size else None, image, K_fine,
-                                int((band & fr.excitation.biased).sum()), (f_lo, f_hi)))
-    return FitData(cfg, tuple(speeds))
+                                int((band & fr.excitation.biased).sum()), (f_lo, f_hi),
+                                (float(env[0]), float(env[1]))))
+    return FitData(cfg, tuple(speeds), ctrl, converter_warnings(ms, cfg))
+
+
+def converter_warnings(ms: MeasurementSet, cfg: Config) -> tuple[str, ...]:
+    """One line per run and column whose samples reach the design board's converter limits:
+    a reading at the ADC's range (``cfg.controller.adc_range_m``, within half a count) or a
+    current command at the DAC's (``cfg.controller.dac_limit_A``). There the loop is not the
+    linear one the fit compares (a clipped reading, a saturated command), so the estimate is
+    biased by an amount its variance does not show."""
+    c = cfg.controller
+    lo_m, hi_m = c.adc_range_m
+    half = 0.5 * c.adc_m_per_lsb
+    i_max = c.dac_limit_A - 0.5 * c.dac_A_per_lsb
+    out = []
+    for r in ms.runs:
+        for what, a, hit, limit in (
+                ("x", r.x_m, (r.x_m <= lo_m + half) | (r.x_m >= hi_m - half),
+                 f"the ADC's range {lo_m:.4g}..{hi_m:.4g} m"),
+                ("i", r.i_A, np.abs(r.i_A) >= i_max, f"the DAC's limit +-{c.dac_limit_A:.4g} A")):
+            for j, ch in enumerate(CHANNELS):
+                n = int(hit[:, j].sum())
+                if n:
+                    out.append(f"{r.file} {what}_{ch}_{'m' if what == 'x' else 'A'}: {n} of "
+                               f"{len(a)} samples at {limit} of the design config: the loop "
+                               f"was not linear there")
+    return tuple(out)
 
 
 _EXCITATION_WHY = {

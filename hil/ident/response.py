@@ -119,7 +119,6 @@ def chi2_of(cache: PlantCache, cfg: Config) -> float:
     return float(r @ r)
 
 
-
 def closed_loop_response(P: np.ndarray, K: np.ndarray) -> np.ndarray:
     """``T = (I + P K)^-1 P``: excitation (A) -> sensor (m) for v = -K y + u."""
     eye = np.eye(P.shape[1])[None]

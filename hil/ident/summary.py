@@ -13,9 +13,11 @@ import numpy as np
 from scipy import optimize
 
 from codegen.config import Config
+from codegen.paper import Quantity
+from codegen.progress import Progress
 
 from .candidates import SEPARATING_DATA, candidates, fmt_params
-from .summary_model import NAN_PENALTY, SCAN_HZ, Quantity, SummaryModel, read_summary, z_scores
+from .summary_model import NAN_PENALTY, SummaryModel, read_summary, z_scores
 from .threads import single_thread_blas
 
 __all__ = ["SummaryDiagnosis", "diagnose_summary", "SUMMARY_METRIC"]
@@ -36,6 +38,8 @@ class SummaryDiagnosis:
     notes: list[str] = field(default_factory=list)
     fit_time_s: float = 0.0
     combination: dict[str, Any] | None = None
+    extended_cause: str = "none"                 # what the extended model applies ("none": design)
+    at_scan_limit: dict[str, list[bool]] = field(default_factory=dict)   # model -> per quantity
 
     def discrepancies(self, model: str = "board") -> list[tuple[str, float, float, float]]:
         """(name, measured, predicted, z) sorted by |z|, largest first."""
@@ -47,6 +51,8 @@ class SummaryDiagnosis:
     def to_json(self) -> dict[str, Any]:
         return {
             "cause": self.cause, "parameters": self.parameters,
+            **({"best_candidate": self.extended_cause}
+               if self.cause == "unexplained" and self.extended_cause != "none" else {}),
             "error_nominal": self.error_nominal, "error_extended": self.error_extended,
             "gain": self.error_nominal / self.error_extended if self.error_extended > 0 else None,
             "metric": SUMMARY_METRIC,
@@ -54,7 +60,8 @@ class SummaryDiagnosis:
             "kind": "summary",
             "quantities": [{"name": q.name, "what": q.what, "measured": q.value, "sigma": q.sigma,
                             "unit": q.unit,
-                            **{f"predicted_{m}": self.predictions[m][i] for m in self.predictions}}
+                            **{f"predicted_{m}": self.predictions[m][i] for m in self.predictions},
+                            "at_scan_limit": [m for m, v in self.at_scan_limit.items() if v[i]]}
                            for i, q in enumerate(self.quantities)],
             "model_errors": self.errors,
             "largest_discrepancies": [{"name": n, "measured": v, "predicted": p, "z": z}
@@ -63,18 +70,37 @@ class SummaryDiagnosis:
             **({"combination": self.combination} if self.combination else {}),
         }
 
+    def cell(self, model: str, i: int, fmt: str = ".1f") -> str:
+        """A prediction as text: ``-`` where the model cannot produce it, ``< v`` / ``> v``
+        where a band edge is the fc1 scan's limit (the band extends beyond it)."""
+        v = self.predictions[model][i]
+        if not math.isfinite(v):
+            return "-"
+        if self.at_scan_limit.get(model, [False] * (i + 1))[i]:
+            return f"{'<' if self.quantities[i].get('edge') == 'lo' else '>'} {v:{fmt}}"
+        return format(v, fmt)
+
+    def headline(self) -> str:
+        """The verdict in one line: the cause, or what the best model found leaves."""
+        p = ", ".join(f"{k} = {v:.5g}" for k, v in self.parameters.items())
+        if self.cause == "unexplained" and self.extended_cause != "none":
+            return (f"cause: unexplained; the best model found, {self.extended_cause} ({p}), "
+                    f"leaves error {self.error_extended:.3g} (design model "
+                    f"{self.error_nominal:.3g}, gain {self.error_nominal / self.error_extended:.3g})")
+        if self.cause in ("none", "unexplained"):
+            return f"cause: {self.cause} (design model error {self.error_nominal:.3g})"
+        return (f"cause: {self.cause} ({p}): error {self.error_nominal:.3g} -> "
+                f"{self.error_extended:.3g}, gain {self.error_nominal / self.error_extended:.3g}")
+
     def text(self) -> str:
         L = [f"summary: {self.meta.get('source', '')}",
              f"{'quantity':32s} {'measured':>9s} {'board':>9s} {'ideal':>9s} {'extended':>9s}"]
         for i, q in enumerate(self.quantities):
-            L.append(f"{q.name:32s} {q.value:9.1f} {self.predictions['board'][i]:9.1f} "
-                     f"{self.predictions['continuous'][i]:9.1f} {self.predictions['extended'][i]:9.1f}"
-                     f"  {q.unit}")
+            L.append(f"{q.name:32s} {q.value:9.1f} {self.cell('board', i):>9s} "
+                     f"{self.cell('continuous', i):>9s} {self.cell('extended', i):>9s}  {q.unit}")
         L.append(f"error (rms z): board {self.errors['board']:.3g}, ideal continuous "
                  f"{self.errors['continuous']:.3g}, extended {self.errors['extended']:.3g}")
-        p = ", ".join(f"{k} = {v:.5g}" for k, v in self.parameters.items())
-        L.append(f"cause: {self.cause}" + (f" ({p})" if p else "") +
-                 f"; gain {self.error_nominal / self.error_extended:.3g}")
+        L.append(self.headline())
         for c in self.candidates:
             pp = ", ".join(f"{k} = {v:.4g}" for k, v in c["parameters"].items())
             L.append(f"  {c['cause']:20s} error {c['error']:8.3g}  {pp}")
@@ -86,34 +112,39 @@ SUMMARY_METRIC = ("sqrt(mean(z^2)), z = (predicted - measured) / sigma over the 
                   f"(a number a model cannot produce counts as z = {NAN_PENALTY:g})")
 
 
-def diagnose_summary(path, cfg: Config) -> SummaryDiagnosis:
+def diagnose_summary(path, cfg: Config, progress: Progress | None = None) -> SummaryDiagnosis:
     """The summary form: what the design model on the board and the same rotor under an ideal
     continuous controller predict for every measured number; the one-parameter candidates
     fitted on the board model (the second mode is not fitted: a summary of ENV numbers does not
-    constrain three mode parameters); the gain."""
+    constrain three mode parameters); the gain.
+
+    ``path``: a summary TOML (or its directory), e.g. :data:`codegen.paper.MEASUREMENTS_PATH`.
+    ``progress``: where to report the stages (:class:`codegen.progress.Progress`; default
+    quiet)."""
+    progress = Progress("diagnose", enabled=False) if progress is None else progress
     with single_thread_blas():
-        return _diagnose_summary(path, cfg)
+        return _diagnose_summary(path, cfg, progress)
 
 
-def _diagnose_summary(path, cfg: Config) -> SummaryDiagnosis:
+def _diagnose_summary(path, cfg: Config, progress: Progress) -> SummaryDiagnosis:
     t0 = time.perf_counter()
     qs, meta = read_summary(path)
     board, cont = SummaryModel(True), SummaryModel(False)
-    preds = {"board": board.predict(cfg, qs), "continuous": cont.predict(cfg, qs)}
+    scans: dict[str, dict] = {"board": {}, "continuous": {}, "extended": {}}
+    progress.update("summary: the design model on the board and under an ideal controller",
+                    force=True)
+    preds = {"board": board.predict(cfg, qs, scans["board"]),
+             "continuous": cont.predict(cfg, qs, scans["continuous"])}
     errs = {k: float(np.sqrt(np.mean(z_scores(v, qs) ** 2))) for k, v in preds.items()}
     n = len(qs)
     fits = []
-    for cand in candidates(cfg):
-        if cand.n_params != 1:
-            continue
+    singles = [c for c in candidates(cfg) if c.n_params == 1]
+    for i, cand in enumerate(singles):
         lo, hi = cand.lo[0], cand.hi[0]
+        progress.update(f"summary: fitting {cand.cause}", i + 1, len(singles), force=True)
 
         def cost(x, cand=cand):
-            x = min(max(x, lo), hi)
-            try:
-                c = cand.apply(cfg, cand.from_x((x,)))
-            except Exception:  # noqa: BLE001 - out of the config's range
-                return 1e9
+            c = cand.apply(cfg, cand.from_x((min(max(x, lo), hi),)))
             return float(np.sum(z_scores(board.predict(c, qs), qs) ** 2))
 
         grid = np.linspace(lo, hi, 9)
@@ -147,7 +178,7 @@ def _diagnose_summary(path, cfg: Config) -> SummaryDiagnosis:
             notes.append(f"best single cause {best['cause']} ({fmt_params(best['parameters'])}) "
                          f"leaves rms z = {best['error']:.3g}: no single candidate explains all "
                          f"the numbers")
-            combo = _summary_pair(best, fits, cfg, board, qs)
+            combo = _summary_pair(best, fits, cfg, board, qs, progress)
             if combo is not None:
                 combination = combo
                 notes.append(f"forward step: {combo['cause'].replace('+', ' and ')} "
@@ -164,7 +195,8 @@ def _diagnose_summary(path, cfg: Config) -> SummaryDiagnosis:
         sep = SEPARATING_DATA.get(frozenset({best["cause"], t}), "more measured numbers")
         notes.append(f"tie: {best['cause']} and {t} explain the numbers about equally; to "
                      f"separate them: {sep}")
-    preds["extended"] = board.predict(ext, qs)
+    progress.update("summary: the extended model", force=True)
+    preds["extended"] = board.predict(ext, qs, scans["extended"])
     for model, vals in preds.items():
         for q, v in zip(qs, vals):
             if not math.isfinite(v):
@@ -172,20 +204,30 @@ def _diagnose_summary(path, cfg: Config) -> SummaryDiagnosis:
                              f"is unstable at that speed: zeta <= 0)")
     for model, vals in preds.items():
         for q, v in zip(qs, vals):
-            if q.what in ("stable_fc1_band", "optimum_fc1_band") and v in (SCAN_HZ[0], SCAN_HZ[-1]):
+            scan = scans[model].get(q.name)
+            if scan is not None and math.isfinite(v) and scan.at_limit(v):
                 notes.append(f"{model}: {q.name} = {v:g} Hz is the limit of the fc1 scan "
-                             f"({SCAN_HZ[0]:g}-{SCAN_HZ[-1]:g} Hz): the band extends beyond it")
+                             f"({scan.f_hz[0]:g}-{scan.f_hz[-1]:g} Hz, an octave either side of "
+                             f"the free-free ENV): the band extends beyond it, and its z is a "
+                             f"lower bound")
     errs["extended"] = float(np.sqrt(np.mean(z_scores(preds["extended"], qs) ** 2)))
     cands = [{k: v for k, v in f.items() if k != "config"} for f in fits]
+    limit = {m: [bool(scans[m].get(q.name) is not None and math.isfinite(v)
+                      and scans[m][q.name].at_limit(v)) for q, v in zip(qs, vals)]
+             for m, vals in preds.items()}
+    applied = ("none" if ext is cfg else
+               combination["cause"] if combination is not None and ext is combination["config"]
+               else best["cause"])
     res = SummaryDiagnosis(qs, meta, preds, errs, cands, cause, params, errs["board"], e_ext,
-                           ext, notes, time.perf_counter() - t0)
+                           ext, notes, time.perf_counter() - t0, None, applied, limit)
     if combination is not None:
         res.combination = {k: v for k, v in combination.items() if k != "config"}
+    progress.update(f"summary: cause {cause}", force=True)
     return res
 
 
-def _summary_pair(best: dict, fits: list[dict], cfg: Config, board: "SummaryModel",
-                  qs: list[Quantity]) -> dict | None:
+def _summary_pair(best: dict, fits: list[dict], cfg: Config, board: SummaryModel,
+                  qs: list[Quantity], progress: Progress) -> dict | None:
     """Forward step on the summary: the best single cause plus each other one-parameter cause
     (a 7-point grid of the second with the first applied), the best pair refined jointly."""
     by_name = {c.cause: c for c in candidates(cfg)}
@@ -195,19 +237,16 @@ def _summary_pair(best: dict, fits: list[dict], cfg: Config, board: "SummaryMode
 
     def cost(cands, xs):
         c = cfg
-        try:
-            for cand, x in zip(cands, xs):
-                x = min(max(x, cand.lo[0]), cand.hi[0])
-                c = cand.apply(c, cand.from_x((x,)))
-        except Exception:  # noqa: BLE001 - outside the config's range
-            return 1e9, None
+        for cand, x in zip(cands, xs):
+            c = cand.apply(c, cand.from_x((min(max(x, cand.lo[0]), cand.hi[0]),)))
         return float(np.sum(z_scores(board.predict(c, qs), qs) ** 2)), c
 
     top = None
-    for f in fits:
-        if f["cause"] == best["cause"]:
-            continue
+    others = [f for f in fits if f["cause"] != best["cause"]]
+    for i, f in enumerate(others):
         cb = by_name[f["cause"]]
+        progress.update(f"summary: forward step {ca.cause} + {cb.cause}", i + 1, len(others),
+                        force=True)
         for xb in np.linspace(cb.lo[0], cb.hi[0], 7):
             c2, _ = cost((ca, cb), (xa, xb))
             if top is None or c2 < top[0]:
@@ -215,6 +254,7 @@ def _summary_pair(best: dict, fits: list[dict], cfg: Config, board: "SummaryMode
     if top is None:
         return None
     _, cb, xb = top
+    progress.update(f"summary: refining {ca.cause} + {cb.cause}", force=True)
     r = optimize.minimize(lambda v: cost((ca, cb), v)[0], [xa, xb], method="Nelder-Mead",
                           options={"maxfev": 40, "xatol": 1e-3, "fatol": 1e-2,
                                    "initial_simplex": [[xa, xb],
