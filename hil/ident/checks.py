@@ -121,7 +121,7 @@ def env_comparison(data: FitData, cfgs: dict[str, Config]) -> list[dict[str, Any
         Km = freqresp(K, f)
         kern = spectral_kernel(fr.nperseg, fr.fs_hz)
         f_m, z_m = env_mode(f, fr.T[band], peak, kernel=kern)
-        row = {"speed_rpm": s.speed_rpm, "band_hz": [float(peak[0]), float(peak[1])],
+        row = {"speed_rpm": s.speed_rpm, "peak_band_hz": [float(peak[0]), float(peak[1])],
                "measured_hz": f_m, "measured_damping": z_m}
         for name, c in cfgs.items():
             Pm = plant_freqresp(sampled_plant(c, s.speed_rpm), f)

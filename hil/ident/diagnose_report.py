@@ -248,7 +248,7 @@ def _markdown(d: Diagnosis, source: str, figs: list[str]) -> str:
     for e in d.env:
         ext_f = f" {e['extended_hz']:.1f} |" if changed else ""
         ext_z = f" {e['extended_damping']:.4f} |" if changed else ""
-        L.append(f"| {e['speed_rpm']:g} | {e['band_hz'][0]:.0f}-{e['band_hz'][1]:.0f} | "
+        L.append(f"| {e['speed_rpm']:g} | {e['peak_band_hz'][0]:.0f}-{e['peak_band_hz'][1]:.0f} | "
                  f"{e['measured_hz']:.1f} | {e['nominal_hz']:.1f} |{ext_f} "
                  f"{e['measured_damping']:.4f} | {e['nominal_damping']:.4f} |{ext_z}")
     L += ["", "## Board check: the controller estimated from the same data against the design", "",
@@ -261,12 +261,13 @@ def _markdown(d: Diagnosis, source: str, figs: list[str]) -> str:
         L.append(f"| {c['speed_rpm']:g} | {c['median_rel_error']:.3g} | {c['chi2_per_dof']:.3g} | "
                  f"{c['sign']:+d} | {'yes' if c['ok'] else 'NO'} |")
     if d.design_effect:
-        L += ["", "## What the extension changes for the design", ""]
         de = d.design_effect
         names = ("nominal", "extended") if changed else ("nominal",)
-        if not changed:
-            L += ["The design model stands (no cause applied): the design as analysed below is "
-                  "unchanged.", ""]
+        if changed:
+            L += ["", "## What the extension changes for the design", ""]
+        else:
+            L += ["", "## The design on the design model (no extension)", "",
+                  "No cause was applied, so nothing changes for the design; for reference:", ""]
         L += ["Stable notch centres at standstill (codegen.analysis, scanned an octave either "
               "side of each model's free-free ENV and over the board's table; an edge at the end "
               "of the scan is marked) and the flag branch at the measured speeds.", "",

@@ -5,9 +5,7 @@ only for what it averages: at each analysis line it sees the excitation through 
 spectral kernel (+-2 lines, the Hann main lobe) and through every segment. Its variance formula
 assumes the excitation is *stationary* and *spread* over that kernel, as broadband random noise
 is. Two common excitations break that, and the bias they cause is invisible to the variance
-(measured on the rig with a correct model: a nominal error of 5.2 with a 240-line log-spaced
-multisine, interleaved over the channels, and 1.42 with a logarithmic sweep, against 0.96 with
-random noise):
+(a correct model misfits; the README quotes by how much):
 
 * a line spectrum (a multisine whose lines are sparser than the kernel): the estimate at a line
   is the plant at the nearest excited frequency, up to 10 Hz away - wrong wherever the plant
@@ -25,14 +23,11 @@ Per run and per excited channel, three statistics per analysis line:
 * ``burst``: the share of the kernel energy that falls in the two strongest segments (a sweep
   or a burst: all of it).
 
-Measured on the rig's excitations (:func:`hil.sim.rig.make_excitation`, 5 seeds, all four channels,
-15-4500 Hz, 5 Hz lines; the shortest record is a test in ``tests/test_diagnose_excitation.py``):
-spread of random noise >= 0.39 (0.9 s records, 8 segments) / 0.43 (2 s) / 0.50 (8 s); of the
-random-phase multisine >= 0.29 (at the edge of its 10 Hz-4 kHz band); of a 240-line log-spaced
-multisine (each channel a quarter of the lines) <= 0.043 / 0.020 / 0.005; of the sweep >= 0.31.
-Burst of random noise <= 0.71 (8 segments) / 0.40 (19) / 0.13 (79); of the random-phase
-multisine <= 0.76 / 0.50 / 0.13; of the sweep 1.0. Hence ``SPREAD_MIN`` 0.2 and ``BURST_MAX``
-0.9.
+The thresholds sit between what the rig's broadband excitations give at the shortest record
+the estimate accepts (8 segments, where noise comes closest to them: spread well above
+``SPREAD_MIN``, burst well below ``BURST_MAX``) and what a sparse log-spaced multisine (spread
+an order of magnitude below) or a sweep (burst 1) give; ``tests/test_diagnose_excitation.py``
+measures both sides with their margins.
 """
 from __future__ import annotations
 
