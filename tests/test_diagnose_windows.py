@@ -1,35 +1,28 @@
-"""Any rotor: the diagnosis's frequency windows come from the config's model (hil.ident.windows),
-checked on the Table 2 rotor and on a second rotor whose ENV sits near 1.9 kHz with other
-inertias and its own notch table; end to end, the virtual rig with a hidden delay and diagnose
-on that second rotor."""
+"""Any rotor: the diagnosis's frequency windows come from the config's model (hil.ident.windows
+and the analysis's own window for notch scans), checked on the Table 2 rotor and on the second
+rotor of the "any rotor" tests (tests/data/rotor_env1900.toml: ENV 1.9 kHz, other inertias, its
+own notch table); end to end, the virtual rig with a hidden delay and diagnose on that rotor."""
 from __future__ import annotations
 
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
 
 from codegen import analysis
-from codegen.config import default_config
+from codegen.config import default_config, load_config
 from hil.ident.candidates import KK_RANGE
 from hil.ident.diagnose import diagnose_path
-from hil.ident.windows import (NUTATION_CLEARANCE, env_band_hz, env_branches_hz,
-                               env_peak_band_hz, free_env_hz, notch_scan_hz)
+from hil.ident.summary_model import fc1_scan
+from hil.ident.windows import NUTATION_CLEARANCE, env_band_hz, env_branches_hz, env_peak_band_hz
 from hil.sim.rig import run_rig
 
 SPEEDS = (0.0, 10000.0, 20000.0)
+SECOND = Path(__file__).resolve().parent / "data" / "rotor_env1900.toml"
 
 
-def second_rotor():
-    """A stiffer, lighter CMG rotor: free-free ENV 1.9 kHz (kk 9e5 Nm/rad, J1e 0.008, J2e 0.03
-    kgm^2), a 1850 Hz notch on a 1700-2100 Hz table, the default 10 kHz board."""
-    return default_config().replace(
-        rotor={"mass_kg": 9.0, "J1e_kgm2": 0.008, "J2e_kgm2": 0.03, "J1z_kgm2": 0.001,
-               "J2z_kgm2": 0.05, "kk_Nm_per_rad": 9.0e5},
-        notch={"fc1_hz": 1850.0, "table_fc1_min_hz": 1700.0, "table_fc1_max_hz": 2100.0})
-
-
-ROTORS = {"table2": default_config(), "second": second_rotor()}
+ROTORS = {"table2": default_config(), "second": load_config(SECOND)}
 
 
 def _closed_form_env_hz(cfg) -> float:
@@ -45,7 +38,6 @@ def test_windows_follow_the_rotor(name):
     f0 = _closed_form_env_hz(cfg)
     # standstill: both branches are the free-free ENV
     assert env_branches_hz(cfg, 0.0) == pytest.approx((f0, f0), abs=1e-6)
-    assert free_env_hz(cfg) == pytest.approx(f0, abs=1e-6)
     # the ENV band at standstill holds the ENV of every kk the fit tries: sqrt scaling
     assert env_band_hz(cfg, 0.0) == pytest.approx(
         (f0 * math.sqrt(KK_RANGE[0]), f0 * math.sqrt(KK_RANGE[1])), rel=1e-3)
@@ -58,45 +50,58 @@ def test_windows_follow_the_rotor(name):
         assert band[0] <= peak[0] < flag.freq_hz < peak[1] == band[1], (v, band, peak, flag)
         nut = analysis.whirl_modes(cfg, v)["nutation"].freq_hz
         assert peak[0] >= NUTATION_CLEARANCE * nut
-    # the fc1 scan: an octave either side of the ENV and the board's table, below Nyquist
-    n, nyq = cfg.notch, cfg.controller.fs_hz / 2
-    assert notch_scan_hz(cfg) == pytest.approx(
-        (min(n.table_fc1_min_hz, f0 / 2), min(max(n.table_fc1_max_hz, 2 * f0),
-                                              nyq / n.omega2_ratio)), rel=1e-5)
-    assert notch_scan_hz(cfg)[1] * n.omega2_ratio < nyq
+    # the summary's fc1 scan (the table grid, walked outwards) finds the band the analysis
+    # bisects (codegen.analysis.fc1_band), for one grade and for the config's grades
+    for grades in (1, cfg.notch.grades):
+        c = cfg.replace(notch={"grades": grades})
+        scan, band = fc1_scan(c, 0.0, True), analysis.fc1_band(c, 0.0)
+        assert not (band.lo_open or band.hi_open)
+        assert scan.edges == pytest.approx(band.edges(), abs=0.1)      # measured: 0.03 Hz
+        assert scan.f_hz[0] < band.lo_hz and band.hi_hz < scan.f_hz[-1]   # walked far enough
+        assert set(cfg.notch.table_fc1_hz()) <= set(scan.f_hz.tolist())
 
 
 def test_the_second_rotor_is_a_different_rotor():
     """The second rotor's windows share nothing with the Table 2 rotor's: its ENV band starts
-    above the Table 2 ENV and its fc1 scan is another range."""
+    above the Table 2 ENV."""
     a, b = ROTORS["table2"], ROTORS["second"]
-    assert free_env_hz(b) == pytest.approx(1900.0, abs=5.0)
-    assert env_band_hz(b, 0.0)[0] > free_env_hz(a)
-    assert notch_scan_hz(b)[0] > notch_scan_hz(a)[0] + 300.0
+    assert _closed_form_env_hz(b) == pytest.approx(1900.0, abs=1.0)
+    assert env_band_hz(b, 0.0)[0] > _closed_form_env_hz(a)
 
 
 def test_second_rotor_hidden_delay_end_to_end(tmp_path):
-    """The virtual rig on the second rotor with 30 us of hidden delay at 0, 10000, 20000 rpm:
-    diagnose names the delay and recovers it, the ENV resonance is read where the rotor has it
-    (within 1 Hz of the loop's flag branch, the analysis), and the stable notch band is found
-    around the design's notch."""
+    """The virtual rig on the second rotor with 30 us of hidden delay (the command of issue 9:
+    ``rig --set effects.delay_s=3e-5``, then ``diagnose``) at 0, 10000 and 15000 rpm: with
+    that delay the second rotor's ENV is unstable at 20000 rpm (flag damping -0.0019, and
+    above about 18400 rpm), where the rig rightly refuses to record. diagnose names the delay
+    and recovers it, the ENV resonance is read where the rotor has it (within 1 Hz of the
+    extended loop's flag branch, the analysis), and the stable notch band is found around the
+    design's notch."""
     cfg = ROTORS["second"]
-    d = run_rig(cfg.replace(effects={"delay_s": 3e-5}), tmp_path / "set", speeds_rpm=SPEEDS,
+    speeds = (0.0, 10000.0, 15000.0)
+    d = run_rig(cfg.replace(effects={"delay_s": 3e-5}), tmp_path / "set", speeds_rpm=speeds,
                 seed=3, design_cfg=cfg)
     dg = diagnose_path(d, cfg)
     assert dg.cause == "delay", (dg.cause, dg.parameters)
     assert dg.parameters["delay_s"] == pytest.approx(3e-5, rel=0.1)
     assert dg.error_extended ** 2 < 1.25
+    # the same local fit on the measured and on the extended model's response agree within
+    # 1 Hz (measured: 0.6 Hz); the fit on the model finds its flag-branch pole within 2 % of
+    # the peak's half-power width 2 zeta f (measured: 0.6 Hz of 71 Hz at standstill)
     for row in dg.env:
         flag = analysis.flag_branch(dg.extended, row["speed_rpm"])
-        assert abs(row["measured_hz"] - flag.freq_hz) < 1.0, row
-        assert abs(row["extended_hz"] - flag.freq_hz) < 1.0, row
+        assert abs(row["measured_hz"] - row["extended_hz"]) < 1.0, row
+        width = 2 * flag.damping_ratio * flag.freq_hz
+        assert abs(row["extended_hz"] - flag.freq_hz) < 0.02 * width + 0.1, (row, flag)
     lo, hi = dg.design_effect["extended"]["stable_fc1_band_hz"]
     assert lo < cfg.notch.fc1_hz < hi
-    # every line of each speed's ENV band was kept (not every second one)
+    # inside each speed's ENV band the used lines are neighbours (every line kept, but those
+    # the uncertainty filter drops near the plant's zeros); outside it every second line
     for s in dg.data.speeds:
+        df = s.frf.f_hz[1] - s.frf.f_hz[0]
         inb = (s.f_hz >= s.env_band_hz[0]) & (s.f_hz <= s.env_band_hz[1])
-        assert np.all(np.diff(s.f_hz[inb]) < 1.5 * (s.frf.f_hz[1] - s.frf.f_hz[0]))
+        assert np.mean(np.isclose(np.diff(s.f_hz[inb]), df)) > 0.9
+        assert not np.any(np.isclose(np.diff(s.f_hz[~inb & (s.f_hz > s.env_band_hz[1])]), df))
 
 
 @pytest.mark.slow

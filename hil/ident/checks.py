@@ -4,7 +4,6 @@ the design (stable notch band, flag branch). They fill the report; the decision 
 them."""
 from __future__ import annotations
 
-import math
 from typing import Any
 
 import numpy as np
@@ -18,20 +17,19 @@ from codegen.model import sampled_plant
 from .fitdata import FitData
 from .frf import spectral_kernel
 from .response import closed_loop_response, plant_freqresp
-from .windows import env_peak_band_hz, notch_scan_hz
+from .windows import env_peak_band_hz
 
 __all__ = ["controller_check", "env_mode", "env_comparison", "design_effect"]
 
 
 def controller_check(data: FitData) -> list[dict[str, Any]]:
-    """The controller the board runs (from the same data) against the one the fit assumes
-    (``data.controller``: the discretized design)."""
-    K = data.controller
+    """The controller the board runs (from the same data) against the one the fit assumes at
+    that speed (``SpeedData.controller``: the discretized design in the speed's band)."""
     out = []
     for s in data.speeds:
         fr = s.frf
         use = np.isin(fr.f_hz, s.f_hz)
-        Km = freqresp(K, fr.f_hz[use])
+        Km = freqresp(s.controller, fr.f_hz[use])
         diag = np.arange(4)
         Kd, Kmd = fr.K[use][:, diag, diag], Km[:, diag, diag]
         z2 = np.abs(Kd - Kmd) ** 2 / np.maximum(fr.var_K[use][:, diag, diag], 1e-300)
@@ -111,14 +109,13 @@ def env_comparison(data: FitData, cfgs: dict[str, Config]) -> list[dict[str, Any
     (:func:`hil.ident.frf.spectral_kernel`), without which a correct model's ENV reads too
     damped at coarse lines (window smoothing, not noise; ``tests/test_diagnose_cli.py`` measures
     it). The decision uses the weighted complex fit, not this number."""
-    K = data.controller
     out = []
     for s in data.speeds:
         fr = s.frf
         band = (fr.f_hz >= s.env_band_hz[0]) & (fr.f_hz <= s.env_band_hz[1])
         peak = env_peak_band_hz(data.cfg, s.speed_rpm)
         f = fr.f_hz[band]
-        Km = freqresp(K, f)
+        Km = freqresp(s.controller, f)
         kern = spectral_kernel(fr.nperseg, fr.fs_hz)
         f_m, z_m = env_mode(f, fr.T[band], peak, kernel=kern)
         row = {"speed_rpm": s.speed_rpm, "peak_band_hz": [float(peak[0]), float(peak[1])],
@@ -133,23 +130,27 @@ def env_comparison(data: FitData, cfgs: dict[str, Config]) -> list[dict[str, Any
 
 
 def design_effect(nominal: Config, extended: Config, speeds_rpm) -> dict[str, Any]:
-    """Stable fc1 band at standstill and flag branch over speed, nominal next to extended
-    (:mod:`codegen.analysis`). The fc1 scan is each model's own
-    (:func:`hil.ident.windows.notch_scan_hz`); ``stable_fc1_band_hz`` is a string where no band
-    exists (no notch in the config, or no notch centre of the scan keeps the ENV stable), a flag
+    """Stable fc1 band at standstill and flag branch over speed, nominal next to extended,
+    computed as ``analyze`` computes them (:func:`codegen.analysis.fc1_band` in each model's own
+    scan window, :func:`codegen.analysis.loop_modes`). ``stable_fc1_band_hz`` is ``[lo, hi]``
+    (``lo_open``/``hi_open``: the band runs past that end of the scan ``scan_hz``, the value is
+    the scan's end) or a string where no band exists (no notch in the config, or no notch
+    centre of the scan keeps the ENV stable); ``stable_fc1_band`` says it in words. A flag
     branch entry carries ``error`` where the loop has no ENV-dominated mode."""
     out: dict[str, Any] = {}
     for name, c in (("nominal", nominal), ("extended", extended)):
         row: dict[str, Any] = {}
-        lo_hz, hi_hz = notch_scan_hz(c)
-        row["scan_hz"] = [float(lo_hz), float(hi_hz)]
         if c.notch.grades == 0:
             row["stable_fc1_band_hz"] = "not computed: the config has no notch (grades = 0)"
         else:
-            lo, hi = analysis.stable_fc1_band(c, 0.0, lo_hz, hi_hz)
-            row["stable_fc1_band_hz"] = ([float(lo), float(hi)] if math.isfinite(lo) else
-                                         f"none: no fc1 in {lo_hz:.0f}-{hi_hz:.0f} Hz keeps the "
-                                         f"ENV stable")
+            band = analysis.fc1_band(c, 0.0)
+            row["scan_hz"] = [float(v) for v in band.scan_hz]
+            row["stable_fc1_band"] = band.describe()
+            if band.found:
+                row["stable_fc1_band_hz"] = [band.lo_hz, band.hi_hz]
+                row["lo_open"], row["hi_open"] = band.lo_open, band.hi_open
+            else:
+                row["stable_fc1_band_hz"] = f"none: {band.describe()} keeps the ENV stable"
         flags = []
         for sp in speeds_rpm:
             lm = analysis.loop_modes(c, sp)

@@ -268,14 +268,14 @@ def _markdown(d: Diagnosis, source: str, figs: list[str]) -> str:
         else:
             L += ["", "## The design on the design model (no extension)", "",
                   "No cause was applied, so nothing changes for the design; for reference:", ""]
-        L += ["Stable notch centres at standstill (codegen.analysis, scanned an octave either "
-              "side of each model's free-free ENV and over the board's table; an edge at the end "
-              "of the scan is marked) and the flag branch at the measured speeds.", "",
+        L += ["Stable notch centres at standstill, as `amb-codesign analyze` finds them "
+              "(codegen.analysis.fc1_band, scanned around each model's own free-free ENV; an edge "
+              "at the end of the scan is marked), and the flag branch at the measured speeds.", "",
               "| model | stable fc1 band at 0 rpm (Hz) | flag branch over speed (Hz, zeta) |",
               "|---|---|---|"]
         for name in names:
             row = de[name]
-            L.append(f"| {name} | {_band_text(row['stable_fc1_band_hz'], row.get('scan_hz'))} | "
+            L.append(f"| {name} | {row.get('stable_fc1_band', row['stable_fc1_band_hz'])} | "
                      + "; ".join(f"{x['speed_rpm']:g} rpm: {x['freq_hz']:.1f} Hz, "
                                  f"{x['damping_ratio']:.4f}" if "freq_hz" in x else
                                  f"{x['speed_rpm']:g} rpm: {x['error']}"
@@ -296,14 +296,6 @@ def _markdown(d: Diagnosis, source: str, figs: list[str]) -> str:
     else:
         L += ["", "`extended.toml` is the design config unchanged (no cause was applied).", ""]
     return "\n".join(L)
-
-
-def _band_text(band, scan) -> str:
-    if not isinstance(band, list):
-        return str(band)
-    at = [scan is not None and abs(v - lim) < 1e-6 for v, lim in zip(band, scan)]
-    return (f"{band[0]:.1f}{' (scan limit)' if at[0] else ''} - "
-            f"{band[1]:.1f}{' (scan limit)' if at[1] else ''}")
 
 
 def write_report(d: Diagnosis, out_dir: str | Path, source: str) -> Path:

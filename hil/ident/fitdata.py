@@ -43,7 +43,7 @@ class SpeedData:
     P: np.ndarray               # (nf, 4, 4) measured plant
     w: np.ndarray               # (nf, 4, 4) sqrt(2/var_T): real residual weight (closed loop)
     frf: Frf                    # the full estimate (all lines)
-    K: np.ndarray               # (nf, 4, 4) the design controller (v = -K y)
+    K: np.ndarray               # (nf, 4, 4) the design controller at this speed (v = -K y)
     S: np.ndarray               # (nf, 4, 4) measured output sensitivity (I + P K)^-1
     dense: np.ndarray | None = None     # positions (in f_hz) of the lines read as Welch images
     image: WelchImage | None = None     # their fine grid and kernel
@@ -51,13 +51,13 @@ class SpeedData:
     dropped_biased: int = 0             # band lines the excitation check dropped (lines, burst)
     band_hz: tuple[float, float] = (0.0, math.inf)   # the analysed band (f_lo, f_hi)
     env_band_hz: tuple[float, float] = (0.0, 0.0)    # the ENV band: every line, Welch images
+    controller: StateSpace | None = None     # the controller the fit assumes here (m -> A)
 
 
 @dataclass(frozen=True)
 class FitData:
     cfg: Config
     speeds: tuple[SpeedData, ...]
-    controller: StateSpace                      # the board's controller the fit assumes (m -> A)
     converter_warnings: tuple[str, ...] = ()    # samples at the ADC's or the DAC's limit
 
     @property
@@ -76,7 +76,7 @@ def prepare(ms: MeasurementSet, cfg: Config, resolution_hz: float = 5.0, f_lo: f
     ``decimate``-th line (the response is smooth there: the fit loses little and runs twice as
     fast)."""
     frfs = estimate_set(ms, resolution_hz)
-    ctrl = discrete_controller_ss(discretize(design_controller(cfg)))   # the design's, 4x4
+    dd = discretize(design_controller(cfg))
     f_hi = excitation_band_hz(ms.fs_hz)[1] if f_hi is None else f_hi   # 0.9 fs/2
     speeds = []
     for fr in frfs:
@@ -95,6 +95,9 @@ def prepare(ms: MeasurementSet, cfg: Config, resolution_hz: float = 5.0, f_lo: f
                              f"frequency lines with a relative uncertainty below "
                              f"{max_rel_sigma:g}: excitation too weak for a diagnosis")
         f, P, var_u = fr.f_hz[use], fr.P[use], var[use]
+        # the board after amb_ctrl_set_speed: the schedule's band at this speed (its notch entry
+        # and its cross feedback)
+        ctrl = discrete_controller_ss(dd, speed_rpm=fr.speed_rpm)
         K = freqresp(ctrl, f)
         dpos = np.flatnonzero(dense[use])
         image = K_fine = None
@@ -109,8 +112,8 @@ def prepare(ms: MeasurementSet, cfg: Config, resolution_hz: float = 5.0, f_lo: f
         speeds.append(SpeedData(fr.speed_rpm, f, P, np.sqrt(2.0 / var_T), fr, K, S,
                                 dpos if dpos.size else None, image, K_fine,
                                 int((band & fr.excitation.biased).sum()), (f_lo, f_hi),
-                                (float(env[0]), float(env[1]))))
-    return FitData(cfg, tuple(speeds), ctrl, converter_warnings(ms, cfg))
+                                (float(env[0]), float(env[1])), ctrl))
+    return FitData(cfg, tuple(speeds), converter_warnings(ms, cfg))
 
 
 def converter_warnings(ms: MeasurementSet, cfg: Config) -> tuple[str, ...]:

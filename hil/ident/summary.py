@@ -207,9 +207,9 @@ def _diagnose_summary(path, cfg: Config, progress: Progress) -> SummaryDiagnosis
             scan = scans[model].get(q.name)
             if scan is not None and math.isfinite(v) and scan.at_limit(v):
                 notes.append(f"{model}: {q.name} = {v:g} Hz is the limit of the fc1 scan "
-                             f"({scan.f_hz[0]:g}-{scan.f_hz[-1]:g} Hz, an octave either side of "
-                             f"the free-free ENV): the band extends beyond it, and its z is a "
-                             f"lower bound")
+                             f"({scan.f_hz[0]:g}-{scan.f_hz[-1]:g} Hz, the analysis's window "
+                             f"around the free-free ENV): the band extends beyond it, and its z "
+                             f"is a lower bound")
     errs["extended"] = float(np.sqrt(np.mean(z_scores(preds["extended"], qs) ** 2)))
     cands = [{k: v for k, v in f.items() if k != "config"} for f in fits]
     limit = {m: [bool(scans[m].get(q.name) is not None and math.isfinite(v)

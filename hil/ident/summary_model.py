@@ -20,7 +20,6 @@ from codegen.errors import InputError
 from codegen.paper import Quantity
 
 from .measurement import _load_toml, resolve_toml
-from .windows import notch_scan_hz
 
 __all__ = ["read_summary", "SummaryModel", "Fc1Scan", "fc1_scan", "z_scores",
            "SUMMARY_WHATS", "NAN_PENALTY"]
@@ -147,7 +146,8 @@ SCAN_CHUNK = 8          # notch centres added per step when a scan walks outward
 @dataclass(frozen=True)
 class Fc1Scan:
     """The flag-branch damping ``z`` over notch centres ``f_hz`` (the board's table step) at one
-    speed; ``limits_hz`` the scan's range (:func:`hil.ident.windows.notch_scan_hz`)."""
+    speed; ``limits_hz`` the scan's range (the analysis's ``band_scan_hz``,
+    :func:`codegen.analysis.windows`)."""
     f_hz: np.ndarray
     z: np.ndarray
     limits_hz: tuple[float, float]
@@ -179,10 +179,11 @@ def fc1_scan(cfg: Config, speed_rpm: float, sampled: bool) -> Fc1Scan:
 
     Starts on the board's table (``notch.table_fc1_hz()``, its step) and walks outwards in the
     same step, ``SCAN_CHUNK`` centres at a time, while the stable run holding the best damping
-    reaches an end, up to :func:`hil.ident.windows.notch_scan_hz`; when no centre of the table
-    is stable the whole scan range is computed. The band is so found at the cost of its own
-    width, for any rotor and table."""
-    lim = notch_scan_hz(cfg)
+    reaches an end, up to the analysis's stable-band window (``band_scan_hz`` of
+    :func:`codegen.analysis.windows`: around the rotor's own ENV, below Nyquist); when no centre
+    of the table is stable the whole window is computed. The band is so found at the cost of its
+    own width, for any rotor and table, on the centres the board can realize."""
+    lim = analysis.windows(cfg).band_scan_hz
     step = cfg.notch.table_fc1_step_hz
 
     def z_of(f: np.ndarray) -> np.ndarray:

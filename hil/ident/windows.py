@@ -1,14 +1,13 @@
 """The frequency windows of the diagnosis, derived from the config's model, so that any rotor
 is read the way the Table 2 rotor is.
 
-Three model frequencies place every window:
+Two model frequencies place the windows of a measurement set:
 
 * the ENV whirl branches of the free rotor at the speed (eq. 6 alone; at standstill both are
   the free-free ENV of :func:`codegen.analysis.free_rotor_env_pole`), the backward one falling
   and the forward one rising with speed;
 * the loop's forward nutation at the speed (:func:`codegen.analysis.whirl_modes`), the
-  lightly damped rigid-body peak below the ENV at speed;
-* the board's notch table range (``notch.table_fc1_min_hz .. table_fc1_max_hz``).
+  lightly damped rigid-body peak below the ENV at speed.
 
 Windows:
 
@@ -19,11 +18,10 @@ Windows:
 * :func:`env_peak_band_hz`, where the closed-loop ENV peak is looked for: the ENV band above the
   nutation (``NUTATION_CLEARANCE`` times its frequency), so a lightly damped nutation near the
   top speed is never read as the ENV.
-* :func:`notch_scan_hz`, the notch centres a scan for stable and optimum fc1 bands may visit:
-  ``NOTCH_SCAN_OCTAVES`` either side of the free-free ENV together with the board's table,
-  below Nyquist (``fc1 * omega2_ratio < fs/2``). A notch well below the ENV still acts on it as
-  a phase lead (eq. 7 with the default Q, k: 16 deg per grade an octave below), so a band may
-  reach a limit: the summary then says that the band extends beyond the scan.
+
+The notch-centre scans (the stable and the optimum fc1 band) use the analysis's own window,
+:func:`codegen.analysis.windows` (``band_scan_hz``: around the free-free ENV, below Nyquist),
+so a band means the same in ``analyze`` and in ``diagnose``.
 """
 from __future__ import annotations
 
@@ -37,16 +35,9 @@ from codegen.model import eq6_matrices
 
 from .candidates import KK_RANGE
 
-__all__ = ["env_branches_hz", "env_band_hz", "env_peak_band_hz", "notch_scan_hz",
-           "NUTATION_CLEARANCE", "NOTCH_SCAN_OCTAVES"]
+__all__ = ["env_branches_hz", "env_band_hz", "env_peak_band_hz", "NUTATION_CLEARANCE"]
 
 NUTATION_CLEARANCE = 1.1     # the ENV peak is looked for above 1.1x the loop's forward nutation
-NOTCH_SCAN_OCTAVES = 1.0     # fc1 scans reach this many octaves either side of the free-free ENV
-
-
-def free_env_hz(cfg: Config) -> float:
-    """The free-free ENV frequency at standstill, Hz (:func:`codegen.analysis.free_rotor_env_pole`)."""
-    return free_rotor_env_pole(cfg).imag / (2 * math.pi)
 
 
 def env_branches_hz(cfg: Config, speed_rpm: float, kk_Nm_per_rad: float | None = None
@@ -83,13 +74,3 @@ def env_peak_band_hz(cfg: Config, speed_rpm: float) -> tuple[float, float]:
     if nut is not None:
         lo = max(lo, NUTATION_CLEARANCE * nut.freq_hz)
     return lo, hi
-
-
-def notch_scan_hz(cfg: Config) -> tuple[float, float]:
-    """The notch centres (Hz) a stable- or optimum-band scan may visit (see the module doc)."""
-    f0 = free_env_hz(cfg)
-    n = cfg.notch
-    lo = min(n.table_fc1_min_hz, f0 * 2.0 ** -NOTCH_SCAN_OCTAVES)
-    hi = max(n.table_fc1_max_hz, f0 * 2.0 ** NOTCH_SCAN_OCTAVES)
-    top = (1.0 - 1e-6) * cfg.controller.fs_hz / 2 / n.omega2_ratio
-    return lo, min(hi, top)
