@@ -50,7 +50,7 @@ def run() -> None:
         err = float(np.abs(H1 - H2).max() / np.abs(H1).max())
         # the fit's inner step (model responses and residual at new configs) with the BLAS
         # threads numpy starts with, then held to one thread
-        kks = design.rotor.kk_Nm_per_rad * np.linspace(0.9, 1.1, 12)
+        kks = design.rotor.kk_Nm_per_rad * np.linspace(0.9, 1.1, 6)
 
         def evals():
             cache = PlantCache(res.data)             # a new cache: every config evaluated
