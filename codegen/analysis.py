@@ -57,7 +57,8 @@ __all__ = [
     "first_unstable_speed", "stable_run",
 ]
 
-GROUPS = ("env", "tilt", "translation", "notch", "pid", "amplifier", "delay", "second_mode")
+GROUPS = ("env", "tilt", "translation", "notch", "pid", "amplifier", "delay", "second_mode",
+          "sensor_filter", "eddy_current")
 _ENV_FAMILY_SHARE = 0.5          # env + notch participation for membership in the ENV family
 _TILT_SHARE = 0.3                # tilt participation of a rigid-body whirl mode
 _WHIRL_MIN_RAD_S = 2 * math.pi * 0.5   # a whirl oscillates (above 0.5 Hz)
@@ -300,6 +301,19 @@ assert {n for x, (y, _) in _ROTOR_X.items() for n in (x, y)} == set(ROTOR_STATES
 # Channels: xa/xb are the x plane, ya/yb their y-plane partners (codegen.model.CHANNELS order).
 _X_CH, _Y_CH = CHANNELS[:2], CHANNELS[2:]
 _COIL = {f"i_coil_{x}_A": (f"i_coil_{y}_A", "amplifier") for x, y in zip(_X_CH, _Y_CH)}
+# the other per-channel path states of codegen.model (eddy-current lags, sensor filter): the
+# partner's name has the y channel in place of the x channel
+_PATH_GROUPS = (("eddy", "eddy_current"), ("sf", "sensor_filter"))
+
+
+def _path_partner(name: str) -> tuple[str, str] | None:
+    """(y-plane partner, group) of a per-channel path state named ``<kind>..._<ch>_<unit>``."""
+    for prefix, group in _PATH_GROUPS:
+        if name.startswith(prefix):
+            for x, y in zip(_X_CH, _Y_CH):
+                if f"_{x}_" in name:
+                    return name.replace(f"_{x}_", f"_{y}_"), group
+    return None
 
 
 @dataclass(frozen=True)
@@ -326,6 +340,7 @@ def _layout(plant: StateSpace, ctrl: StateSpace) -> _Layout:
     n_phys = plant.n_states if line is None else line.n_physical
     pos = {n: i for i, n in enumerate(plant.states[:n_phys])}
     known = {**_ROTOR_X, **_COIL}
+    known.update({n: pg for n in plant.states[:n_phys] if (pg := _path_partner(n)) is not None})
     partners = {y for y, _ in known.values()}
     for i, n in enumerate(plant.states[:n_phys]):
         if n in partners:

@@ -20,7 +20,7 @@ from .errors import ConfigError
 
 __all__ = [
     "Config", "Rotor", "Bearing", "Controller", "Notch", "Effects", "Schedule", "Uncertainty",
-    "Synthesis", "DesignSource", "ConfigError", "table_index", "MAX_BANDS", "MIN_SPEED_FACTOR",
+    "Synthesis", "DesignSource", "Disturbance", "ConfigError", "table_index", "MAX_BANDS", "MIN_SPEED_FACTOR",
     "default_config", "default_config_text", "load_config", "config_from_dict", "to_toml",
     "with_overrides", "parse_override", "config_hash", "paper_design", "BUILTINS",
 ]
@@ -124,6 +124,8 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         "second_mode_hz": Spec(float, lo=0.0, hi=1e6),
         "second_mode_damping_ratio": Spec(float, lo=0.0, hi=1.0),
         "second_mode_gain_per_kg": Spec(float, lo=-1e6, hi=1e6),
+        "sensor_filter_hz": Spec(float, lo=0.0, hi=1e7),
+        "eddy_current_hz": Spec(float, lo=0.0, hi=1e9),
     },
     "schedule": {
         "band_edges_rpm": Spec(tuple, lo=0.0, hi=1e6, min_len=2, max_len=MAX_BANDS + 1),
@@ -146,6 +148,10 @@ SCHEMA: dict[str, dict[str, Spec]] = {
     "design": {
         "method": Spec(str, choices=("manual", "synthesized")),
         "model_hash": Spec(str),
+    },
+    "disturbance": {
+        "unbalance_kgm": Spec(float, lo=0.0, hi=1.0),
+        "runout_m": Spec(float, lo=0.0, hi=1e-3),
     },
 }
 
@@ -238,6 +244,17 @@ class Effects:
     second_mode_hz: float
     second_mode_damping_ratio: float
     second_mode_gain_per_kg: float
+    sensor_filter_hz: float = 0.0
+    eddy_current_hz: float = 0.0
+
+
+@dataclass(frozen=True)
+class Disturbance:
+    """What a spinning rotor adds to a measurement (the rig uses it; every model ignores it):
+    a static unbalance ``m e`` (kg m: the forward 1X force ``m e Omega^2``, half at each bearing)
+    and sensor runout (m: this amplitude at 1X and half of it at 2X in each reading)."""
+    unbalance_kgm: float = 0.0
+    runout_m: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -294,7 +311,8 @@ class DesignSource:
 
 SECTION_TYPES = {"rotor": Rotor, "bearing": Bearing, "controller": Controller,
                  "notch": Notch, "effects": Effects, "schedule": Schedule,
-                 "uncertainty": Uncertainty, "synthesis": Synthesis, "design": DesignSource}
+                 "uncertainty": Uncertainty, "synthesis": Synthesis, "design": DesignSource,
+                 "disturbance": Disturbance}
 
 
 @dataclass(frozen=True)
@@ -308,6 +326,7 @@ class Config:
     uncertainty: Uncertainty
     synthesis: Synthesis
     design: DesignSource
+    disturbance: Disturbance = Disturbance()
 
     def to_dict(self) -> dict[str, dict[str, Any]]:
         return {name: dataclasses.asdict(getattr(self, name)) for name in SECTION_TYPES}
@@ -451,6 +470,12 @@ def _cross_check(cfg: Config, where: str) -> None:
     if u.kv_factor_min > u.kv_factor_max:
         raise ConfigError(f"{where}uncertainty.kv_factor_min = {u.kv_factor_min:g} must be <= "
                           f"uncertainty.kv_factor_max = {u.kv_factor_max:g}")
+    if 0.0 < e.sensor_filter_hz < 1.0:
+        raise ConfigError(f"{where}effects.sensor_filter_hz = {e.sensor_filter_hz:g}: a sensor "
+                          f"filter below 1 Hz is not a sensor; allowed 0 (none) or >= 1 Hz")
+    if 0.0 < e.eddy_current_hz < 1.0:
+        raise ConfigError(f"{where}effects.eddy_current_hz = {e.eddy_current_hz:g}: allowed 0 "
+                          f"(none) or >= 1 Hz")
     if e.second_mode_hz == 0.0 and e.second_mode_gain_per_kg != 0.0:
         raise ConfigError(f"{where}effects.second_mode_gain_per_kg = {e.second_mode_gain_per_kg:g} "
                           f"needs effects.second_mode_hz > 0")

@@ -12,10 +12,14 @@ Conventions (docs/conventions.md)
 * Inputs: the bearing forces ``[f_xa, f_xb, f_ya, f_yb]`` (N); outputs: the sensor displacements
   ``[x_xa, x_xb, x_ya, x_yb]`` (m). Bearing/sensor ``a`` sits at +lm/+ls on z, ``b`` at -lm/-ls.
 * Actuator: ``f_j = ki * i_coil_j + kx * x_bearing_j``; the coil current follows the command
-  through a first-order amplifier lag with corner ``amplifier_bandwidth_hz``.
+  through a first-order amplifier lag with corner ``amplifier_bandwidth_hz``. With
+  ``effects.eddy_current_hz`` the force-producing current lags the coil current as
+  ``1 / (1 + sqrt(j w / w_e))`` (:mod:`codegen.eddy`, a rational approximation).
+* Sensors: with ``effects.sensor_filter_hz`` each reading passes a second-order Butterworth
+  low-pass (the sensor electronics).
 * State layout: the rotor's states (12, or 16 with the second mode) come first; every state
-  after them (amplifier currents, and any per-channel effect) is per channel, in blocks of four
-  in channel order, and so is the sampled plant's delay line. :func:`symmetric_split` relies on
+  after them (amplifier currents, eddy-current lags, sensor filter) is per channel, in blocks
+  of four in channel order, and so is the sampled plant's delay line. :func:`symmetric_split` relies on
   it (and checks it numerically).
 * Timing: the command computed from sample k is held (ZOH) over ``[t_{k+d}, t_{k+d+1})``,
   ``d = compute_delay_samples``, then delayed by ``effects.delay_s``. The sampled-data plant
@@ -31,12 +35,14 @@ import numpy as np
 from scipy.linalg import expm
 
 from .config import Config, Effects, Rotor
+from .eddy import eddy_lags
 from .lti import DelayLine, StateSpace
 
 __all__ = [
     "CHANNELS", "ROTOR_STATES", "SENSOR_OUTPUTS", "FORCE_INPUTS", "StateSpace",
     "rpm_to_rad_s", "kk_at_speed", "rotor_model", "eq6_matrices", "continuous_plant",
     "sampled_plant", "loop_delay_s", "hold_integrals", "ModalPlant", "symmetric_split",
+    "actuator_path", "sensor_path",
 ]
 
 CHANNELS = ("xa", "xb", "ya", "yb")
@@ -144,30 +150,98 @@ def rotor_model(cfg: Config, speed_rpm: float, effects: bool = True) -> tuple[St
     return ss, Cb
 
 
+def _siso_blocks(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: float):
+    """A SISO system (one channel) as the four identical channels: the state ``j`` of channel
+    ``c`` is state ``4 j + c`` (blocks of four in channel order, the module's layout)."""
+    eye = np.eye(4)
+    return np.kron(A, eye), np.kron(B, eye), np.kron(C, eye), D * eye
+
+
+def actuator_path(cfg: Config, effects: bool = True, amplifier: bool = True):
+    """One channel's path from the command current to the force-producing current, SISO:
+    ``(A, B, C, D, state_names)`` with names holding ``{c}`` for the channel.
+
+    The amplifier's first-order lag (corner ``bearing.amplifier_bandwidth_hz``; the coil current
+    is its state) and, with ``effects.eddy_current_hz > 0``, the eddy-current lag
+    ``1 / (1 + sqrt(j w / w_e))`` in the rational form of :mod:`codegen.eddy` (lag states
+    ``z_k' = p_k (i_coil - z_k)``, the effective current ``D i_coil + sum g_k z_k``)."""
+    A = np.zeros((0, 0))
+    B = np.zeros((0, 1))
+    C = np.zeros((1, 0))
+    D = 1.0
+    names: list[str] = []
+    if amplifier:
+        wa = 2.0 * math.pi * cfg.bearing.amplifier_bandwidth_hz
+        A, B, C, D = np.array([[-wa]]), np.array([[wa]]), np.array([[1.0]]), 0.0
+        names = ["i_coil_{c}_A"]
+    fe = cfg.effects.eddy_current_hz if effects else 0.0
+    if fe > 0.0:
+        p, g, De = eddy_lags(fe, cfg.controller.fs_hz)
+        n0, k = A.shape[0], len(p)
+        # the lags take the coil current (C, D of the path so far) as their input
+        A2 = np.zeros((n0 + k, n0 + k))
+        A2[:n0, :n0] = A
+        A2[n0:, :n0] = p[:, None] * C
+        A2[n0:, n0:] = -np.diag(p)
+        B2 = np.vstack([B, p[:, None] * D])
+        C2 = np.hstack([De * C, g[None, :]])
+        A, B, C, D = A2, B2, C2, De * D
+        names = names + [f"eddy{j}_{{c}}_A" for j in range(k)]
+    return A, B, C, D, names
+
+
+def sensor_path(cfg: Config, effects: bool = True):
+    """One channel's sensor electronics, SISO from the displacement at the sensor to the
+    reading: ``(A, B, C, D, state_names)``. With ``effects.sensor_filter_hz > 0`` a
+    second-order Butterworth low-pass ``wc^2 / (s^2 + sqrt(2) wc s + wc^2)`` (states: the
+    filtered reading and its rate); otherwise a wire (no states)."""
+    fc = cfg.effects.sensor_filter_hz if effects else 0.0
+    if fc <= 0.0:
+        return np.zeros((0, 0)), np.zeros((0, 1)), np.zeros((1, 0)), 1.0, []
+    wc = 2.0 * math.pi * fc
+    A = np.array([[0.0, 1.0], [-wc * wc, -math.sqrt(2.0) * wc]])
+    B = np.array([[0.0], [wc * wc]])
+    C = np.array([[1.0, 0.0]])
+    return A, B, C, 0.0, ["sf_{c}_m", "sfdot_{c}_m_per_s"]
+
+
 def continuous_plant(cfg: Config, speed_rpm: float, effects: bool = True,
                      amplifier: bool = True) -> StateSpace:
     """Rotor + actuator (+ amplifier): coil-current command (A) in, sensor displacement (m) out.
 
-    The plant is open-loop unstable (the bearings' negative stiffness ``kx``).
+    The plant is open-loop unstable (the bearings' negative stiffness ``kx``). States: the
+    rotor's, then per channel (blocks of four in channel order) the actuator path's
+    (:func:`actuator_path`: the amplifier's coil current, the eddy-current lags) and the sensor
+    path's (:func:`sensor_path`: the sensor filter). ``amplifier=False``: the command is the
+    coil current (no amplifier lag; the eddy currents stay).
     """
     rot, Cb = rotor_model(cfg, speed_rpm, effects)
     b = cfg.bearing
-    A = rot.A + b.kx_N_per_m * rot.B @ Cb
-    if not amplifier:
-        return StateSpace(A, b.ki_N_per_A * rot.B, rot.C, np.zeros((4, 4)), rot.states,
-                          CURRENT_INPUTS, SENSOR_OUTPUTS)
-    n = rot.n_states
-    wa = 2.0 * math.pi * b.amplifier_bandwidth_hz
-    Af = np.zeros((n + 4, n + 4))
-    Af[:n, :n] = A
-    Af[:n, n:] = b.ki_N_per_A * rot.B
-    Af[n:, n:] = -wa * np.eye(4)
-    Bf = np.zeros((n + 4, 4))
-    Bf[n:, :] = wa * np.eye(4)
-    Cf = np.zeros((4, n + 4))
-    Cf[:, :n] = rot.C
-    states = rot.states + tuple(f"i_coil_{c}_A" for c in CHANNELS)
-    return StateSpace(Af, Bf, Cf, np.zeros((4, 4)), states, CURRENT_INPUTS, SENSOR_OUTPUTS)
+    Ar = rot.A + b.kx_N_per_m * rot.B @ Cb
+    Br = b.ki_N_per_A * rot.B
+    aA, aB, aC, aD = _siso_blocks(*actuator_path(cfg, effects, amplifier)[:4])
+    a_names = actuator_path(cfg, effects, amplifier)[4]
+    sA, sB, sC, sD = _siso_blocks(*sensor_path(cfg, effects)[:4])
+    s_names = sensor_path(cfg, effects)[4]
+    n, na, ns = rot.n_states, aA.shape[0], sA.shape[0]
+    N = n + na + ns
+    A = np.zeros((N, N))
+    Bf = np.zeros((N, 4))
+    Cf = np.zeros((4, N))
+    r, a, s_ = slice(0, n), slice(n, n + na), slice(n + na, N)
+    # rotor driven by the force-producing current ki (aC z + aD v)
+    A[r, r] = Ar
+    A[r, a] = Br @ aC
+    Bf[r] = Br @ aD
+    A[a, a] = aA
+    Bf[a] = aB
+    # sensor electronics read the rotor's sensor displacement
+    A[s_, s_] = sA
+    A[s_, r] = sB @ rot.C
+    Cf[:, s_] = sC
+    Cf[:, r] = sD @ rot.C
+    states = rot.states + tuple(name.format(c=c) for name in a_names + s_names for c in CHANNELS)
+    return StateSpace(A, Bf, Cf, np.zeros((4, 4)), states, CURRENT_INPUTS, SENSOR_OUTPUTS)
 
 
 def loop_delay_s(cfg: Config, effects: bool = True) -> float:

@@ -115,6 +115,11 @@ FREE_KEYS = {"notch": ("fc1_hz", "grades", "q_factor", "feedback_k", "omega2_rat
              "schedule": None, "design": None}
 
 
+#: Effects that enter :func:`model_hash` only when set (nonzero): added to the schema after
+#: synthesized designs were shipped with their hashes.
+HASHED_WHEN_SET = ("sensor_filter_hz", "eddy_current_hz")
+
+
 def model_hash(cfg: Config) -> str:
     """Hash of what the synthesis depends on: the rotor, bearing, board, effects, uncertainty
     set and goal, the notch table's grid; not the controller keys it chooses (:data:`FREE_KEYS`).
@@ -127,6 +132,12 @@ def model_hash(cfg: Config) -> str:
         else:
             for k in keys:
                 d[sec].pop(k)
+    # not model inputs: the rig's disturbance (every model ignores it); effects added after
+    # hashes were shipped enter only when present, so an absent one keeps every shipped hash
+    d.pop("disturbance", None)
+    for k in HASHED_WHEN_SET:
+        if d["effects"].get(k) == 0.0:
+            d["effects"].pop(k)
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
 
 

@@ -18,6 +18,8 @@ negative_stiffness     bearing.kx_N_per_m                          0 .. 3x
 current_gain           bearing.ki_N_per_A                          0.3x .. 3x (log)
 second_mode            effects.second_mode_hz, _damping_ratio,     50 Hz .. 0.98 fs/2,
                        _gain_per_kg                                1e-4 .. 0.3, +-20 1/kg
+sensor_filter          effects.sensor_filter_hz                    500 Hz .. none (1 kHz/fc)
+eddy_current           effects.eddy_current_hz                     200 Hz .. none (sqrt(1 kHz/fe))
 =====================  ==========================================  =========================
 """
 from __future__ import annotations
@@ -38,7 +40,8 @@ __all__ = ["Candidate", "candidates", "CAUSES", "SEPARATING_DATA", "fmt_params",
 KK_RANGE = (0.4, 2.5)
 
 CAUSES = ("delay", "amplifier_bandwidth", "env_stiffness", "env_damping", "disk_polar_inertia",
-          "speed_softening", "negative_stiffness", "current_gain", "second_mode")
+          "speed_softening", "negative_stiffness", "current_gain", "second_mode", "sensor_filter",
+          "eddy_current")
 
 
 @dataclass(frozen=True)
@@ -168,7 +171,45 @@ def candidates(cfg: Config) -> tuple[Candidate, ...]:
                          (math.log(50.0), math.log(1e-4), -20.0),
                          (math.log(fmax), math.log(0.3), 20.0),
                          (), False, sm_apply, sm_to_x, sm_from_x))
+    # a low-pass in the sensor path: its phase lag well below the corner is sqrt(2) f / fc, so
+    # the fit variable is 1 kHz / fc (0: no filter)
+    out.append(_corner("sensor_filter", "sensor_filter_hz", e.sensor_filter_hz, 500.0, 1.0,
+                       (50e3, 20e3, 12e3, 8e3, 6e3, 4.5e3, 3.5e3, 2.5e3, 1.8e3, 1.2e3, 800.0)))
+    # eddy currents: the force loses 1 - H ~ sqrt(j f / fe) well below the corner, so the fit
+    # variable is sqrt(1 kHz / fe) (0: none)
+    out.append(_corner("eddy_current", "eddy_current_hz", e.eddy_current_hz, 200.0, 0.5,
+                       (1e6, 3e5, 1e5, 5e4, 2.5e4, 1.2e4, 6e3, 3e3, 1.5e3, 700.0, 350.0)))
     return tuple(out)
+
+
+_CORNER_REF_HZ = 1000.0
+
+
+def _corner(cause: str, key: str, nom_hz: float, lo_hz: float, power: float,
+            grid_hz: tuple[float, ...]) -> Candidate:
+    """An ``[effects]`` corner frequency whose value 0 means "absent" (a sensor filter, eddy
+    currents), fitted in ``x = (1 kHz / f)^power``: the effect grows from x = 0 (absent, the
+    null value on the bound: one-sided) and is near-linear in x while small. ``lo_hz`` is the
+    lowest corner tried; a corner above what the config accepts is the effect absent."""
+    top = SCHEMA["effects"][key].hi
+    x_min = (_CORNER_REF_HZ / top) ** power
+
+    def to_x(v):
+        f = float(v[0])
+        return ((_CORNER_REF_HZ / f) ** power if f > 0 else 0.0,)
+
+    def from_x(x):
+        x0 = float(x[0])
+        return (_CORNER_REF_HZ / x0 ** (1.0 / power) if x0 > x_min else 0.0,)
+
+    x_hi = (_CORNER_REF_HZ / lo_hz) ** power
+    x_nom = to_x((nom_hz,))[0]
+    grid = {0.0} | {to_x((g,))[0] for g in grid_hz}
+    if nom_hz > 0:
+        grid |= {x_nom * (1.0 + 0.05 * k) for k in range(-8, 9)}
+    grid = sorted(g for g in grid if 0.0 <= g <= x_hi)
+    return Candidate(cause, (key,), (float(nom_hz),), (0.0,), (x_hi,), tuple((g,) for g in grid),
+                     nom_hz == 0.0, _one("effects", key), to_x, from_x)
 
 
 #: What would separate two candidates that fit the same data equally well.
@@ -188,6 +229,22 @@ SEPARATING_DATA = {
         "compliance, ki scales the whole response",
     frozenset({"env_damping", "second_mode"}):
         "finer frequency resolution around the ENV (longer records)",
+    frozenset({"delay", "sensor_filter"}):
+        "coherent plant data near the filter corner: a delay keeps the magnitude, the filter "
+        "rolls it off (-3 dB at its corner, then -40 dB per decade)",
+    frozenset({"delay", "eddy_current"}):
+        "plant data over a wide band: eddy currents lose magnitude as sqrt(f) from low "
+        "frequencies and their lag saturates at 45 deg, a delay's lag grows with f at a flat "
+        "magnitude",
+    frozenset({"amplifier_bandwidth", "sensor_filter"}):
+        "coherent plant data near and above the corner: a first-order lag falls by 20 dB per "
+        "decade, the second-order filter by 40",
+    frozenset({"amplifier_bandwidth", "eddy_current"}):
+        "low-frequency plant data: the eddy-current loss starts as sqrt(f), far below the "
+        "amplifier's corner, where a first-order lag loses nothing",
+    frozenset({"sensor_filter", "eddy_current"}):
+        "plant data over a wide band: the filter's lag grows as f, the eddy currents' as "
+        "sqrt(f) and with a magnitude loss from low frequencies",
 }
 
 

@@ -129,11 +129,10 @@ def make_excitation(kind: str, n: int, fs_hz: float, channels: tuple[int, ...], 
 
 
 def design_from_truth(true_cfg: Config) -> Config:
-    """The default design config of a truth: the same config with ``[effects]`` absent."""
-    d = default_config().effects
-    return true_cfg.replace(effects={k: getattr(d, k) for k in
-                                     ("delay_s", "kk_drop_at_rated", "second_mode_hz",
-                                      "second_mode_damping_ratio", "second_mode_gain_per_kg")})
+    """The default design config of a truth: the same config with ``[effects]`` absent and no
+    ``[disturbance]`` (the design knows neither)."""
+    d = default_config().to_dict()
+    return true_cfg.replace(effects=d["effects"], disturbance=d["disturbance"])
 
 
 @dataclass(frozen=True)
