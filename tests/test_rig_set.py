@@ -52,9 +52,11 @@ def test_set_layout_and_columns(rig_set):
         n = len(d["t_s"])
         assert n == 10000
         assert np.allclose(d["t_s"], np.arange(n) / meta["fs_hz"], rtol=0, atol=1e-12)
-    # nothing else left behind (no temp files)
+    # nothing else left behind (no temp files): the runs and the controller's files
+    ctrl = meta["controller"]
     assert sorted(p.name for p in rig_set.iterdir()) == sorted(
-        ["measurement.toml"] + [r["file"] for r in meta["run"]])
+        ["measurement.toml", ctrl["coefficients"], ctrl["config"]]
+        + [r["file"] for r in meta["run"]])
 
 
 def test_set_reads_back_with_the_measurement_reader(rig_set):

@@ -1,5 +1,5 @@
-"""The decision on a measurement set: the nominal model, every candidate fitted, the selection,
-the diagnosis object and its JSON (docs/formats.md).
+"""The decision on a measurement set: the nominal model, every candidate fitted, the pairs, the
+selection, the diagnosis object and its JSON (docs/formats.md).
 
 Metric (``metric`` in the JSON)
 -------------------------------
@@ -11,25 +11,33 @@ that is right gives ``E[error^2] = 1``.
 
 Selection
 ---------
-Every candidate is fitted (:mod:`hil.ident.fit`, which also says when a candidate is
-*significant*). The decision:
+Every candidate is fitted alone (:mod:`hil.ident.fit`, which says when a fit *improves* on the
+nominal model). A fit is *supported by the data* (the ``significant`` column) when it improves
+on the nominal model, fits within the noise (``error^2 <= FIT_TOL``), has no parameter on a
+bound of its range, and is within ``TIE_MARGIN`` of the best BIC of such fits: a candidate that
+absorbs part of a large effect improves on the nominal model but is rejected by the data (its
+misfit, or a far better one beside it). The decision:
 
-* ``none``: no candidate is significant and the nominal model fits within the noise
-  (``error_nominal^2 <= FIT_TOL``).
-* the best significant candidate, when it fits within the noise (``error^2 <= FIT_TOL``).
-* ``unexplained`` otherwise: no candidate is significant but the nominal model misfits, or the
-  best candidate still leaves a residual beyond the noise (two effects at once, an effect not in
-  the list). The JSON then carries ``best_candidate`` and a ``warnings`` entry with the residual.
-  A forward step then fits the best cause jointly with each other significant one-parameter
-  cause; the best pair is reported under ``combination``. If it fits within the noise, ``parameters``,
-  ``error_extended`` and ``extended.toml`` are the pair's (a warning says so); otherwise they are
-  the best single candidate's (a better model than the nominal one, flagged as incomplete).
+* the best supported single cause; the other supported ones are ties, reported with the data
+  that would separate them (:data:`hil.ident.candidates.SEPARATING_DATA`);
+* ``none``: nothing improves and the nominal model fits within the noise;
+* otherwise, when no single cause fits, the pairs: anchored on the ``PAIR_ANCHORS`` best
+  improving singles, every other cause screened on top of the anchor's fit and the
+  ``PAIR_FITS`` best fitted jointly (:func:`hil.ident.fit.fit_pair`). A pair is supported when
+  it fits within the noise, has no parameter on a bound, and improves on each of its members
+  alone by the tests of :mod:`hil.ident.fit` (both causes are needed); the cause is then the
+  best supported pair (``"delay+env_stiffness"``, names in the table's order) with both
+  parameters, the other supported pairs within ``TIE_MARGIN`` its ties;
+* ``unexplained``: no single cause and no pair explains the data (an effect outside the list,
+  or more than two). ``parameters``, ``error_extended`` and ``extended.toml`` are then the best
+  improving single's (a better model than the nominal one, flagged as incomplete), the JSON
+  carries ``best_candidate``, the best pair under ``combination`` and a ``warnings`` entry.
 
-Candidates within ``TIE_MARGIN`` of the best BIC are reported as ties, with the data that would
-separate them (:data:`hil.ident.candidates.SEPARATING_DATA`).
+``uncertainty`` holds the one-sigma of every reported parameter (:mod:`hil.ident.fit`).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from dataclasses import dataclass, field
@@ -40,11 +48,12 @@ from codegen.progress import Progress
 
 from .candidates import SEPARATING_DATA, candidates, fmt_params
 from .checks import controller_check, design_effect, env_comparison
-from .fit import CandidateFit, best_combination, fit_candidate
+from .fit import (BIC_MARGIN, REL_FLOOR, CandidateFit, fit_candidate, fit_pair, lr_threshold,
+                  pair_name, pair_start)
 from .fitdata import FitData
 from .response import PlantCache, chi2_of
 
-__all__ = ["Diagnosis", "decide", "METRIC", "FIT_TOL", "TIE_MARGIN"]
+__all__ = ["Diagnosis", "decide", "METRIC", "FIT_TOL", "TIE_MARGIN", "PAIR_ANCHORS", "PAIR_FITS"]
 
 METRIC = ("sqrt(chi2/dof) of the complex closed-loop residual S_meas (P_meas - P_model) "
           "Si_model = T_meas - T_model (excitation -> sensor with the design controller, from the "
@@ -52,6 +61,8 @@ METRIC = ("sqrt(chi2/dof) of the complex closed-loop residual S_meas (P_meas - P
           "lines) normalized by its standard uncertainty; 1 = within the noise")
 FIT_TOL = 1.25          # error^2 up to this counts as "within the noise"
 TIE_MARGIN = 10.0
+PAIR_ANCHORS = 2        # pairs are anchored on this many best improving single causes ...
+PAIR_FITS = 3           # ... each with this many best-screened second causes fitted jointly
 
 
 @dataclass
@@ -73,26 +84,33 @@ class Diagnosis:
     env: list[dict[str, Any]] = field(default_factory=list)
     design_effect: dict[str, Any] = field(default_factory=dict)
     combination: CandidateFit | None = None
+    uncertainty: dict[str, float] = field(default_factory=dict)
+    pairs: list[CandidateFit] = field(default_factory=list)
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {
             "cause": self.cause, "parameters": self.parameters,
+            "uncertainty": self.uncertainty,
             "error_nominal": self.error_nominal, "error_extended": self.error_extended,
             "gain": self.gain, "metric": METRIC,
-            "candidates": [{"cause": c.cause, "parameters": c.parameters, "error": c.error,
-                            "score": c.bic, "delta_chi2": c.lr, "significant": c.significant}
-                           for c in self.candidates],
+            "candidates": [_fit_json(c) for c in self.candidates],
         }
+        if self.pairs:
+            out["pairs"] = [_fit_json(c) for c in self.pairs]
         if self.best is not None and self.cause == "unexplained":
             out["best_candidate"] = self.best.cause
         if self.combination is not None:
             out["combination"] = {"causes": self.combination.cause.split("+"),
                                   "parameters": self.combination.parameters,
-                                  "error": self.combination.error, "score": self.combination.bic}
+                                  "uncertainty": self.combination.uncertainty,
+                                  "error": self.combination.error, "score": self.combination.bic,
+                                  "significant": self.combination.significant}
         if self.ties:
             out["ties"] = self.ties
         if self.warnings:
             out["warnings"] = self.warnings
+        if self.data.board is not None:
+            out["board"] = self.data.board.to_json()
         out["speeds_rpm"] = [s.speed_rpm for s in self.data.speeds]
         out["n_lines"] = int(sum(len(s.f_hz) for s in self.data.speeds))
         out["controller_check"] = self.controller_check
@@ -103,11 +121,72 @@ class Diagnosis:
         return out
 
 
+def _fit_json(c: CandidateFit) -> dict[str, Any]:
+    return {"cause": c.cause, "parameters": c.parameters, "uncertainty": c.uncertainty,
+            "error": c.error, "score": c.bic, "delta_chi2": c.lr, "improves": c.improves,
+            "significant": c.significant, "at_bound": list(c.at_bound)}
+
+
+def _fits(f: CandidateFit) -> bool:
+    return f.error ** 2 <= FIT_TOL and not f.at_bound
+
+
+def _supported(fits: list[CandidateFit]) -> list[CandidateFit]:
+    """The fits the data support (module doc), best first."""
+    ok = sorted((f for f in fits if f.improves and _fits(f)), key=lambda f: f.bic)
+    return [f for f in ok if f.bic - ok[0].bic < TIE_MARGIN] if ok else []
+
+
+def _needs_both(pair: CandidateFit, members: list[CandidateFit], N: int) -> bool:
+    """The pair improves on each member alone (tests of hil.ident.fit)."""
+    for m in members:
+        lr = m.chi2 - pair.chi2
+        if not (lr > lr_threshold(False, pair.n_params - m.n_params)
+                and m.bic - pair.bic > BIC_MARGIN and lr > REL_FLOOR * N):
+            return False
+    return True
+
+
+def _search_pairs(fits: list[CandidateFit], cache: PlantCache, chi2_nom: float, cfg: Config,
+                  progress: Progress) -> list[CandidateFit]:
+    """The pairs worth fitting, fitted jointly and marked supported (module doc).
+
+    Each of the ``PAIR_ANCHORS`` best improving singles is an anchor: every other cause is
+    screened on top of the anchor's fit (the best point of its grid, :func:`pair_start`) and
+    the ``PAIR_FITS`` best screened pairs are fitted jointly. The second mode (three
+    parameters, an expensive start) joins only when its own fit improves without a parameter
+    at a bound."""
+    by_name = {c.cause: c for c in candidates(cfg)}
+    single = {f.cause: f for f in fits}
+    anchors = [f for f in fits if f.improves][:PAIR_ANCHORS]
+    N = cache.data.n_real
+    done: dict[str, CandidateFit] = {}
+    for ia, fa in enumerate(anchors):
+        screened = []
+        for fb in fits:
+            if fb.cause == fa.cause or pair_name((fa.cause, fb.cause)) in done:
+                continue
+            if fb.cause == "second_mode" and not (fb.improves and not fb.at_bound):
+                continue
+            progress.update(f"screening pairs with {fa.cause}: {fb.cause}", force=True)
+            c, start = pair_start(by_name[fa.cause], fa, by_name[fb.cause], cache)
+            screened.append((c, fb.cause, start))
+        screened.sort(key=lambda t: t[0])
+        for k, (_, name_b, start) in enumerate(screened[:PAIR_FITS]):
+            progress.update(f"fitting the pair {pair_name((fa.cause, name_b))}", k + 1,
+                            min(PAIR_FITS, len(screened)), force=True)
+            pf = fit_pair(by_name[fa.cause], fa, by_name[name_b], cache, chi2_nom, start)
+            ok = pf.improves and _fits(pf) and _needs_both(pf, [fa, single[name_b]], N)
+            done[pf.cause] = dataclasses.replace(pf, significant=ok)
+    return sorted(done.values(), key=lambda f: f.bic)
+
+
 def decide(data: FitData, with_design_effect: bool = True, t0: float | None = None,
            progress: Progress | None = None) -> Diagnosis:
-    """Fit every candidate to prepared data and decide (see the module doc). ``t0``: the
-    ``time.perf_counter()`` the diagnosis started at (default now), for ``fit_time_s``;
-    ``progress``: where to report the stages (default: quiet)."""
+    """Fit every candidate (and, when no single one explains the data, the pairs) to prepared
+    data and decide (see the module doc). ``t0``: the ``time.perf_counter()`` the diagnosis
+    started at (default now), for ``fit_time_s``; ``progress``: where to report the stages
+    (default: quiet)."""
     t0 = time.perf_counter() if t0 is None else t0
     progress = Progress("diagnose", enabled=False) if progress is None else progress
     cfg = data.cfg
@@ -120,11 +199,15 @@ def decide(data: FitData, with_design_effect: bool = True, t0: float | None = No
     for i, c in enumerate(cands):
         progress.update(f"fitting {c.cause}", i + 1, len(cands), force=True)
         fits.append(fit_candidate(c, cache, chi2_nom))
-    fit_time = time.perf_counter() - t0
     fits.sort(key=lambda f: f.bic)
+    supported = _supported(fits)
+    names = {f.cause for f in supported}
+    fits = [dataclasses.replace(f, significant=f.cause in names) for f in fits]
+    improving = [f for f in fits if f.improves]
     best = fits[0]
-    sig = [f for f in fits if f.significant]
     warnings: list[str] = list(data.converter_warnings)
+    if data.board is not None and data.board.headline():
+        warnings.insert(0, data.board.headline())
     for s in data.speeds:
         if s.dropped_biased:
             warnings.append(f"{s.speed_rpm:g} rpm: {s.dropped_biased} lines dropped where the "
@@ -134,54 +217,85 @@ def decide(data: FitData, with_design_effect: bool = True, t0: float | None = No
     notes: list[str] = []
     ties: list[str] = []
     combination: CandidateFit | None = None
-    if not sig:
+    pairs: list[CandidateFit] = []
+    chosen: CandidateFit | None = None
+    if supported:
+        chosen = next(f for f in fits if f.cause == supported[0].cause)
+        ties = [f.cause for f in supported[1:]]
+        cause = chosen.cause
+    elif not improving:
         if err_nom ** 2 <= FIT_TOL:
-            cause, params, ext, err_ext = "none", {}, cfg, err_nom
-        else:
-            cause, params, ext, err_ext = "unexplained", {}, cfg, err_nom
-            warnings.append(f"the nominal model misfits (error {err_nom:.3g}) and no single "
-                            f"candidate improves it significantly")
-    else:
-        top = sig[0]
-        ties = [f.cause for f in sig[1:] if f.bic - top.bic < TIE_MARGIN]
-        params, ext, err_ext = top.parameters, top.config, top.error
-        if top.error ** 2 <= FIT_TOL:
-            cause = top.cause
+            cause = "none"
         else:
             cause = "unexplained"
+            warnings.append(f"the nominal model misfits (error {err_nom:.3g}) and no single "
+                            f"candidate improves it significantly")
+    elif err_nom ** 2 <= FIT_TOL and not any(_fits(f) for f in improving):
+        cause = "none"
+        notes.append(f"candidates improve on the design model only with a parameter at the "
+                     f"end of its range ({', '.join(f.cause for f in improving)}): not adopted; "
+                     f"the design model fits within the noise")
+    else:
+        top = improving[0]
+        why = (f"parameter{'s' if len(top.at_bound) > 1 else ''} "
+               f"{', '.join(top.at_bound)} at the end of its range" if top.at_bound
+               else f"leaves error {top.error:.3g} (> {math.sqrt(FIT_TOL):.3g}, noise level 1)")
+        progress.update("pairs of causes", force=True)
+        pairs = _search_pairs(fits, cache, chi2_nom, cfg, progress)
+        good = [p for p in pairs if p.significant]
+        good = [p for p in good if p.bic - good[0].bic < TIE_MARGIN] if good else []
+        pairs = [dataclasses.replace(p, significant=p in good) for p in pairs]
+        if good:
+            chosen = good[0]
+            cause = chosen.cause
+            ties = [p.cause for p in good[1:]]
+            notes.append(f"no single cause explains the data (best {top.cause}, "
+                         f"{fmt_params(top.parameters)}: {why}); the pair "
+                         f"{chosen.cause.replace('+', ' and ')} does (error {chosen.error:.3g})")
+        else:
+            cause = "unexplained"
+            chosen = top
             warnings.append(f"best single cause {top.cause} ({fmt_params(top.parameters)}) "
-                            f"leaves error {top.error:.3g} (> {math.sqrt(FIT_TOL):.3g}, noise level "
-                            f"1): more than one effect, or one not in the list")
-            progress.update(f"forward step from {top.cause}", force=True)
-            combo = best_combination(sig, cache, chi2_nom, cfg)
-            if combo is not None:
-                combination = combo
-                if combo.error ** 2 <= FIT_TOL:
-                    params, ext, err_ext = combo.parameters, combo.config, combo.error
-                    warnings.append(f"two causes at once, {combo.cause.replace('+', ' and ')} "
-                                    f"({fmt_params(combo.parameters)}), fit within the noise "
-                                    f"(error {combo.error:.3g}); extended.toml applies both")
-                else:
-                    warnings.append(f"no pair of causes fits either (best "
-                                    f"{combo.cause.replace('+', ' and ')}: error {combo.error:.3g})")
-        for t in ties:
-            sep = SEPARATING_DATA.get(frozenset({top.cause, t}), "data at more speeds and lines")
-            notes.append(f"tie: {top.cause} and {t} fit equally well; to separate them: {sep}")
+                            f"{why}: more than one effect, or one not in the list")
+            if pairs:
+                combination = pairs[0]
+                warnings.append(f"no pair of causes explains it either (best "
+                                f"{pairs[0].cause.replace('+', ' and ')}: error "
+                                f"{pairs[0].error:.3g}"
+                                + (f", {', '.join(pairs[0].at_bound)} at the end of the range"
+                                   if pairs[0].at_bound else "") + ")")
+        if good:
+            combination = chosen
         best = top
-    if cause == "current_gain" or "current_gain" in ties or (
-            cause == "unexplained" and sig and best.cause == "current_gain"):
+    if chosen is not None:
+        params, ext, err_ext = chosen.parameters, chosen.config, chosen.error
+        sigma = chosen.uncertainty
+    else:
+        params, ext, err_ext, sigma = {}, cfg, err_nom, {}
+    if cause not in ("none", "unexplained") and "+" not in cause:
+        best = chosen
+    for t in ties:
+        sep = SEPARATING_DATA.get(frozenset(set(cause.split("+")) ^ set(t.split("+"))) if "+" in t
+                                  else frozenset({cause, t}), "data at more speeds and lines")
+        notes.append(f"tie: {cause} and {t} fit equally well; to separate them: {sep}")
+    if "current_gain" in cause.split("+") or "current_gain" in ties or (
+            cause == "unexplained" and improving and best.cause == "current_gain"):
         notes.append("current_gain: a sensor-gain error scales the plant the same way; the two "
                      "cannot be told apart from this data")
+    fit_time = time.perf_counter() - t0
     d = Diagnosis(cause, params, err_nom, err_ext, err_nom / err_ext if err_ext > 0 else math.inf,
                   fits, ext, data, ties, warnings, notes, fit_time, best)
     d.combination = combination
+    d.uncertainty = dict(sigma)
+    d.pairs = pairs
     d.fit_time_s = time.perf_counter() - t0
     progress.update("board check and ENV resonance", force=True)
     d.controller_check = controller_check(data)
     for cc in d.controller_check:
         if not cc["ok"]:
             warnings.append(f"the controller estimated at {cc['speed_rpm']:g} rpm differs from "
-                            f"the design (median relative error {cc['median_rel_error']:.3g}, "
+                            f"the controller the fit assumes (median relative error "
+                            f"{cc['median_rel_error']:.3g}, "
                             f"sign {cc['sign']:+d}): the board may not run this config")
     d.env = env_comparison(data, {"nominal": cfg, "extended": ext})
     if with_design_effect:

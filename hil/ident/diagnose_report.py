@@ -157,7 +157,44 @@ def _figure(d: Diagnosis, s) -> bytes:
     return buf.getvalue()
 
 
+def _board_headline(d: Diagnosis) -> list[str]:
+    """The board's controller against the design, first when they differ."""
+    b = d.data.board
+    if b is None or b.matches is not False:
+        return []
+    return [f"**Board: the controller that ran is not the design config's.** "
+            + "; ".join(b.differences) + f". The fit uses {b.fit_uses}.", ""]
+
+
+def _board_section(d: Diagnosis) -> list[str]:
+    """What the set records of the controller, against the design config (hil.ident.board)."""
+    b = d.data.board
+    if b is None:
+        return []
+    if not b.recorded:
+        L = ["The set does not say which controller ran (no `[controller]` table, no "
+             "`notch_index`): the fit assumes the design config's, and only the estimate "
+             "below checks it."]
+    else:
+        verdict = "the design config's" if b.matches else "**not** the design config's"
+        L = [f"Recorded: config hash `{b.hash_recorded or '-'}` (design `{b.hash_design}`); the "
+             f"controller is {verdict}. The fit uses {b.fit_uses}."]
+        L += [f"- {x}" for x in b.differences]
+    L += [f"- note: {n}" for n in b.notes]
+    L += ["", "| speed (rpm) | notch entry (board) | fc1 (Hz) | speed band (board) | "
+          "notch entry (design) | speed band (design) |", "|---|---|---|---|---|---|"]
+    for r in b.runs:
+        L.append(f"| {r['speed_rpm']:g} | {_f(r['notch_index'], 'd')} | "
+                 f"{_f(r.get('fc1_hz'), 'g')} | {_f(r['speed_band'], 'd')} | "
+                 f"{_f(r['design_notch_index'], 'd')} | {_f(r['design_speed_band'], 'd')} |")
+    return L + [""]
+
+
 def _headline(d: Diagnosis) -> list[str]:
+    return _board_headline(d) + _cause_headline(d)
+
+
+def _cause_headline(d: Diagnosis) -> list[str]:
     p = (" (" + ", ".join(f"{k} = {v:.5g}" for k, v in d.parameters.items()) + ")"
          if d.parameters else "")
     if d.cause == "none":
@@ -183,8 +220,10 @@ def _markdown(d: Diagnosis, source: str, figs: list[str]) -> str:
          f"- {sum(len(s.f_hz) for s in d.data.speeds)} frequency lines ({N} real residuals) at "
          f"speeds {', '.join(f'{s.speed_rpm:g}' for s in d.data.speeds)} rpm; fit time "
          f"{d.fit_time_s:.2f} s", ""]
+    board_line = d.data.board.headline() if d.data.board is not None else None
     for w in d.warnings:
-        L.append(f"> **Warning:** {w}")
+        if w != board_line:                 # the headline says it
+            L.append(f"> **Warning:** {w}")
     for n in d.notes:
         L.append(f"> {n}")
     b0 = d.data.speeds[0].band_hz
@@ -251,11 +290,12 @@ def _markdown(d: Diagnosis, source: str, figs: list[str]) -> str:
         L.append(f"| {e['speed_rpm']:g} | {e['peak_band_hz'][0]:.0f}-{e['peak_band_hz'][1]:.0f} | "
                  f"{e['measured_hz']:.1f} | {e['nominal_hz']:.1f} |{ext_f} "
                  f"{e['measured_damping']:.4f} | {e['nominal_damping']:.4f} |{ext_z}")
-    L += ["", "## Board check: the controller estimated from the same data against the design", "",
-          "The board's controller K = -G_cu G_xu^-1 (the command's controller part against the "
-          "excitation) on the diagonal, against the discretized design: median relative error "
-          "over the used lines, chi2/dof against its variance (about 1 when they agree), and "
-          "the sign of the feedback. *ok*: error below 5 % and positive sign.", "",
+    L += ["", "## Board: the controller that ran", ""] + _board_section(d) + [
+          "The board's controller estimated from the same data, K = -G_cu G_xu^-1 (the "
+          "command's controller part against the excitation) on the diagonal, against the "
+          "controller the fit uses: median relative error over the used lines, chi2/dof "
+          "against its variance (about 1 when they agree), and the sign of the feedback. "
+          "*ok*: error below 5 % and positive sign.", "",
           "| speed (rpm) | median relative error | chi2/dof | sign | ok |", "|---|---|---|---|---|"]
     for c in d.controller_check:
         L.append(f"| {c['speed_rpm']:g} | {c['median_rel_error']:.3g} | {c['chi2_per_dof']:.3g} | "

@@ -1,20 +1,31 @@
 """Fitting candidate causes to a measurement set: one cause (weighted least squares from the best
-points of its starting grid), several at once, and the forward step from the best single cause.
+points of its starting grid), two at once (the pairs), and each parameter's uncertainty.
 
 Each candidate is fitted by weighted least squares on the complex closed-loop residual of
 :class:`hil.ident.response.PlantCache` (``scipy.optimize.least_squares``, bounded). Scores are
-BIC (``chi2 + k ln N``, ``N`` real residuals). A candidate is *significant* when it beats the
-nominal model by ``Delta BIC > BIC_MARGIN`` and its likelihood-ratio ``chi2_nom - chi2`` exceeds
-the 5 % threshold (2.71 for a one-sided single parameter such as a delay >= 0, else the chi2_k
-quantile), and it removes more than ``REL_FLOOR * N`` of chi2: with tens of thousands of
-residuals a 0.1 % bias of the estimated variances (the weights estimated from the same data)
-is "significant" by the first two tests alone; the floor sets the detection limit at a 1 % drop
-of error^2.
+BIC (``chi2 + k ln N``, ``N`` real residuals).
+
+A fit *improves* on the nominal model when it beats it by ``Delta BIC > BIC_MARGIN``, its
+likelihood-ratio ``chi2_nom - chi2`` exceeds the 5 % threshold (2.71 for a one-sided single
+parameter such as a delay >= 0, else the chi2_k quantile), and it removes more than
+``REL_FLOOR * N`` of chi2: with tens of thousands of residuals a 0.1 % bias of the estimated
+variances (the weights estimated from the same data) is "significant" by the first two tests
+alone; the floor sets the detection limit at a 1 % drop of error^2. Improving is not being
+supported by the data: with a large effect every candidate absorbs some of it
+(:mod:`hil.ident.decision` decides which the data support).
+
+Uncertainty: the one-sigma of every fitted parameter from the curvature of chi2 at the optimum,
+``cov = (J^T J)^-1`` of the weighted residual's Jacobian ``J`` in the fit variables (each real
+residual has unit variance when the model is right), scaled by ``max(1, chi2/N)`` when the
+model leaves a misfit (Birge's ratio), and carried to the SI value through the derivative of
+the variable transform. A parameter whose optimum sits on a bound of its range other than its
+null value is flagged (``at_bound``): there the curvature is no uncertainty and the value is
+where the fit ran out of range, not an estimate.
 """
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 from scipy import optimize, stats
@@ -22,18 +33,25 @@ from scipy import optimize, stats
 from codegen.config import Config
 from codegen.model import sampled_plant
 
-from .candidates import Candidate, candidates
+from .candidates import CAUSES, Candidate
 from .response import PlantCache, chi2_of, plant_freqresp
 
-__all__ = ["CandidateFit", "fit_candidate", "fit_combination", "best_combination", "BIC_MARGIN",
-           "REL_FLOOR"]
+__all__ = ["CandidateFit", "fit_candidate", "fit_combination", "fit_pair", "pair_start",
+           "pair_name",
+           "improves", "BIC_MARGIN", "REL_FLOOR", "lr_threshold"]
 
 BIC_MARGIN = 10.0       # "very strong" evidence (Kass & Raftery) beyond the parameter penalty
 REL_FLOOR = 0.01        # systematic floor: Delta chi2 must exceed this fraction of N
+BOUND_TOL = 1e-4        # a fit variable within this share of its range of a bound sits on it
 
 
 @dataclass(frozen=True)
 class CandidateFit:
+    """One cause (or a pair, ``cause`` joined by ``+``) fitted: SI ``parameters`` and their
+    one-sigma ``uncertainty``, ``chi2`` and ``error = sqrt(chi2/N)``, ``bic``, ``lr`` (the
+    drop of chi2 from the nominal model), ``improves`` (on the nominal model, see the module
+    doc), ``significant`` (supported by the data: set by :mod:`hil.ident.decision`),
+    ``at_bound`` (parameters on a bound of their range), ``config`` the extended config."""
     cause: str
     parameters: dict[str, float]
     chi2: float
@@ -44,12 +62,70 @@ class CandidateFit:
     significant: bool
     n_evals: int
     config: Config
+    uncertainty: dict[str, float] = field(default_factory=dict)
+    improves: bool = False
+    at_bound: tuple[str, ...] = ()
 
 
-def _lr_threshold(cand: Candidate) -> float:
-    if cand.one_sided and cand.n_params == 1:
+def lr_threshold(one_sided: bool, n_params: int) -> float:
+    """The 5 % likelihood-ratio threshold: 2.71 for one one-sided parameter whose null sits on
+    its bound, else the chi2 quantile with ``n_params`` degrees of freedom."""
+    if one_sided and n_params == 1:
         return 2.71
-    return float(stats.chi2.ppf(0.95, cand.n_params))
+    return float(stats.chi2.ppf(0.95, n_params))
+
+
+def improves(lr: float, bic: float, chi2_ref: float, threshold: float, N: int) -> bool:
+    """The three tests of the module doc against a reference model of chi2 ``chi2_ref``."""
+    return bool(lr > threshold and (chi2_ref - bic) > BIC_MARGIN and lr > REL_FLOOR * N)
+
+
+def pair_name(causes) -> str:
+    """Causes joined by ``+`` in the order of the table (:data:`hil.ident.candidates.CAUSES`)."""
+    return "+".join(sorted(causes, key=CAUSES.index))
+
+
+def _uncertainty(cands: list[Candidate], x: np.ndarray, jac: np.ndarray, chi2: float,
+                 N: int) -> dict[str, float]:
+    """One-sigma of the SI parameters (module doc) at the fit variables ``x``."""
+    J = np.asarray(jac, float)
+    try:
+        cov = np.linalg.pinv(J.T @ J) * max(1.0, chi2 / N)
+    except np.linalg.LinAlgError:
+        cov = np.full((len(x), len(x)), np.nan)
+    sx = np.sqrt(np.maximum(np.diag(cov), 0.0))
+    out, k = {}, 0
+    for c in cands:
+        xs = np.asarray(x[k:k + c.n_params], float)
+        v0 = np.array(c.from_x(tuple(xs)))
+        for j, name in enumerate(c.names):
+            # derivative of the SI value by the fit variable, central where the range allows
+            h = max(1e-6 * (c.hi[j] - c.lo[j]), 1e-12)
+            lo_x, hi_x = xs.copy(), xs.copy()
+            lo_x[j] = max(xs[j] - h, c.lo[j])
+            hi_x[j] = min(xs[j] + h, c.hi[j])
+            d = (np.array(c.from_x(tuple(hi_x)))[j] - np.array(c.from_x(tuple(lo_x)))[j]) / max(
+                hi_x[j] - lo_x[j], 1e-300)
+            if c.from_x(tuple(lo_x))[j] == 0.0 and v0[j] != 0.0:
+                # the variable's null (e.g. "no sensor filter") is a step in SI: one-sided
+                d = (np.array(c.from_x(tuple(hi_x)))[j] - v0[j]) / max(hi_x[j] - xs[j], 1e-300)
+            out[name] = float(abs(d) * sx[k + j])
+        k += c.n_params
+    return out
+
+
+def _at_bound(cands: list[Candidate], x: np.ndarray) -> tuple[str, ...]:
+    """Names of the parameters on a bound of their range that is not their null value."""
+    out, k = [], 0
+    for c in cands:
+        for j, name in enumerate(c.names):
+            span = c.hi[j] - c.lo[j]
+            xj = x[k + j]
+            null_lo = c.one_sided and j == 0
+            if (xj - c.lo[j] < BOUND_TOL * span and not null_lo) or c.hi[j] - xj < BOUND_TOL * span:
+                out.append(name)
+        k += c.n_params
+    return tuple(out)
 
 
 def fit_candidate(cand: Candidate, cache: PlantCache, chi2_nom: float, n_starts: int = 3
@@ -68,7 +144,7 @@ def fit_candidate(cand: Candidate, cache: PlantCache, chi2_nom: float, n_starts:
     else:
         scored = sorted((chi2_of(cache, cfg_at(g)), g) for g in cand.grid)
         starts = [np.array(g) for _, g in scored[:n_starts]]
-    best_x, best_c = None, math.inf
+    best = None
     span = hi - lo
     for x0 in starts:
         x0 = np.clip(x0, lo + 1e-9 * span, hi - 1e-9 * span)
@@ -76,19 +152,21 @@ def fit_candidate(cand: Candidate, cache: PlantCache, chi2_nom: float, n_starts:
                                      x_scale=np.maximum(span / 20.0, 1e-12),
                                      diff_step=1e-4, xtol=1e-6, ftol=1e-7, max_nfev=60)
         c = float(res.fun @ res.fun)
-        if c < best_c:
-            best_x, best_c = res.x, c
-    cfg = cfg_at(best_x)
-    vals = cand.from_x(tuple(np.clip(best_x, lo, hi)))
-    params = {n: float(v) for n, v in zip(cand.names, vals)}
+        if best is None or c < best[1]:
+            best = (res, c)
+    res, best_c = best
+    x = np.clip(res.x, lo, hi)
+    cfg = cfg_at(x)
+    params = {n: float(v) for n, v in zip(cand.names, cand.from_x(tuple(x)))}
     N = cache.data.n_real
-    dof = N
     lr = chi2_nom - best_c
     bic = best_c + cand.n_params * math.log(N)
-    significant = bool(lr > _lr_threshold(cand) and (chi2_nom - bic) > BIC_MARGIN
-                       and lr > REL_FLOOR * N)
-    return CandidateFit(cand.cause, params, best_c, cand.n_params, math.sqrt(best_c / dof), bic,
-                        lr, significant, cache.n_evals - n0, cfg)
+    return CandidateFit(cand.cause, params, best_c, cand.n_params, math.sqrt(best_c / N), bic,
+                        lr, False, cache.n_evals - n0, cfg,
+                        _uncertainty([cand], x, res.jac, best_c, N),
+                        improves(lr, bic, chi2_nom, lr_threshold(cand.one_sided, cand.n_params),
+                                 N),
+                        _at_bound([cand], x))
 
 
 def _second_mode_starts(cand: Candidate, cache: PlantCache) -> list[np.ndarray]:
@@ -118,8 +196,10 @@ def _second_mode_starts(cand: Candidate, cache: PlantCache) -> list[np.ndarray]:
 
 
 def fit_combination(cands: list[Candidate], singles: list[CandidateFit], cache: PlantCache,
-                    chi2_nom: float) -> CandidateFit:
-    """Two (or more) causes at once, all parameters jointly, from the single-cause fits."""
+                    chi2_nom: float, max_nfev: int = 80) -> CandidateFit:
+    """Two (or more) causes at once, all parameters jointly, from the given starts (a fit of
+    each, or a start point in its place). ``improves`` is tested against the nominal model;
+    the decision tests a pair against its members."""
     cfg0 = cache.data.cfg
     n0 = cache.n_evals
     sizes = [c.n_params for c in cands]
@@ -145,44 +225,64 @@ def fit_combination(cands: list[Candidate], singles: list[CandidateFit], cache: 
     x0 = np.clip(x0, lo + 1e-9 * span, hi - 1e-9 * span)
     res = optimize.least_squares(lambda x: cache.residual(cfg_at(x)), x0, bounds=(lo, hi),
                                  x_scale=np.maximum(span / 20.0, 1e-12), diff_step=1e-4,
-                                 xtol=1e-6, ftol=1e-7, max_nfev=80)
+                                 xtol=1e-6, ftol=1e-7, max_nfev=max_nfev)
     c2 = float(res.fun @ res.fun)
+    x = np.clip(res.x, lo, hi)
     params: dict[str, float] = {}
-    for cand, xs in zip(cands, split(res.x)):
+    for cand, xs in zip(cands, split(x)):
         params.update({n: float(v) for n, v in zip(cand.names, cand.from_x(xs))})
     N = cache.data.n_real
     k = sum(sizes)
     bic = c2 + k * math.log(N)
-    return CandidateFit("+".join(c.cause for c in cands), params, c2, k, math.sqrt(c2 / N), bic,
-                        chi2_nom - c2, bool(chi2_nom - bic > BIC_MARGIN), cache.n_evals - n0,
-                        cfg_at(res.x))
+    lr = chi2_nom - c2
+    return CandidateFit(pair_name(c.cause for c in cands), params, c2, k, math.sqrt(c2 / N),
+                        bic, lr, False, cache.n_evals - n0, cfg_at(x),
+                        _uncertainty(cands, x, res.jac, c2, N),
+                        improves(lr, bic, chi2_nom, lr_threshold(False, k), N),
+                        _at_bound(cands, x))
 
 
-def best_combination(sig: list[CandidateFit], cache: PlantCache, chi2_nom: float,
-                      cfg: Config) -> CandidateFit | None:
-    """Forward step: the best single cause plus each other significant one-parameter cause.
+def pair_start(ca: Candidate, fa: CandidateFit, cb: Candidate, cache: PlantCache
+               ) -> tuple[float, CandidateFit]:
+    """``cb``'s start on top of ``ca``'s single fit: the best point of its grid with ``fa``
+    applied (``cb``'s own single fit is no start: alone it compensates ``ca``'s effect), and
+    that point's chi2 (a screen of the pair). A three-parameter ``cb`` (the second mode)
+    starts from its modal grid."""
+    if cb.grid:
+        c, g = min((chi2_of(cache, cb.apply(fa.config, cb.from_x(g))), g) for g in cb.grid)
+    else:
+        g = tuple(_second_mode_starts(cb, _Shifted(cache, fa.config))[0])
+        c = chi2_of(cache, cb.apply(fa.config, cb.from_x(g)))
+    return c, CandidateFit(cb.cause, {n: v for n, v in zip(cb.names, cb.from_x(g))}, c,
+                           cb.n_params, 0.0, 0.0, 0.0, False, 0, fa.config)
 
-    The second cause's start is the best point of its grid with the first cause applied (its
-    single-cause fit is no start: alone it compensates the first effect); then both are fitted
-    jointly. The pair with the best BIC is returned."""
-    by_name = {c.cause: c for c in candidates(cfg)}
-    top = sig[0]
-    ca = by_name[top.cause]
-    best = None
-    for fb in sig[1:]:
-        cb = by_name[fb.cause]
-        if cb.n_params != 1 and ca.n_params != 1:
-            continue
-        if cb.cause == "second_mode":
-            continue                        # three more parameters: not in the forward step
-        if not cb.grid:
-            continue
-        scored = [(chi2_of(cache, cb.apply(top.config, cb.from_x(g))), g) for g in cb.grid]
-        g = min(scored)[1]
-        start = CandidateFit(cb.cause, {n: v for n, v in zip(cb.names, cb.from_x(g))}, 0.0,
-                             cb.n_params, 0.0, 0.0, 0.0, False, 0, top.config)
-        cf = fit_combination([ca, cb], [top, start], cache, chi2_nom)
-        if best is None or cf.bic < best.bic:
-            best = cf
-    return best
 
+def fit_pair(ca: Candidate, fa: CandidateFit, cb: Candidate, cache: PlantCache,
+             chi2_nom: float, start: CandidateFit | None = None) -> CandidateFit:
+    """``ca`` and ``cb`` jointly, from ``ca``'s single fit and ``cb``'s :func:`pair_start`
+    (computed if not given); parameters and name in the table's order."""
+    if start is None:
+        start = pair_start(ca, fa, cb, cache)[1]
+    order = sorted([(ca, fa), (cb, start)], key=lambda t: CAUSES.index(t[0].cause))
+    return fit_combination([o[0] for o in order], [o[1] for o in order], cache, chi2_nom)
+
+
+class _Shifted:
+    """A :class:`PlantCache` view whose nominal config is another one (for a grid search of a
+    second cause on top of a first)."""
+
+    def __init__(self, cache: PlantCache, cfg: Config):
+        self._cache = cache
+        self.data = _DataView(cache.data, cfg)
+
+    def responses(self, cfg: Config):
+        return self._cache.responses(cfg)
+
+
+class _DataView:
+    def __init__(self, data, cfg: Config):
+        self._data = data
+        self.cfg = cfg
+
+    def __getattr__(self, name):
+        return getattr(self._data, name)

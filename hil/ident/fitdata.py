@@ -23,11 +23,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from codegen.config import Config
-from codegen.design import design_controller
-from codegen.discretize import discrete_controller_ss, discretize
 from codegen.lti import StateSpace, freqresp
 from codegen.model import CHANNELS
 
+from .board import Board, board_check
 from .excitation_check import BURST_MAX, SPREAD_MIN, kernel_half_width_hz
 from .frf import Frf, WelchImage, estimate_set, excitation_band_hz, welch_image
 from .measurement import MeasurementSet
@@ -59,6 +58,7 @@ class FitData:
     cfg: Config
     speeds: tuple[SpeedData, ...]
     converter_warnings: tuple[str, ...] = ()    # samples at the ADC's or the DAC's limit
+    board: Board | None = None                  # which controller ran; the fit's controller
 
     @property
     def n_real(self) -> int:
@@ -76,7 +76,7 @@ def prepare(ms: MeasurementSet, cfg: Config, resolution_hz: float = 5.0, f_lo: f
     ``decimate``-th line (the response is smooth there: the fit loses little and runs twice as
     fast)."""
     frfs = estimate_set(ms, resolution_hz)
-    dd = discretize(design_controller(cfg))
+    board = board_check(ms, cfg)
     f_hi = excitation_band_hz(ms.fs_hz)[1] if f_hi is None else f_hi   # 0.9 fs/2
     speeds = []
     for fr in frfs:
@@ -95,9 +95,9 @@ def prepare(ms: MeasurementSet, cfg: Config, resolution_hz: float = 5.0, f_lo: f
                              f"frequency lines with a relative uncertainty below "
                              f"{max_rel_sigma:g}: excitation too weak for a diagnosis")
         f, P, var_u = fr.f_hz[use], fr.P[use], var[use]
-        # the board after amb_ctrl_set_speed: the schedule's band at this speed (its notch entry
-        # and its cross feedback)
-        ctrl = discrete_controller_ss(dd, speed_rpm=fr.speed_rpm)
+        # the controller that ran (hil.ident.board): the recorded one where the set holds it,
+        # else the design's, after amb_ctrl_set_speed (the schedule's band at this speed)
+        ctrl = board.controller_ss(fr.speed_rpm)
         K = freqresp(ctrl, f)
         dpos = np.flatnonzero(dense[use])
         image = K_fine = None
@@ -113,7 +113,7 @@ def prepare(ms: MeasurementSet, cfg: Config, resolution_hz: float = 5.0, f_lo: f
                                 dpos if dpos.size else None, image, K_fine,
                                 int((band & fr.excitation.biased).sum()), (f_lo, f_hi),
                                 (float(env[0]), float(env[1])), ctrl))
-    return FitData(cfg, tuple(speeds), converter_warnings(ms, cfg))
+    return FitData(cfg, tuple(speeds), converter_warnings(ms, cfg), board)
 
 
 def converter_warnings(ms: MeasurementSet, cfg: Config) -> tuple[str, ...]:

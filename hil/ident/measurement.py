@@ -33,13 +33,15 @@ import numpy as np
 from codegen.errors import InputError
 from codegen.model import CHANNELS
 
-__all__ = ["Run", "MeasurementSet", "read_measurement", "columns", "is_summary",
-           "resolve_toml", "write_measurement", "X_LIMIT_M", "I_LIMIT_A", "MIN_SEGMENTS"]
+__all__ = ["Run", "MeasurementSet", "RecordedController", "read_measurement", "columns",
+           "is_summary", "resolve_toml", "write_measurement", "X_LIMIT_M", "I_LIMIT_A",
+           "MIN_SEGMENTS", "ANGLE_COLUMN"]
 
 X_LIMIT_M = 1e-3          # a sensor reading beyond 1 mm is not a rotor displacement in metres
 I_LIMIT_A = 100.0         # a current command beyond 100 A is not an AMB coil current in amperes
 MIN_SEGMENTS = 8          # Welch segments (50 % overlap) needed for a 4-input FRF with variance
 TOML_NAME = "measurement.toml"
+ANGLE_COLUMN = "angle_rad"  # optional: the rotor angle (a keyphasor), rad, for the synchronous phase
 
 
 def columns() -> tuple[str, ...]:
@@ -58,10 +60,37 @@ class Run:
     i_A: np.ndarray
     x_m: np.ndarray
     meta: dict = field(default_factory=dict)
+    angle_rad: np.ndarray | None = None      # the rotor angle (keyphasor) per row, if logged
 
     @property
     def n_samples(self) -> int:
         return int(self.t_s.shape[0])
+
+    @property
+    def notch_index(self) -> int | None:
+        """The notch-table entry the board ran (``notch_index`` in ``measurement.toml``)."""
+        return self.meta.get("notch_index")
+
+    @property
+    def speed_band(self) -> int | None:
+        """The speed band the board ran (``speed_band`` in ``measurement.toml``)."""
+        return self.meta.get("speed_band")
+
+
+@dataclass(frozen=True)
+class RecordedController:
+    """What ``[controller]`` of ``measurement.toml`` says ran (every part optional): the
+    firmware banner's ``config_hash``, its coefficient table (``coefficients``: the parsed
+    ``coefficients.json``) and the config it was built from (``config``)."""
+    config_hash: str | None = None
+    coefficients: dict | None = None
+    coefficients_file: str | None = None
+    config: Any = None                       # codegen.config.Config
+    config_file: str | None = None
+
+    @property
+    def files(self) -> tuple[str, ...]:
+        return tuple(f for f in (self.coefficients_file, self.config_file) if f)
 
 
 @dataclass(frozen=True)
@@ -70,6 +99,7 @@ class MeasurementSet:
     fs_hz: float
     runs: tuple[Run, ...]
     meta: dict = field(default_factory=dict)
+    controller: RecordedController | None = None
 
     @property
     def speeds_rpm(self) -> tuple[float, ...]:
@@ -168,15 +198,104 @@ def read_measurement(path: str | Path, nperseg: int | None = None,
         if not fpath.is_file():
             raise InputError(f"{root}: missing file {fname} (listed in {toml_path.name} run[{k}])")
         meta = {kk: vv for kk, vv in rd.items() if kk not in ("file", "speed_rpm")}
+        for key in ("notch_index", "speed_band"):
+            if key in meta:
+                v = meta[key]
+                if isinstance(v, bool) or not isinstance(v, int) or not 0 <= v < 1024:
+                    raise InputError(f"{where}.{key} = {v!r}: expected an integer in [0, 1023]")
         runs.append(_read_run(fpath, fs, speed, nperseg, meta))
+    ctrl = _read_controller(toml_path, data.get("controller"), listed)
     extra = sorted(q.name for q in root.iterdir()
                    if q.is_file() and not q.name.startswith(".") and q.name != toml_path.name
-                   and q.name not in listed)
+                   and q.name not in listed and (ctrl is None or q.name not in ctrl.files))
     if extra:
         raise InputError(f"{root}: extra file {extra[0]} not listed in {toml_path.name} "
-                         f"(allowed: {toml_path.name} and the [[run]] CSV files)")
-    meta = {k: v for k, v in data.items() if k not in ("fs_hz", "run")}
-    return MeasurementSet(root, fs, tuple(runs), meta)
+                         f"(allowed: {toml_path.name}, the [[run]] CSV files and the files "
+                         f"[controller] names)")
+    if ctrl is not None and ctrl.coefficients is not None:
+        n_tab = len(ctrl.coefficients["notch_table"])
+        for k, r in enumerate(runs):
+            if r.notch_index is not None and r.notch_index >= n_tab:
+                raise InputError(f"{toml_path}: run[{k}].notch_index = {r.notch_index}: the "
+                                 f"recorded {ctrl.coefficients_file} has {n_tab} entries "
+                                 f"(allowed 0 .. {n_tab - 1})")
+    meta = {k: v for k, v in data.items() if k not in ("fs_hz", "run", "controller")}
+    return MeasurementSet(root, fs, tuple(runs), meta, ctrl)
+
+
+def _read_controller(toml_path: Path, table: Any, listed: list[str]) -> RecordedController | None:
+    """``[controller]`` of a set (docs/formats.md), validated; None if absent."""
+    if table is None:
+        return None
+    where = f"{toml_path}: [controller]"
+    if not isinstance(table, dict):
+        raise InputError(f"{where} must be a table (config_hash, coefficients, config)")
+    unknown = sorted(set(table) - {"config_hash", "coefficients", "config"})
+    if unknown:
+        raise InputError(f"{where}: unknown key {unknown[0]}; allowed: config_hash, "
+                         f"coefficients, config")
+    h = table.get("config_hash")
+    if h is not None and (not isinstance(h, str) or not h):
+        raise InputError(f"{where}.config_hash = {h!r}: expected the firmware banner's config "
+                         f"hash (a string)")
+    files = {}
+    for key in ("coefficients", "config"):
+        name = table.get(key)
+        if name is None:
+            continue
+        if not isinstance(name, str) or not name or "/" in name or "\\" in name:
+            raise InputError(f"{where}.{key} = {name!r}: expected a file name in "
+                             f"{toml_path.parent}")
+        if name in listed or name == toml_path.name:
+            raise InputError(f"{where}.{key} = {name!r}: that file is a run or the set's TOML")
+        if not (toml_path.parent / name).is_file():
+            raise InputError(f"{toml_path.parent}: missing file {name} (named by [controller] "
+                             f"{key} in {toml_path.name})")
+        files[key] = name
+    coeffs = None
+    if "coefficients" in files:
+        coeffs = _read_coefficients(toml_path.parent / files["coefficients"])
+    cfg = None
+    if "config" in files:
+        from codegen.config import load_config
+        cfg = load_config(toml_path.parent / files["config"])
+    return RecordedController(h, coeffs, files.get("coefficients"), cfg, files.get("config"))
+
+
+def _read_coefficients(path: Path) -> dict:
+    """A firmware's ``coefficients.json`` (docs/formats.md), checked for what the diagnosis
+    reads: ``fs_hz``, ``default_index`` and the notch table's entries with their sections."""
+    import json
+    try:
+        d = json.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise InputError(f"{path}: cannot read: {exc}") from None
+    except json.JSONDecodeError as exc:
+        raise InputError(f"{path}: not valid JSON: {exc}") from None
+    if not isinstance(d, dict):
+        raise InputError(f"{path}: expected a JSON object (a firmware's coefficients.json)")
+    for key in ("fs_hz", "default_index", "notch_table"):
+        if key not in d:
+            raise InputError(f"{path}: missing key {key} (a firmware's coefficients.json)")
+    tab = d["notch_table"]
+    if not isinstance(tab, list) or not tab:
+        raise InputError(f"{path}: notch_table must be a non-empty list of entries")
+    for i, e in enumerate(tab):
+        secs = e.get("sections") if isinstance(e, dict) else None
+        if not isinstance(secs, list) or not isinstance(e.get("fc1_hz"), (int, float)):
+            raise InputError(f"{path}: notch_table[{i}] needs fc1_hz and a list of sections")
+        for k, sec in enumerate(secs):
+            ok = isinstance(sec, dict) and all(
+                isinstance(sec.get(c), list) and len(sec[c]) == 3
+                and all(isinstance(v, (int, float)) and math.isfinite(v) for v in sec[c])
+                for c in ("b", "a"))
+            if not ok:
+                raise InputError(f"{path}: notch_table[{i}].sections[{k}] needs b and a, three "
+                                 f"finite numbers each")
+    di = d["default_index"]
+    if isinstance(di, bool) or not isinstance(di, int) or not 0 <= di < len(tab):
+        raise InputError(f"{path}: default_index = {di!r}: expected 0 .. {len(tab) - 1}")
+    return d
 
 
 def _read_run(fpath: Path, fs: float, speed: float, nperseg: int | None, meta: dict) -> Run:
@@ -236,6 +355,7 @@ def _read_run(fpath: Path, fs: float, speed: float, nperseg: int | None, meta: d
                              f"{fs / nperseg:.4g} Hz resolution: needs at least {need} samples "
                              f"({MIN_SEGMENTS} half-overlapping segments of {nperseg})")
     u, i, x = arr[:, 1:5], arr[:, 5:9], arr[:, 9:13]
+    angle = _optional_column(fpath, body, header, ANGLE_COLUMN)
     for block, base, lim, unit in ((x, 9, X_LIMIT_M, "m"), (i, 5, I_LIMIT_A, "A"),
                                    (u, 1, I_LIMIT_A, "A")):
         big = np.abs(block) > lim
@@ -247,7 +367,34 @@ def _read_run(fpath: Path, fs: float, speed: float, nperseg: int | None, meta: d
     if not np.any(np.std(u, axis=0) > 0):
         raise InputError(f"{fpath}: columns {', '.join(names[1:5])} are constant: no excitation "
                          f"(at least one u_*_A column must vary)")
-    return Run(fpath.name, speed, t.copy(), u.copy(), i.copy(), x.copy(), meta)
+    return Run(fpath.name, speed, t.copy(), u.copy(), i.copy(), x.copy(), meta, angle)
+
+
+def _optional_column(fpath: Path, body: list[str], header: list[str], name: str
+                     ) -> np.ndarray | None:
+    """An optional column (the rotor angle), checked like the required ones; None if absent."""
+    if name not in header:
+        return None
+    j = header.index(name)
+    try:
+        a = np.array([float(ln.split(",")[j]) for ln in body])
+    except (ValueError, IndexError):
+        r = next(k for k, ln in enumerate(body) if not _is_number(ln.split(",")[j:j + 1]))
+        raise InputError(f"{fpath}: row {r + 1}, column {name} is not a number") from None
+    bad = ~np.isfinite(a)
+    if bad.any():
+        r = int(np.argmax(bad))
+        raise InputError(f"{fpath}: row {r + 1}, column {name} = {float(a[r])!r}: expected a "
+                         f"finite number (NaN/inf not allowed)")
+    return a
+
+
+def _is_number(cells: list[str]) -> bool:
+    try:
+        float(cells[0])
+        return True
+    except (ValueError, IndexError):
+        return False
 
 
 def _locate_bad_cell(fpath, body, header, ncol, want) -> np.ndarray:

@@ -6,7 +6,8 @@
 * ``amb-codesign rig --out DIR [--config FILE] [--set SECTION.KEY=VALUE]... [--speeds R1,R2,...]
   [--duration-s T] [--seed N] [--excitation random|multisine|chirp] [--channels all|xa,...]
   [--noise-m-rms V] [--amplitude-a A]`` (docs/commands.md): the firmware is built from the
-  ``--config`` file, the plant from the config plus the ``--set`` overrides.
+  ``--config`` file plus the ``--set`` overrides of controller keys (``hil.sim.rig.CONTROLLER_KEYS``),
+  the plant from the config plus all overrides; an override that changes neither is refused.
 """
 from __future__ import annotations
 
@@ -14,7 +15,7 @@ import math
 import sys
 
 from codegen.cli_basic import add_config_arg
-from codegen.config import load_config, with_overrides
+from codegen.config import load_config
 from codegen.errors import InputError
 from codegen.progress import Progress
 
@@ -30,7 +31,10 @@ def register(sub) -> None:
     add_config_arg(p)
     p.add_argument("--out", required=True, metavar="DIR", help="measurement set directory")
     p.add_argument("--set", action="append", default=[], metavar="SECTION.KEY=VALUE",
-                   help="override of the true plant (repeatable), e.g. effects.delay_s=5e-5")
+                   help="override (repeatable): a plant key changes the true plant (e.g. "
+                        "effects.delay_s=5e-5, disturbance.runout_m=2e-6), a controller key "
+                        "([notch], [schedule], the PID's corners, ...) the firmware the rig "
+                        "builds and records; one that changes neither is refused")
     p.add_argument("--speeds", default="0,10000,20000", metavar="R1,R2,...",
                    help="speeds, rpm (default 0,10000,20000)")
     p.add_argument("--duration-s", type=float, default=2.0, metavar="T",
@@ -64,11 +68,10 @@ def _parse_speeds(text: str) -> list[float]:
 
 
 def _rig(args) -> int:
-    from .rig import DEFAULT_NOISE_M_RMS, run_rig
+    from .rig import DEFAULT_NOISE_M_RMS, run_rig, split_overrides
     from .sil_report import plural
-    design = load_config(args.config)
-    truth = with_overrides(design, args.set)
     speeds = _parse_speeds(args.speeds)
+    design, truth = split_overrides(load_config(args.config), args.set, speeds)
     noise = DEFAULT_NOISE_M_RMS if args.noise_m_rms is None else args.noise_m_rms
     with Progress("rig") as p:
         out = run_rig(truth, args.out, speeds_rpm=speeds, duration_s=args.duration_s,

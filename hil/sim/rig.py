@@ -15,8 +15,13 @@ Logged columns, row k = sample k (``t_s = k / fs``), channel order xa, xb, ya, y
   the design ``dac_A_per_lsb`` plus the excitation; it reaches the DAC at ``k + compute_delay_samples``;
 * ``u_*_A``: the excitation part of ``i`` (analog summing at the current command).
 
-Extra columns (ignored by readers): ``y_*_m``, the true (noise-free, unquantized) sensor
-displacement, handy for checking.
+Extra columns: ``y_*_m``, the true (noise-free, unquantized) sensor displacement before runout,
+handy for checking (readers ignore it), and ``angle_rad``, the rotor angle from the first row
+(a keyphasor: ``diagnose`` reads the synchronous response's phase against it).
+
+Disturbances (the true config's ``[disturbance]``, :mod:`hil.sim.disturbance`): a static
+unbalance's forward 1X force at the bearings and the sensor tracks' runout (1X and 2X) in the
+readings; they are never recorded in ``measurement.toml`` (a real rig does not know them).
 
 Excitation (``excitation``): ``random`` (Gaussian, low-passed at 4 kHz by a 4th-order
 Butterworth, independent per channel), ``multisine`` (random-phase multisine: every line of the
@@ -40,7 +45,7 @@ from pathlib import Path
 import numpy as np
 from scipy import signal
 
-from codegen.config import Config, config_hash, default_config
+from codegen.config import Config, config_hash, default_config, to_toml
 from codegen.design import design_controller
 from codegen.discretize import discretize
 from codegen.errors import InputError
@@ -48,11 +53,13 @@ from codegen.fileio import atomic_dir
 from codegen.model import CHANNELS
 from codegen.progress import Progress
 
-from .sil import SilLoop
+from .disturbance import RotorMarks, rotor_angle, rotor_marks, runout, unbalance_force
+from .sil import SilLoop, firmware_dir
 
 __all__ = ["run_rig", "rig_records", "RigRecord", "make_excitation", "RigUnstableError",
            "EXCITATIONS", "parse_channels", "DEFAULT_NOISE_M_RMS", "DEFAULT_AMPLITUDE_A",
-           "design_from_truth"]
+           "design_from_truth", "controller_in_use", "ANGLE_COLUMN", "COEFFICIENTS_FILE",
+           "CONTROLLER_FILE", "CONTROLLER_KEYS", "is_controller_key", "split_overrides"]
 
 EXCITATIONS = ("random", "multisine", "chirp")
 DEFAULT_NOISE_M_RMS = 20e-9        # sensor noise, m rms (a few ADC LSB; eddy-current probes)
@@ -62,6 +69,9 @@ DEFAULT_NOISE_M_RMS = 20e-9        # sensor noise, m rms (a few ADC LSB; eddy-cu
 # at low frequency, where the closed-loop compliance is largest.
 DEFAULT_AMPLITUDE_A = {"random": 0.2, "multisine": 0.18, "chirp": 0.06}
 SETTLE_S = 0.3                     # excitation on, not logged (transients of the loop decay)
+ANGLE_COLUMN = "angle_rad"         # the rotor angle (a keyphasor), 0 at the first logged row
+COEFFICIENTS_FILE = "coefficients.json"
+CONTROLLER_FILE = "controller.toml"
 F_LO_HZ, F_HI_HZ = 10.0, 4000.0
 
 
@@ -128,6 +138,63 @@ def make_excitation(kind: str, n: int, fs_hz: float, channels: tuple[int, ...], 
     return u
 
 
+#: The keys that set the controller, not the plant: ``rig --set`` builds the firmware with them
+#: (and the truth has them too); every other key is the truth's alone (section: keys, None:
+#: all). ``controller.fs_hz`` and ``dac_bits`` are the board's: firmware and plant.
+CONTROLLER_KEYS = {"notch": None, "schedule": None, "synthesis": None, "uncertainty": None,
+                   "design": None,
+                   "controller": ("fs_hz", "dac_bits", "integral_corner_hz",
+                                  "derivative_filter_hz", "integrator_limit_A"),
+                   "bearing": ("stiffness_N_per_m", "damping_ratio")}
+
+
+def is_controller_key(section: str, key: str) -> bool:
+    """True when ``section.key`` sets the firmware (:data:`CONTROLLER_KEYS`)."""
+    keys = CONTROLLER_KEYS.get(section, ())
+    return keys is None or key in keys
+
+
+def _plant_signature(cfg: Config, speeds_rpm) -> tuple:
+    """What of a truth the rig uses: the sampled plant at each speed, the converters, the
+    disturbance and the speed limit."""
+    from codegen.model import sampled_plant
+    c = cfg.controller
+    sig: list = [c.adc_bits, c.adc_m_per_lsb, c.dac_A_per_lsb, c.compute_delay_samples,
+                 cfg.disturbance, cfg.rotor.max_speed_rpm]
+    for rpm in speeds_rpm:
+        p = sampled_plant(cfg, float(rpm))
+        sig += [p.A.tobytes(), p.B.tobytes(), p.C.tobytes()]
+    return tuple(sig)
+
+
+def split_overrides(design_cfg: Config, overrides: list[str], speeds_rpm
+                    ) -> tuple[Config, Config]:
+    """``rig --set``: ``(design, truth)``. Controller keys (:data:`CONTROLLER_KEYS`) go into the
+    design the firmware is built from and into the truth; the others into the truth alone. An
+    override that changes neither the firmware nor what the rig's plant does at
+    ``speeds_rpm`` (e.g. ``rotor.rated_speed_rpm`` without speed softening) is refused with
+    the reason: an override is never silently ignored."""
+    from codegen.config import parse_override, with_overrides
+    ctrl = [o for o in overrides if is_controller_key(*parse_override(o)[:2])]
+    design = with_overrides(design_cfg, ctrl)
+    truth = with_overrides(design, [o for o in overrides if o not in ctrl])
+    plant_only = [o for o in overrides if o not in ctrl]
+    if plant_only:
+        sig = _plant_signature(truth, speeds_rpm)
+        for o in plant_only:
+            try:
+                without = with_overrides(design, [p for p in plant_only if p != o])
+            except InputError:
+                continue                      # the others need it: it is used
+            if _plant_signature(without, speeds_rpm) == sig:
+                sec, key, _ = parse_override(o)
+                raise InputError(f"--set {o}: {sec}.{key} changes neither the firmware nor the "
+                                 f"rig's plant at {', '.join(f'{v:g}' for v in speeds_rpm)} rpm "
+                                 f"(with the config's other values it has no effect): nothing "
+                                 f"would change")
+    return design, truth
+
+
 def design_from_truth(true_cfg: Config) -> Config:
     """The default design config of a truth: the same config with ``[effects]`` absent and no
     ``[disturbance]`` (the design knows neither)."""
@@ -139,12 +206,14 @@ def design_from_truth(true_cfg: Config) -> Config:
 class RigRecord:
     """One logged run (arrays (n, 4), channel order xa, xb, ya, yb): ``u`` excitation (A),
     ``i`` total current command (A), ``x`` the board's reading (m), ``y`` the true sensor
-    displacement (m); row k is sample k of the log."""
+    displacement (m: the sensor electronics' output, before runout and noise); ``angle_rad``
+    (n,) the rotor angle (0 at the first row); row k is sample k of the log."""
     speed_rpm: float
     u: np.ndarray
     i: np.ndarray
     x: np.ndarray
     y: np.ndarray
+    angle_rad: np.ndarray
 
 
 def _check_speed(cfg: Config, rpm: float) -> float:
@@ -156,8 +225,9 @@ def _check_speed(cfg: Config, rpm: float) -> float:
 
 
 def _record(loop: SilLoop, rpm: float, n: int, n_settle: int, kind: str, chans, rms_A: float,
-            noise_m_rms: float, rng: np.random.Generator) -> RigRecord:
+            noise_m_rms: float, rng: np.random.Generator, marks: RotorMarks) -> RigRecord:
     fs = loop.fs_hz
+    cfg = loop.true_cfg
     loop.init()
     loop.set_speed(rpm)
     loop.reset_plant()
@@ -167,43 +237,61 @@ def _record(loop: SilLoop, rpm: float, n: int, n_settle: int, kind: str, chans, 
     else:
         u_all = make_excitation(kind, n_settle + n, fs, chans, rms_A, rng)
     noise = noise_m_rms * rng.standard_normal((n_settle + n, 4)) if noise_m_rms > 0 else None
+    k = np.arange(n_settle + n) - n_settle            # sample index, 0 = the first logged one
+    force = None
+    if rpm > 0 and cfg.disturbance.unbalance_kgm > 0:
+        force = unbalance_force(cfg, rpm, k, fs, marks)
+    if rpm > 0 and cfg.disturbance.runout_m > 0:
+        r = runout(cfg, rpm, k, fs, marks)
+        noise = r if noise is None else noise + r
     try:
-        blk = loop.run(n_settle + n, u_A=u_all, noise_m=noise)
+        blk = loop.run(n_settle + n, u_A=u_all, noise_m=noise, force_N=force)
     except FloatingPointError as exc:
         raise RigUnstableError(f"the loop diverges at {rpm:g} rpm ({exc}); no record written")
     log = slice(n_settle, n_settle + n)
-    k = blk.first_bad()
-    if k < n_settle + n:
-        what = "saturates the DAC" if blk.dac_saturated[k] else "clips the ADC"
+    kb = blk.first_bad()
+    if kb < n_settle + n:
+        what = "saturates the DAC" if blk.dac_saturated[kb] else "clips the ADC"
         raise RigUnstableError(
-            f"the loop {what} at {rpm:g} rpm, {k / fs:.3f} s after the start "
+            f"the loop {what} at {rpm:g} rpm, {kb / fs:.3f} s after the start "
             f"(settling {n_settle / fs:g} s + record): the closed loop is unstable at this speed "
             f"or the excitation ({rms_A:g} A rms) is too large; no record written")
-    return RigRecord(rpm, u_all[log], blk.i_A[log], blk.x_m[log], blk.y_m[log])
+    return RigRecord(rpm, u_all[log], blk.i_A[log], blk.x_m[log], blk.y_m[log],
+                     rotor_angle(rpm, k[log], fs))
 
 
 def _csv_text(rec: RigRecord, fs_hz: float) -> str:
     n = rec.u.shape[0]
     t = np.arange(n) / fs_hz
     cols = (["t_s"] + [f"u_{c}_A" for c in CHANNELS] + [f"i_{c}_A" for c in CHANNELS]
-            + [f"x_{c}_m" for c in CHANNELS] + [f"y_{c}_m" for c in CHANNELS])
-    data = np.column_stack([t, rec.u, rec.i, rec.x, rec.y])
+            + [f"x_{c}_m" for c in CHANNELS] + [f"y_{c}_m" for c in CHANNELS] + [ANGLE_COLUMN])
+    data = np.column_stack([t, rec.u, rec.i, rec.x, rec.y, rec.angle_rad])
     buf = io.StringIO()
     np.savetxt(buf, data, delimiter=",", fmt="%.12g", header=",".join(cols), comments="")
     return buf.getvalue()
+
+
+def controller_in_use(design_cfg: Config, speed_rpm: float) -> tuple[int, int]:
+    """``(speed_band, notch_index)`` the firmware of ``design_cfg`` runs at ``speed_rpm`` after
+    ``amb_ctrl_set_speed``: the schedule's band of the speed and that band's notch entry."""
+    dd = discretize(design_controller(design_cfg))
+    band = dd.band(speed_rpm)
+    return band.index, band.notch_index
 
 
 def run_rig(true_cfg: Config, out_dir: str | Path, speeds_rpm=(0.0, 10000.0, 20000.0),
             duration_s: float = 2.0, seed: int = 0, excitation: str = "random",
             channels: str = "all", noise_m_rms: float = DEFAULT_NOISE_M_RMS,
             design_cfg: Config | None = None, amplitude_A: float | None = None,
-            settle_s: float = SETTLE_S, progress: Progress | None = None) -> Path:
+            settle_s: float = SETTLE_S, progress: Progress | None = None,
+            sensor_matrix: np.ndarray | None = None) -> Path:
     """Run the virtual rig and write a measurement set (docs/formats.md).
 
     Parameters
     ----------
     true_cfg : Config
-        The truth: the plant, its effects, ADC and DAC.
+        The truth: the plant, its effects, ADC and DAC, the ``[disturbance]`` (unbalance and
+        sensor runout, :mod:`hil.sim.disturbance`).
     out_dir : path
         The measurement set directory (written atomically: nothing changes on failure).
     speeds_rpm : sequence of float
@@ -211,7 +299,8 @@ def run_rig(true_cfg: Config, out_dir: str | Path, speeds_rpm=(0.0, 10000.0, 200
     duration_s : float
         Logged length per run, s (after ``SETTLE_S`` of settling with the excitation on).
     seed : int
-        Seed of excitation and noise; the same seed gives byte-identical files.
+        Seed of excitation, noise and the rotor's unbalance and runout phases; the same seed
+        gives byte-identical files.
     excitation : {"random", "multisine", "chirp"}
     channels : str
         ``"all"`` or a comma list of channel names to excite.
@@ -226,23 +315,27 @@ def run_rig(true_cfg: Config, out_dir: str | Path, speeds_rpm=(0.0, 10000.0, 200
         and a rotor at rest).
     progress : codegen.progress.Progress, optional
         Reports each speed as it is recorded.
+    sensor_matrix : ndarray (4, 4), optional
+        Readings ``sensor_matrix @ y`` (:class:`hil.sim.sil.SilLoop`): an effect outside the
+        config's vocabulary, e.g. a sensor frame rotated against the actuator frame.
 
     Returns
     -------
     Path
         ``out_dir``.
 
-    ``measurement.toml`` also says which controller ran: ``[controller] config_hash`` (the
-    design config's, as the firmware banner) and each run's ``notch_index`` (the firmware's
-    default entry; the rig does not switch it).
+    The set also says which controller ran (docs/formats.md): ``[controller]`` with the
+    firmware's ``config_hash`` (its banner's), ``coefficients`` (a copy of the firmware's
+    ``coefficients.json``) and ``config`` (``controller.toml``: the config the firmware was
+    built from, so the controller can be rebuilt exactly), and per run the ``speed_band`` and
+    ``notch_index`` the firmware ran (after ``amb_ctrl_set_speed``).
     """
     design = design_from_truth(true_cfg) if design_cfg is None else design_cfg
     records = rig_records(true_cfg, speeds_rpm, duration_s, seed, excitation, channels,
-                          noise_m_rms, design, amplitude_A, settle_s, progress)
+                          noise_m_rms, design, amplitude_A, settle_s, progress, sensor_matrix)
     fs = true_cfg.controller.fs_hz
     chans = parse_channels(channels)
     amp = DEFAULT_AMPLITUDE_A[excitation] if amplitude_A is None else amplitude_A
-    index = discretize(design_controller(design)).default_index
     names = []
     for rec in records:
         base = f"run_{rec.speed_rpm:g}rpm"
@@ -254,16 +347,26 @@ def run_rig(true_cfg: Config, out_dir: str | Path, speeds_rpm=(0.0, 10000.0, 200
     toml = [f"fs_hz = {fs!r}",
             f"# virtual rig: excitation {excitation} on {','.join(CHANNELS[c] for c in chans)}, "
             f"{amp:g} A rms; sensor noise {noise_m_rms * 1e9:g} nm rms; seed {seed}",
-            "# x = ADC code * adc_m_per_lsb (the board's reading); y = true sensor displacement",
-            "", "[controller]", f'config_hash = "{config_hash(design)}"']
+            "# x = ADC code * adc_m_per_lsb (the board's reading); y = true sensor displacement "
+            "(before runout and noise); angle_rad = rotor angle (keyphasor: 0 at the first row)",
+            "", "[controller]                        # the firmware that ran",
+            f'config_hash = "{config_hash(design)}"   # its banner\'s config hash',
+            f'coefficients = "{COEFFICIENTS_FILE}" # a copy of its coefficient table',
+            f'config = "{CONTROLLER_FILE}"        # the config it was built from']
     for name, rec in zip(names, records):
+        band, index = controller_in_use(design, rec.speed_rpm)
         toml += ["", "[[run]]", f'file = "{name}"', f"speed_rpm = {rec.speed_rpm!r}",
-                 f"notch_index = {index}"]
+                 f"speed_band = {band}", f"notch_index = {index}"]
+    coeffs = (firmware_dir(design) / COEFFICIENTS_FILE).read_text(encoding="utf-8")
+    head = (f"the config the firmware of this measurement set was built from (config "
+            f"{config_hash(design)})")
     out = Path(out_dir)
     with atomic_dir(out) as tmp:
         for name, rec in zip(names, records):
             (tmp / name).write_text(_csv_text(rec, fs), encoding="utf-8")
         (tmp / "measurement.toml").write_text("\n".join(toml) + "\n", encoding="utf-8")
+        (tmp / COEFFICIENTS_FILE).write_text(coeffs, encoding="utf-8")
+        (tmp / CONTROLLER_FILE).write_text(to_toml(design, header=head), encoding="utf-8")
     return out
 
 
@@ -271,7 +374,8 @@ def rig_records(true_cfg: Config, speeds_rpm=(0.0, 10000.0, 20000.0), duration_s
                 seed: int = 0, excitation: str = "random", channels: str = "all",
                 noise_m_rms: float = DEFAULT_NOISE_M_RMS, design_cfg: Config | None = None,
                 amplitude_A: float | None = None, settle_s: float = SETTLE_S,
-                progress: Progress | None = None) -> tuple[RigRecord, ...]:
+                progress: Progress | None = None,
+                sensor_matrix: np.ndarray | None = None) -> tuple[RigRecord, ...]:
     """The runs :func:`run_rig` writes, in memory (same parameters, same data for a seed)."""
     if excitation not in EXCITATIONS:
         raise InputError(f"excitation {excitation!r}: allowed {', '.join(EXCITATIONS)}")
@@ -295,12 +399,13 @@ def rig_records(true_cfg: Config, speeds_rpm=(0.0, 10000.0, 20000.0), duration_s
         raise InputError(f"settle time {settle_s:g} s: allowed 0 .. 60")
     n_settle = int(round(settle_s * fs))
     design = design_from_truth(true_cfg) if design_cfg is None else design_cfg
-    loop = SilLoop(true_cfg, design, speed_rpm=speeds[0])
+    loop = SilLoop(true_cfg, design, speed_rpm=speeds[0], sensor_matrix=sensor_matrix)
+    marks = rotor_marks(int(seed))
     records = []
     for j, rpm in enumerate(speeds):
         rng = np.random.default_rng([int(seed), j])
         records.append(_record(loop, rpm, n, n_settle, excitation, chans, amplitude_A,
-                               noise_m_rms, rng))
+                               noise_m_rms, rng, marks))
         if progress is not None:
             progress.update(f"recorded {rpm:g} rpm", j + 1, len(speeds))
     return tuple(records)

@@ -35,7 +35,7 @@ from codegen.errors import InputError
 from .plant_step import SteppedPlant, Touchdown, TouchdownArrays, prepare_plant, prepare_touchdown
 
 __all__ = ["SilLoop", "SilBlock", "build_sil_library", "CSRC_DIR", "cached_plant", "Touchdown",
-           "cached_touchdown"]
+           "cached_touchdown", "firmware_dir"]
 
 CSRC_DIR = Path(__file__).resolve().parent / "csrc"
 _SOURCES = ("sil_loop.c",)
@@ -104,6 +104,15 @@ def _build_for_hash(key: str, design_cfg: Config) -> Path:
 def build_sil_library(design_cfg: Config) -> Path:
     """The shared library of the firmware of ``design_cfg`` with the SIL loop (cached)."""
     return _build_for_hash(config_hash(design_cfg), design_cfg)
+
+
+def firmware_dir(design_cfg: Config) -> Path:
+    """The generated firmware files of ``design_cfg`` (``codegen.render.GENERATED_FILES``), as
+    the SIL library was built from them (rendered into this process's scratch directory)."""
+    out = None if _RENDER_DIR is None else _RENDER_DIR / config_hash(design_cfg)
+    if out is None or not (out / "coefficients.json").is_file():
+        out = _render_firmware(design_cfg)
+    return out
 
 
 @functools.lru_cache(maxsize=256)
@@ -224,16 +233,26 @@ class SilLoop:
     force_dense : bool
         Step the plant with its dense state matrix instead of the real modal (tridiagonal)
         form (``prepare_plant(..., force_dense=True)``), e.g. to cross-check the two.
+    sensor_matrix : ndarray (4, 4), optional
+        The readings are ``sensor_matrix @ y`` of the plant's sensor displacements ``y``
+        (channel order): an effect no config key expresses, e.g. a sensor frame rotated
+        against the actuator frame, or cross-talk. Default: the identity.
     """
 
     def __init__(self, true_cfg: Config, design_cfg: Config | None = None, speed_rpm: float = 0.0,
                  lib_path: str | Path | None = None, touchdown: Touchdown | None = None,
-                 force_dense: bool = False):
+                 force_dense: bool = False, sensor_matrix: np.ndarray | None = None):
         if touchdown is not None and not isinstance(touchdown, Touchdown):
             raise InputError(f"touchdown must be a hil.sim.plant_step.Touchdown or None, "
                              f"got {type(touchdown).__name__}")
         self.touchdown = touchdown
         self.force_dense = bool(force_dense)
+        if sensor_matrix is not None:
+            sensor_matrix = np.array(sensor_matrix, dtype=float)
+            if sensor_matrix.shape != (4, 4) or not np.all(np.isfinite(sensor_matrix)):
+                raise InputError(f"sensor_matrix must be a finite 4x4 matrix, got shape "
+                                 f"{sensor_matrix.shape}")
+        self.sensor_matrix = sensor_matrix
         self.true_cfg = true_cfg
         self.design_cfg = true_cfg if design_cfg is None else design_cfg
         if abs(self.design_cfg.controller.fs_hz - true_cfg.controller.fs_hz) > 0:
@@ -287,6 +306,8 @@ class SilLoop:
     def set_speed(self, speed_rpm: float) -> None:
         """Change the (constant) speed: the physical state and the command delay line carry over."""
         new = cached_plant(self.true_cfg, speed_rpm, self.force_dense)
+        if self.sensor_matrix is not None:
+            new = dataclasses.replace(new, c=np.ascontiguousarray(self.sensor_matrix @ new.c))
         if self._plant is None:
             z = np.zeros(new.n)
             hist = np.zeros((max(new.hist_len, 1), 4))
