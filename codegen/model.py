@@ -154,6 +154,8 @@ def _siso_blocks(A: np.ndarray, B: np.ndarray, C: np.ndarray, D: float):
     """A SISO system (one channel) as the four identical channels: the state ``j`` of channel
     ``c`` is state ``4 j + c`` (blocks of four in channel order, the module's layout)."""
     eye = np.eye(4)
+    if A.shape[0] == 0:
+        return np.zeros((0, 0)), np.zeros((0, 4)), np.zeros((4, 0)), D * eye
     return np.kron(A, eye), np.kron(B, eye), np.kron(C, eye), D * eye
 
 
@@ -219,10 +221,10 @@ def continuous_plant(cfg: Config, speed_rpm: float, effects: bool = True,
     b = cfg.bearing
     Ar = rot.A + b.kx_N_per_m * rot.B @ Cb
     Br = b.ki_N_per_A * rot.B
-    aA, aB, aC, aD = _siso_blocks(*actuator_path(cfg, effects, amplifier)[:4])
-    a_names = actuator_path(cfg, effects, amplifier)[4]
-    sA, sB, sC, sD = _siso_blocks(*sensor_path(cfg, effects)[:4])
-    s_names = sensor_path(cfg, effects)[4]
+    *act, a_names = actuator_path(cfg, effects, amplifier)
+    *sen, s_names = sensor_path(cfg, effects)
+    aA, aB, aC, aD = _siso_blocks(*act)
+    sA, sB, sC, sD = _siso_blocks(*sen)
     n, na, ns = rot.n_states, aA.shape[0], sA.shape[0]
     N = n + na + ns
     A = np.zeros((N, N))

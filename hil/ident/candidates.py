@@ -33,7 +33,8 @@ import numpy as np
 from codegen.config import SCHEMA, Config
 from codegen.errors import InputError
 
-__all__ = ["Candidate", "candidates", "CAUSES", "SEPARATING_DATA", "fmt_params", "KK_RANGE"]
+__all__ = ["Candidate", "candidates", "CAUSES", "SEPARATING_DATA", "fmt_params", "KK_RANGE",
+           "fmt_params_sigma"]
 
 #: The env_stiffness fit range, as factors of the config's kk (the ENV band of
 #: :mod:`hil.ident.windows` holds the ENV of every kk in it).
@@ -107,16 +108,17 @@ def candidates(cfg: Config) -> tuple[Candidate, ...]:
     r, b, c, e = cfg.rotor, cfg.bearing, cfg.controller, cfg.effects
     out = []
 
-    def scalar(cause, name, section, key, nom, lo, hi, grid, log, one_sided=False):
+    def scalar(cause, name, section, key, nom, lo, hi, grid, log, one_sided=False, sharp=False):
         lo, hi = _within_schema(section, key, lo, hi)
         if log:
             tx, fx = _log, _exp
         else:
             tx, fx = _lin, _lin
-        # the chi2 landscape is sharp near the nominal value (a lightly damped whirl or the ENV
-        # moves by many line widths): add a fine grid of +-25 % in 2.5 % steps around it
+        # where the chi2 landscape is sharp near the nominal value (``sharp``: a lightly damped
+        # whirl or the ENV moves by many line widths) a fine grid of +-25 % in 2.5 % steps
+        # around it; the others (a delay, a gain, a corner) change the response smoothly
         ref = nom if nom > 0 else grid[len(grid) // 2]
-        fine = [ref * (1.0 + 0.025 * k) for k in range(-10, 11)]
+        fine = [ref * (1.0 + 0.025 * k) for k in range(-10, 11)] if sharp else []
         grid = sorted({float(g) for g in list(grid) + fine if lo <= g <= hi})
         out.append(Candidate(cause, (name,), (float(nom),), tx((lo,)), tx((hi,)),
                              tuple(tx((g,)) for g in grid), one_sided, _one(section, key), tx, fx))
@@ -130,20 +132,20 @@ def candidates(cfg: Config) -> tuple[Candidate, ...]:
     kk = r.kk_Nm_per_rad
     scalar("env_stiffness", "kk_Nm_per_rad", "rotor", "kk_Nm_per_rad", kk, KK_RANGE[0] * kk,
            KK_RANGE[1] * kk,
-           [kk * g for g in np.geomspace(0.45, 2.2, 25)], True)
+           [kk * g for g in np.geomspace(0.45, 2.2, 25)], True, sharp=True)
     kv = r.kv_Nms_per_rad if r.kv_Nms_per_rad > 0 else 0.1
     scalar("env_damping", "kv_Nms_per_rad", "rotor", "kv_Nms_per_rad", r.kv_Nms_per_rad,
            kv / 50.0, kv * 50.0, [kv * g for g in (0.03, 0.1, 0.3, 0.6, 1.0, 1.6, 3.0, 10.0, 30.0)],
-           True)
+           True, sharp=True)
     J = r.J2z_kgm2
     Js = J if J > 0 else 0.05
     scalar("disk_polar_inertia", "J2z_kgm2", "rotor", "J2z_kgm2", J, 0.0, 4.0 * Js,
-           [Js * g for g in (0.0, 0.3, 0.6, 0.85, 1.0, 1.2, 1.5, 2.0, 3.0)], False)
+           [Js * g for g in (0.0, 0.3, 0.6, 0.85, 1.0, 1.2, 1.5, 2.0, 3.0)], False, sharp=True)
     smax = min(0.95, 0.98 * (r.rated_speed_rpm / r.max_speed_rpm) ** 2)
     s0 = e.kk_drop_at_rated
     scalar("speed_softening", "kk_drop_at_rated", "effects", "kk_drop_at_rated", s0, s0, smax,
            [s0 + g * (smax - s0) for g in (0.0, 0.02, 0.05, 0.1, 0.2, 0.35, 0.5, 0.75, 1.0)],
-           False, True)
+           False, True, sharp=True)
     kx = b.kx_N_per_m
     kxs = kx if kx > 0 else 1e5
     scalar("negative_stiffness", "kx_N_per_m", "bearing", "kx_N_per_m", kx, 0.0, 3.0 * kxs,
@@ -251,3 +253,17 @@ SEPARATING_DATA = {
 def fmt_params(p: dict[str, float]) -> str:
     """``name = value, ...`` of fitted parameters (SI, 4 significant digits) for messages."""
     return ", ".join(f"{k} = {v:.4g}" for k, v in p.items())
+
+
+def fmt_params_sigma(p: dict[str, float], sigma: dict[str, float]) -> str:
+    """``name = value +- sigma, ...`` (SI, the sigma to 2 significant digits, the value to the
+    same decimal place, at least 4 significant digits) for reports."""
+    out = []
+    for k, v in p.items():
+        s = sigma.get(k)
+        if s is None or not math.isfinite(s) or s <= 0 or v == 0:
+            out.append(f"{k} = {v:.4g}" + ("" if s is None else f" +- {s:.2g}"))
+            continue
+        digits = max(4, int(math.floor(math.log10(abs(v)))) - int(math.floor(math.log10(s))) + 2)
+        out.append(f"{k} = {v:.{digits}g} +- {s:.2g}")
+    return ", ".join(out)

@@ -109,18 +109,23 @@ def _diagnose(args) -> int:
         json.dump(_clean(d.to_json()), sys.stdout)
         sys.stdout.write("\n")
     else:
-        p = ", ".join(f"{k} = {v:.5g}" for k, v in d.parameters.items())
+        from hil.ident.candidates import fmt_params_sigma
+        board = d.data.board.headline() if d.data.board is not None else None
+        if board:
+            print(f"board: {board}")
+        p = fmt_params_sigma(d.parameters, d.uncertainty)
         print(f"cause: {d.cause}" + (f" ({p})" if p else ""))
         print(f"error_nominal {d.error_nominal:.4g}, error_extended {d.error_extended:.4g}, "
               f"gain {d.gain:.4g} (1 = within the noise)")
         for w in d.warnings:
-            print(f"warning: {w}")
+            if w != board:
+                print(f"warning: {w}")
         for n in d.notes:
             print(f"note: {n}")
-        for c in d.candidates:
-            pp = ", ".join(f"{k} = {v:.4g}" for k, v in c.parameters.items())
-            print(f"  {c.cause:20s} error {c.error:9.4g}  dchi2 {c.lr:11.4g}  "
-                  f"{'significant' if c.significant else '-':11s}  {pp}")
+        for c in list(d.candidates) + list(d.pairs):
+            pp = fmt_params_sigma(c.parameters, c.uncertainty)
+            mark = "significant" if c.significant else "improves" if c.improves else "-"
+            print(f"  {c.cause:20s} error {c.error:9.4g}  dchi2 {c.lr:11.4g}  {mark:11s}  {pp}")
         if args.out:
             print(f"report: {args.out}/diagnosis.md, extended config: {args.out}/extended.toml")
     return 0

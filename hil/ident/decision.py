@@ -86,6 +86,7 @@ class Diagnosis:
     combination: CandidateFit | None = None
     uncertainty: dict[str, float] = field(default_factory=dict)
     pairs: list[CandidateFit] = field(default_factory=list)
+    synchronous: list[Any] = field(default_factory=list)      # hil.ident.synchronous.SyncLine
 
     def to_json(self) -> dict[str, Any]:
         out: dict[str, Any] = {
@@ -114,6 +115,7 @@ class Diagnosis:
         out["speeds_rpm"] = [s.speed_rpm for s in self.data.speeds]
         out["n_lines"] = int(sum(len(s.f_hz) for s in self.data.speeds))
         out["controller_check"] = self.controller_check
+        out["synchronous"] = [x.to_json() for x in self.synchronous]
         out["env"] = self.env
         if self.design_effect:
             out["design_effect"] = self.design_effect

@@ -9,7 +9,10 @@ A measurement set goes through these modules, one job each:
   model as the Welch estimate forms it, the weighted residual);
 * :mod:`hil.ident.fit` fits the candidates of :mod:`hil.ident.candidates`;
 * :mod:`hil.ident.decision` selects the cause (the metric and the selection rules are its doc);
-* :mod:`hil.ident.checks` adds the board check, the ENV resonance and the design effect.
+* :mod:`hil.ident.board` says which controller ran (the set's record against the design
+  config) and gives the fit that controller;
+* :mod:`hil.ident.checks` adds the controller estimated from the data, the ENV resonance and
+  the design effect; :mod:`hil.ident.synchronous` the 1X/2X response per speed and channel.
 
 A summary of measured numbers (the paper's) goes through :mod:`hil.ident.summary` and
 :mod:`hil.ident.summary_model` instead. :mod:`hil.ident.threads` holds the fit to one BLAS
@@ -30,6 +33,7 @@ from .frf import nperseg_for
 from .measurement import MeasurementSet, read_measurement
 from .response import model_estimate, plant_freqresp
 from .summary import SummaryDiagnosis, diagnose_summary
+from .synchronous import synchronous_response
 from .threads import single_thread_blas
 
 __all__ = ["FitData", "CandidateFit", "Diagnosis", "prepare", "fit_candidate", "diagnose",
@@ -49,7 +53,9 @@ def diagnose(ms: MeasurementSet, cfg: Config, resolution_hz: float = 5.0,
             n = len(ms.runs)
             progress.update(f"FRF estimate of {n} run{'' if n == 1 else 's'}", force=True)
         data = prepare(ms, cfg, resolution_hz)
-        return decide(data, with_design_effect, t0, progress)
+        d = decide(data, with_design_effect, t0, progress)
+        d.synchronous = synchronous_response(ms)
+        return d
 
 
 def diagnose_path(path, cfg: Config, resolution_hz: float = 5.0,

@@ -9,6 +9,8 @@ Files written into ``--out DIR`` (atomically):
   check, and what the extension changes for the design.
 * ``frf_<speed>rpm.png``: plant magnitude and phase of the direct (xa->xa) and cross-bearing
   (xa->xb) pairs: measured with its 1-sigma band, nominal, extended.
+* ``synchronous.png`` (when a run spins): the 1X and 2X response of each reading against
+  speed, amplitude and phase (:mod:`hil.ident.synchronous`).
 * ``extended.toml``: :func:`codegen.config.to_toml` of the extended config.
 * ``diagnosis.json``: the same object ``--json`` prints.
 """
@@ -29,8 +31,8 @@ from codegen.config import to_toml  # noqa: E402
 from codegen.fileio import atomic_dir  # noqa: E402
 from codegen.model import CHANNELS, sampled_plant  # noqa: E402
 
-from .candidates import fmt_params  # noqa: E402
-from .decision import FIT_TOL, METRIC, Diagnosis  # noqa: E402
+from .candidates import fmt_params, fmt_params_sigma  # noqa: E402
+from .decision import FIT_TOL, METRIC, TIE_MARGIN, Diagnosis  # noqa: E402
 from .fit import BIC_MARGIN, REL_FLOOR  # noqa: E402
 from .fitdata import EXCITATION_FAIL_MAX  # noqa: E402
 from .response import plant_freqresp  # noqa: E402
@@ -166,6 +168,72 @@ def _board_headline(d: Diagnosis) -> list[str]:
             + "; ".join(b.differences) + f". The fit uses {b.fit_uses}.", ""]
 
 
+SYNC_FIGURE = "synchronous.png"
+
+
+def _synchronous_section(d: Diagnosis) -> list[str]:
+    """The 1X/2X response per speed and channel (hil.ident.synchronous)."""
+    if not d.synchronous:
+        return []
+    keyed = all(x.reference == "keyphasor" for x in d.synchronous)
+    ref = ("against the rotor's angle (the set's keyphasor column `angle_rad`)" if keyed else
+           "against channel xa's at the same harmonic (the set has no keyphasor column, so "
+           "only relative phases mean something)")
+    L = ["", "## Synchronous response (1X, 2X)", "",
+         "The reading's component at once and twice the rotor speed, per speed and channel: the "
+         "unbalance response and the sensor runout a spinning rotor shows (the fit does not use "
+         "these lines: the excitation-based estimate ignores them, and their large variance "
+         f"weights them down). Amplitude zero to peak, phase {ref}; +- one sigma from the "
+         "broadband background around each line.", "",
+         "| speed (rpm) | harmonic | frequency (Hz) | channel | amplitude (um) | phase (deg) |",
+         "|---|---|---|---|---|---|"]
+    for x in d.synchronous:
+        L.append(f"| {x.speed_rpm:g} | {x.harmonic}X | {x.frequency_hz:.2f} | {x.channel} | "
+                 f"{x.amplitude_m * 1e6:.4g} +- {x.amplitude_sigma_m * 1e6:.2g} | "
+                 f"{x.phase_deg:.1f} +- {x.phase_sigma_deg:.2g} |")
+    return L + ["", f"![{SYNC_FIGURE}]({SYNC_FIGURE})"]
+
+
+def _synchronous_figure(d: Diagnosis) -> bytes:
+    """Amplitude and phase of the 1X (solid) and 2X (dashed) lines against speed, per channel,
+    with one-sigma error bars."""
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
+    for h, style in ((1, "-o"), (2, "--s")):
+        for j, ch in enumerate(CHANNELS):
+            pts = [x for x in d.synchronous if x.harmonic == h and x.channel == ch]
+            if not pts:
+                continue
+            v = np.array([x.speed_rpm for x in pts])
+            a1.errorbar(v, [x.amplitude_m * 1e6 for x in pts],
+                        yerr=[x.amplitude_sigma_m * 1e6 for x in pts], fmt=style, color=f"C{j}",
+                        ms=4, lw=1.0, capsize=3, label=f"{ch} {h}X")
+            a2.errorbar(v, [x.phase_deg for x in pts], yerr=[x.phase_sigma_deg for x in pts],
+                        fmt=style, color=f"C{j}", ms=4, lw=1.0, capsize=3)
+    a1.set_ylabel("amplitude, 0-peak (um)")
+    a1.set_ylim(bottom=0)
+    ref = "keyphasor" if all(x.reference == "keyphasor" for x in d.synchronous) else "xa"
+    a2.set_ylabel(f"phase vs {ref} (deg)")
+    a2.set_ylim(-180, 180)
+    a2.set_yticks(range(-180, 181, 90))
+    a2.set_xlabel("speed (rpm)")
+    for a in (a1, a2):
+        a.grid(True, alpha=0.3)
+    a1.legend(ncol=4, fontsize=8)
+    a1.set_title("Synchronous response of the readings (1X solid, 2X dashed)", fontsize=11)
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=100, bbox_inches="tight")
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def _fit_row(c, chi2_nom: float) -> str:
+    lr = c.lr if abs(c.lr) >= 1e-3 else 0.0
+    bound = f" (*bound*: {', '.join(c.at_bound)})" if c.at_bound else ""
+    return (f"| {c.cause} | {fmt_params_sigma(c.parameters, c.uncertainty)}{bound} | "
+            f"{c.error:.4g} | {c.bic - chi2_nom:+.4g} | {lr:.4g} | "
+            f"{'yes' if c.improves else 'no'} | {'yes' if c.significant else 'no'} |")
+
+
 def _board_section(d: Diagnosis) -> list[str]:
     """What the set records of the controller, against the design config (hil.ident.board)."""
     b = d.data.board
@@ -195,8 +263,7 @@ def _headline(d: Diagnosis) -> list[str]:
 
 
 def _cause_headline(d: Diagnosis) -> list[str]:
-    p = (" (" + ", ".join(f"{k} = {v:.5g}" for k, v in d.parameters.items()) + ")"
-         if d.parameters else "")
+    p = f" ({fmt_params_sigma(d.parameters, d.uncertainty)})" if d.parameters else ""
     if d.cause == "none":
         return [f"**Cause: `none`**: the design model explains the data within its noise "
                 f"(error {d.error_nominal:.3g}; 1 = the noise level) and no candidate improves "
@@ -244,17 +311,30 @@ def _markdown(d: Diagnosis, source: str, figs: list[str]) -> str:
                  f"{int((band & ex.biased).sum())} | {int((band & ex.unexcited).sum())} | "
                  f"{s.env_band_hz[0]:.0f}-{s.env_band_hz[1]:.0f} | {len(s.f_hz)} |")
     L += ["", "## Candidates", "",
-          f"Each cause fitted alone, best first. *significant*: it beats the design model by "
-          f"BIC - BIC_nominal < -{BIC_MARGIN:g}, its Delta chi2 = chi2_nominal - chi2 passes the 5 % "
+          f"Each cause fitted alone, best first, its parameters with their one-sigma (from the "
+          f"curvature of chi2). *improves*: it beats the design model by BIC - BIC_nominal < "
+          f"-{BIC_MARGIN:g}, its Delta chi2 = chi2_nominal - chi2 passes the 5 % "
           f"likelihood-ratio threshold, and it removes more than {REL_FLOOR:.0%} of N "
-          f"(Delta chi2 > {REL_FLOOR * N:.0f}). Significant is not explained: the cause is the best "
-          f"significant candidate only if its error^2 is at most {FIT_TOL:g}.", "",
-          "| cause | parameters | error | BIC - BIC_nominal | Delta chi2 | significant |",
-          "|---|---|---|---|---|---|"]
+          f"(Delta chi2 > {REL_FLOOR * N:.0f}). Improving is not being supported: with a large "
+          f"effect every candidate absorbs some of it. *significant* (the data support it): it "
+          f"improves, fits within the noise (error^2 <= {FIT_TOL:g}), no parameter sits at the "
+          f"end of its range (marked *bound*), and no other such candidate is better by more "
+          f"than {TIE_MARGIN:g} in BIC.", "",
+          "| cause | parameters (+- 1 sigma) | error | BIC - BIC_nominal | Delta chi2 | improves "
+          "| significant |", "|---|---|---|---|---|---|---|"]
     for c in d.candidates:
-        lr = c.lr if abs(c.lr) >= 1e-3 else 0.0
-        L.append(f"| {c.cause} | {fmt_params(c.parameters)} | {c.error:.4g} | "
-                 f"{c.bic - chi2_nom:+.4g} | {lr:.4g} | {'yes' if c.significant else 'no'} |")
+        L.append(_fit_row(c, chi2_nom))
+    if d.pairs:
+        L += ["", "## Pairs of causes", "",
+              "No single cause explained the data, so pairs were fitted jointly: anchored on the "
+              "best improving single causes, every other cause screened on top of the anchor's "
+              "fit and the best screened fitted. *significant*: the pair fits within the noise, "
+              "no parameter at the end of its range, and it improves on each of its causes alone "
+              "by the same tests (both are needed).", "",
+              "| pair | parameters (+- 1 sigma) | error | BIC - BIC_nominal | Delta chi2 | "
+              "improves | significant |", "|---|---|---|---|---|---|---|"]
+        for c in d.pairs:
+            L.append(_fit_row(c, chi2_nom))
     L += ["", "## Discrepancy per channel pair and speed", "",
           "RMS magnitude error (dB) and phase error (deg) of the measured plant against "
           + ("each model" if changed else "the design model") +
@@ -320,6 +400,7 @@ def _markdown(d: Diagnosis, source: str, figs: list[str]) -> str:
                                  f"{x['damping_ratio']:.4f}" if "freq_hz" in x else
                                  f"{x['speed_rpm']:g} rpm: {x['error']}"
                                  for x in row["flag_branch"]) + " |")
+    L += _synchronous_section(d)
     L += ["", "## Overlays", "",
           "The plant estimate P (current command -> sensor) at each speed against the design "
           "model" + (" and the extended one" if changed else "") + ": magnitude with the "
@@ -347,6 +428,8 @@ def write_report(d: Diagnosis, out_dir: str | Path, source: str) -> Path:
             name = f"frf_{s.speed_rpm:g}rpm.png"
             (tmp / name).write_bytes(_figure(d, s))
             figs.append(name)
+        if d.synchronous:
+            (tmp / SYNC_FIGURE).write_bytes(_synchronous_figure(d))
         (tmp / "diagnosis.md").write_text(_markdown(d, source, figs), encoding="utf-8")
         (tmp / "extended.toml").write_text(extended_toml_text(d), encoding="utf-8")
         (tmp / "diagnosis.json").write_text(json.dumps(_clean(d.to_json()), indent=1) + "\n",

@@ -10,7 +10,7 @@ from codegen.config import default_config
 from .candidates import candidates
 from .decision import METRIC
 from .summary import SUMMARY_METRIC
-from .measurement import I_LIMIT_A, MIN_SEGMENTS, TOML_NAME, X_LIMIT_M, columns
+from .measurement import ANGLE_COLUMN, I_LIMIT_A, MIN_SEGMENTS, TOML_NAME, X_LIMIT_M, columns
 
 __all__ = ["formats"]
 
@@ -20,20 +20,39 @@ JSON_KEYS = {
              "cause explains the data, the pair does), `none` (the design model explains the "
              "data within its noise) or `unexplained`",
     "parameters": "the fitted parameters of the cause, SI, under their config key names",
+    "uncertainty": "one-sigma of each reported parameter, under the same names (from the "
+                   "curvature of chi2 at the fit, scaled by chi2/dof when above 1)",
     "error_nominal": "error of the design model, in `metric`",
     "error_extended": "error of the model with the cause applied, in `metric`",
     "gain": "error_nominal / error_extended",
     "metric": "what the errors measure (text)",
-    "candidates": "every cause tried: `cause`, `parameters`, `error`, `score` (BIC), "
-                  "`delta_chi2`, `significant`",
+    "candidates": "every cause fitted alone: `cause`, `parameters`, `uncertainty`, `error`, "
+                  "`score` (BIC), `delta_chi2` (drop from the design model), `improves` (beats "
+                  "the design model by the likelihood-ratio, BIC and 1 % tests), `significant` "
+                  "(the data support it: improves, fits within the noise, no parameter at the "
+                  "end of its range, within the tie margin of the best such), `at_bound` "
+                  "(parameters at the end of their range)",
+    "pairs": "(when no single cause explains the data) the pairs fitted jointly, as "
+             "`candidates`; `significant`: fits within the noise and needs both causes",
     "best_candidate": "(cause `unexplained` only) the best single candidate",
-    "combination": "(when a pair was fitted) `causes`, `parameters`, `error`, `score`",
+    "combination": "(when pairs were fitted) the best pair: `causes`, `parameters`, "
+                   "`uncertainty`, `error`, `score`, `significant`",
     "ties": "(when present) causes the data cannot tell apart, with the data that would",
     "warnings": "(when present) what limited the diagnosis, e.g. lines the excitation check "
                 "dropped",
     "speeds_rpm": "the speeds of the runs",
     "n_lines": "frequency lines used, over all speeds",
-    "controller_check": "whether the controller recorded in the set matches the design config",
+    "board": "the controller that ran: `recorded` (the set says), `matches` (it is the design "
+             "config's; null when nothing is recorded), `config_hash_recorded`, "
+             "`config_hash_design`, `differences` (in words), `fit_uses` (the controller the "
+             "fit assumed: the recorded one where the set holds it), `runs` (per speed the "
+             "board's `notch_index`, `fc1_hz`, `speed_band` and the design's), `notes`",
+    "controller_check": "the controller estimated from the same data against the one the fit "
+                        "assumes, per speed",
+    "synchronous": "the 1X and 2X components of every reading per spinning speed: "
+                   "`speed_rpm`, `harmonic`, `channel`, `frequency_hz`, `amplitude_m`, "
+                   "`amplitude_sigma_m`, `phase_deg`, `phase_sigma_deg`, `reference` "
+                   "(`keyphasor`: against the logged rotor angle; `xa`: against channel xa)",
     "env": "the measured ENV mode against the model's",
     "design_effect": "(when present) what the extended model changes in the design",
     "fit_time_s": "time the fit took, s",
@@ -46,17 +65,28 @@ def formats() -> str:
     cand = candidates(default_config())
     out = ["## Measurement set", "",
            f"What `amb-codesign rig --out DIR` writes and `amb-codesign diagnose DIR` reads: a "
-           f"directory with `{TOML_NAME}` and one CSV per run, nothing else.", "",
+           f"directory with `{TOML_NAME}`, one CSV per run and the files `[controller]` names, "
+           f"nothing else.", "",
            "```toml", "fs_hz = 10000.0            # sample rate, Hz", "",
            "[[run]]", 'file = "run_0rpm.csv"      # a CSV in the same directory',
            "speed_rpm = 0.0            # constant rotor speed of the run, rpm",
-           "notch_index = 19           # optional: the notch-table entry in use", "",
+           "notch_index = 19           # optional: the notch-table entry in use",
+           "speed_band = 0             # optional: the speed schedule's band in use", "",
            "[controller]               # optional: which controller ran (rig always writes it)",
            'config_hash = "598ddc6805d0610e"   # the firmware banner\'s config hash',
            'coefficients = "coefficients.json" # a copy of the firmware\'s table, in the set',
+           'config = "controller.toml"         # the config the firmware was built from',
            "```", "",
            "Each CSV has a header row with at least these columns, in any order (extra columns "
            "are ignored):", "", "```text", ", ".join(cols), "```", "",
+           f"An optional column `{ANGLE_COLUMN}` holds the rotor angle (rad, a keyphasor): "
+           "`diagnose` reads the phase of the synchronous (1X, 2X) response against it, else "
+           "against channel xa.", "",
+           "`[controller]` says which controller ran: `diagnose` compares it with the design "
+           "config (`--config`), says so first in its report and in `board` when they differ, "
+           "and fits with the recorded controller: the one `config` builds, else the recorded "
+           "notch table with the design's PID and cross feedback, at each run's `notch_index`. "
+           "The files it names are part of the set.", "",
            "Row k is sample k, `t_s = k / fs_hz`: `x_*` the sensor reading of that sample (m), "
            "`i_*` the total current command computed from it (A: controller output plus "
            "excitation), `u_*` the injected excitation part of `i_*` (A). Excitation may be on "

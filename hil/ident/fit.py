@@ -43,6 +43,7 @@ __all__ = ["CandidateFit", "fit_candidate", "fit_combination", "fit_pair", "pair
 BIC_MARGIN = 10.0       # "very strong" evidence (Kass & Raftery) beyond the parameter penalty
 REL_FLOOR = 0.01        # systematic floor: Delta chi2 must exceed this fraction of N
 BOUND_TOL = 1e-4        # a fit variable within this share of its range of a bound sits on it
+SCREEN_POINTS = 12      # a pair's second cause is screened on at most this many grid points
 
 
 @dataclass(frozen=True)
@@ -244,12 +245,14 @@ def fit_combination(cands: list[Candidate], singles: list[CandidateFit], cache: 
 
 def pair_start(ca: Candidate, fa: CandidateFit, cb: Candidate, cache: PlantCache
                ) -> tuple[float, CandidateFit]:
-    """``cb``'s start on top of ``ca``'s single fit: the best point of its grid with ``fa``
-    applied (``cb``'s own single fit is no start: alone it compensates ``ca``'s effect), and
+    """``cb``'s start on top of ``ca``'s single fit: the best point of its grid (thinned to
+    ``SCREEN_POINTS``) with ``fa`` applied (``cb``'s own single fit is no start: alone it compensates ``ca``'s effect), and
     that point's chi2 (a screen of the pair). A three-parameter ``cb`` (the second mode)
     starts from its modal grid."""
     if cb.grid:
-        c, g = min((chi2_of(cache, cb.apply(fa.config, cb.from_x(g))), g) for g in cb.grid)
+        step = max(1, -(-len(cb.grid) // SCREEN_POINTS))
+        c, g = min((chi2_of(cache, cb.apply(fa.config, cb.from_x(g))), g)
+                   for g in cb.grid[::step])
     else:
         g = tuple(_second_mode_starts(cb, _Shifted(cache, fa.config))[0])
         c = chi2_of(cache, cb.apply(fa.config, cb.from_x(g)))
