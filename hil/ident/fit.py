@@ -14,11 +14,14 @@ alone; the floor sets the detection limit at a 1 % drop of error^2. Improving is
 supported by the data: with a large effect every candidate absorbs some of it
 (:mod:`hil.ident.decision` decides which the data support).
 
-Uncertainty: the one-sigma of every fitted parameter from the curvature of chi2 at the optimum,
-``cov = (J^T J)^-1`` of the weighted residual's Jacobian ``J`` in the fit variables (each real
-residual has unit variance when the model is right), scaled by ``max(1, chi2/N)`` when the
-model leaves a misfit (Birge's ratio), and carried to the SI value through the derivative of
-the variable transform. A parameter whose optimum sits on a bound of its range other than its
+Uncertainty: the one-sigma of every fitted parameter from the curvature of chi2 at the optimum:
+with ``J`` the weighted residual's Jacobian in the fit variables (each real residual has unit
+variance when the model is right), ``cov = A^-1 B A^-1``, ``A = J^T J``, ``B = J^T C J`` with
+``C`` the correlation of neighbouring lines' residuals measured on the fit's residual (the
+Welch estimate's lines share the window's leakage; :func:`_covariance`), times the weights'
+own noise (:attr:`hil.ident.fitdata.FitData.weight_noise_factor`: the variances are estimated
+from the same data) and ``max(1, chi2/N)`` when the model leaves a misfit (Birge's ratio),
+and carried to the SI value through the derivative of the variable transform. A parameter whose optimum sits on a bound of its range other than its
 null value is flagged (``at_bound``): there the curvature is no uncertainty and the value is
 where the fit ran out of range, not an estimate.
 """
@@ -86,12 +89,32 @@ def pair_name(causes) -> str:
     return "+".join(sorted(causes, key=CAUSES.index))
 
 
+def _covariance(J: np.ndarray, r: np.ndarray, data) -> np.ndarray:
+    """Covariance of the fit variables: ``A^-1 B A^-1`` with ``A = J^T J`` and ``B = J^T C J``,
+    ``C`` the correlation of the residuals, unit on the diagonal and ``rho_k`` between the
+    residuals ``k`` lines apart (:attr:`hil.ident.fitdata.FitData.neighbours`), each ``rho_k``
+    measured on the fit's own residual ``r`` (the Welch estimate's neighbouring lines share
+    leakage; a misfit left in the residual also correlates its neighbours, which only widens
+    the sigma)."""
+    A = J.T @ J
+    B = A.copy()
+    for k, (a, b) in getattr(data, "neighbours", {}).items():
+        if a.size == 0:
+            continue
+        rho = float(np.clip(np.mean(r[a] * r[b]) / max(np.mean(r * r), 1e-300), -0.5, 0.9))
+        C = J[a].T @ J[b]
+        B += rho * (C + C.T)
+    Ai = np.linalg.pinv(A)
+    return Ai @ B @ Ai
+
+
 def _uncertainty(cands: list[Candidate], x: np.ndarray, jac: np.ndarray, chi2: float,
-                 N: int) -> dict[str, float]:
+                 N: int, r: np.ndarray | None = None, data=None) -> dict[str, float]:
     """One-sigma of the SI parameters (module doc) at the fit variables ``x``."""
     J = np.asarray(jac, float)
     try:
-        cov = np.linalg.pinv(J.T @ J) * max(1.0, chi2 / N)
+        cov = (np.linalg.pinv(J.T @ J) if r is None else _covariance(J, r, data)) * max(
+            1.0, chi2 / N) * (getattr(data, "weight_noise_factor", 1.0) if data else 1.0)
     except np.linalg.LinAlgError:
         cov = np.full((len(x), len(x)), np.nan)
     sx = np.sqrt(np.maximum(np.diag(cov), 0.0))
@@ -164,7 +187,7 @@ def fit_candidate(cand: Candidate, cache: PlantCache, chi2_nom: float, n_starts:
     bic = best_c + cand.n_params * math.log(N)
     return CandidateFit(cand.cause, params, best_c, cand.n_params, math.sqrt(best_c / N), bic,
                         lr, False, cache.n_evals - n0, cfg,
-                        _uncertainty([cand], x, res.jac, best_c, N),
+                        _uncertainty([cand], x, res.jac, best_c, N, res.fun, cache.data),
                         improves(lr, bic, chi2_nom, lr_threshold(cand.one_sided, cand.n_params),
                                  N),
                         _at_bound([cand], x))
@@ -238,7 +261,7 @@ def fit_combination(cands: list[Candidate], singles: list[CandidateFit], cache: 
     lr = chi2_nom - c2
     return CandidateFit(pair_name(c.cause for c in cands), params, c2, k, math.sqrt(c2 / N),
                         bic, lr, False, cache.n_evals - n0, cfg_at(x),
-                        _uncertainty(cands, x, res.jac, c2, N),
+                        _uncertainty(cands, x, res.jac, c2, N, res.fun, cache.data),
                         improves(lr, bic, chi2_nom, lr_threshold(False, k), N),
                         _at_bound(cands, x))
 
