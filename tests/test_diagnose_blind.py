@@ -266,12 +266,18 @@ PAIRS = (("delay", "env_stiffness"), ("sensor_filter", "current_gain"),
 
 
 def hidden_pair(seed: int):
+    """Two causes drawn from their single ranges; drawn again (same generator) while the two
+    together destabilize the loop (each range keeps it stable alone, not every combination)."""
+    from codegen.analysis import closed_loop_poles
     causes = PAIRS[seed % len(PAIRS)]
     rng = np.random.default_rng(7000 + seed)
-    truth, cfg = {}, DESIGN
-    for c in causes:
-        p, cfg = draw_truth(cfg, SYNTH_RANGES, rng, c)
-        truth.update(p)
+    for _ in range(20):
+        truth, cfg = {}, DESIGN
+        for c in causes:
+            p, cfg = draw_truth(cfg, SYNTH_RANGES, rng, c)
+            truth.update(p)
+        if max(closed_loop_poles(cfg, v).real.max() for v in SPEEDS) < 0:
+            break
     _stable(cfg, SPEEDS, f"pair seed {seed} ({truth})")
     return "+".join(sorted(causes, key=CAUSES.index)), truth, cfg
 
@@ -301,7 +307,7 @@ def sensor_rotation(deg: float) -> np.ndarray:
 
 @pytest.mark.parametrize("deg, design, speeds", [
     (3.0, "synth", SPEEDS),
-    pytest.param(-5.0, "default", DEFAULT_SPEEDS, marks=pytest.mark.slow)])
+    pytest.param(3.0, "default", DEFAULT_SPEEDS, marks=pytest.mark.slow)])
 def test_effect_outside_the_vocabulary_is_unexplained(deg, design, speeds, tmp_path):
     from codegen.config import default_config
     cfg = DESIGN if design == "synth" else default_config()

@@ -19,7 +19,10 @@ absorbs part of a large effect improves on the nominal model but is rejected by 
 misfit, or a far better one beside it). The decision:
 
 * the best supported single cause; the other supported ones are ties, reported with the data
-  that would separate them (:data:`hil.ident.candidates.SEPARATING_DATA`);
+  that would separate them (:data:`hil.ident.candidates.SEPARATING_DATA`). A single cause
+  within the noise may still leave a second effect: the pairs anchored on it are fitted, and
+  one that needs both causes (improves on the single by the tests of :mod:`hil.ident.fit`,
+  fits, no parameter on a bound) is the cause instead;
 * ``none``: nothing improves and the nominal model fits within the noise;
 * otherwise, when no single cause fits, the pairs: anchored on the ``PAIR_ANCHORS`` best
   improving singles, every other cause screened on top of the anchor's fit and the
@@ -56,9 +59,9 @@ from .response import PlantCache, chi2_of
 __all__ = ["Diagnosis", "decide", "METRIC", "FIT_TOL", "TIE_MARGIN", "PAIR_ANCHORS", "PAIR_FITS"]
 
 METRIC = ("sqrt(chi2/dof) of the complex closed-loop residual S_meas (P_meas - P_model) "
-          "Si_model = T_meas - T_model (excitation -> sensor with the design controller, from the "
-          "plant estimate current command -> sensor; all 16 channel pairs, all speeds, informative "
-          "lines) normalized by its standard uncertainty; 1 = within the noise")
+          "Si_model = T_meas - T_model (excitation -> sensor with the controller that ran, from "
+          "the plant estimate current command -> sensor; all 16 channel pairs, all speeds, "
+          "informative lines) normalized by its standard uncertainty; 1 = within the noise")
 FIT_TOL = 1.25          # error^2 up to this counts as "within the noise"
 TIE_MARGIN = 10.0
 PAIR_ANCHORS = 2        # pairs are anchored on this many best improving single causes ...
@@ -150,17 +153,18 @@ def _needs_both(pair: CandidateFit, members: list[CandidateFit], N: int) -> bool
 
 
 def _search_pairs(fits: list[CandidateFit], cache: PlantCache, chi2_nom: float, cfg: Config,
-                  progress: Progress) -> list[CandidateFit]:
+                  progress: Progress, n_anchors: int = 0) -> list[CandidateFit]:
     """The pairs worth fitting, fitted jointly and marked supported (module doc).
 
-    Each of the ``PAIR_ANCHORS`` best improving singles is an anchor: every other cause is
+    Each of the ``n_anchors`` (default ``PAIR_ANCHORS``) best improving singles is an anchor:
+    every other cause is
     screened on top of the anchor's fit (the best point of its grid, :func:`pair_start`) and
     the ``PAIR_FITS`` best screened pairs are fitted jointly. The second mode (three
     parameters, an expensive start) joins only when its own fit improves without a parameter
     at a bound."""
     by_name = {c.cause: c for c in candidates(cfg)}
     single = {f.cause: f for f in fits}
-    anchors = [f for f in fits if f.improves][:PAIR_ANCHORS]
+    anchors = [f for f in fits if f.improves][:n_anchors or PAIR_ANCHORS]
     N = cache.data.n_real
     done: dict[str, CandidateFit] = {}
     for ia, fa in enumerate(anchors):
@@ -222,9 +226,28 @@ def decide(data: FitData, with_design_effect: bool = True, t0: float | None = No
     pairs: list[CandidateFit] = []
     chosen: CandidateFit | None = None
     if supported:
-        chosen = next(f for f in fits if f.cause == supported[0].cause)
-        ties = [f.cause for f in supported[1:]]
-        cause = chosen.cause
+        top = next(f for f in fits if f.cause == supported[0].cause)
+        # a single cause within the noise may still leave a second one: the pairs anchored on
+        # it, adopted only if the pair needs both (improves on the single by the same tests)
+        progress.update(f"pairs with {top.cause}", force=True)
+        pairs = _search_pairs(fits, cache, chi2_nom, cfg, progress, n_anchors=1)
+        good = [p for p in pairs if p.significant]
+        good = [p for p in good if p.bic - good[0].bic < TIE_MARGIN] if good else []
+        pairs = [dataclasses.replace(p, significant=p in good) for p in pairs]
+        if good:
+            chosen = good[0]
+            cause = chosen.cause
+            ties = [p.cause for p in good[1:]]
+            combination = chosen
+            fits = [dataclasses.replace(f, significant=False) for f in fits]
+            notes.append(f"{top.cause} alone fits within the noise (error {top.error:.3g}), but "
+                         f"the pair {chosen.cause.replace('+', ' and ')} improves on it by "
+                         f"Delta chi2 = {top.chi2 - chosen.chi2:.4g} (error {chosen.error:.3g}): "
+                         f"both effects are in the data")
+        else:
+            chosen = top
+            ties = [f.cause for f in supported[1:]]
+            cause = chosen.cause
     elif not improving:
         if err_nom ** 2 <= FIT_TOL:
             cause = "none"

@@ -96,16 +96,24 @@ def _covariance(J: np.ndarray, r: np.ndarray, data) -> np.ndarray:
     measured on the fit's own residual ``r`` (the Welch estimate's neighbouring lines share
     leakage; a misfit left in the residual also correlates its neighbours, which only widens
     the sigma)."""
-    A = J.T @ J
+    D = _column_scale(J)
+    Js = J / D                              # columns of one size: the variables' units differ
+    A = Js.T @ Js
     B = A.copy()
-    for k, (a, b) in getattr(data, "neighbours", {}).items():
+    for k, (a, b) in data.neighbours.items():
         if a.size == 0:
             continue
         rho = float(np.clip(np.mean(r[a] * r[b]) / max(np.mean(r * r), 1e-300), -0.5, 0.9))
-        C = J[a].T @ J[b]
+        C = Js[a].T @ Js[b]
         B += rho * (C + C.T)
     Ai = np.linalg.pinv(A)
-    return Ai @ B @ Ai
+    return (Ai @ B @ Ai) / np.outer(D, D)
+
+
+def _column_scale(J: np.ndarray) -> np.ndarray:
+    """Column norms of ``J`` (1 where a column is zero)."""
+    d = np.sqrt(np.sum(J * J, axis=0))
+    return np.where(d > 0, d, 1.0)
 
 
 def _uncertainty(cands: list[Candidate], x: np.ndarray, jac: np.ndarray, chi2: float,
@@ -113,8 +121,12 @@ def _uncertainty(cands: list[Candidate], x: np.ndarray, jac: np.ndarray, chi2: f
     """One-sigma of the SI parameters (module doc) at the fit variables ``x``."""
     J = np.asarray(jac, float)
     try:
-        cov = (np.linalg.pinv(J.T @ J) if r is None else _covariance(J, r, data)) * max(
-            1.0, chi2 / N) * (getattr(data, "weight_noise_factor", 1.0) if data else 1.0)
+        if r is None:
+            D = _column_scale(J)
+            cov = np.linalg.pinv((J / D).T @ (J / D)) / np.outer(D, D)
+        else:
+            cov = _covariance(J, r, data)
+        cov = cov * max(1.0, chi2 / N) * (data.weight_noise_factor if data is not None else 1.0)
     except np.linalg.LinAlgError:
         cov = np.full((len(x), len(x)), np.nan)
     sx = np.sqrt(np.maximum(np.diag(cov), 0.0))

@@ -1,5 +1,5 @@
 """The data the fit works on: the FRF of every speed of a measurement set and its informative
-lines, with the design controller and the residual weights.
+lines, with the controller that ran (:mod:`hil.ident.board`) and the residual weights.
 
 Lines used: the lines of the plant estimate between ``f_lo`` and ``f_hi`` whose median relative
 uncertainty over the 16 pairs is below ``max_rel_sigma`` (the informative band: from 15 Hz to
@@ -10,7 +10,10 @@ second one elsewhere (:func:`prepare`).
 Weights: the plant variance of :mod:`hil.ident.frf` propagated to first order into the
 closed-loop residual ``dT = S dP Si``; the variance estimated from ``nu = 2 (M - 4)`` real
 degrees of freedom is inflated by ``nu / (nu - 2)`` so that a model that is right gives
-``E[error^2] = 1``.
+``E[error^2] = 1``. A spinning rotor's synchronous lines (unbalance at 1X, runout at 1X and
+2X: deterministic, uncorrelated with the excitation) leave the estimate unbiased but raise its
+variance at those lines; the variance estimated there says so, so they are weighted down by
+it (or dropped by the uncertainty filter) like any noisy line, with no special case.
 
 The data must suit the estimate: :mod:`hil.ident.excitation_check` refuses line spectra and sweeps
 (their bias is invisible to the variance).
@@ -43,11 +46,11 @@ class SpeedData:
     P: np.ndarray               # (nf, 4, 4) measured plant
     w: np.ndarray               # (nf, 4, 4) sqrt(2/var_T): real residual weight (closed loop)
     frf: Frf                    # the full estimate (all lines)
-    K: np.ndarray               # (nf, 4, 4) the design controller at this speed (v = -K y)
+    K: np.ndarray               # (nf, 4, 4) the controller that ran at this speed (v = -K y)
     S: np.ndarray               # (nf, 4, 4) measured output sensitivity (I + P K)^-1
     dense: np.ndarray | None = None     # positions (in f_hz) of the lines read as Welch images
     image: WelchImage | None = None     # their fine grid and kernel
-    K_fine: np.ndarray | None = None    # the design controller on image.f_fine_hz
+    K_fine: np.ndarray | None = None    # that controller on image.f_fine_hz
     dropped_biased: int = 0             # band lines the excitation check dropped (lines, burst)
     band_hz: tuple[float, float] = (0.0, math.inf)   # the analysed band (f_lo, f_hi)
     env_band_hz: tuple[float, float] = (0.0, 0.0)    # the ENV band: every line, Welch images

@@ -3,7 +3,7 @@ Welch estimate forms it, and the weighted closed-loop residual, cached per confi
 
 The residual (the ``metric`` of :mod:`hil.ident.decision`) is the complex closed-loop residual
 ``S_meas (P_meas - P_model) Si_model = T_meas - T_model`` of the response from the excitation to
-the sensors, ``T = (I + P K)^-1 P`` with the design controller K, normalized per line and
+the sensors, ``T = (I + P K)^-1 P`` with the controller K that ran (:mod:`hil.ident.board`), normalized per line and
 channel pair by its standard uncertainty (the weights of :class:`hil.ident.fitdata.SpeedData`).
 The plant residual alone is not used: the open-loop plant has undamped poles (the free rotor's
 whirl at speed), and where a model pole sweeps across a line the plant residual spikes, which
@@ -21,8 +21,10 @@ from codegen.lti import freqresp
 from codegen.model import sampled_plant
 
 from .fitdata import FitData, SpeedData
+from .frf import welch_image
 
-__all__ = ["plant_freqresp", "model_estimate", "closed_loop_response", "PlantCache", "chi2_of"]
+__all__ = ["plant_freqresp", "model_estimate", "closed_loop_response", "PlantCache", "chi2_of",
+           "image_positions", "MODE_IMAGE_WIDTHS"]
 
 
 def plant_freqresp(ss, f_hz: np.ndarray) -> np.ndarray:
@@ -52,28 +54,76 @@ def plant_freqresp(ss, f_hz: np.ndarray) -> np.ndarray:
     return CVg @ VBf + ss.D[None]
 
 
-def model_estimate(plant, s: SpeedData) -> np.ndarray:
+#: Around a model's second mode the lines are read as the Welch estimate forms them too (like
+#: the ENV band): within this many half-power half-widths of the mode (at least
+#: ``MODE_IMAGE_MIN_LINES`` lines either side): a lightly damped mode smoothed by the window
+#: reads as extra damping otherwise, by several of the damping ratio's sigmas at 5 Hz lines
+#: (``tests/test_diagnose_blind.py`` checks every recovered parameter against its sigma).
+MODE_IMAGE_WIDTHS = 8.0
+MODE_IMAGE_MIN_LINES = 6
+
+
+def image_positions(cfg: Config, s: SpeedData) -> np.ndarray | None:
+    """Positions (in ``s.f_hz``) of the lines compared as the Welch estimate forms them: the
+    ENV band's (``s.dense``) and, when the config has a second mode, those around it."""
+    dense = s.dense
+    e = cfg.effects
+    if e.second_mode_hz <= 0.0 or e.second_mode_gain_per_kg == 0.0:
+        return dense
+    df = s.frf.f_hz[1] - s.frf.f_hz[0]
+    half = max(MODE_IMAGE_WIDTHS * max(e.second_mode_damping_ratio, 1e-3) * e.second_mode_hz,
+               MODE_IMAGE_MIN_LINES * df)
+    near = np.flatnonzero(np.abs(s.f_hz - e.second_mode_hz) <= half)
+    if near.size == 0:
+        return dense
+    return near if dense is None else np.union1d(dense, near)
+
+
+def model_estimate(plant, s: SpeedData, dense: np.ndarray | None = None) -> np.ndarray:
     """The model plant as the measurement estimates it, (nf, 4, 4) at ``s.f_hz``: its response,
     except on the ``s.dense`` lines (the ENV band), where a 12 Hz wide peak is smoothed by the
     5 Hz estimate's own window: there it is the Welch image ``T_hat Ti_hat^-1`` of the model's
-    closed loop with the design controller (T = (I + P K)^-1 P excitation -> sensor,
+    closed loop with that controller (T = (I + P K)^-1 P excitation -> sensor,
     Ti = I - K T excitation -> command, both smoothed by the kernel), as P_hat = G_xu G_iu^-1
     forms it from the data. Without it the smoothing reads as extra ENV damping once records
-    are long enough (a correct model was diagnosed ``env_damping`` from 64 s records)."""
-    if s.image is None:
+    are long enough (a correct model was diagnosed ``env_damping`` from 64 s records).
+
+    ``dense`` (positions in ``s.f_hz``, :func:`image_positions`) replaces ``s.dense``: the
+    lines around a model's second mode are read the same way."""
+    if dense is None or (s.dense is not None and np.array_equal(dense, s.dense)):
+        dense, image, K_fine = s.dense, s.image, s.K_fine
+    else:
+        image, K_fine = _image_for(s, dense)
+    if image is None:
         return plant_freqresp(plant, s.f_hz)
     rest = np.ones(len(s.f_hz), bool)
-    rest[s.dense] = False
-    H = plant_freqresp(plant, np.concatenate([s.f_hz[rest], s.image.f_fine_hz]))
+    rest[dense] = False
+    H = plant_freqresp(plant, np.concatenate([s.f_hz[rest], image.f_fine_hz]))
     P = np.empty((len(s.f_hz),) + H.shape[1:], complex)
     P[rest] = H[:rest.sum()]
     Pf = H[rest.sum():]
     eye = np.eye(Pf.shape[1])
-    Tf = np.linalg.solve(eye + Pf @ s.K_fine, Pf)
-    T_hat = s.image.apply(Tf)
-    Ti_hat = eye - s.image.apply(s.K_fine @ Tf)
-    P[s.dense] = T_hat @ np.linalg.inv(Ti_hat)
+    Tf = np.linalg.solve(eye + Pf @ K_fine, Pf)
+    T_hat = image.apply(Tf)
+    Ti_hat = eye - image.apply(K_fine @ Tf)
+    P[dense] = T_hat @ np.linalg.inv(Ti_hat)
     return P
+
+
+_IMAGES: dict = {}
+
+
+def _image_for(s: SpeedData, dense: np.ndarray):
+    """The Welch image and the controller on its fine grid for other lines of ``s``, cached."""
+    key = (id(s), dense.tobytes())
+    hit = _IMAGES.get(key)
+    if hit is None or hit[0] is not s:
+        image = welch_image(s.f_hz[dense], s.frf.nperseg, s.frf.fs_hz)
+        hit = (s, image, freqresp(s.controller, image.f_fine_hz))
+        if len(_IMAGES) > 256:
+            _IMAGES.clear()
+        _IMAGES[key] = hit
+    return hit[1], hit[2]
 
 
 class PlantCache:
@@ -89,7 +139,8 @@ class PlantCache:
         hit = self.cache.get(key)
         if hit is None:
             self.n_evals += 1
-            hit = [model_estimate(sampled_plant(cfg, s.speed_rpm), s) for s in self.data.speeds]
+            hit = [model_estimate(sampled_plant(cfg, s.speed_rpm), s, image_positions(cfg, s))
+                   for s in self.data.speeds]
             if len(self.cache) > 4000:
                 self.cache.clear()
             self.cache[key] = hit
@@ -98,7 +149,7 @@ class PlantCache:
     def residual(self, cfg: Config) -> np.ndarray:
         """Weighted closed-loop residual ``S_meas (P_meas - P_model) Si_model``, which is
         exactly ``T_meas - T_model`` for ``T = (I + P K)^-1 P`` (excitation -> sensor) with the
-        design controller K: bounded where the open-loop plant has undamped poles (the free
+        controller K: bounded where the open-loop plant has undamped poles (the free
         rotor's whirl modes), so the fit's landscape stays smooth in the parameters."""
         parts = []
         for s, Pm in zip(self.data.speeds, self.responses(cfg)):

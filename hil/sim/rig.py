@@ -59,7 +59,8 @@ from .sil import SilLoop, firmware_dir
 __all__ = ["run_rig", "rig_records", "RigRecord", "make_excitation", "RigUnstableError",
            "EXCITATIONS", "parse_channels", "DEFAULT_NOISE_M_RMS", "DEFAULT_AMPLITUDE_A",
            "design_from_truth", "controller_in_use", "ANGLE_COLUMN", "COEFFICIENTS_FILE",
-           "CONTROLLER_FILE", "CONTROLLER_KEYS", "is_controller_key", "split_overrides"]
+           "CONTROLLER_FILE", "CONTROLLER_KEYS", "is_controller_key", "split_overrides",
+           "plant_differs"]
 
 EXCITATIONS = ("random", "multisine", "chirp")
 DEFAULT_NOISE_M_RMS = 20e-9        # sensor noise, m rms (a few ADC LSB; eddy-current probes)
@@ -154,17 +155,32 @@ def is_controller_key(section: str, key: str) -> bool:
     return keys is None or key in keys
 
 
-def _plant_signature(cfg: Config, speeds_rpm) -> tuple:
-    """What of a truth the rig uses: the sampled plant at each speed, the converters, the
-    disturbance and the speed limit."""
+def _plant_response(cfg: Config, speeds_rpm) -> list[np.ndarray]:
+    from codegen.lti import freqresp
     from codegen.model import sampled_plant
-    c = cfg.controller
-    sig: list = [c.adc_bits, c.adc_m_per_lsb, c.dac_A_per_lsb, c.compute_delay_samples,
-                 cfg.disturbance, cfg.rotor.max_speed_rpm]
-    for rpm in speeds_rpm:
-        p = sampled_plant(cfg, float(rpm))
-        sig += [p.A.tobytes(), p.B.tobytes(), p.C.tobytes()]
-    return tuple(sig)
+    f = np.geomspace(1.0, 0.49 * cfg.controller.fs_hz, 64)
+    return [freqresp(sampled_plant(cfg, float(rpm)), f) for rpm in speeds_rpm]
+
+
+def plant_differs(a: Config, b: Config, speeds_rpm) -> bool:
+    """Whether the rig would do anything differently with truth ``b`` than with truth ``a`` at
+    ``speeds_rpm``: the sampled plant's response (relative 1e-9), the converters, the
+    disturbance of a spinning rotor, or the speed limit a requested speed needs."""
+    ca, cb = a.controller, b.controller
+    if (ca.adc_bits, ca.adc_m_per_lsb, ca.dac_A_per_lsb) != (cb.adc_bits, cb.adc_m_per_lsb,
+                                                             cb.dac_A_per_lsb):
+        return True
+    if any(v > 0 for v in speeds_rpm) and a.disturbance != b.disturbance:
+        return True
+    if max(speeds_rpm) > min(a.rotor.max_speed_rpm, b.rotor.max_speed_rpm):
+        return True
+    try:
+        ra, rb = _plant_response(a, speeds_rpm), _plant_response(b, speeds_rpm)
+    except InputError:
+        return True
+    if any(x.shape != y.shape for x, y in zip(ra, rb)):
+        return True
+    return any(np.max(np.abs(x - y)) > 1e-9 * np.max(np.abs(x)) for x, y in zip(ra, rb))
 
 
 def split_overrides(design_cfg: Config, overrides: list[str], speeds_rpm
@@ -179,19 +195,17 @@ def split_overrides(design_cfg: Config, overrides: list[str], speeds_rpm
     design = with_overrides(design_cfg, ctrl)
     truth = with_overrides(design, [o for o in overrides if o not in ctrl])
     plant_only = [o for o in overrides if o not in ctrl]
-    if plant_only:
-        sig = _plant_signature(truth, speeds_rpm)
-        for o in plant_only:
-            try:
-                without = with_overrides(design, [p for p in plant_only if p != o])
-            except InputError:
-                continue                      # the others need it: it is used
-            if _plant_signature(without, speeds_rpm) == sig:
-                sec, key, _ = parse_override(o)
-                raise InputError(f"--set {o}: {sec}.{key} changes neither the firmware nor the "
-                                 f"rig's plant at {', '.join(f'{v:g}' for v in speeds_rpm)} rpm "
-                                 f"(with the config's other values it has no effect): nothing "
-                                 f"would change")
+    for o in plant_only:
+        try:
+            without = with_overrides(design, [p for p in plant_only if p != o])
+        except InputError:
+            continue                          # the others need it: it is used
+        if not plant_differs(without, truth, speeds_rpm):
+            sec, key, _ = parse_override(o)
+            raise InputError(f"--set {o}: {sec}.{key} changes neither the firmware nor the "
+                             f"rig's plant at {', '.join(f'{v:g}' for v in speeds_rpm)} rpm "
+                             f"(with the config's other values it has no effect): nothing "
+                             f"would change")
     return design, truth
 
 
