@@ -1,7 +1,9 @@
-"""Diagnosis speed: every candidate fitted for three speeds (goal: under 30 s), measured on a rig
-set (compiled firmware in the loop, 2 s per speed), next to the parts that are not the fit; the
-fast plant response against the general one, and the fit's BLAS thread limit against the
-default threads, side by side in the same run."""
+"""Diagnosis speed: every candidate of the library fitted for three speeds, and the pairs where
+they run (goal: under 30 s for a 3-speed, 2 s-per-speed set), measured on rig sets (compiled
+firmware in the loop): one cause, two causes at once (the pair search), the built-in default
+with unbalance and runout; next to the parts that are not the fit; the fast plant response
+against the general one, and the fit's BLAS thread limit against the default threads, side by
+side in the same run."""
 from __future__ import annotations
 
 import tempfile
@@ -39,6 +41,13 @@ def run() -> None:
                                              design_cfg=design))
         ms, t_read, _ = _timed(lambda: read_measurement(d))
         res, t_fit, c_fit = _timed(lambda: dg.diagnose(ms, design, with_design_effect=False))
+        # two causes at once: no single one explains the data, the pairs are fitted
+        kk = 0.9 * design.rotor.kk_Nm_per_rad
+        dp = run_rig(design.replace(effects={"delay_s": 40e-6}, rotor={"kk_Nm_per_rad": kk}),
+                     Path(tmp) / "pair", speeds_rpm=speeds, seed=77, design_cfg=design)
+        msp = read_measurement(dp)
+        resp, t_pair, c_pair = _timed(lambda: dg.diagnose(msp, design,
+                                                          with_design_effect=False))
         _, t_design, _ = _timed(lambda: dg.design_effect(design, res.extended, list(speeds)))
         # the fast plant response against the general (per-line solve) one
         P = sampled_plant(design.replace(effects={"delay_s": 40e-6}), 6000.0)
@@ -62,19 +71,26 @@ def run() -> None:
             _, t_one, _ = _timed(evals)
         # the built-in default design at the default speeds (0, 10000, 20000 rpm)
         dflt = default_config()
-        d2 = run_rig(dflt.replace(effects={"delay_s": 25e-6}), Path(tmp) / "set2", seed=3,
-                     design_cfg=dflt)
+        d2 = run_rig(dflt.replace(effects={"delay_s": 25e-6},
+                                  disturbance={"unbalance_kgm": 2e-5, "runout_m": 3e-6}),
+                     Path(tmp) / "set2", seed=3, design_cfg=dflt)
         ms2 = read_measurement(d2)
         res2, t_fit2, c_fit2 = _timed(lambda: dg.diagnose(ms2, dflt, with_design_effect=False))
-    ev = sum(c.n_evals for c in res.candidates)
-    ev2 = sum(c.n_evals for c in res2.candidates)
+    ev = sum(c.n_evals for c in res.candidates + res.pairs)
+    ev2 = sum(c.n_evals for c in res2.candidates + res2.pairs)
+    evp = sum(c.n_evals for c in resp.candidates + resp.pairs)
     print(f"   rig (3 speeds x 2 s, compiled firmware)   {t_rig:7.2f} s")
     print(f"   read + validate                           {t_read:7.2f} s")
     print(f"   FRF + all {len(res.candidates)} candidates, 3 speeds       {t_fit:7.2f} s   "
           f"goal {GOAL_S:.0f} s  ratio {t_fit / GOAL_S:.2f}  (CPU {c_fit:.2f} s; {ev} plant "
           f"evaluations, {res.data.n_real} residuals; cause {res.cause}, delay_s "
           f"{res.parameters.get('delay_s', 0):.5g}, true 4e-05)")
-    print(f"   same, built-in default at 0/10000/20000   {t_fit2:7.2f} s   "
+    print(f"   two causes (delay + kk): the pairs        {t_pair:7.2f} s   "
+          f"goal {GOAL_S:.0f} s  ratio {t_pair / GOAL_S:.2f}  (CPU {c_pair:.2f} s; {evp} plant "
+          f"evaluations in fits, {len(resp.pairs)} pairs fitted; cause {resp.cause}, "
+          f"delay_s {resp.parameters.get('delay_s', 0):.5g} (true 4e-05), kk "
+          f"{resp.parameters.get('kk_Nm_per_rad', 0):.6g} (true {kk:.6g}))")
+    print(f"   built-in default at 0/10000/20000, unbalance + runout {t_fit2:7.2f} s   "
           f"goal {GOAL_S:.0f} s  ratio {t_fit2 / GOAL_S:.2f}  (CPU {c_fit2:.2f} s; {ev2} plant "
           f"evaluations, {res2.data.n_real} residuals; cause {res2.cause}, delay_s "
           f"{res2.parameters.get('delay_s', 0):.5g}, true 2.5e-05)")

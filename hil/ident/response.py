@@ -73,7 +73,8 @@ def image_positions(cfg: Config, s: SpeedData) -> np.ndarray | None:
     df = s.frf.f_hz[1] - s.frf.f_hz[0]
     half = max(MODE_IMAGE_WIDTHS * max(e.second_mode_damping_ratio, 1e-3) * e.second_mode_hz,
                MODE_IMAGE_MIN_LINES * df)
-    near = np.flatnonzero(np.abs(s.f_hz - e.second_mode_hz) <= half)
+    # (not where the window's kernel would reach DC, a pole of an integrating controller)
+    near = np.flatnonzero((np.abs(s.f_hz - e.second_mode_hz) <= half) & (s.f_hz > 5.0 * df))
     if near.size == 0:
         return dense
     return near if dense is None else np.union1d(dense, near)
