@@ -18,6 +18,19 @@ def register(sub) -> None:
     p.set_defaults(func=_firmware)
 
 
+def schedule_line(qd) -> str:
+    """The speed schedule in one line: per band its first whole rpm, notch centre and cross
+    fraction, and the largest cross gain (kc / kd at the top of its band)."""
+    bands = " | ".join(f"{b.speed_min_rpm_int} rpm: {b.fc1_hz:g} Hz, cross {b.cross_fraction:g}"
+                       for b in qd.schedule)
+    kd = max(abs(p.kd_int) for p in qd.pid)
+    top = max(qd.schedule, key=lambda b: abs(qd.kc_int(b.index, b.speed_max_rpm_int)))
+    ratio = abs(qd.kc_int(top.index, top.speed_max_rpm_int)) / kd if kd else 0.0
+    cross = (f"largest cross gain kc/kd {ratio:.3g} at {top.speed_max_rpm_int} rpm" if ratio
+             else "no cross feedback")
+    return f"schedule: {len(qd.schedule)} band(s) to {qd.speed_max_rpm} rpm ({bands}); {cross}"
+
+
 def _firmware(args) -> int:
     from .render import GENERATED_FILES, render_firmware
     cfg = load_config(args.config)
@@ -34,6 +47,7 @@ def _firmware(args) -> int:
               f"default [{qd.default_index}] {rep[qd.default_index].fc1_hz:g} Hz; worst null "
               f"shift {shift:.3g} Hz, shallowest null {depth:.1f} dB, largest pole radius "
               f"{max(r.pole_radius for r in rep):.6f}")
+    print(schedule_line(qd))
     head = min(r.headroom_bits for r in rep)
     l1 = max(r.l1_gain for r in rep)
     print(f"largest internal gain (l1) {l1:.4g}, headroom {head:.2f} bits "

@@ -7,22 +7,28 @@ The fixed-point contract (the same text is in ``firmware/runtime/amb_ctrl.h``)
   it, so the rounding costs one constant and the floor is one arithmetic right shift (where the
   compiler defines ``>>`` of negatives so: GCC, Clang, ...; else a ``uint64`` computation with a
   ``2**63`` bias, no shift of a negative value; both paths are tested bit-exact).
-* **Node saturation** ``satn``: every notch section output (and so the PID input ``e``) is
-  saturated to the node range ``[-2**NODE_BITS, 2**NODE_BITS - 1]``, ``NODE_BITS = 30``.
+* **Node saturation** ``satn(acc, f)``: every notch section output (and so the PID input ``e``)
+  stays in the node range ``[-2**NODE_BITS, 2**NODE_BITS - 1]``, ``NODE_BITS = 30``, by a
+  *high-word saturation*: the accumulator's high word ``h`` is clamped to ``[-2**(f-2),
+  2**(f-2) - 1]`` (one SSAT on the Cortex-M4) and the output is bits ``f..f+31`` of the clamped
+  accumulator, ``clamp(h) 2**(32-f) + (acc mod 2**32) >> f``. While ``floor(acc / 2**f)`` lies in
+  the node range this is exactly it; beyond, the output lies within ``2**(32-f) - 1`` (7 LSB of
+  2**30 for ``f = 29``) of the range's end it crossed, never outside: three instructions
+  instead of a range test and a select per section.
   ``input_shift`` is the largest shift for which every internal node stays within
   ``NODE_LIMIT = 2**30`` for any full-scale input: ``L1 * 2**(adc_bits-1) * 2**input_shift <=
   2**30``, ``L1`` the largest l1 norm (sum of |impulse response|) from the input to a node over
   the whole notch table (the report's headroom is what is left, 0.75 bit for the default). A
   notch switch has no l1 bound (a switched filter): its transient is saturated.
-* **Notch sections.** Direct form 1, ``y = satn(rround(b0 x + b1 x1 + b0 x2 - a1 y1 - a2 y2,
-  f))``, products ``int32 x int32`` summed in ``int64``. One format ``f = notch_frac_bits`` for
+* **Notch sections.** Direct form 1, ``y = satn(2**(f-1) + b0 x + b1 x1 + b0 x2 - a1 y1 - a2
+  y2, f)`` (rounding pre-load, then the high-word saturation), products ``int32 x int32`` summed in ``int64``. One format ``f = notch_frac_bits`` for
   the whole table (switching entries never changes the scaling; the shift is a compile-time
   constant on the board): the largest ``f <= 30`` for which every coefficient fits in int32 and
   every section's ``2|b0| + |b1| + |a1| + |a2| < 2**32 / 2**f`` so that ``|acc| < 2**63`` for
   *any* int32 data (no overflow is possible, not merely unlikely). ``b0`` is quantized once
-  and used for ``b2`` (the zeros stay exactly on the unit circle). The saturation test looks at
-  the accumulator's high word only (``y`` is in range iff ``acc`` is in ``[-2**(30+f),
-  2**(30+f))``).
+  and used for ``b2`` (the zeros stay exactly on the unit circle). The saturation looks at the
+  accumulator's high word only (``floor(acc / 2**f)`` is in range iff ``acc`` is in
+  ``[-2**(30+f), 2**(30+f))``, i.e. iff ``h`` is in ``[-2**(f-2), 2**(f-2))``).
 * **PID.** ``e`` is the notch output, ``e1`` its previous sample, both in the node range, so
   ``e - e1`` fits in int32.
   Derivative filter on the half difference, pole in ``fw = dfilt_frac_bits`` fraction bits (32
@@ -43,11 +49,35 @@ The fixed-point contract (the same text is in ``firmware/runtime/amb_ctrl.h``)
   ``out`` recomputed with ``I``. ``out`` is saturated to ``+-dac_max = 2**(dac_bits-1) - 1`` and
   ``dac = -out`` (the firmware applies the feedback sign: positive displacement, negative
   command).
+* **Gyroscopic cross feedback** (:mod:`codegen.design`): each output also gets the other plane's
+  derivative nodes, ``u_xa += -kc w_ya + kc w_yb``, ``u_xb += kc w_ya - kc w_yb``,
+  ``u_ya += kc w_xa - kc w_xb``, ``u_yb += -kc w_xa + kc w_xb`` (two more multiply-accumulates
+  into the same accumulator, before the rounding), with ``kc`` an int32 in the PID frame
+  ``2**F`` (DAC counts per data LSB of ``w``). The step is therefore a *block*: every
+  channel's notch output ``e`` and derivative node ``w`` first, then the four outputs.
+  ``kc`` is proportional to speed within a band: ``amb_ctrl_set_speed(s)`` computes, in
+  integers, ``kc = rround(kc_slope_int * s, kc_shift)`` (``s`` whole rpm, ``kc_slope_int`` the
+  band's int32 slope in frame ``2**(F + kc_shift)`` per rpm, ``1 <= kc_shift <= 62``; the
+  product is below ``2**62``). ``kc_slope_int = kc_cpe_per_rpm * 2**(F + kc_shift)`` rounded,
+  where ``kc_cpe_per_rpm = (kc / kd) per rpm * kd_cpe`` is the design's cross gain
+  (``DiscreteDesign.cross_ratio``) in the PID frame; ``kc_shift`` is the largest that keeps
+  every band's slope an int32.
+* **Bounds of the PID sum.** ``|e| <= 2**30``, ``|w| <= 2**31``; the gains satisfy ``|kp| <=
+  2**31 - 1`` and ``|kd| + 2 |kc| <= 2**31 - 1`` for every ``kc`` the schedule can produce (its
+  largest is at each band's top whole rpm, checked in integers), so ``|kp e| < 2**61``, ``|kd w|
+  + |kc w_p| + |kc w_q| < 2**62``, the integrator term ``<= 2**60`` and the pre-load ``<= 2**59``:
+  ``|u| < 2**63`` for *any* input, speed and state. The cross feedback costs PID-frame bits
+  only when ``kd + 2 kc`` needs them (``F`` is the largest frame for which the bounds hold).
+* **Schedule.** The firmware selects bands by whole rpm: band ``k`` holds the speeds ``s`` with
+  ``speed_min_rpm_int[k] <= s`` (``ceil`` of the band's lower edge) and below the next band's;
+  ``AMB_SPEED_MAX_RPM = floor(top)``; a band with no whole rpm is refused. After
+  ``amb_ctrl_init`` the speed is 0 (band 0, ``kc = 0``) and the notch entry is band 0's (the
+  default index).
 
-Bounds that make every int64 sum safe are checked here (kp, kd int32, ki < 2**30, ``ilim <=
-2**62``, ``F <= 60``);
+Bounds that make every int64 sum safe are checked here (kp, kd + 2 kc int32, ki < 2**30,
+``ilim <= 2**62``, ``F <= 60``);
 a design that does not fit is refused with :class:`codegen.errors.InputError` naming the table
-entry and the reason.
+entry, the band or the key and the reason.
 """
 from __future__ import annotations
 
@@ -60,12 +90,13 @@ from scipy import signal
 
 from . import __version__
 from .config import config_hash
-from .discretize import Biquad, DiscreteDesign
+from .design import cross_gain_A_per_m_s
+from .discretize import Biquad, DiscreteBand, DiscreteDesign
 from .errors import InputError
 
-__all__ = ["QSection", "QEntry", "QPid", "EntryReport", "QuantizedDesign", "quantize",
+__all__ = ["QSection", "QEntry", "QPid", "QBand", "EntryReport", "QuantizedDesign", "quantize",
            "quantize_coefficient", "rround", "NOTCH_FRAC_MAX", "NOTCH_FRAC_MIN", "DFILT_FRAC_BITS",
-           "NODE_LIMIT", "NODE_BITS", "NODE_MIN", "NODE_MAX"]
+           "NODE_LIMIT", "NODE_BITS", "NODE_MIN", "NODE_MAX", "KC_SHIFT_MAX"]
 
 NOTCH_FRAC_MAX = 30          # Q2.30 at best
 NOTCH_FRAC_MIN = 20          # below this the null moves by more than ~0.1 Hz: refuse
@@ -79,6 +110,7 @@ GAIN_LIMIT = 2 ** 30 - 1     # integral gain: |ki e| < 2**60
 PD_GAIN_LIMIT = 2 ** 31 - 1  # kp, kd: any int32 (|kd w| <= 2**62, |kp e| <= 2**61, see quantize)
 PID_FRAC_MAX = 60            # rounding pre-load 2**(F-1) <= 2**59
 ILIM_LIMIT = 2 ** 62         # integrator clamp in its frame: |I + ki e| <= 2**62 + 2**60
+KC_SHIFT_MAX = 62            # kc = rround(kc_slope_int * rpm, kc_shift): pre-load 2**61 at most
 
 
 def rround(v: int, f: int) -> int:
@@ -147,6 +179,30 @@ class QPid:
 
 
 @dataclass(frozen=True)
+class QBand:
+    """One band of the speed schedule as the firmware holds it (module doc, "Schedule").
+
+    speed_min_rpm, speed_max_rpm: the design's band edges (rpm); speed_min_rpm_int,
+    speed_max_rpm_int: the whole rpm the firmware selects this band for; notch_index, fc1_hz:
+    its entry of the notch table; cross_fraction: the share of the gyroscopic moment its cross
+    feedback compensates; kc_A_per_m_s_per_rpm: the designed cross gain kc (A per m/s of the
+    channels' filtered sensor velocity) per rpm; kc_cpe_per_rpm: the same in the PID frame's
+    unit (DAC counts per data LSB of w, per rpm, before rounding); kc_slope_int: the firmware's
+    slope, ``kc_cpe_per_rpm * 2**(pid_frac_bits + kc_shift)`` rounded."""
+    index: int
+    speed_min_rpm: float
+    speed_max_rpm: float
+    speed_min_rpm_int: int
+    speed_max_rpm_int: int
+    notch_index: int
+    fc1_hz: float
+    cross_fraction: float
+    kc_A_per_m_s_per_rpm: float
+    kc_cpe_per_rpm: float
+    kc_slope_int: int
+
+
+@dataclass(frozen=True)
 class QuantizedDesign:
     """The frozen, serializable design object the firmware is rendered from."""
     generator_version: str
@@ -168,6 +224,9 @@ class QuantizedDesign:
     notch_table: tuple[QEntry, ...]
     pid: tuple[QPid, ...]
     report: tuple[EntryReport, ...]
+    schedule: tuple[QBand, ...]
+    kc_shift: int               # kc = rround(kc_slope_int * speed_rpm, kc_shift), frame 2**F
+    speed_max_rpm: int          # AMB_SPEED_MAX_RPM: the schedule's top, whole rpm
 
     @property
     def adc_min(self) -> int:
@@ -180,6 +239,22 @@ class QuantizedDesign:
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
 
+    def kc_int(self, band: int, speed_rpm: int) -> int:
+        """The cross gain ``amb_ctrl_set_speed`` computes for ``speed_rpm`` in ``band`` (PID
+        frame), as in the module doc."""
+        return rround(self.schedule[band].kc_slope_int * int(speed_rpm), self.kc_shift)
+
+    def band_of(self, speed_rpm: int) -> int:
+        """The band the firmware selects for a whole ``speed_rpm`` in 0 .. speed_max_rpm
+        (ValueError outside)."""
+        s = int(speed_rpm)
+        if not 0 <= s <= self.speed_max_rpm:
+            raise ValueError(f"speed {s} rpm outside the schedule 0 .. {self.speed_max_rpm} rpm")
+        k = len(self.schedule) - 1
+        while k > 0 and s < self.schedule[k].speed_min_rpm_int:
+            k -= 1
+        return k
+
     def coefficients_dict(self) -> dict:
         """``coefficients.json`` exactly as interfaces.md section 4."""
         return {"fs_hz": self.fs_hz, "channels": list(self.channels),
@@ -188,7 +263,21 @@ class QuantizedDesign:
                                  "sections": [{"b": list(s.b), "a": list(s.a),
                                                "b_int": list(s.b_int), "a_int": list(s.a_int),
                                                "frac_bits": s.frac_bits} for s in e.sections]}
-                                for e in self.notch_table]}
+                                for e in self.notch_table],
+                "schedule": [self._band_dict(b) for b in self.schedule]}
+
+    def _band_dict(self, b: QBand) -> dict:
+        """One band of coefficients.json's schedule: the design's edges (rpm), its notch entry,
+        the whole rpm the firmware selects it for, the cross fraction, the designed cross gain
+        per rpm (A per m/s per rpm) and the firmware's: ``kc = rround(kc_slope_int * rpm,
+        kc_shift)``, ``kc / 2**pid_frac_bits`` DAC counts per data LSB of the other plane's
+        derivative nodes (``kc_slope_int / 2**kc_frac_bits`` per rpm)."""
+        return {"speed_min_rpm": b.speed_min_rpm, "speed_max_rpm": b.speed_max_rpm,
+                "notch_index": b.notch_index, "fc1_hz": b.fc1_hz,
+                "speed_min_rpm_int": b.speed_min_rpm_int, "speed_max_rpm_int": b.speed_max_rpm_int,
+                "cross_fraction": b.cross_fraction, "kc_A_per_m_s_per_rpm": b.kc_A_per_m_s_per_rpm,
+                "kc_slope_int": b.kc_slope_int, "kc_shift": self.kc_shift,
+                "kc_frac_bits": self.pid_frac_bits + self.kc_shift}
 
 
 def _notch_frac_bits(dd: DiscreteDesign) -> int:
@@ -349,14 +438,27 @@ def quantize(dd: DiscreteDesign) -> QuantizedDesign:
     gains = [(ch.pid.kp_A_per_m * to_counts, 2.0 * ch.pid.d_b_A_per_m * to_counts,
               ch.pid.ki_ts_A_per_m * to_counts, ch.pid.integrator_limit_A / c.dac_A_per_lsb)
              for ch in dd.channels]
-    big = max(max(abs(g[0]), abs(g[1])) for g in gains)
+    bands = _schedule_bands(dd, gains)
+    kc_top = max([abs(b[6]) * b[3] for b in bands] + [0.0])    # largest |kc|, counts per LSB
+    big = max(max(abs(g[0]), abs(g[1]) + 2.0 * kc_top) for g in gains)
     ilim_max = max(g[3] for g in gains)
-    # |u| <= |kd w| + |kp e| + |I 2**(F-FI)| + 2**(F-1) <= 2**62 + 2**61 + 2**60 + 2**59 < 2**63
+    # |u| <= |kd w| + 2|kc w| + |kp e| + |I 2**(F-FI)| + 2**(F-1)
+    #      <= 2**62 + 2**61 + 2**60 + 2**59 < 2**63 (module doc)
     F = min(PID_FRAC_MAX, math.floor(math.log2(PD_GAIN_LIMIT / big)) if big > 0 else PID_FRAC_MAX,
             math.floor(math.log2(ILIM_LIMIT / ilim_max)))
     while F > 1 and (big * 2.0 ** F > PD_GAIN_LIMIT or ilim_max * 2.0 ** F > ILIM_LIMIT):
         F -= 1
     if F < 32:
+        pd_only = max(max(abs(g[0]), abs(g[1])) for g in gains)
+        if kc_top > 0 and pd_only * 2.0 ** 32 <= PD_GAIN_LIMIT and \
+                ilim_max * 2.0 ** 32 <= ILIM_LIMIT:
+            worst = max(bands, key=lambda b: abs(b[6]) * b[3])
+            raise InputError(f"schedule.cross_fraction = {worst[0].cross_fraction:g} (band "
+                             f"{worst[0].index}): the cross gain kc = {kc_top:.4g} DAC counts per "
+                             f"data LSB at {worst[3]} rpm, with kd + 2 kc, leaves fewer than 32 "
+                             f"fraction bits in the 64-bit PID frame: not representable; allowed: "
+                             f"kc below {(PD_GAIN_LIMIT / 2.0 ** 32 - pd_only) / 2:.3g} counts "
+                             f"per LSB")
         raise InputError(f"PID gains (largest {big:.4g} DAC counts per data LSB) or "
                          f"controller.integrator_limit_A leave {F} < 32 fraction bits in the "
                          f"64-bit PID frame (the output is the accumulator's high word): not "
@@ -377,17 +479,28 @@ def quantize(dd: DiscreteDesign) -> QuantizedDesign:
             raise InputError(f"controller.integral_corner_hz: the integral gain (largest "
                              f"{ki_max:.4g} DAC counts per data LSB per sample) leaves the "
                              f"integrator frame 2^{FI} less than 2^34: not representable")
-    pids = []
-    for ch, (kp, kd, ki, il) in zip(dd.channels, gains):
-        pids.append(QPid(quantize_coefficient(kp, F), quantize_coefficient(kd, F),
-                         quantize_coefficient(ki, FI),
-                         quantize_coefficient(-ch.pid.d_a1, fw),
-                         min(ILIM_LIMIT >> 32, quantize_coefficient(il, FI - 32)) << 32,
-                         kp, kd, ki))
-        p = pids[-1]
-        if max(abs(p.kp_int), abs(p.kd_int)) > PD_GAIN_LIMIT or abs(p.ki_int) > GAIN_LIMIT:
-            raise InputError(f"channel {ch.name}: a PID gain overflows its limit (kp, kd int32, "
-                             f"ki below 2^30)")
+    while True:     # the float choice of F, checked (and if need be lowered) in integers
+        pids = []
+        for ch, (kp, kd, ki, il) in zip(dd.channels, gains):
+            pids.append(QPid(quantize_coefficient(kp, F), quantize_coefficient(kd, F),
+                             quantize_coefficient(ki, FI),
+                             quantize_coefficient(-ch.pid.d_a1, fw),
+                             min(ILIM_LIMIT >> 32, quantize_coefficient(il, FI - 32)) << 32,
+                             kp, kd, ki))
+            p = pids[-1]
+            if abs(p.kp_int) > PD_GAIN_LIMIT or abs(p.ki_int) > GAIN_LIMIT:
+                raise InputError(f"channel {ch.name}: a PID gain overflows its limit (kp, kd "
+                                 f"int32, ki below 2^30)")
+        kc_shift, qbands = _quantize_schedule(bands, F)
+        kc_max = max(abs(rround(b.kc_slope_int * b.speed_max_rpm_int, kc_shift)) for b in qbands)
+        if all(abs(p.kd_int) + 2 * kc_max <= PD_GAIN_LIMIT for p in pids):
+            break
+        F -= 1
+        FI = min(FI, F + 32)
+        if F < 32:
+            raise InputError(f"schedule.cross_fraction: the cross gain kc = {kc_top:.4g} DAC "
+                             f"counts per data LSB at its band's top leaves fewer than 32 "
+                             f"fraction bits in the PID frame: not representable")
 
     reports = []
     for q, l1 in zip(table, l1s):
@@ -403,4 +516,56 @@ def quantize(dd: DiscreteDesign) -> QuantizedDesign:
         dac_max=dac_max, input_shift=s_shift, n_sections=nsec, notch_frac_bits=f,
         dfilt_frac_bits=fw, pid_frac_bits=F, int_frac_bits=FI,
         default_index=dd.default_index, notch_table=tuple(table), pid=tuple(pids),
-        report=tuple(reports))
+        report=tuple(reports), schedule=qbands, kc_shift=kc_shift,
+        speed_max_rpm=qbands[-1].speed_max_rpm_int)
+
+
+def _schedule_bands(dd: DiscreteDesign, gains) -> list[tuple]:
+    """Per band: (band, notch index, whole-rpm min, max, kc A per m/s per rpm, ratio per rpm,
+    kc counts per data LSB per rpm). A design without a schedule has one band, 0 .. the
+    config's top, with the default entry and no cross feedback."""
+    cfg = dd.config
+    top = math.floor(cfg.schedule.top_rpm + 1e-9)
+    sched = dd.schedule or (DiscreteBand(0, 0.0, float(cfg.schedule.top_rpm), dd.default_index,
+                                         dd.notch_table[dd.default_index].fc1_hz, 0.0),)
+    if sched[0].notch_index != dd.default_index:
+        raise InputError(f"schedule band 0: notch entry {sched[0].notch_index} differs from the "
+                         f"default entry {dd.default_index} (after amb_ctrl_init the speed is 0)")
+    lo = [math.ceil(b.speed_min_rpm - 1e-9) for b in sched]
+    hi = [v - 1 for v in lo[1:]] + [top]
+    if lo[0] != 0 or top > INT32_MAX:
+        raise InputError(f"schedule.band_edges_rpm: the firmware's schedule runs from 0 to at "
+                         f"most {INT32_MAX} whole rpm (got {lo[0]} .. {top})")
+    kd_cpe = gains[0][1]
+    out = []
+    for b, a, z in zip(sched, lo, hi):
+        if z < a:
+            raise InputError(f"schedule.band_edges_rpm: band {b.index} ({b.speed_min_rpm:g} .. "
+                             f"{b.speed_max_rpm:g} rpm) holds no whole rpm; the firmware selects "
+                             f"bands by whole rpm (allowed: bands at least 1 rpm wide)")
+        ratio = dd.cross_ratio(1.0, b) if b.cross_fraction else 0.0
+        out.append((b, b.notch_index, a, z, cross_gain_A_per_m_s(cfg, b.cross_fraction, 1.0),
+                    ratio, ratio * kd_cpe))
+    if any(v[6] for v in out):
+        # the cross term is kc * w of the *other* channels: one kc serves all four only if their
+        # derivative parts (kd and filter pole) are the same
+        if len({(g[1], ch.pid.d_a1) for g, ch in zip(gains, dd.channels)}) != 1:
+            raise InputError("schedule.cross_fraction: cross feedback needs the same derivative "
+                             "gain and filter in every channel (one kc per band)")
+    return out
+
+
+def _quantize_schedule(bands, F: int) -> tuple[int, tuple[QBand, ...]]:
+    """kc_shift (the largest <= KC_SHIFT_MAX that keeps every slope an int32) and the bands."""
+    slope_max = max(abs(v[6]) for v in bands)
+    S = KC_SHIFT_MAX
+    while S > 1 and abs(quantize_coefficient(slope_max, F + S)) > INT32_MAX:
+        S -= 1
+    if abs(quantize_coefficient(slope_max, F + S)) > INT32_MAX:
+        raise InputError(f"schedule.cross_fraction: a cross-gain slope of {slope_max:.4g} DAC "
+                         f"counts per data LSB per rpm does not fit the firmware's int32 slope")
+    qb = tuple(QBand(b.index, float(b.speed_min_rpm), float(b.speed_max_rpm), lo, hi, idx,
+                     float(b.fc1_hz), float(b.cross_fraction), float(kc_si), float(kc_cpe),
+                     quantize_coefficient(kc_cpe, F + S))
+               for b, idx, lo, hi, kc_si, _ratio, kc_cpe in bands)
+    return S, qb

@@ -4,8 +4,10 @@
 
 * ``amb_config.h``   constants and formats (macros of interfaces.md section 4), ABI guard;
 * ``amb_tables.c``   the const notch table and the PID coefficients (wiring by channel);
-* ``coefficients.json`` exactly interfaces.md section 4, and ``coefficients.csv`` (the same
-  table for people);
+* ``coefficients.json`` exactly interfaces.md section 4 (with its ``"schedule"``: the speed
+  bands, each with its notch entry and cross-feedback gains, :meth:`QuantizedDesign._band_dict`),
+  ``coefficients.csv`` (the same notch table for people) and ``schedule.csv`` (the same
+  schedule);
 * ``design.json``    the frozen :class:`codegen.quantize.QuantizedDesign` (incl. the report);
 * ``quantization_report.csv`` the per-entry quantization report.
 
@@ -34,9 +36,9 @@ from .quantize import NODE_BITS, QuantizedDesign, quantize
 __all__ = ["render_firmware", "render_files", "TEMPLATE_DIR", "RUNTIME_DIR", "RUNTIME_ABI",
            "GENERATED_FILES"]
 
-RUNTIME_ABI = 2
+RUNTIME_ABI = 3
 GENERATED_FILES = ("amb_config.h", "amb_tables.c", "coefficients.json", "coefficients.csv",
-                   "design.json", "quantization_report.csv")
+                   "schedule.csv", "design.json", "quantization_report.csv")
 
 
 def _env() -> jinja2.Environment:
@@ -58,18 +60,24 @@ def _context(qd: QuantizedDesign) -> dict:
                         "sections": [[str(s.b_int[0]), str(s.b_int[1]), str(-s.a_int[1]),
                                       str(-s.a_int[2])] for s in e.sections]})
     pids = [{"name": name, "kp": str(p.kp_int), "kd": str(p.kd_int), "ki": str(p.ki_int),
-             "na1": str(p.dfilt_na1_int), "ilim_hi": str(p.ilim_int >> 32),
-             "i_scale": str(1 << (qd.pid_frac_bits + 32 - qd.int_frac_bits))}
+             "na1": str(p.dfilt_na1_int), "ilim_hi": str(p.ilim_int >> 32)}
             for name, p in zip(qd.channels, qd.pid)]
     return {"banner": _banner(qd), "abi": str(RUNTIME_ABI), "fs_hz": repr(qd.fs_hz),
             "adc_m_per_lsb": repr(qd.adc_m_per_lsb), "dac_A_per_lsb": repr(qd.dac_A_per_lsb),
-            "adc_min": str(qd.adc_min), "adc_max": str(qd.adc_max), "dac_max": str(qd.dac_max),
+            "adc_bits": str(qd.adc_bits), "adc_min": str(qd.adc_min), "adc_max": str(qd.adc_max), "dac_bits": str(qd.dac_bits), "dac_max": str(qd.dac_max),
             "input_shift": str(qd.input_shift), "input_scale": str(1 << qd.input_shift),
             "n_sections": str(qd.n_sections), "notch_frac_bits": str(qd.notch_frac_bits),
             "dfilt_frac_bits": str(qd.dfilt_frac_bits), "pid_frac_bits": str(qd.pid_frac_bits),
             "int_frac_bits": str(qd.int_frac_bits), "table_len": str(len(qd.notch_table)),
             "default_index": str(qd.default_index), "entries": entries, "pids": pids,
-            "channels": list(qd.channels), "node_bits": str(NODE_BITS)}
+            "channels": list(qd.channels), "node_bits": str(NODE_BITS),
+            "schedule_len": str(len(qd.schedule)), "speed_max_rpm": str(qd.speed_max_rpm),
+            "kc_shift": str(qd.kc_shift), "kc_frac_bits": str(qd.pid_frac_bits + qd.kc_shift),
+            "bands": [{"index": b.index, "speed_min": str(b.speed_min_rpm_int),
+                       "notch_index": str(b.notch_index), "kc_slope": str(b.kc_slope_int),
+                       "edges": f"{b.speed_min_rpm:g} .. {b.speed_max_rpm:g}",
+                       "fc1_hz": f"{b.fc1_hz:g}", "cross_fraction": f"{b.cross_fraction:g}"}
+                      for b in qd.schedule]}
 
 
 def _coefficients_csv(qd: QuantizedDesign) -> str:
@@ -81,6 +89,23 @@ def _coefficients_csv(qd: QuantizedDesign) -> str:
         for k, s in enumerate(e.sections):
             w.writerow([e.index, repr(e.fc1_hz), k, *map(repr, s.b), *map(repr, s.a[1:]),
                         *s.b_int, *s.a_int[1:], s.frac_bits])
+    return buf.getvalue()
+
+
+SCHEDULE_COLUMNS = ("band", "speed_min_rpm", "speed_max_rpm", "notch_index", "fc1_hz",
+                    "speed_min_rpm_int", "speed_max_rpm_int", "cross_fraction",
+                    "kc_A_per_m_s_per_rpm", "kc_slope_int", "kc_shift", "kc_frac_bits")
+
+
+def _schedule_csv(qd: QuantizedDesign) -> str:
+    """``schedule.csv``: one row per band, the columns of coefficients.json's schedule."""
+    buf = io.StringIO()
+    w = csv.writer(buf, lineterminator="\n")
+    w.writerow(SCHEDULE_COLUMNS)
+    for b in qd.schedule:
+        d = qd._band_dict(b)
+        w.writerow([b.index] + [repr(v) if isinstance(v, float) else v
+                                for v in (d[k] for k in SCHEDULE_COLUMNS[1:])])
     return buf.getvalue()
 
 
@@ -120,6 +145,7 @@ def render_files(qd: QuantizedDesign) -> dict[str, str]:
         "amb_tables.c": env.get_template("amb_tables.c.j2").render(ctx),
         "coefficients.json": _json(qd.coefficients_dict()),
         "coefficients.csv": _coefficients_csv(qd),
+        "schedule.csv": _schedule_csv(qd),
         "design.json": _json(qd.to_dict()),
         "quantization_report.csv": _report_csv(qd),
     }

@@ -52,20 +52,66 @@ def firmware_factory(tmp_path_factory):
     return make
 
 
+# A speed schedule pinned by hand (the synthesis is not needed to test the firmware): five bands,
+# one edge off the whole rpm, each band its own notch entry, cross fractions up to the config's
+# largest (2: the PID frame loses bits to kc).
+SCHEDULE_OVERRIDES = {"band_edges_rpm": [0.0, 3000.0, 9000.0, 15000.5, 21000.0, 28800.0],
+                      "fc1_offset_hz": [0.0, -5.0, -10.0, -15.0, -20.0],
+                      "cross_fraction": [0.0, 0.3, 0.6, 1.0, 2.0]}
+
+
+def scheduled_config() -> Config:
+    return default_config().replace(schedule=SCHEDULE_OVERRIDES)
+
+
+@pytest.fixture(scope="session")
+def scheduled_cfg() -> Config:
+    """The default rotor with :data:`SCHEDULE_OVERRIDES`."""
+    return scheduled_config()
+
+
+@pytest.fixture(scope="session")
+def scheduled_build(firmware_factory) -> FirmwareBuild:
+    """The firmware of :data:`SCHEDULE_OVERRIDES` on the default rotor."""
+    if shutil.which("gcc") is None:
+        pytest.skip("gcc not found: cannot build the firmware for the host")
+    return firmware_factory(scheduled_config())
+
+
+def _speed_request(rng, qd: QuantizedDesign) -> int:
+    """A speed request: mostly in range (anywhere, or at a band's first whole rpm or one below),
+    sometimes out of range (just beyond either end, or an int32 extreme)."""
+    r = rng.random()
+    top = qd.speed_max_rpm
+    if r < 0.55:
+        return int(rng.integers(0, top + 1))
+    if r < 0.8:
+        b = qd.schedule[int(rng.integers(0, len(qd.schedule)))]
+        return max(0, b.speed_min_rpm_int - int(rng.integers(0, 2)))
+    if r < 0.85:
+        return top
+    return int(rng.choice([-1, top + 1, -(2 ** 31), 2 ** 31 - 1, 0]))
+
+
 def make_schedule(qd: QuantizedDesign, n: int, seed: int = 0):
-    """A stress schedule of ``[(notch_index or None, adc_block[m, 4]), ...]`` totalling ``n``
-    samples: random noise at several amplitudes, sinusoids near the notch, full-scale steps
-    held long enough to saturate the DAC and wind the integrator up to its clamp, INT32
-    extremes and out-of-ADC-range values, zero input; a notch switch (valid or out of range)
-    before most segments."""
+    """A stress schedule of ``[(requests, adc_block[m, 4]), ...]`` totalling ``n`` samples, each
+    ``requests`` a tuple of ``("notch", index)`` / ``("speed", rpm)`` made before its block:
+    random noise at several amplitudes, sinusoids near the notch, full-scale steps held long
+    enough to saturate the DAC and wind the integrator up to its clamp, INT32 extremes and
+    out-of-ADC-range values, zero input; a notch switch (valid or out of range) before most
+    segments, a speed request before many, and in the fourth segment and a third of the others a
+    speed change every 1 to 8 samples (a random walk with jumps, across band edges and out of
+    range)."""
     rng = np.random.default_rng(seed)
     lo, hi = qd.adc_min, qd.adc_max
     i32 = np.iinfo(np.int32)
     segs = []
     total = 0
     t0 = 0
+    nseg = 0
+    speed = 0
     while total < n:
-        m = int(min(n - total, rng.integers(50, 1500)))
+        m = int(min(n - total, rng.integers(50, 1500) if nseg != 3 else 800))
         kind = rng.integers(0, 7)
         t = np.arange(t0, t0 + m)[:, None] / qd.fs_hz
         if kind == 0:      # small noise
@@ -85,37 +131,60 @@ def make_schedule(qd: QuantizedDesign, n: int, seed: int = 0):
             blk = rng.integers(lo, hi + 1, (m, 4))
         blk = np.asarray(np.round(blk), dtype=np.int64)
         blk = np.clip(blk, i32.min, i32.max).astype(np.int32)
+        req = []
         r = rng.random()
         if r < 0.6:
-            idx = int(rng.integers(0, len(qd.notch_table)))
+            req.append(("notch", int(rng.integers(0, len(qd.notch_table)))))
         elif r < 0.7:
-            idx = int(rng.choice([len(qd.notch_table), 2 ** 31, 2 ** 32 - 1]))
+            req.append(("notch", int(rng.choice([len(qd.notch_table), 2 ** 31, 2 ** 32 - 1]))))
+        if nseg == 1:           # always one refused and one accepted switch of each kind
+            req = [("notch", len(qd.notch_table)), ("speed", qd.speed_max_rpm + 1)]
+        elif nseg == 2:
+            req = [("notch", 0), ("speed", qd.speed_max_rpm)]
+        elif rng.random() < 0.5:
+            req.append(("speed", _speed_request(rng, qd)))
+        if nseg == 3 or rng.random() < 1 / 3:   # a speed change every few samples
+            k = 0
+            while k < m:
+                step = int(rng.integers(1, 9))
+                if rng.random() < 0.8:
+                    speed = int(np.clip(speed + rng.integers(-900, 901), 0, qd.speed_max_rpm))
+                    rq = ("speed", speed)
+                else:
+                    rq = ("speed", _speed_request(rng, qd))
+                segs.append((tuple(req) + (rq,), blk[k:k + step]))
+                req = []
+                k += step
         else:
-            idx = None
-        if len(segs) == 1:      # always one refused and one accepted switch
-            idx = len(qd.notch_table)
-        elif len(segs) == 2:
-            idx = 0
-        segs.append((idx, blk))
+            segs.append((tuple(req), blk))
         total += m
         t0 += m
+        nseg += 1
     return segs
 
 
+def apply_requests(ctrl, requests) -> list[int]:
+    """Make the requests on anything with ``set_notch(i)`` and ``set_speed(rpm)``; their return
+    codes."""
+    return [int(ctrl.set_notch(v) if what == "notch" else ctrl.set_speed(v))
+            for what, v in requests]
+
+
 def run_schedule(ctrl, segments) -> tuple[np.ndarray, list[int]]:
-    """Run a schedule on anything with ``set_notch(i) -> int`` and ``run(block)``."""
+    """Run a schedule on anything with ``set_notch``, ``set_speed`` and ``run(block)``."""
     outs, rcs = [], []
-    for idx, blk in segments:
-        if idx is not None:
-            rcs.append(int(ctrl.set_notch(idx)))
+    for req, blk in segments:
+        rcs += apply_requests(ctrl, req)
         outs.append(np.asarray(ctrl.run(blk), dtype=np.int32))
     return np.concatenate(outs), rcs
 
 
 @pytest.fixture(scope="session")
 def schedule():
-    """``schedule.make(qd, n, seed)`` and ``schedule.run(ctrl, segments)`` (see above)."""
+    """``schedule.make(qd, n, seed)``, ``schedule.run(ctrl, segments)`` and
+    ``schedule.apply(ctrl, requests)`` (see above)."""
     class _S:
         make = staticmethod(make_schedule)
         run = staticmethod(run_schedule)
+        apply = staticmethod(apply_requests)
     return _S

@@ -1,4 +1,6 @@
-"""The compiled C step equals the Python integer model bit for bit; notch switching; chunking."""
+"""The compiled C step equals the Python integer model bit for bit (notch switches, speed
+changes every few samples with the cross feedback of a hand-set schedule, saturation, INT32
+extremes); notch switching; speed selection; chunking."""
 from __future__ import annotations
 
 import numpy as np
@@ -18,13 +20,15 @@ def _check_equal(fb, schedule, n, seed):
     y_py, rc_py = schedule.run(py, segs)
     y_c, rc_c = schedule.run(c, segs)
     assert rc_py == rc_c
-    assert 0 in rc_c and any(r != 0 for r in rc_c)          # valid and refused switches
+    assert 0 in rc_c and any(r != 0 for r in rc_c)          # valid and refused requests
     mism = np.argwhere(y_py != y_c)
     assert mism.size == 0, f"first mismatch at sample/channel {mism[0]}"
     # the schedule really reaches the extremes it is meant to
     dac_max = fb.qd.dac_max
     assert (np.abs(y_c) == dac_max).any()                   # DAC saturation
     assert sum(blk.shape[0] for _, blk in segs) >= n
+    n_speed = sum(1 for req, _ in segs for what, _v in req if what == "speed")
+    assert n_speed >= 100                                   # speed changes every few samples
     return y_c
 
 
@@ -36,33 +40,49 @@ def test_bitexact_100k(firmware_build, schedule):
     _check_equal(firmware_build, schedule, 100000, seed=2)
 
 
+def test_bitexact_scheduled_100k(scheduled_build, schedule):
+    """The cross feedback of every band at the speeds the schedule requests, with the bands'
+    notch entries, notch overrides and out-of-range speeds: 100000 samples."""
+    fb = scheduled_build
+    y = _check_equal(fb, schedule, 100000, seed=4)
+    # the cross feedback is really on: a speed in the top band gives a large kc
+    py = FixedPointController(fb.qd)
+    assert py.set_speed(fb.qd.speed_max_rpm) == 0
+    py.step([0, 0, 0, 0])
+    assert py.kc > abs(fb.qd.pid[0].kd_int)
+    assert y.shape[0] >= 100000
+
+
 @pytest.mark.parametrize("grades", [0, 1, 3, 4])
-def test_bitexact_other_grades(firmware_factory, schedule, grades):
-    from codegen.config import default_config
-    fb = firmware_factory(default_config().replace(notch={"grades": grades}))
+def test_bitexact_other_grades(firmware_factory, scheduled_cfg, schedule, grades):
+    fb = firmware_factory(scheduled_cfg.replace(notch={"grades": grades}))
     assert fb.qd.n_sections == grades
     _check_equal(fb, schedule, 6000, seed=10 + grades)
 
 
-def test_bitexact_fs_20k(firmware_factory, schedule):
-    from codegen.config import default_config
-    fb = firmware_factory(default_config().replace(controller={"fs_hz": 20000.0}))
+def test_bitexact_fs_20k(firmware_factory, scheduled_cfg, schedule):
+    fb = firmware_factory(scheduled_cfg.replace(controller={"fs_hz": 20000.0}))
     _check_equal(fb, schedule, 6000, seed=7)
 
 
-def test_chunked_equals_one_pass(firmware_build, schedule):
-    segs = schedule.make(firmware_build.qd, 8000, seed=3)
+def test_chunked_equals_one_pass(scheduled_build, schedule):
+    fb = scheduled_build
+    segs = schedule.make(fb.qd, 8000, seed=3)
     blk = np.concatenate([b for _, b in segs])
-    c = CompiledController(firmware_build.lib_path)
+    c = CompiledController(fb.lib_path)
+    assert c.set_speed(17000) == 0
     whole = c.run(blk)
     c.init()
+    assert c.set_speed(17000) == 0
     cuts = [0, 1, 777, 778, 4000, 7999, blk.shape[0]]
     parts = [c.run(blk[a:b]) for a, b in zip(cuts[:-1], cuts[1:])]
     assert np.array_equal(np.concatenate(parts), whole)
     c.init()
+    assert c.set_speed(17000) == 0
     single = np.array([c.step(row) for row in blk[:500]])
     assert np.array_equal(single, whole[:500])
-    py = FixedPointController(firmware_build.qd)
+    py = FixedPointController(fb.qd)
+    assert py.set_speed(17000) == 0
     p1 = py.run(blk[:3000])
     p2 = py.run(blk[3000:])
     assert np.array_equal(np.concatenate([p1, p2]), whole)
@@ -135,6 +155,81 @@ def test_portable_rounding_path_bitexact(firmware_build, schedule, tmp_path):
     y_c, rc_c = schedule.run(CompiledController(lib), segs)
     y_py, rc_py = schedule.run(FixedPointController(firmware_build.qd), segs)
     assert rc_c == rc_py and np.array_equal(y_c, y_py)
+
+
+def test_set_speed_selects_band_and_gain_at_next_step(scheduled_build):
+    """amb_ctrl_set_speed: the band of the speed (at each band's first whole rpm and one below),
+    its notch entry and kc = rround(kc_slope * rpm, kc_shift), adopted at the next step;
+    AMB_ERR_RANGE with nothing changed outside 0 .. AMB_SPEED_MAX_RPM; set_notch overrides the
+    entry until the next set_speed; init returns to speed 0."""
+    qd = scheduled_build.qd
+    c = CompiledController(scheduled_build.lib_path)
+    top = qd.speed_max_rpm
+    assert c.speed_max_rpm == top == 28800 and c.schedule_len == len(qd.schedule) == 5
+    assert (c.speed_rpm, c.band, c.cross_gain, c.active_index) == (0, 0, 0, qd.default_index)
+    for b in qd.schedule:
+        for s, k in ((b.speed_min_rpm_int, b.index), (b.speed_min_rpm_int - 1, b.index - 1)):
+            if s < 0:
+                continue
+            assert c.set_speed(s) == 0
+            want = qd.schedule[k]
+            assert c.band == k and c.speed_rpm == s
+            kc = (want.kc_slope_int * s + (1 << (qd.kc_shift - 1))) >> qd.kc_shift
+            c.step([0, 0, 0, 0])
+            assert c.active_index == want.notch_index and c.cross_gain == kc
+    assert qd.schedule[3].speed_min_rpm_int == 15001        # the edge at 15000.5 rpm
+    # pending until the step
+    assert c.set_speed(top) == 0
+    c.step([0, 0, 0, 0])
+    assert c.set_speed(100) == 0
+    assert c.cross_gain != 0 and c.active_index == qd.schedule[4].notch_index
+    c.step([0, 0, 0, 0])
+    assert c.cross_gain == 0 and c.active_index == qd.schedule[0].notch_index
+    # refused: nothing changed
+    assert c.set_speed(20000) == 0
+    c.step([0, 0, 0, 0])
+    before = (c.speed_rpm, c.band, c.cross_gain, c.active_index)
+    for bad in (-1, top + 1, -(2 ** 31), 2 ** 31 - 1, 2 ** 40, 1.5):
+        assert c.set_speed(bad) != 0
+        c.step([0, 0, 0, 0])
+        assert (c.speed_rpm, c.band, c.cross_gain, c.active_index) == before
+    # a manual notch overrides the band's entry (the gain stays the speed's) until set_speed
+    assert c.set_notch(2) == 0
+    c.step([0, 0, 0, 0])
+    assert c.active_index == 2 and c.cross_gain == before[2]
+    assert c.set_speed(20000) == 0
+    c.step([0, 0, 0, 0])
+    assert c.active_index == before[3]
+    c.init()
+    assert (c.speed_rpm, c.band, c.cross_gain, c.active_index) == (0, 0, 0, qd.default_index)
+
+
+def test_cross_gain_integers_against_the_design(scheduled_build, scheduled_cfg):
+    """kc of the firmware (C, at every band's ends and 2000 random speeds) equals the Python
+    mirror, and kc / 2^F equals the design's kc/kd ratio times kd in the PID frame to the
+    rounding of the slope and of kc (|error| <= 1/2 + speed / 2^(kc_shift + 1) LSB)."""
+    from codegen.design import design_controller
+    from codegen.discretize import discretize
+    qd = scheduled_build.qd
+    dd = discretize(design_controller(scheduled_cfg))
+    c = CompiledController(scheduled_build.lib_path)
+    py = FixedPointController(qd)
+    rng = np.random.default_rng(8)
+    speeds = [v for b in qd.schedule for v in (b.speed_min_rpm_int, b.speed_max_rpm_int)]
+    speeds += [int(v) for v in rng.integers(0, qd.speed_max_rpm + 1, 2000)]
+    F = qd.pid_frac_bits
+    kd_cpe = qd.pid[0].kd_cpe
+    worst = 0.0
+    for s in speeds:
+        assert c.set_speed(s) == 0 == py.set_speed(s)
+        c.step([0, 0, 0, 0])
+        py.step([0, 0, 0, 0])
+        assert c.cross_gain == py.kc == qd.kc_int(qd.band_of(s), s)
+        want = dd.cross_ratio(float(s)) * kd_cpe * 2.0 ** F
+        err = abs(c.cross_gain - want)
+        assert err <= 0.5 + s / 2.0 ** (qd.kc_shift + 1) + 1e-6 * abs(want)
+        worst = max(worst, err)
+    assert 0.0 < worst
 
 
 @pytest.mark.parametrize("dfilt_hz,integral_hz", [(500.0, 0.0), (250.0, 5.0)])

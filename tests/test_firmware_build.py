@@ -85,3 +85,6 @@ def test_binding_checks(firmware_build):
         c.step([1, 2, 3])
     assert c.run(np.zeros((0, 4), np.int32)).shape == (0, 4)
     assert c.set_notch(-1) != 0 and c.set_notch(2 ** 40) != 0
+    assert c.schedule_len == 1 and c.speed_max_rpm == 28800
+    assert c.set_speed(-1) != 0 and c.set_speed(2 ** 40) != 0 and c.set_speed(0.5) != 0
+    assert c.set_speed(28800) == 0 and c.speed_rpm == 28800 and c.band == 0

@@ -34,8 +34,9 @@ def test_cross_compile_and_size(firmware_build, tmp_path):
     names = sorted(cb.sizes)
     assert names == ["amb_biquad.o", "amb_channel.o", "amb_ctrl.o", "amb_pid.o", "amb_tables.o"]
     text, data, bss = cb.total
-    # the table is const (flash): 51 entries x (4 + 2 sections x 16) bytes + PID 4 x 24 bytes
-    assert cb.sizes["amb_tables.o"][0] >= 51 * (4 + 2 * 16) + 4 * 24
+    # the tables are const (flash): 51 entries x (4 + 2 sections x 16) bytes + PID 4 x 20
+    # bytes + the schedule's one band x 12 bytes
+    assert cb.sizes["amb_tables.o"][0] >= 51 * (4 + 2 * 16) + 4 * 20 + 12
     assert data == 0 and bss == 0            # no mutable globals: the caller owns amb_ctrl_t
     # no floating point and no library calls in the firmware objects
     nm = subprocess.run([CROSS_CC.replace("gcc", "nm"), "-u", *map(str, cb.objects)],
@@ -55,20 +56,26 @@ def test_cross_cli(firmware_build):
     assert "total" in p.stdout and "amb_ctrl.o" in p.stdout
 
 
-def test_m4_image_bitexact_in_emulator(firmware_build, schedule, tmp_path):
+def test_m4_image_bitexact_in_emulator(scheduled_build, schedule, tmp_path):
+    """The Cortex-M4 image of the scheduled design (cross feedback, speed changes every few
+    samples, notch overrides, saturation) equals the Python model in the emulator."""
     _need_cross()
     pytest.importorskip("unicorn", reason="unicorn (CPU emulator) not installed")
     from hil.target.cross import M4Emulator
-    em = M4Emulator(link_m4_image(firmware_build.generated_dir, tmp_path))
-    py = FixedPointController(firmware_build.qd)
-    segs = schedule.make(firmware_build.qd, 1000, seed=31)
-    for idx, blk in segs:
-        if idx is not None:
-            assert em.set_notch(idx) == py.set_notch(idx)
+    em = M4Emulator(link_m4_image(scheduled_build.generated_dir, tmp_path))
+    py = FixedPointController(scheduled_build.qd)
+    segs = schedule.make(scheduled_build.qd, 3000, seed=31)
+    rcs, kc_max = [], 0
+    for req, blk in segs:
+        rc = schedule.apply(py, req)
+        assert schedule.apply(em, req) == rc
+        rcs += rc
         for row in blk:
             d, n_instr, cycles = em.step(row)
             assert d == py.step(row)
             assert 0 < n_instr <= cycles
+            kc_max = max(kc_max, abs(py.kc))
+    assert 0 in rcs and 1 in rcs and kc_max > abs(scheduled_build.qd.pid[0].kd_int)
 
 
 @pytest.mark.parametrize("grades", [0, 2, 4])

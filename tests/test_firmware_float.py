@@ -23,7 +23,7 @@ from scipy import signal
 
 from codegen.config import default_config
 from codegen.design import design_controller
-from codegen.discretize import discretize
+from codegen.discretize import discrete_controller_ss, discretize
 from codegen.fixedpoint import FixedPointController
 from codegen.quantize import quantize, rround
 
@@ -78,6 +78,59 @@ def test_snr_against_float_design(grades, entry):
         snr_dac = _snr_db(uf_counts, -dac[:, j].astype(float))
         rms = np.sqrt(np.mean(uf_counts ** 2))
         assert snr_dac > 20 * math.log10(rms / 0.2887) - 1.0
+
+
+@pytest.mark.parametrize("speed_rpm", [1500, 6000, 12000, 15001, 18000, 24000, 28800])
+def test_snr_with_cross_feedback_against_float_design(scheduled_cfg, speed_rpm):
+    """The quantized 4x4 controller at a speed (set_speed: the band's notch entry and its cross
+    gain) against the float discrete controller at that speed (discrete_controller_ss, linear),
+    each channel driven by its own multisine scaled so that the float output peaks at half the
+    DAC range, on the PID sum before its final rounding, cross terms included.
+
+    The error is the nodes' rounding and nothing else: the derivative nodes w are rounded to 1
+    LSB (variance 1/12 each), and u_j sees kd w_j + kc (w_p - w_q), so w alone predicts an
+    error power (kd^2 + 2 kc^2) / 12; the rounding of the notch output e, which w
+    differentiates, adds about as much again (measured 1.94 to 2.04 times the prediction at
+    every speed): gated at 2.5 times. A wrong gain, sign or band would be orders of magnitude
+    above. Where kc <= 2 kd (cross fractions up to 0.6 here) the SNR also meets CMSIS's 115 dB;
+    with full compensation and more (kc up to 8.1 kd at the top with cross_fraction 2) the
+    output is mostly the cross term of an input 8x smaller at the same output level, and the
+    same rounding gives 113 to 120 dB (still 15 dB below the 16-bit DAC's own quantization)."""
+    dd = discretize(design_controller(scheduled_cfg))
+    qd = quantize(dd)
+    c = scheduled_cfg.controller
+    fs = dd.fs_hz
+    n = 12000
+    t = np.arange(n) / fs
+    rng = np.random.default_rng(speed_rpm)
+    fr = [37.0, 211.0, 640.0, 1003.0, 1095.0, 1187.0, 1460.0]
+    unit = np.stack([sum(rng.uniform(0.5, 1.0) * np.sin(2 * np.pi * f * t + rng.uniform(0, 6))
+                         for f in fr) for _ in range(4)], axis=1)
+    ss = discrete_controller_ss(dd, speed_rpm=float(speed_rpm))
+
+    def float_counts(adc):
+        _, y, _ = signal.dlsim((ss.A, ss.B, ss.C, ss.D, 1.0 / fs), adc * c.adc_m_per_lsb)
+        return y / c.dac_A_per_lsb
+
+    amp = 0.5 * qd.dac_max / np.abs(float_counts(unit)).max()
+    adc = np.round(unit * amp).astype(np.int32)
+    m = FixedPointController(qd)
+    assert m.set_speed(speed_rpm) == 0
+    dac, _e, u = m.run(adc, trace=True)
+    uf = float_counts(adc)
+    assert np.abs(dac).max() < qd.dac_max
+    band = dd.band(float(speed_rpm))
+    assert m.kc == qd.kc_int(band.index, speed_rpm) and (m.kc > 0) == (band.cross_fraction > 0)
+    # the cross coupling is really in both: an x input moves the y outputs
+    assert (band.cross_fraction == 0) == np.allclose(ss.D[2:, :2], 0.0)
+    frame = 2.0 ** qd.pid_frac_bits
+    kd, kc = qd.pid[0].kd_int / frame, m.kc / frame
+    predicted = (kd ** 2 + 2 * kc ** 2) / 12.0
+    for j in range(4):
+        err = np.mean((u[:, j] - uf[:, j]) ** 2)
+        assert err <= 2.5 * predicted
+        if m.kc <= 2 * qd.pid[0].kd_int:
+            assert _snr_db(uf[:, j], u[:, j]) >= SNR_GATE_DB
 
 
 def _l1(b, a, n=20000):

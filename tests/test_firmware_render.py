@@ -1,10 +1,12 @@
-"""Generated files: determinism, banner, ABI guard, coefficients.json (interfaces.md section 4),
-CSV = JSON, design.json, strict compilation of every file, and the `firmware` command."""
+"""Generated files: determinism, banner, ABI guard, the header's preconditions, coefficients.json
+(interfaces.md section 4, with the schedule), CSV = JSON, design.json, strict compilation of
+every file, and the `firmware` command."""
 from __future__ import annotations
 
 import csv
 import io
 import json
+import math
 import re
 import shutil
 import subprocess
@@ -41,7 +43,7 @@ def test_byte_identical_and_banner(tmp_path, firmware_build):
 def test_coefficients_json_matches_interface(firmware_build):
     qd, cfg = firmware_build.qd, firmware_build.config
     d = json.loads((firmware_build.generated_dir / "coefficients.json").read_text())
-    assert list(d) == ["fs_hz", "channels", "default_index", "notch_table"]
+    assert list(d) == ["fs_hz", "channels", "default_index", "notch_table", "schedule"]
     assert d["fs_hz"] == 10000.0 and d["channels"] == ["xa", "xb", "ya", "yb"]
     assert d["default_index"] == 19
     grid = cfg.notch.table_fc1_hz()
@@ -62,6 +64,51 @@ def test_coefficients_json_matches_interface(firmware_build):
     c = (firmware_build.generated_dir / "amb_tables.c").read_text()
     s = d["notch_table"][7]["sections"][0]
     assert f"{{ {s['b_int'][0]}, {s['b_int'][1]}, {-s['a_int'][1]}, {-s['a_int'][2]} }}" in c
+
+
+BAND_KEYS = ["speed_min_rpm", "speed_max_rpm", "notch_index", "fc1_hz", "speed_min_rpm_int",
+             "speed_max_rpm_int", "cross_fraction", "kc_A_per_m_s_per_rpm", "kc_slope_int",
+             "kc_shift", "kc_frac_bits"]
+
+
+def test_schedule_in_json_csv_and_c_table(scheduled_build, scheduled_cfg):
+    """coefficients.json's "schedule": one band per config band, its edges, its table entry,
+    the whole rpm the firmware selects it for, the cross fraction, the designed cross gain per
+    rpm and the firmware's slope; schedule.csv holds the same; the C table the same integers."""
+    from codegen.design import cross_gain_A_per_m_s
+    gen, qd = scheduled_build.generated_dir, scheduled_build.qd
+    d = json.loads((gen / "coefficients.json").read_text())
+    sc = scheduled_cfg.schedule
+    bands = d["schedule"]
+    assert len(bands) == sc.n_bands == 5
+    grid = scheduled_cfg.notch.table_fc1_hz()
+    for k, b in enumerate(bands):
+        assert list(b) == BAND_KEYS
+        assert (b["speed_min_rpm"], b["speed_max_rpm"]) == sc.band_edges_rpm[k:k + 2]
+        assert grid[b["notch_index"]] == b["fc1_hz"] == 1095.0 + sc.fc1_offset_hz[k]
+        assert b["cross_fraction"] == sc.cross_fraction[k]
+        assert b["kc_A_per_m_s_per_rpm"] == pytest.approx(
+            cross_gain_A_per_m_s(scheduled_cfg, sc.cross_fraction[k], 1000.0) / 1000.0, rel=1e-12)
+        assert b["kc_frac_bits"] == qd.pid_frac_bits + b["kc_shift"]
+        assert abs(b["kc_slope_int"]) < 2 ** 31
+        # the firmware's slope is the design's gain in the PID frame
+        kc_cpe = b["kc_slope_int"] / 2.0 ** b["kc_frac_bits"]
+        assert kc_cpe == pytest.approx(qd.schedule[k].kc_cpe_per_rpm, rel=1e-8, abs=1e-30)
+        lo = math.ceil(b["speed_min_rpm"])
+        assert b["speed_min_rpm_int"] == lo
+        assert b["speed_max_rpm_int"] == (bands[k + 1]["speed_min_rpm_int"] - 1
+                                          if k + 1 < len(bands) else 28800)
+    rows = list(csv.DictReader(io.StringIO((gen / "schedule.csv").read_text())))
+    assert [int(r["band"]) for r in rows] == list(range(5))
+    for r, b in zip(rows, bands):
+        for key in BAND_KEYS:
+            assert type(b[key])(r[key]) == b[key], key
+    c = (gen / "amb_tables.c").read_text()
+    h = (gen / "amb_config.h").read_text()
+    for b in bands:
+        assert f"{{ {b['speed_min_rpm_int']}, {b['notch_index']}u, {b['kc_slope_int']} }}" in c
+    assert "#define AMB_SCHEDULE_LEN 5\n" in h and "#define AMB_SPEED_MAX_RPM 28800\n" in h
+    assert f"#define AMB_KC_SHIFT {bands[0]['kc_shift']}\n" in h
 
 
 def test_csv_equals_json_and_design_json(firmware_build):
@@ -132,11 +179,57 @@ def test_abi_guard(firmware_build, tmp_path):
         build_executable(gen, cache_dir=tmp_path / "cache")
 
 
+# (macro, a value the runtime must refuse, a word of its #error); the values codegen writes
+# pass (every other test compiles them)
+PRECONDITIONS = [
+    ("AMB_NOTCH_SECTIONS", "5", "AMB_NOTCH_SECTIONS"),
+    ("AMB_NOTCH_FRAC_BITS", "2", "AMB_NOTCH_FRAC_BITS"),
+    ("AMB_NOTCH_FRAC_BITS", "32", "AMB_NOTCH_FRAC_BITS"),
+    ("AMB_DFILT_FRAC_BITS", "30", "AMB_DFILT_FRAC_BITS"),
+    ("AMB_PID_FRAC_BITS", "31", "AMB_PID_FRAC_BITS"),
+    ("AMB_PID_FRAC_BITS", "61", "AMB_PID_FRAC_BITS"),
+    ("AMB_INT_FRAC_BITS", "41", "AMB_INT_FRAC_BITS"),
+    ("AMB_INT_FRAC_BITS", "73", "AMB_INT_FRAC_BITS"),
+    ("AMB_INPUT_SCALE", "8191", "AMB_INPUT_SCALE"),
+    ("AMB_INPUT_SHIFT AMB_INPUT_SCALE", "16 65536", "node range"),
+    ("AMB_ADC_MAX", "32766", "two's complement"),
+    ("AMB_DAC_MAX", "32768", "AMB_DAC_MAX"),
+    ("AMB_NOTCH_TABLE_LEN", "0", "AMB_NOTCH_TABLE_LEN"),
+    ("AMB_NOTCH_DEFAULT_INDEX", "51", "AMB_NOTCH_DEFAULT_INDEX"),
+    ("AMB_SCHEDULE_LEN", "0", "AMB_SCHEDULE_LEN"),
+    ("AMB_SPEED_MAX_RPM", "(-1)", "AMB_SPEED_MAX_RPM"),
+    ("AMB_SPEED_MAX_RPM", "2147483648", "AMB_SPEED_MAX_RPM"),
+    ("AMB_KC_SHIFT", "0", "AMB_KC_SHIFT"),
+    ("AMB_KC_SHIFT", "63", "AMB_KC_SHIFT"),
+]
+
+
+@pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not found")
+@pytest.mark.parametrize("macro,value,word", PRECONDITIONS)
+def test_header_preconditions_refuse_a_foreign_config(firmware_build, tmp_path, macro, value,
+                                                      word):
+    """A hand-edited amb_config.h outside the runtime's preconditions does not compile (it would
+    be undefined behaviour: shift counts, int32 ranges, table lengths, the schedule's top)."""
+    gen = tmp_path / "gen"
+    shutil.copytree(firmware_build.generated_dir, gen)
+    cfgh = gen / "amb_config.h"
+    text = cfgh.read_text()
+    for m, v in zip(macro.split(), value.split()):
+        text, n = re.subn(rf"^#define {m} .*$", f"#define {m} {v}", text, flags=re.M)
+        assert n == 1
+    cfgh.write_text(text)
+    p = _gcc([*STRICT_FLAGS, f"-I{RUNTIME_DIR}", f"-I{gen}", "-c", str(RUNTIME_DIR / "amb_ctrl.c"),
+              "-o", str(tmp_path / "c.o")], tmp_path)
+    assert p.returncode != 0
+    assert "#error" in p.stderr and word in p.stderr, p.stderr[-1500:]
+
+
 def test_firmware_command(tmp_path, capsys):
     out = tmp_path / "gen"
     assert cli_main(["firmware", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "null shift" in text and "headroom" in text
+    assert "schedule: 1 band(s) to 28800 rpm (0 rpm: 1095 Hz, cross 0); no cross feedback" in text
     assert sorted(p.name for p in out.iterdir()) == sorted(GENERATED_FILES)
     bad = tmp_path / "bad.toml"
     bad.write_text("[notch]\ngrades = 7\n")

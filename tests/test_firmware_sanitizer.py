@@ -15,11 +15,14 @@ from hil.target.build import SANITIZE_FLAGS, STRICT_FLAGS, build_executable
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not found")
 
 
+_OPS = {"notch": 1, "speed": 4}
+
+
 def _commands(segments) -> bytes:
     out = bytearray()
-    for idx, blk in segments:
-        if idx is not None:
-            out += struct.pack("<iI", 1, idx & 0xFFFFFFFF)
+    for req, blk in segments:
+        for what, v in req:
+            out += struct.pack("<iI", _OPS[what], v & 0xFFFFFFFF)
         rec = np.empty((blk.shape[0], 5), dtype="<i4")
         rec[:, 0] = 0
         rec[:, 1:] = blk
@@ -30,8 +33,8 @@ def _commands(segments) -> bytes:
 def _parse(segments, raw: bytes):
     buf = np.frombuffer(raw, dtype="<i4")
     pos, outs, rcs = 0, [], []
-    for idx, blk in segments:
-        if idx is not None:
+    for req, blk in segments:
+        for _ in req:
             rcs.append(int(buf[pos]))
             pos += 1
         n = blk.size
@@ -54,11 +57,12 @@ def test_sanitizers_are_live(tmp_path):
 
 
 @pytest.mark.parametrize("grades,n", [(2, 20000), (0, 4000), (4, 4000)])
-def test_sanitizer_run_clean_and_equal(firmware_build, firmware_factory, schedule, tmp_path,
-                                       grades, n):
-    from codegen.config import default_config
-    fb = firmware_build if grades == 2 else \
-        firmware_factory(default_config().replace(notch={"grades": grades}))
+def test_sanitizer_run_clean_and_equal(scheduled_build, scheduled_cfg, firmware_factory, schedule,
+                                       tmp_path, grades, n):
+    """The scheduled design (cross feedback, speed changes every few samples, out-of-range
+    speeds and notch overrides) under UBSan + ASan."""
+    fb = scheduled_build if grades == 2 else \
+        firmware_factory(scheduled_cfg.replace(notch={"grades": grades}))
     exe = build_executable(fb.generated_dir, sanitize=True, cache_dir=tmp_path / "cache")
     segs = schedule.make(fb.qd, n, seed=20 + grades)
     p = subprocess.run([str(exe)], input=_commands(segs), capture_output=True, timeout=300)
@@ -66,7 +70,7 @@ def test_sanitizer_run_clean_and_equal(firmware_build, firmware_factory, schedul
     assert p.stderr == b""
     y_c, rc_c = _parse(segs, p.stdout)
     y_py, rc_py = schedule.run(FixedPointController(fb.qd), segs)
-    assert rc_c == rc_py
+    assert rc_c == rc_py and 1 in rc_c and 0 in rc_c
     assert np.array_equal(y_c, y_py)
 
 

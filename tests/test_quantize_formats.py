@@ -189,3 +189,63 @@ def test_pid_gains_precision(dd, qd):
     # the clamp is a multiple of 2^32 in the integrator frame (a high-word test), rounded there
     assert p_int.ilim_int % 2 ** 32 == 0
     assert abs(p_int.ilim_int / 2 ** FI - 1.0 / c.dac_A_per_lsb) <= 2.0 ** (31 - FI)
+
+
+def test_high_word_saturation():
+    """satn (codegen.fixedpoint._node_out, the C amb_node_out): floor(acc / 2^f) exactly while it
+    is in the node range; beyond, within 2^(32-f) - 1 of the end it crossed; never outside; for
+    accumulators over the whole int64 range (checked against exact rationals)."""
+    from codegen.fixedpoint import _node_out
+    rng = np.random.default_rng(4)
+    lo, hi = -(2 ** NODE_BITS), 2 ** NODE_BITS - 1
+    for f in (20, 29, 30):
+        edge = [(lo - 1) << f, lo << f, (hi << f) + (1 << f) - 1, (hi + 1) << f]
+        accs = [int(v) for v in rng.integers(-2 ** 63, 2 ** 63 - 1, 4000, dtype=np.int64)]
+        accs += [int(v) for v in rng.integers(lo << f, (hi + 1) << f, 4000, dtype=np.int64)]
+        accs += [a + d for a in edge for d in (-1, 0, 1)] + [-2 ** 63, 2 ** 63 - 1, 0, -1]
+        for acc in accs:
+            y = _node_out(acc, f)
+            exact = math.floor(Fraction(acc, 1 << f))
+            assert lo <= y <= hi
+            if lo <= exact <= hi:
+                assert y == exact, (acc, f)
+            elif exact > hi:
+                assert hi - y < 2 ** (32 - f)
+            else:
+                assert y - lo < 2 ** (32 - f)
+
+
+def test_pid_frame_holds_the_cross_gain(scheduled_cfg):
+    """With cross feedback, |kd| + 2 |kc| <= 2^31 - 1 for the largest kc any speed gives (at
+    each band's top whole rpm), kc's slope fits an int32 with the largest shift, and F is the
+    largest frame for which that holds (one more bit breaks kp or kd + 2 kc)."""
+    dd = discretize(design_controller(scheduled_cfg))
+    qd = quantize(dd)
+    F, S = qd.pid_frac_bits, qd.kc_shift
+    kd = max(abs(p.kd_int) for p in qd.pid)
+    kc_max = max(abs(qd.kc_int(b.index, b.speed_max_rpm_int)) for b in qd.schedule)
+    assert kd + 2 * kc_max <= 2 ** 31 - 1
+    assert kc_max > 2 ** 29                                  # the cross gain uses the frame
+    slopes = [b.kc_slope_int for b in qd.schedule]
+    assert max(abs(v) for v in slopes) <= 2 ** 31 - 1
+    assert max(abs(quantize_coefficient(b.kc_cpe_per_rpm, F + S + 1)) for b in qd.schedule) \
+        > 2 ** 31 - 1                                        # the shift is the largest
+    p = qd.pid[0]
+    kc1 = max(abs(b.kc_cpe_per_rpm) * b.speed_max_rpm_int for b in qd.schedule)
+    assert max(abs(p.kp_cpe), abs(p.kd_cpe) + 2 * kc1) * 2.0 ** (F + 1) > 2 ** 31 - 1
+    # without cross feedback the frame is the default's (the cross costs bits only if used)
+    assert quantize(discretize(design_controller(default_config()))).pid_frac_bits == 40 > F
+
+
+def test_refuses_unrepresentable_schedules(scheduled_cfg):
+    dd = discretize(design_controller(scheduled_cfg))
+    big = dataclasses.replace(dd, schedule=tuple(
+        dataclasses.replace(b, cross_fraction=5000.0) if b.index == 4 else b for b in dd.schedule))
+    with pytest.raises(InputError, match=r"schedule.cross_fraction = 5000 \(band 4\).*at 28800 "
+                                         r"rpm.*fewer than 32 fraction bits"):
+        quantize(big)
+    thin = default_config().replace(schedule={"band_edges_rpm": [0.0, 100.2, 100.7, 28800.0],
+                                              "fc1_offset_hz": [0.0, 0.0, 0.0],
+                                              "cross_fraction": [0.0, 0.0, 0.0]})
+    with pytest.raises(InputError, match=r"band 1 \(100.2 .. 100.7 rpm\) holds no whole rpm"):
+        quantize(discretize(design_controller(thin)))

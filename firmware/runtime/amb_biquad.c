@@ -1,5 +1,5 @@
 /* amb_biquad: state reset (the kernel is inline in amb_biquad.h). */
-#include "amb_biquad.h"
+#include "amb_ctrl.h"
 
 void amb_biquad_reset(int32_t (*z)[2], uint32_t n_nodes)
 {

@@ -8,20 +8,28 @@
 #ifndef AMB_BIQUAD_H
 #define AMB_BIQUAD_H
 
-#include <stdint.h>
+#ifndef AMB_CTRL_H
+#error "include amb_ctrl.h, not amb_biquad.h"
+#endif
 
-/* Node range of the 32-bit data (every notch section output): [-2^30, 2^30 - 1]. */
-#define AMB_NODE_BITS 30
-#define AMB_NODE_MAX ((INT32_C(1) << AMB_NODE_BITS) - 1)
-#define AMB_NODE_MIN (-(INT32_C(1) << AMB_NODE_BITS))
+#include <stdint.h>
 
 /* Branch hint for the rare paths (saturation), where the compiler has one. */
 #if defined(__GNUC__)
 #define AMB_UNLIKELY(x) __builtin_expect(!!(x), 0)
+#define AMB_LIKELY(x) __builtin_expect(!!(x), 1)
 #define AMB_INLINE static inline __attribute__((always_inline))
+/* AMB_OPAQUE(x): the compiler forgets what it knows of the value of x (a pointer or an int32 in a
+ * register; an empty asm with x as operand, no instruction). For a pointer, the loads through
+ * it that follow are issued anew instead of being kept live in registers (or spilled to the
+ * stack) from an earlier use; for a constant, it stays a multiplier in a register (one SMLAL)
+ * instead of being turned into shifts and adds. */
+#define AMB_OPAQUE(x) __asm__("" : "+r"(x))
 #else
 #define AMB_UNLIKELY(x) (x)
+#define AMB_LIKELY(x) (x)
 #define AMB_INLINE static inline
+#define AMB_OPAQUE(x) ((void)0)
 #endif
 
 /* Coefficients of one section. b2 is b0 by construction (symmetric notch numerator: b0 is
@@ -84,32 +92,46 @@ static inline int32_t amb_s32(uint32_t u)
     return (u <= (uint32_t)INT32_MAX) ? (int32_t)u : -(int32_t)(~u) - 1;
 }
 
-/* floor(acc / 2^f) saturated to the node range, 2 <= f <= 31. The range test reads the
- * accumulator's high word h only (two's complement bits, taken on uint64: no signed
- * conversion): the result is in range iff acc is in [-2^(AMB_NODE_BITS + f),
- * 2^(AMB_NODE_BITS + f)), i.e. (for AMB_NODE_BITS + f >= 33) iff
- * h + 2^(AMB_NODE_BITS + f - 32) < 2^(AMB_NODE_BITS + f - 31) modulo 2^32. In range, the
- * result is bits f..f+31 of acc, assembled from the two words in 32-bit arithmetic (a floor
- * without shifting a negative value). */
-static inline int32_t amb_node_out(int64_t acc, unsigned f)
+/* AMB_SSAT(x, n): the int32 x saturated to [-2^(n-1), 2^(n-1) - 1], n an integer constant
+ * expression in 1..31. One SSAT where the compiler offers the ACLE builtin (gcc finds SSAT in
+ * the plain C clamp only while the bounds are immediates, not once it has hoisted them into a
+ * register because the clamp occurs several times in a function); else the C clamp. */
+static inline int32_t amb_ssat_c(int32_t x, unsigned n)
+{
+    const int32_t hi = (int32_t)((UINT32_C(1) << (n - 1u)) - 1u);
+    return (x > hi) ? hi : ((x < -hi - 1) ? -hi - 1 : x);
+}
+#if defined(__GNUC__) && defined(__ARM_FEATURE_SAT)
+#define AMB_SSAT(x, n) ((int32_t)__builtin_arm_ssat((x), (n)))
+#else
+#define AMB_SSAT(x, n) amb_ssat_c((x), (unsigned)(n))
+#endif
+
+#if AMB_NOTCH_SECTIONS > 0
+/* A section's node output from its accumulator, f = AMB_NOTCH_FRAC_BITS: the high word h is
+ * saturated to [-2^(AMB_NODE_BITS + f - 32), 2^(AMB_NODE_BITS + f - 32) - 1] (one SSAT) and the
+ * result is bits f..f+31 of the saturated accumulator, assembled from the two words in 32-bit
+ * arithmetic (h 2^(32-f) cannot overflow: |h| <= 2^(AMB_NODE_BITS + f - 32); no shift of a
+ * negative value). While floor(acc / 2^f) is in the node range this is floor(acc / 2^f)
+ * exactly; beyond it the result lies within 2^(32-f) - 1 of the range's end it crossed, inside
+ * the node range ("high-word saturation": three instructions instead of a range test and a
+ * select). */
+static inline int32_t amb_node_out(int64_t acc)
 {
     const uint64_t u = (uint64_t)acc;
-    const uint32_t h = (uint32_t)(u >> 32);
-    uint32_t r = (h << (32u - f)) + ((uint32_t)u >> f);                 /* in range */
-    if (h + (UINT32_C(1) << ((unsigned)AMB_NODE_BITS + f - 32u))
-            >= (UINT32_C(1) << ((unsigned)AMB_NODE_BITS + f - 31u))) {
-        r = (uint32_t)AMB_NODE_MAX ^ (0u - (h >> 31));                  /* MAX or MIN */
-    }
-    return amb_s32(r);
+    const int32_t h = AMB_SSAT(amb_s32((uint32_t)(u >> 32)), AMB_NODE_BITS + AMB_NOTCH_FRAC_BITS - 31);
+    return h * (INT32_C(1) << (32 - AMB_NOTCH_FRAC_BITS))
+           + (int32_t)((uint32_t)u >> AMB_NOTCH_FRAC_BITS);
 }
 
-/* One DF1 section. xh: input history {x[n-1], x[n-2]} (updated here), yh: output history
- * {y[n-1], y[n-2]} (read only: it is the next node's input history, updated by whoever owns
- * that node). Output first, state update after. f: fraction bits of the coefficients. */
+/* One DF1 section (coefficients with f = AMB_NOTCH_FRAC_BITS fraction bits). xh: input history
+ * {x[n-1], x[n-2]} (updated here), yh: output history {y[n-1], y[n-2]} (read only: it is the
+ * next node's input history, updated by whoever owns that node). Output first, state update
+ * after. */
 static inline int32_t amb_biquad_step(const amb_biquad_coef_t *c, int32_t x, int32_t xh[2],
-                                      const int32_t yh[2], unsigned f)
+                                      const int32_t yh[2])
 {
-    int64_t acc = amb_half(f);
+    int64_t acc = amb_half((unsigned)AMB_NOTCH_FRAC_BITS);
     acc += (int64_t)c->b0 * x;
     acc += (int64_t)c->b1 * xh[0];
     acc += (int64_t)c->b0 * xh[1];
@@ -117,8 +139,9 @@ static inline int32_t amb_biquad_step(const amb_biquad_coef_t *c, int32_t x, int
     acc += (int64_t)c->na2 * yh[1];
     xh[1] = xh[0];
     xh[0] = x;
-    return amb_node_out(acc, f);
+    return amb_node_out(acc);
 }
+#endif
 
 /* Zero n node histories of a cascade. */
 void amb_biquad_reset(int32_t (*z)[2], uint32_t n_nodes);

@@ -21,19 +21,18 @@ typedef struct {
 
 void amb_channel_reset(amb_channel_t *ch);
 
-/* A channel's step in three parts (composed in amb_ctrl.c):
- *   x = amb_channel_input(adc);  v = amb_channel_section(ch, &notch[k], k, v) for k = 0..;
- *   dac = amb_channel_output(ch, pid_coef, v).
+/* A channel's step in two halves (composed in amb_ctrl.c, every channel's front before any
+ * output: the cross feedback needs the other plane's derivative nodes of the same sample):
+ *   front:  x = amb_channel_input(adc); v = amb_channel_section(ch, &notch[k], k, v) for k = 0..;
+ *           w = amb_channel_dnode(ch, pid_coef, v)   (the notch output e is kept as the last
+ *           node's history z[AMB_NOTCH_SECTIONS][0], w as the PID state w1);
+ *   output: dac = amb_channel_output(ch, pid_coef, kca, wp, kcb, wq).
  * Feedback sign applied: a positive displacement gives a negative command. */
 AMB_INLINE int32_t amb_channel_input(int32_t adc)
 {
-    int32_t a = adc;
-    if (a < AMB_ADC_MIN) {                /* clamp (SSAT on the Cortex-M4) */
-        a = AMB_ADC_MIN;
-    } else if (a > AMB_ADC_MAX) {
-        a = AMB_ADC_MAX;
-    }
-    return a * AMB_INPUT_SCALE;           /* = a * 2^AMB_INPUT_SHIFT, no overflow by design */
+    /* clamp to [AMB_ADC_MIN, AMB_ADC_MAX] = [-2^(AMB_ADC_BITS-1), 2^(AMB_ADC_BITS-1) - 1] (one
+     * SSAT), then x = a * 2^AMB_INPUT_SHIFT, no overflow (amb_ctrl.h) */
+    return AMB_SSAT(adc, AMB_ADC_BITS) * AMB_INPUT_SCALE;
 }
 
 #if AMB_NOTCH_SECTIONS > 0
@@ -41,19 +40,27 @@ AMB_INLINE int32_t amb_channel_input(int32_t adc)
 AMB_INLINE int32_t amb_channel_section(amb_channel_t *ch, const amb_biquad_coef_t *sec,
                                        uint32_t k, int32_t v)
 {
-    return amb_biquad_step(sec, v, ch->z[k], ch->z[k + 1u], (unsigned)AMB_NOTCH_FRAC_BITS);
+    return amb_biquad_step(sec, v, ch->z[k], ch->z[k + 1u]);
 }
 #endif
 
-/* The last node e (the notch output) -> its history -> PID -> dac count. */
-AMB_INLINE int32_t amb_channel_output(amb_channel_t *ch, const amb_pid_coef_t *pid_coef,
-                                      int32_t e)
+/* The last node e (the notch output) -> its history; returns the derivative node w. */
+AMB_INLINE int32_t amb_channel_dnode(amb_channel_t *ch, const amb_pid_coef_t *pid_coef,
+                                     int32_t e)
 {
     const int32_t e1 = ch->z[AMB_NOTCH_SECTIONS][0];
     ch->z[AMB_NOTCH_SECTIONS][1] = e1;
     ch->z[AMB_NOTCH_SECTIONS][0] = e;
-    return -amb_pid_step(pid_coef, &ch->pid, e, e1, (unsigned)AMB_DFILT_FRAC_BITS,
-                         (unsigned)AMB_PID_FRAC_BITS, AMB_DAC_MAX);
+    return amb_pid_dnode(pid_coef, &ch->pid, e, e1, (unsigned)AMB_DFILT_FRAC_BITS);
+}
+
+/* The output from this sample's e and w (stored by the front) and the cross feedback. */
+AMB_INLINE int32_t amb_channel_output(amb_channel_t *ch, const amb_pid_coef_t *pid_coef,
+                                      int32_t kca, int32_t wp, int32_t kcb, int32_t wq)
+{
+    return -amb_pid_output(pid_coef, &ch->pid, ch->z[AMB_NOTCH_SECTIONS][0], ch->pid.w1,
+                           kca, wp, kcb, wq, (unsigned)AMB_PID_FRAC_BITS,
+                           (unsigned)AMB_INT_FRAC_BITS, AMB_DAC_MAX);
 }
 
 #endif /* AMB_CHANNEL_H */

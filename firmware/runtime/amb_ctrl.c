@@ -1,4 +1,5 @@
-/* amb_ctrl: four channels, one notch table shared by all, pending notch switch. */
+/* amb_ctrl: four channels, one notch table shared by all, the speed schedule with its cross
+ * feedback, pending switches adopted at a sample boundary. */
 #include "amb_ctrl.h"
 
 void amb_ctrl_init(amb_ctrl_t *c)
@@ -7,8 +8,13 @@ void amb_ctrl_init(amb_ctrl_t *c)
     for (j = 0u; j < (uint32_t)AMB_N_CHANNELS; ++j) {
         amb_channel_reset(&c->ch[j]);
     }
-    c->active = (uint32_t)AMB_NOTCH_DEFAULT_INDEX;
-    c->pending = (uint32_t)AMB_NOTCH_DEFAULT_INDEX;
+    c->pid = amb_pid_coef;
+    c->active = &amb_notch_table[AMB_NOTCH_DEFAULT_INDEX];
+    c->pending = c->active;
+    c->kc = 0;                 /* = rround(kc_slope * 0, AMB_KC_SHIFT): speed 0 */
+    c->kc_pending = 0;
+    c->speed_rpm = 0;
+    c->band = 0u;
 }
 
 int amb_ctrl_set_notch(amb_ctrl_t *c, uint32_t index)
@@ -16,15 +22,49 @@ int amb_ctrl_set_notch(amb_ctrl_t *c, uint32_t index)
     if (index >= (uint32_t)AMB_NOTCH_TABLE_LEN) {
         return AMB_ERR_RANGE;
     }
-    c->pending = index;
+    c->pending = &amb_notch_table[index];
     return 0;
 }
 
-/* One channel, the cascade unrolled (AMB_NOTCH_SECTIONS <= 4, checked in amb_ctrl.h). */
-AMB_INLINE int32_t amb_channel_step(amb_channel_t *ch, const amb_biquad_coef_t *notch,
-                                    const amb_pid_coef_t *pid_coef, int32_t adc)
+int amb_ctrl_set_speed(amb_ctrl_t *c, int32_t speed_rpm)
+{
+    uint32_t k = (uint32_t)AMB_SCHEDULE_LEN - 1u;
+    uint32_t j;
+    int64_t kc;
+    if (speed_rpm < 0 || speed_rpm > (int32_t)AMB_SPEED_MAX_RPM) {
+        return AMB_ERR_RANGE;
+    }
+    while (k > 0u && speed_rpm < amb_schedule[k].speed_min_rpm) {
+        --k;
+    }
+    if (amb_schedule[k].notch_index >= (uint32_t)AMB_NOTCH_TABLE_LEN) {
+        return AMB_ERR_RANGE;
+    }
+    /* |kc_slope * speed| < 2^62: no overflow, then the contract's rounding */
+    kc = amb_floor_shift(amb_half((unsigned)AMB_KC_SHIFT)
+                         + (int64_t)amb_schedule[k].kc_slope * speed_rpm, (unsigned)AMB_KC_SHIFT);
+    for (j = 0u; j < (uint32_t)AMB_N_CHANNELS; ++j) {
+        /* |kd| + 2 |kc| < 2^31 keeps the PID sum in int64 (amb_ctrl.h, step 4) */
+        const int64_t kc_abs = (kc < 0) ? -kc : kc;
+        if (kc_abs > ((int64_t)INT32_MAX - (int64_t)amb_abs_u32(c->pid[j].kd)) / 2) {
+            return AMB_ERR_RANGE;
+        }
+    }
+    c->pending = &amb_notch_table[amb_schedule[k].notch_index];
+    c->kc_pending = (int32_t)kc;
+    c->speed_rpm = speed_rpm;
+    c->band = k;
+    return 0;
+}
+
+/* One channel's front, the cascade unrolled (AMB_NOTCH_SECTIONS <= 4, checked in amb_ctrl.h):
+ * the notch output and the derivative node, both kept in the channel's state. */
+AMB_INLINE void amb_channel_front(amb_channel_t *ch, const amb_biquad_coef_t *notch,
+                                  const amb_pid_coef_t *pid_coef, int32_t adc)
 {
     int32_t v = amb_channel_input(adc);
+    AMB_OPAQUE(notch);      /* the entry's coefficients are loaded anew for each channel (they
+                               are the same for all four; kept live instead, gcc spills them) */
 #if AMB_NOTCH_SECTIONS > 0
     v = amb_channel_section(ch, &notch[0], 0u, v);
 #else
@@ -39,23 +79,39 @@ AMB_INLINE int32_t amb_channel_step(amb_channel_t *ch, const amb_biquad_coef_t *
 #if AMB_NOTCH_SECTIONS > 3
     v = amb_channel_section(ch, &notch[3], 3u, v);
 #endif
-    return amb_channel_output(ch, pid_coef, v);
+    (void)amb_channel_dnode(ch, pid_coef, v);
 }
 
 void amb_ctrl_step(amb_ctrl_t *c, const int32_t adc[AMB_N_CHANNELS],
                    int32_t dac[AMB_N_CHANNELS])
 {
     const amb_biquad_coef_t *notch;
-    c->active = c->pending;                  /* sample boundary: adopt a requested entry */
+    int32_t kc;
+    const amb_notch_entry_t *entry = c->pending;
+    const amb_pid_coef_t *pid = c->pid;
+    c->active = entry;                       /* sample boundary: adopt a requested entry */
+    kc = c->kc_pending;                      /* ... and cross gain */
+    c->kc = kc;
 #if AMB_NOTCH_SECTIONS > 0
-    notch = amb_notch_table[c->active].sec;
+    notch = entry->sec;
 #else
     notch = (const amb_biquad_coef_t *)0;
 #endif
-    /* four channels, straight-line (the channel step is forced inline): every state and
-     * table address is a constant offset, no loop, no pointer spills */
-    dac[0] = amb_channel_step(&c->ch[0], notch, &amb_pid_coef[0], adc[0]);
-    dac[1] = amb_channel_step(&c->ch[1], notch, &amb_pid_coef[1], adc[1]);
-    dac[2] = amb_channel_step(&c->ch[2], notch, &amb_pid_coef[2], adc[2]);
-    dac[3] = amb_channel_step(&c->ch[3], notch, &amb_pid_coef[3], adc[3]);
+    /* four channels, straight-line (forced inline): every state and table address is a
+     * constant offset from c, the entry or the PID table (all three in registers: no literal
+     * pool inside the step). First every channel's notch output and derivative node ... */
+    amb_channel_front(&c->ch[0], notch, &pid[0], adc[0]);
+    amb_channel_front(&c->ch[1], notch, &pid[1], adc[1]);
+    amb_channel_front(&c->ch[2], notch, &pid[2], adc[2]);
+    amb_channel_front(&c->ch[3], notch, &pid[3], adc[3]);
+    /* ... then the outputs, each with the other plane's derivative nodes in antiphase (last
+     * channel first: the order the Cortex-M4 build measured fastest in) */
+    dac[3] = amb_channel_output(&c->ch[3], &pid[3], -kc, c->ch[0].pid.w1,
+                                kc, c->ch[1].pid.w1);
+    dac[2] = amb_channel_output(&c->ch[2], &pid[2], kc, c->ch[0].pid.w1,
+                                -kc, c->ch[1].pid.w1);
+    dac[1] = amb_channel_output(&c->ch[1], &pid[1], kc, c->ch[2].pid.w1,
+                                -kc, c->ch[3].pid.w1);
+    dac[0] = amb_channel_output(&c->ch[0], &pid[0], -kc, c->ch[2].pid.w1,
+                                kc, c->ch[3].pid.w1);
 }

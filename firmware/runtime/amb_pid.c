@@ -1,5 +1,5 @@
 /* amb_pid: state reset (the step is inline in amb_pid.h). */
-#include "amb_pid.h"
+#include "amb_ctrl.h"
 
 void amb_pid_reset(amb_pid_state_t *s)
 {

@@ -12,8 +12,6 @@ typedef struct {
     int32_t ki;        /* integral increment per sample, frame 2^AMB_INT_FRAC_BITS */
     int32_t dfilt_na1; /* derivative-filter pole, -d_a1 * 2^AMB_DFILT_FRAC_BITS */
     int32_t ilim_hi;   /* integrator clamp / 2^32 (the clamp is ilim_hi * 2^32) */
-    int32_t i_scale;   /* 2^(AMB_PID_FRAC_BITS + 32 - AMB_INT_FRAC_BITS): the integrator's high
-                          word into the PID frame (a multiplier, so that it is one SMLAL) */
 } amb_pid_coef_t;
 
 typedef struct {
@@ -23,6 +21,13 @@ typedef struct {
 
 void amb_pid_reset(amb_pid_state_t *s);
 
+/* |v| as uint32 for any int32 (no overflow at INT32_MIN): (v ^ m) - m with m the sign mask. */
+static inline uint32_t amb_abs_u32(int32_t v)
+{
+    const uint32_t m = 0u - ((uint32_t)v >> 31);
+    return ((uint32_t)v ^ m) - m;
+}
+
 /* High word of an int64 (floor(v / 2^32), always an int32), from its bits: no shift of a
  * negative value. */
 static inline int32_t amb_hi32(int64_t v)
@@ -30,41 +35,81 @@ static inline int32_t amb_hi32(int64_t v)
     return amb_s32((uint32_t)((uint64_t)v >> 32));
 }
 
-/* One sample. e: notch output, e1: its previous sample (both in the node range, so e - e1
- * cannot overflow). Returns the PID output in DAC counts with the controller's positive sign,
- * saturated to +-umax. fw in {31, 32}, fp >= 32: fraction bits of the derivative filter and of
- * the PID frame; the integrator frame fi (fp + 2 <= fi <= fp + 32) enters through
- * p->i_scale (all checked by codegen.quantize). */
-static inline int32_t amb_pid_step(const amb_pid_coef_t *p, amb_pid_state_t *s, int32_t e,
-                                   int32_t e1, unsigned fw, unsigned fp, int32_t umax)
+/* The derivative node of one sample: w = rround((e - e1) 2^(fw-1) + dfilt_na1 w[n-1], fw), the
+ * filtered half difference (kd carries the factor 2); stored as the state's w1. e, e1: notch
+ * output and its previous sample (both in the node range, so e - e1 cannot overflow).
+ * fw in {31, 32} (checked in amb_ctrl.h): 32 gives the accumulator's high word, an int32 by
+ * construction; 31 is saturated. */
+AMB_INLINE int32_t amb_pid_dnode(const amb_pid_coef_t *p, amb_pid_state_t *s, int32_t e,
+                                 int32_t e1, unsigned fw)
 {
-    const int64_t wacc = amb_half(fw) + (int64_t)(e - e1) * amb_half(fw)
+    /* (e - e1) 2^(fw-1) as (e1 - e) (-2^(fw-1)): a multiplier that is an int32, so that the
+     * product is one SMLAL (e1 - e fits in int32: both are in the node range) */
+    const int64_t wacc = amb_half(fw) + (int64_t)(e1 - e) * -(INT64_C(1) << (fw - 1u))
                          + (int64_t)p->dfilt_na1 * s->w1;
-    /* fw = 32: the high word, an int32 by construction; fw = 31: saturated */
     const int32_t w = (fw >= 32u) ? amb_hi32(wacc) : amb_sat32(amb_floor_shift(wacc, fw));
-    const int64_t pd = amb_half(fp) + (int64_t)p->kp * e + (int64_t)p->kd * w;
-    const int64_t i_old = s->integ;
-    int64_t i_new = i_old + (int64_t)p->ki * e;
-    int32_t ihi = amb_hi32(i_new);
-    int64_t u = pd + (int64_t)ihi * p->i_scale;
+    s->w1 = w;
+    return w;
+}
+
+/* The rare path of amb_pid_output: |out| > umax. Anti-windup: if the integrator moved further
+ * in the direction of the saturation it is held (the state keeps I) and out recomputed from u
+ * with hi(I) in place of hi(I'): two SMLAL, u - hi(I') i_scale (= the sum without the
+ * integrator, within the contract's bound) + hi(I) i_scale; else I' is stored. Returns out
+ * saturated to +-umax. The state and the gains are read anew here, so that the common path
+ * need not keep them. */
+static inline int32_t amb_pid_saturated(amb_pid_state_t *s, int64_t i_new, int32_t out,
+                                        int64_t u, unsigned fp, unsigned fi, int32_t umax)
+{
+    int64_t i_old;
+    int32_t i_scale = INT32_C(1) << (fp + 32u - fi);
+    AMB_OPAQUE(s);
+    AMB_OPAQUE(i_scale);
+    i_old = s->integ;
+    if (AMB_LIKELY((out > 0) ? (i_new > i_old) : (i_new < i_old))) {
+        u += (int64_t)(-amb_hi32(i_new)) * i_scale;   /* |hi(I')| <= ilim_hi <= 2^30 */
+        u += (int64_t)amb_hi32(i_old) * i_scale;
+        out = (int32_t)amb_floor_shift(u, fp);
+    } else {
+        s->integ = i_new;
+    }
+    return (out > umax) ? umax : ((out < -umax) ? -umax : out);
+}
+
+/* The output of one sample: P on e, D on w (this sample's derivative node), the integrator, and
+ * the cross feedback kca wp + kcb wq (the other plane's derivative nodes; kca = -kcb = +-kc),
+ * all in one 64-bit accumulator in the PID frame 2^fp (fp >= 32). Returns the PID output in DAC
+ * counts with the controller's positive sign, saturated to +-umax. The integrator frame fi
+ * (fp + 2 <= fi <= fp + 32) enters through i_scale = 2^(fp + 32 - fi); |kd| + 2|kc| < 2^31 (all checked by
+ * codegen.quantize and amb_ctrl.h). The clamp and the saturation are tested with one unsigned
+ * compare each; their work is on rare paths. */
+AMB_INLINE int32_t amb_pid_output(const amb_pid_coef_t *p, amb_pid_state_t *s, int32_t e,
+                                  int32_t w, int32_t kca, int32_t wp, int32_t kcb, int32_t wq,
+                                  unsigned fp, unsigned fi, int32_t umax)
+{
+    int32_t i_scale = INT32_C(1) << (fp + 32u - fi);   /* the integrator's high word into the
+                                                          PID frame: a multiplier (one SMLAL) */
+    int64_t u = amb_half(fp) + (int64_t)p->kp * e + (int64_t)p->kd * w
+                + (int64_t)kca * wp + (int64_t)kcb * wq;
+    int64_t i_new = s->integ + (int64_t)p->ki * e;
+    const int32_t ihi = amb_hi32(i_new);
     int32_t out;
-    /* clamp to +-ilim_hi 2^32: in range iff the high word is in [-ilim_hi, ilim_hi) */
+    AMB_OPAQUE(i_scale);
+    u += (int64_t)ihi * i_scale;
+    /* clamp to +-ilim_hi 2^32: in range iff the high word is in [-ilim_hi, ilim_hi); then u
+     * takes the clamped value's high word instead (two SMLAL: u - ihi i_scale is the sum without
+     * the integrator; -ihi cannot overflow, |ihi| <= ilim_hi + 1 here) */
     if (AMB_UNLIKELY((uint32_t)ihi + (uint32_t)p->ilim_hi >= 2u * (uint32_t)p->ilim_hi)) {
-        ihi = (ihi >= 0) ? p->ilim_hi : -p->ilim_hi;
-        i_new = (int64_t)ihi * (INT64_C(1) << 32);
-        u = pd + (int64_t)ihi * p->i_scale;
+        const int32_t lim = (ihi >= 0) ? p->ilim_hi : -p->ilim_hi;
+        u += (int64_t)(-ihi) * i_scale;
+        u += (int64_t)lim * i_scale;
+        i_new = (int64_t)lim * (INT64_C(1) << 32);
     }
     out = (int32_t)amb_floor_shift(u, fp);
     if (AMB_UNLIKELY((uint32_t)out + (uint32_t)umax > 2u * (uint32_t)umax)) {   /* |out| > umax */
-        /* anti-windup: no integration further into output saturation */
-        if ((out > 0 && i_new > i_old) || (out < 0 && i_new < i_old)) {
-            i_new = i_old;
-            out = (int32_t)amb_floor_shift(pd + (int64_t)amb_hi32(i_old) * p->i_scale, fp);
-        }
-        out = (out > umax) ? umax : ((out < -umax) ? -umax : out);
+        return amb_pid_saturated(s, i_new, out, u, fp, fi, umax);
     }
     s->integ = i_new;
-    s->w1 = w;
     return out;
 }
 

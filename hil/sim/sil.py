@@ -142,6 +142,8 @@ def _load(lib_path: str):
     lib.amb_ctrl_init.restype = None
     lib.amb_ctrl_set_notch.argtypes = [ctypes.c_void_p, ctypes.c_uint32]
     lib.amb_ctrl_set_notch.restype = ctypes.c_int
+    lib.amb_ctrl_set_speed.argtypes = [ctypes.c_void_p, ctypes.c_int32]
+    lib.amb_ctrl_set_speed.restype = ctypes.c_int
     lib.sil_run.argtypes = [ctypes.c_void_p, ctypes.POINTER(_Plant), ctypes.POINTER(_State),
                             ctypes.c_int64, _DP, _DP, _DP, _DP, _IP, _IP]
     lib.sil_run.restype = ctypes.c_int64
@@ -231,14 +233,17 @@ class SilLoop:
 
     # ---- controller
     def init(self) -> None:
-        """``amb_ctrl_init``: zero controller state, default notch entry."""
+        """``amb_ctrl_init``: zero controller state, default notch entry, speed 0."""
         self._lib.amb_ctrl_init(self._ctrl)
+        self._notch_pin = None
 
     def set_notch(self, index: int) -> None:
-        """``amb_ctrl_set_notch``; raises ValueError on a nonzero return code."""
+        """``amb_ctrl_set_notch``; raises ValueError on a nonzero return code. The entry stays
+        pinned across :meth:`set_speed` until :meth:`init` (a fixed-notch experiment)."""
         rc = self._lib.amb_ctrl_set_notch(self._ctrl, int(index))
         if rc != 0:
             raise ValueError(f"amb_ctrl_set_notch({index}) returned {rc}: index out of range")
+        self._notch_pin = int(index)
 
     # ---- plant
     @property
@@ -254,7 +259,13 @@ class SilLoop:
         return self._plant.to_x(self._z)
 
     def set_speed(self, speed_rpm: float) -> None:
-        """Change the (constant) speed: the physical state and the command delay line carry over."""
+        """Change the (constant) speed: the physical state and the command delay line carry over;
+        the firmware is told the speed (``amb_ctrl_set_speed``, whole rpm: its band's notch
+        entry and cross gain, unless :meth:`set_notch` pinned an entry; beyond the schedule's
+        top it refuses and keeps its band, as on the board)."""
+        if self._lib.amb_ctrl_set_speed(self._ctrl, int(round(speed_rpm))) == 0 \
+                and self._notch_pin is not None:
+            self._lib.amb_ctrl_set_notch(self._ctrl, self._notch_pin)
         new = cached_plant(self.true_cfg, speed_rpm, self.force_dense)
         if self._plant is None:
             z = np.zeros(new.n)

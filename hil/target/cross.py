@@ -185,6 +185,10 @@ class M4Emulator:
         rc = self._call("amb_ctrl_set_notch", self.ctrl, int(index) & 0xFFFFFFFF, 0)
         return rc if rc < 2 ** 31 else rc - 2 ** 32
 
+    def set_speed(self, speed_rpm: int) -> int:
+        rc = self._call("amb_ctrl_set_speed", self.ctrl, int(speed_rpm) & 0xFFFFFFFF, 0)
+        return rc if rc < 2 ** 31 else rc - 2 ** 32
+
     def step(self, adc) -> tuple[list[int], int, int]:
         """One step; returns (dac, instructions executed, estimated cycles)."""
         import struct

@@ -2,7 +2,8 @@
 
 ``CompiledController(lib_path)`` allocates one ``amb_ctrl_t`` of the size the library reports
 (``amb_ctrl_sizeof``), checks the runtime ABI, and wraps ``amb_ctrl_init``, ``amb_ctrl_step``,
-``amb_ctrl_set_notch`` and the host-side batch loop ``amb_ctrl_run`` (C loops over the block).
+``amb_ctrl_set_notch``, ``amb_ctrl_set_speed`` and the host-side batch loop ``amb_ctrl_run``
+(C loops over the block); the host helpers also report the speed, band and cross gain in use.
 """
 from __future__ import annotations
 
@@ -13,7 +14,7 @@ import numpy as np
 
 __all__ = ["CompiledController", "ABI"]
 
-ABI = 2
+ABI = 3
 N_CHANNELS = 4
 _I32P = ctypes.POINTER(ctypes.c_int32)
 
@@ -38,8 +39,17 @@ class CompiledController:
         for name in ("amb_ctrl_abi", "amb_ctrl_table_len", "amb_ctrl_default_index"):
             getattr(lib, name).restype = ctypes.c_uint32
             getattr(lib, name).argtypes = []
-        lib.amb_ctrl_active_index.restype = ctypes.c_uint32
-        lib.amb_ctrl_active_index.argtypes = [ctypes.c_void_p]
+        for name, typ in (("amb_ctrl_active_index", ctypes.c_uint32),
+                          ("amb_ctrl_speed", ctypes.c_int32), ("amb_ctrl_band", ctypes.c_uint32),
+                          ("amb_ctrl_cross_gain", ctypes.c_int32)):
+            getattr(lib, name).restype = typ
+            getattr(lib, name).argtypes = [ctypes.c_void_p]
+        lib.amb_ctrl_schedule_len.restype = ctypes.c_uint32
+        lib.amb_ctrl_schedule_len.argtypes = []
+        lib.amb_ctrl_speed_max_rpm.restype = ctypes.c_int32
+        lib.amb_ctrl_speed_max_rpm.argtypes = []
+        lib.amb_ctrl_set_speed.restype = ctypes.c_int
+        lib.amb_ctrl_set_speed.argtypes = [ctypes.c_void_p, ctypes.c_int32]
         lib.amb_ctrl_init.restype = None
         lib.amb_ctrl_init.argtypes = [ctypes.c_void_p]
         lib.amb_ctrl_step.restype = None
@@ -58,6 +68,8 @@ class CompiledController:
         self.sizeof = int(size)
         self.table_len = int(lib.amb_ctrl_table_len())
         self.default_index = int(lib.amb_ctrl_default_index())
+        self.schedule_len = int(lib.amb_ctrl_schedule_len())
+        self.speed_max_rpm = int(lib.amb_ctrl_speed_max_rpm())
         if expected_table_len is not None and self.table_len != expected_table_len:
             raise RuntimeError(f"{self.lib_path}: AMB_NOTCH_TABLE_LEN = {self.table_len}, "
                                f"expected {expected_table_len}")
@@ -96,9 +108,31 @@ class CompiledController:
             return 1
         return int(self._lib.amb_ctrl_set_notch(self._ptr, ctypes.c_uint32(int(index))))
 
+    def set_speed(self, speed_rpm: int) -> int:
+        """``amb_ctrl_set_speed`` (whole rpm): 0 ok (band adopted at the next step), nonzero
+        (``AMB_ERR_RANGE``) outside 0 .. ``speed_max_rpm``, nothing changed."""
+        s = int(speed_rpm)
+        if s != speed_rpm or not -2 ** 31 <= s < 2 ** 31:
+            return 1
+        return int(self._lib.amb_ctrl_set_speed(self._ptr, ctypes.c_int32(s)))
+
     @property
     def active_index(self) -> int:
         return int(self._lib.amb_ctrl_active_index(self._ptr))
+
+    @property
+    def speed_rpm(self) -> int:
+        """The speed of the last accepted ``set_speed`` (0 after ``init``)."""
+        return int(self._lib.amb_ctrl_speed(self._ptr))
+
+    @property
+    def band(self) -> int:
+        return int(self._lib.amb_ctrl_band(self._ptr))
+
+    @property
+    def cross_gain(self) -> int:
+        """The cross gain ``kc`` in use (PID frame), adopted at the last step."""
+        return int(self._lib.amb_ctrl_cross_gain(self._ptr))
 
     def run(self, adc_block) -> np.ndarray:
         """``n`` steps in C over ``adc_block[n, 4]`` (int32 counts); returns ``dac_block[n, 4]``."""

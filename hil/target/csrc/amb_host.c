@@ -7,13 +7,26 @@ uint32_t amb_ctrl_abi(void);
 uint32_t amb_ctrl_table_len(void);
 uint32_t amb_ctrl_default_index(void);
 uint32_t amb_ctrl_active_index(const amb_ctrl_t *c);
+uint32_t amb_ctrl_schedule_len(void);
+int32_t amb_ctrl_speed_max_rpm(void);
+int32_t amb_ctrl_speed(const amb_ctrl_t *c);
+uint32_t amb_ctrl_band(const amb_ctrl_t *c);
+int32_t amb_ctrl_cross_gain(const amb_ctrl_t *c);
 void amb_ctrl_run(amb_ctrl_t *c, uint32_t n, const int32_t *adc, int32_t *dac);
 
 size_t amb_ctrl_sizeof(void) { return sizeof(amb_ctrl_t); }
 uint32_t amb_ctrl_abi(void) { return (uint32_t)AMB_RUNTIME_ABI; }
 uint32_t amb_ctrl_table_len(void) { return (uint32_t)AMB_NOTCH_TABLE_LEN; }
 uint32_t amb_ctrl_default_index(void) { return (uint32_t)AMB_NOTCH_DEFAULT_INDEX; }
-uint32_t amb_ctrl_active_index(const amb_ctrl_t *c) { return c->active; }
+uint32_t amb_ctrl_active_index(const amb_ctrl_t *c)
+{
+    return (uint32_t)(c->active - amb_notch_table);
+}
+uint32_t amb_ctrl_schedule_len(void) { return (uint32_t)AMB_SCHEDULE_LEN; }
+int32_t amb_ctrl_speed_max_rpm(void) { return (int32_t)AMB_SPEED_MAX_RPM; }
+int32_t amb_ctrl_speed(const amb_ctrl_t *c) { return c->speed_rpm; }
+uint32_t amb_ctrl_band(const amb_ctrl_t *c) { return c->band; }
+int32_t amb_ctrl_cross_gain(const amb_ctrl_t *c) { return c->kc; }
 
 /* n steps; adc and dac are row-major [n][AMB_N_CHANNELS]. */
 void amb_ctrl_run(amb_ctrl_t *c, uint32_t n, const int32_t *adc, int32_t *dac)

@@ -3,7 +3,8 @@
  *   0 a0 a1 a2 a3  -> step; writes dac0..dac3
  *   1 index        -> amb_ctrl_set_notch; writes its return code
  *   2              -> amb_ctrl_init; writes nothing
- *   3 n            -> n steps of bench load (zero input), for callgrind; writes nothing
+ *   3 n            -> n steps of bench load, for callgrind; writes nothing
+ *   4 speed_rpm    -> amb_ctrl_set_speed; writes its return code
  */
 #include <stdio.h>
 #include "amb_ctrl.h"
@@ -34,6 +35,16 @@ int main(void)
                 return 3;
             }
             rc = (int32_t)amb_ctrl_set_notch(&ctrl, (uint32_t)idx);
+            if (fwrite(&rc, sizeof rc, 1u, stdout) != 1u) {
+                return 4;
+            }
+        } else if (op == 4) {
+            int32_t rpm;
+            int32_t rc;
+            if (!read_i32(&rpm)) {
+                return 3;
+            }
+            rc = (int32_t)amb_ctrl_set_speed(&ctrl, rpm);
             if (fwrite(&rc, sizeof rc, 1u, stdout) != 1u) {
                 return 4;
             }
