@@ -1,21 +1,28 @@
-"""Cost of one ``amb_ctrl_step`` (all four channels), side by side with TI DCL's anchor.
+"""Cost of one ``amb_ctrl_step`` (all four channels, cross feedback included), side by side with TI
+DCL's anchor and the contract floor.
 
 * host: instructions per step counted by ``valgrind --tool=callgrind`` (deterministic) on the
   host build of the vector driver, collecting only inside ``amb_ctrl_step``;
 * Cortex-M4: the ``arm-none-eabi-gcc -mcpu=cortex-m4 -mthumb -O2`` image run in an
-  instruction-level emulator (Unicorn): exact instructions per step (min/mean/max over a
-  stress schedule) and a cycle estimate from the M4's cycle table (hil.target.cross._cycles: a model,
-  not a measurement on silicon; no wait states); the static size of amb_ctrl_step and of the
-  whole firmware (arm-none-eabi-size).
+  instruction-level emulator (Unicorn): exact instructions per step and a cycle estimate from
+  the M4's cycle table (hil.target.cross._cycles: a model, not a measurement on silicon; no wait
+  states); the static size of amb_ctrl_step and of the whole firmware (arm-none-eabi-size);
+  the cycle by which each dac[j] is stored (the ADC-to-DAC latency inside the step).
+
+Inputs (the same seeds every run): *typical* is white noise of |adc| < 100 counts, which no
+design here saturates (the cycle count does not depend on the values then); *|adc| < 3000* is
+the earlier benchmark's typical input, which the PD's high-frequency gain saturates in part of
+the steps; *stress* is 2000 steps in four kinds of 250 (|adc| < 3000, uniform full range,
+full-scale +-, zero) with a notch switch every 500 and, for a scheduled design, a speed change
+every 7 steps; its mean and its largest step. Designs: the default config (one band, no cross
+feedback: kc = 0, the cross SMLALs still run) and a hand-set five-band schedule (cross
+fractions 0 .. 2, the tests' one) at 12000 rpm (kc = 1.0 kd) and at its top, 28800 rpm (kc =
+8.1 kd).
 
 Anchor: TI's DCL ~27 cycles per DF22 biquad and ~65 per PID, i.e. ~476 cycles for our four
-channels with two notch grades; the goal is well under half of that (238).
-
-Where the cycles go: the same step is emulated for the default design with 0, 2 and 4 notch
-grades (typical, non-saturating input); the increments give the cost of one DF1 section per
-channel, and the 0-grade step the PID + input/output + call overhead. Beside each, the floor of
-the fixed-point contract (:mod:`hil.target.m4_floor`: only the operations the contract requires, for
-perfect code): how far the compiled step is from it, and whether the goal is reachable at all.
+channels with two notch grades; the goal: one step with the cross feedback at or under it.
+Beside it the floor of the fixed-point contract (:mod:`hil.target.m4_floor`: only the operations
+the contract requires, for perfect code), with the cross feedback and without (issue 3's).
 """
 from __future__ import annotations
 
@@ -31,8 +38,11 @@ import numpy as np
 from hil.target.m4_floor import step_floor_cycles
 
 DCL_ANCHOR_CYCLES = 4 * (2 * 27 + 65)      # four channels: two DF22 biquads + one PID each
-GOAL_CYCLES = DCL_ANCHOR_CYCLES // 2       # "well under half of that"
 N_STEPS = 20000
+TYPICAL_ADC = 100                          # white noise |adc| < this: no design here saturates
+SCHEDULE = {"band_edges_rpm": [0.0, 3000.0, 9000.0, 15000.5, 21000.0, 28800.0],
+            "fc1_offset_hz": [0.0, -5.0, -10.0, -15.0, -20.0],
+            "cross_fraction": [0.0, 0.3, 0.6, 1.0, 2.0]}
 
 
 def _host_callgrind(gen: Path, tmp: Path) -> float | None:
@@ -49,109 +59,144 @@ def _host_callgrind(gen: Path, tmp: Path) -> float | None:
     ir = int(m.group(1))
     per = ir / N_STEPS
     print(f"   host x86-64 gcc -O2: {per:.1f} instructions per amb_ctrl_step "
-          f"(callgrind, {N_STEPS} steps, {ir} Ir)")
+          f"(callgrind, {N_STEPS} steps, {ir} Ir; default design)")
     return per
 
 
-def _m4(gen: Path, tmp: Path, n_sections: int) -> None:
-    from hil.target.cross import CROSS_CC, M4Emulator, cross_compile, link_m4_image
+def _have_m4() -> bool:
+    from hil.target.cross import CROSS_CC
     if shutil.which(CROSS_CC) is None:
         print(f"   cortex-m4: {CROSS_CC} not found, skipped")
-        return
+        return False
+    try:
+        import unicorn  # noqa: F401
+    except ImportError:
+        print("   cortex-m4 dynamic count: unicorn not installed, skipped")
+        return False
+    return True
+
+
+def _sizes(gen: Path, tmp: Path) -> None:
+    from hil.target.cross import CROSS_CC, cross_compile, link_m4_image
     cb = cross_compile(gen, tmp / "m4")
     text, data, bss = cb.total
     print(f"   cortex-m4 code size: text {text} B, data {data} B, bss {bss} B "
-          f"(notch + PID tables {cb.sizes['amb_tables.o'][0]} B, code "
-          f"{text - cb.sizes['amb_tables.o'][0]} B)")
+          f"(tables {cb.sizes['amb_tables.o'][0]} B, code {text - cb.sizes['amb_tables.o'][0]} B)")
     elf = link_m4_image(gen, tmp / "m4l")
     nm = subprocess.run([CROSS_CC.replace("gcc", "nm"), "-S", str(elf)], capture_output=True,
                         text=True, check=True).stdout
     for line in nm.splitlines():
         p = line.split()
-        if len(p) == 4 and p[3] in ("amb_ctrl_step", "amb_channel_step"):
+        if len(p) == 4 and p[3] in ("amb_ctrl_step", "amb_ctrl_set_speed"):
             print(f"   cortex-m4 {p[3]}: {int(p[1], 16)} B of code")
-    try:
-        em = M4Emulator(elf)
-    except ImportError:
-        print("   cortex-m4 dynamic count: unicorn not installed, skipped")
-        return
-    rng = np.random.default_rng(0)
-    ins, cyc = [], []
-    for k in range(2000):
-        if k % 500 == 0:
-            em.set_notch(int(rng.integers(0, 51)))
-        kind = (k // 250) % 4
-        if kind == 0:
-            adc = rng.integers(-3000, 3000, 4)
-        elif kind == 1:
-            adc = rng.integers(-32768, 32768, 4)
-        elif kind == 2:
-            adc = rng.choice([-32768, 32767], 4)
-        else:
-            adc = np.zeros(4, int)
-        _, i, c = em.step(adc)
-        ins.append(i)
-        cyc.append(c)
-    ins, cyc = np.array(ins), np.array(cyc)
-    print(f"   cortex-m4 amb_ctrl_step: {ins.mean():.0f} instructions per step "
-          f"(min {ins.min()}, max {ins.max()}, emulated), ~{cyc.mean():.0f} cycles estimated "
-          f"(min {cyc.min()}, max {cyc.max()})")
-    print(f"   anchor TI DCL ~{DCL_ANCHOR_CYCLES} cycles for 4 channels: ratio ours/DCL = "
-          f"{cyc.mean() / DCL_ANCHOR_CYCLES:.2f} (goal < 0.5); ours/goal {GOAL_CYCLES} = "
-          f"{cyc.mean() / GOAL_CYCLES:.2f}; per channel ~{cyc.mean() / 4:.0f} cycles vs DCL "
-          f"~{DCL_ANCHOR_CYCLES / 4:.0f}")
-    fl = step_floor_cycles(n_sections)
-    print(f"   contract floor (hil.target.m4_floor: perfect code, only the operations the fixed-point "
-          f"contract requires) {fl.total} cycles = arithmetic {fl.arithmetic} + memory "
-          f"{fl.memory} + coefficients {fl.coefficients} + entry/exit {fl.entry_exit}; ours/floor "
-          f"= {cyc.mean() / fl.total:.2f}; goal/floor = {GOAL_CYCLES / fl.total:.2f}")
-    if GOAL_CYCLES < fl.total:
-        below = [s for s in range(5) if step_floor_cycles(s).total <= GOAL_CYCLES]
-        print(f"   the goal {GOAL_CYCLES} is below the floor: no code meets it under this "
-              f"contract; the floor fits it only with at most {max(below)} notch sections per "
-              f"channel (floor {step_floor_cycles(max(below)).total})"
-              if below else f"   the goal {GOAL_CYCLES} is below the floor of any notch count")
 
 
-def _m4_typical(cfg, tmp: Path) -> tuple[float, float]:
-    """Mean (instructions, cycles) of amb_ctrl_step for typical non-saturating input."""
+def _emulator(cfg, tmp: Path):
     from codegen.render import render_firmware
     from hil.target.cross import M4Emulator, link_m4_image
-    render_firmware(cfg, tmp / "g")
-    em = M4Emulator(link_m4_image(tmp / "g", tmp / "o"))
+    qd = render_firmware(cfg, tmp / "g")
+    return qd, M4Emulator(link_m4_image(tmp / "g", tmp / "o"))
+
+
+def _noise(em, qd, speed_rpm: int, amp: int, n: int = 300) -> tuple[float, float, float]:
+    """Mean (instructions, cycles) of n steps of white noise |adc| < amp at a fixed speed, and
+    the share of steps with a saturated DAC."""
+    em._call("amb_ctrl_init", em.ctrl, 0, 0)
+    assert em.set_speed(speed_rpm) == 0
     rng = np.random.default_rng(1)
-    ins, cyc = [], []
-    for _ in range(300):
-        _, i, c = em.step(rng.integers(-3000, 3000, 4))
+    ins, cyc, sat = [], [], 0
+    for _ in range(n):
+        d, i, c = em.step(rng.integers(-amp, amp, 4))
         ins.append(i)
         cyc.append(c)
-    return float(np.mean(ins)), float(np.mean(cyc))
+        sat += max(abs(v) for v in d) >= qd.dac_max
+    return float(np.mean(ins)), float(np.mean(cyc)), sat / n
+
+
+def _stress(em, qd, speed_rpm: int) -> tuple[np.ndarray, np.ndarray]:
+    """Cycles per step of the stress schedule (module doc) and the kind of each step."""
+    em._call("amb_ctrl_init", em.ctrl, 0, 0)
+    assert em.set_speed(speed_rpm) == 0
+    rng = np.random.default_rng(0)
+    scheduled = len(qd.schedule) > 1
+    cyc, kinds = [], []
+    for k in range(2000):
+        if k % 500 == 0:
+            em.set_notch(int(rng.integers(0, len(qd.notch_table))))
+        if scheduled and k % 7 == 3:
+            em.set_speed(int(rng.integers(0, qd.speed_max_rpm + 1)))
+        kind = (k // 250) % 4
+        adc = [rng.integers(-3000, 3000, 4), rng.integers(-32768, 32768, 4),
+               rng.choice([-32768, 32767], 4), np.zeros(4, int)][kind]
+        cyc.append(em.step(adc)[2])
+        kinds.append(kind)
+    return np.array(cyc), np.array(kinds)
+
+
+def _m4(tmp: Path) -> None:
+    from codegen.config import default_config
+    base = default_config()
+    qd0, em0 = _emulator(base, tmp / "d")
+    qd1, em1 = _emulator(base.replace(schedule=SCHEDULE), tmp / "s")
+    kd = max(abs(p.kd_int) for p in qd1.pid)
+    print("   cortex-m4 amb_ctrl_step, emulated cycles (instructions) per step:")
+    for label, qd, em, speed in (("default design (one band, kc = 0)", qd0, em0, 0),
+                                 ("5-band schedule at 12000 rpm", qd1, em1, 12000),
+                                 ("5-band schedule at 28800 rpm", qd1, em1, 28800)):
+        ins, typ, sat0 = _noise(em, qd, speed, TYPICAL_ADC)
+        _, mid, sat = _noise(em, qd, speed, 3000)
+        assert sat0 == 0.0, "the typical input saturates: lower TYPICAL_ADC"
+        kc = qd.kc_int(qd.band_of(speed), speed) / kd
+        print(f"     {label:<36s} kc/kd {kc:4.2f}: typical {typ:.0f} ({ins:.0f}); |adc| < 3000 "
+              f"{mid:.0f} (DAC saturated in {100 * sat:.0f} % of the steps)")
+    stress = {}
+    for label, qd, em in (("default design", qd0, em0), ("5-band schedule", qd1, em1)):
+        cyc, kinds = _stress(em, qd, 0)
+        stress[label] = cyc
+        by_kind = "/".join(f"{cyc[kinds == k].mean():.0f}" for k in range(4))
+        changes = ", a speed change every 7 steps" if len(qd.schedule) > 1 else ""
+        print(f"     stress, {label}{changes}: mean {cyc.mean():.0f}, max {cyc.max()} "
+              f"(by kind |adc| < 3000 / full range / full scale / zero: {by_kind})")
+    _, typ, _ = _noise(em1, qd1, 12000, TYPICAL_ADC)
+    lat = em1.dac_write_cycles
+    print(f"     ADC-to-DAC latency inside the typical step (cycles from the call to the store of "
+          f"dac[j], xa/xb/ya/yb): {'/'.join(str(v) for v in lat)} of {typ:.0f}")
+    cyc = stress["5-band schedule"]
+    fl = step_floor_cycles(qd1.n_sections)
+    old = step_floor_cycles(qd1.n_sections, cross=False, high_word_saturation=False)
+    print(f"   contract floor (hil.target.m4_floor, perfect code) with the cross feedback "
+          f"{fl.total} cycles = arithmetic {fl.arithmetic} + memory {fl.memory} + coefficients "
+          f"{fl.coefficients} + entry/exit {fl.entry_exit}; ours/floor {typ / fl.total:.2f} "
+          f"typical, {cyc.mean() / fl.total:.2f} stress (the decentralized contract of issue 3: "
+          f"{old.total})")
+    verdict = [f"{name} {v:.0f} {'<=' if v <= DCL_ANCHOR_CYCLES else '>'} {DCL_ANCHOR_CYCLES} "
+               f"({v / DCL_ANCHOR_CYCLES:.2f}x)"
+               for name, v in (("typical", typ), ("stress mean", cyc.mean()),
+                               ("stress max", cyc.max()))]
+    print(f"   goal, one step with the cross feedback at or under TI DCL's {DCL_ANCHOR_CYCLES} "
+          f"cycles: {'; '.join(verdict)}")
 
 
 def _m4_breakdown(tmp: Path) -> None:
     from codegen.config import default_config
-    from hil.target.cross import CROSS_CC
-    if shutil.which(CROSS_CC) is None:
-        return
-    try:
-        import unicorn  # noqa: F401
-    except ImportError:
-        return
-    base = default_config()
-    r = {g: _m4_typical(base.replace(notch={"grades": g}), tmp / f"g{g}") for g in (0, 2, 4)}
+    sched = default_config().replace(schedule=SCHEDULE)
+    r = {}
+    for g in (0, 2, 4):
+        qd, em = _emulator(sched.replace(notch={"grades": g}), tmp / f"g{g}")
+        ins, cyc, _ = _noise(em, qd, 12000, TYPICAL_ADC)
+        r[g] = (ins, cyc)
     per_sec = [(r[4][k] - r[0][k]) / (4 * 4) for k in (0, 1)]
-    print(f"   cortex-m4 typical step (|adc| < 3000): 0 grades {r[0][1]:.0f} cycles, 2 grades "
+    print(f"   cortex-m4 typical step at 12000 rpm: 0 grades {r[0][1]:.0f} cycles, 2 grades "
           f"{r[2][1]:.0f}, 4 grades {r[4][1]:.0f} ({r[0][0]:.0f}/{r[2][0]:.0f}/{r[4][0]:.0f} "
           f"instructions)")
-    print(f"   where they go: one DF1 section ~{per_sec[1]:.1f} cycles ({per_sec[0]:.1f} "
-          f"instructions) per channel (DCL ~27); PID + input/output + call ~{r[0][1] / 4:.1f} "
-          f"cycles per channel (DCL ~65 for the PID alone)")
     fl = {g: step_floor_cycles(g) for g in r}
     sec_floor = (fl[4].total - fl[0].total) / (4 * 4)
-    print(f"   against the contract floor: 0/2/4 grades {r[0][1] / fl[0].total:.2f}x/"
-          f"{r[2][1] / fl[2].total:.2f}x/{r[4][1] / fl[4].total:.2f}x (floors {fl[0].total}/"
-          f"{fl[2].total}/{fl[4].total}); one section {per_sec[1]:.1f} vs floor {sec_floor:.1f} "
-          f"cycles per channel")
+    print(f"   where they go: one DF1 section ~{per_sec[1]:.1f} cycles ({per_sec[0]:.1f} "
+          f"instructions) per channel (DCL ~27, floor {sec_floor:.1f}); PID + cross + "
+          f"input/output + call ~{r[0][1] / 4:.1f} cycles per channel (DCL ~65 for the PID "
+          f"alone, floor {fl[0].total / 4:.1f}); ours/floor 0/2/4 grades "
+          f"{r[0][1] / fl[0].total:.2f}x/{r[2][1] / fl[2].total:.2f}x/"
+          f"{r[4][1] / fl[4].total:.2f}x (floors {fl[0].total}/{fl[2].total}/{fl[4].total})")
 
 
 def run() -> None:
@@ -162,5 +207,8 @@ def run() -> None:
         gen = tmp / "generated"
         render_firmware(default_config(), gen)
         _host_callgrind(gen, tmp)
-        _m4(gen, tmp, default_config().notch.grades)
+        if not _have_m4():
+            return
+        _sizes(gen, tmp)
+        _m4(tmp)
         _m4_breakdown(tmp)

@@ -79,22 +79,24 @@ def test_m4_image_bitexact_in_emulator(scheduled_build, schedule, tmp_path):
 
 
 @pytest.mark.parametrize("grades", [0, 2, 4])
-def test_m4_step_costs_at_least_the_contract_floor(grades, tmp_path):
-    """hil.target.m4_floor is a lower bound: no emulated step of real code beats it (if one did, the
-    floor would count an operation the contract does not need, and the bench's verdict on the
-    speed goal would be wrong)."""
+def test_m4_step_costs_at_least_the_contract_floor(scheduled_cfg, grades, tmp_path):
+    """hil.target.m4_floor is a lower bound: no emulated step of real code (the scheduled design
+    at a speed with cross feedback, typical input and zeros) beats it (if one did, the floor
+    would count an operation the contract does not need, and the bench's verdict on the speed
+    goal would be wrong)."""
     _need_cross()
     pytest.importorskip("unicorn", reason="unicorn (CPU emulator) not installed")
-    from codegen.config import default_config
     from codegen.render import render_firmware
     from hil.target.cross import M4Emulator
     from hil.target.m4_floor import step_floor_cycles
-    render_firmware(default_config().replace(notch={"grades": grades}), tmp_path / "g")
+    render_firmware(scheduled_cfg.replace(notch={"grades": grades}), tmp_path / "g")
     em = M4Emulator(link_m4_image(tmp_path / "g", tmp_path / "o"))
+    assert em.set_speed(12000) == 0
     floor = step_floor_cycles(grades)
+    assert floor.total > step_floor_cycles(grades, cross=False).total
     rng = np.random.default_rng(5)
     for k in range(200):
-        adc = rng.integers(-3000, 3000, 4) if k % 2 else np.zeros(4, int)
+        adc = rng.integers(-100, 100, 4) if k % 2 else np.zeros(4, int)
         _, n_instr, cycles = em.step(adc)
         assert cycles >= floor.total
         assert n_instr >= floor.arithmetic        # every counted instruction is one

@@ -119,31 +119,32 @@ static inline int32_t amb_ssat_c(int32_t x, unsigned n)
 static inline int32_t amb_node_out(int64_t acc)
 {
     const uint64_t u = (uint64_t)acc;
-    const int32_t h = AMB_SSAT(amb_s32((uint32_t)(u >> 32)), AMB_NODE_BITS + AMB_NOTCH_FRAC_BITS - 31);
+    const int32_t h = AMB_SSAT(amb_s32((uint32_t)(u >> 32)),
+                               AMB_NODE_BITS + AMB_NOTCH_FRAC_BITS - 31);
     return h * (INT32_C(1) << (32 - AMB_NOTCH_FRAC_BITS))
            + (int32_t)((uint32_t)u >> AMB_NOTCH_FRAC_BITS);
 }
 
-/* One DF1 section (coefficients with f = AMB_NOTCH_FRAC_BITS fraction bits). xh: input history
- * {x[n-1], x[n-2]} (updated here), yh: output history {y[n-1], y[n-2]} (read only: it is the
- * next node's input history, updated by whoever owns that node). Output first, state update
+/* One DF1 section (coefficients with f = AMB_NOTCH_FRAC_BITS fraction bits). x1, x2: input
+ * history x[n-1], x[n-2] (updated here); y1, y2: output history y[n-1], y[n-2] (the next
+ * node's input history, updated by whoever owns that node). Output first, state update
  * after. */
-static inline int32_t amb_biquad_step(const amb_biquad_coef_t *c, int32_t x, int32_t xh[2],
-                                      const int32_t yh[2])
+static inline int32_t amb_biquad_step(const amb_biquad_coef_t *c, int32_t x, int32_t *x1,
+                                      int32_t *x2, int32_t y1, int32_t y2)
 {
     int64_t acc = amb_half((unsigned)AMB_NOTCH_FRAC_BITS);
     acc += (int64_t)c->b0 * x;
-    acc += (int64_t)c->b1 * xh[0];
-    acc += (int64_t)c->b0 * xh[1];
-    acc += (int64_t)c->na1 * yh[0];
-    acc += (int64_t)c->na2 * yh[1];
-    xh[1] = xh[0];
-    xh[0] = x;
+    acc += (int64_t)c->b1 * *x1;
+    acc += (int64_t)c->b0 * *x2;
+    acc += (int64_t)c->na1 * y1;
+    acc += (int64_t)c->na2 * y2;
+    *x2 = *x1;
+    *x1 = x;
     return amb_node_out(acc);
 }
 #endif
 
 /* Zero n node histories of a cascade. */
-void amb_biquad_reset(int32_t (*z)[2], uint32_t n_nodes);
+void amb_biquad_reset(int32_t *z1, int32_t *z2, uint32_t n_nodes);
 
 #endif /* AMB_BIQUAD_H */

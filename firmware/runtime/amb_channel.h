@@ -13,10 +13,13 @@
 
 typedef struct {
     amb_pid_state_t pid;
-    /* node histories of the DF1 cascade: z[k] = {v_k[n-1], v_k[n-2]}, node 0 the scaled
-     * input, node k the output of section k; the output history of section k is the input
-     * history of section k+1, and the last node's history gives the PID its e[n-1]. */
-    int32_t z[AMB_NOTCH_SECTIONS + 1][2];
+    /* node histories of the DF1 cascade: z1[k] = v_k[n-1], z2[k] = v_k[n-2], node 0 the
+     * scaled input, node k the output of section k; the output history of section k is the
+     * input history of section k+1, and the last node's history gives the PID its e[n-1].
+     * (Two arrays, not pairs: a node's two words are never adjacent, so the compiler moves
+     * them with single loads and stores, which the M4 pipelines, not LDRD/STRD.) */
+    int32_t z1[AMB_NOTCH_SECTIONS + 1];
+    int32_t z2[AMB_NOTCH_SECTIONS + 1];
 } amb_channel_t;
 
 void amb_channel_reset(amb_channel_t *ch);
@@ -25,7 +28,7 @@ void amb_channel_reset(amb_channel_t *ch);
  * output: the cross feedback needs the other plane's derivative nodes of the same sample):
  *   front:  x = amb_channel_input(adc); v = amb_channel_section(ch, &notch[k], k, v) for k = 0..;
  *           w = amb_channel_dnode(ch, pid_coef, v)   (the notch output e is kept as the last
- *           node's history z[AMB_NOTCH_SECTIONS][0], w as the PID state w1);
+ *           node's history z1[AMB_NOTCH_SECTIONS], w as the PID state w1);
  *   output: dac = amb_channel_output(ch, pid_coef, kca, wp, kcb, wq).
  * Feedback sign applied: a positive displacement gives a negative command. */
 AMB_INLINE int32_t amb_channel_input(int32_t adc)
@@ -40,7 +43,7 @@ AMB_INLINE int32_t amb_channel_input(int32_t adc)
 AMB_INLINE int32_t amb_channel_section(amb_channel_t *ch, const amb_biquad_coef_t *sec,
                                        uint32_t k, int32_t v)
 {
-    return amb_biquad_step(sec, v, ch->z[k], ch->z[k + 1u]);
+    return amb_biquad_step(sec, v, &ch->z1[k], &ch->z2[k], ch->z1[k + 1u], ch->z2[k + 1u]);
 }
 #endif
 
@@ -48,9 +51,9 @@ AMB_INLINE int32_t amb_channel_section(amb_channel_t *ch, const amb_biquad_coef_
 AMB_INLINE int32_t amb_channel_dnode(amb_channel_t *ch, const amb_pid_coef_t *pid_coef,
                                      int32_t e)
 {
-    const int32_t e1 = ch->z[AMB_NOTCH_SECTIONS][0];
-    ch->z[AMB_NOTCH_SECTIONS][1] = e1;
-    ch->z[AMB_NOTCH_SECTIONS][0] = e;
+    const int32_t e1 = ch->z1[AMB_NOTCH_SECTIONS];
+    ch->z2[AMB_NOTCH_SECTIONS] = e1;
+    ch->z1[AMB_NOTCH_SECTIONS] = e;
     return amb_pid_dnode(pid_coef, &ch->pid, e, e1, (unsigned)AMB_DFILT_FRAC_BITS);
 }
 
@@ -58,7 +61,7 @@ AMB_INLINE int32_t amb_channel_dnode(amb_channel_t *ch, const amb_pid_coef_t *pi
 AMB_INLINE int32_t amb_channel_output(amb_channel_t *ch, const amb_pid_coef_t *pid_coef,
                                       int32_t kca, int32_t wp, int32_t kcb, int32_t wq)
 {
-    return -amb_pid_output(pid_coef, &ch->pid, ch->z[AMB_NOTCH_SECTIONS][0], ch->pid.w1,
+    return -amb_pid_output(pid_coef, &ch->pid, ch->z1[AMB_NOTCH_SECTIONS], ch->pid.w1,
                            kca, wp, kcb, wq, (unsigned)AMB_PID_FRAC_BITS,
                            (unsigned)AMB_INT_FRAC_BITS, AMB_DAC_MAX);
 }

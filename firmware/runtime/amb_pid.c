@@ -3,6 +3,7 @@
 
 void amb_pid_reset(amb_pid_state_t *s)
 {
-    s->integ = 0;
+    s->integ_hi = 0;
+    s->integ_lo = 0u;
     s->w1 = 0;
 }

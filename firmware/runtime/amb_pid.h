@@ -14,9 +14,13 @@ typedef struct {
     int32_t ilim_hi;   /* integrator clamp / 2^32 (the clamp is ilim_hi * 2^32) */
 } amb_pid_coef_t;
 
+/* The integrator I (its own wide state, frame 2^AMB_INT_FRAC_BITS) is kept as two words,
+ * I = integ_hi 2^32 + integ_lo, that are not adjacent: the compiler moves them with single
+ * loads and stores, which the Cortex-M4 pipelines, instead of LDRD/STRD (3 cycles each). */
 typedef struct {
-    int64_t integ;     /* integrator: its own wide state, frame 2^AMB_INT_FRAC_BITS */
+    int32_t integ_hi;  /* integrator, high word */
     int32_t w1;        /* derivative-filter node, previous sample */
+    uint32_t integ_lo; /* integrator, low word */
 } amb_pid_state_t;
 
 void amb_pid_reset(amb_pid_state_t *s);
@@ -26,6 +30,18 @@ static inline uint32_t amb_abs_u32(int32_t v)
 {
     const uint32_t m = 0u - ((uint32_t)v >> 31);
     return ((uint32_t)v ^ m) - m;
+}
+
+/* The integrator of a state, and its store (exact integer arithmetic on the two words). */
+static inline int64_t amb_integ(const amb_pid_state_t *s)
+{
+    return (int64_t)s->integ_hi * (INT64_C(1) << 32) + (int64_t)s->integ_lo;
+}
+
+static inline void amb_set_integ(amb_pid_state_t *s, int64_t v)
+{
+    s->integ_hi = amb_s32((uint32_t)((uint64_t)v >> 32));
+    s->integ_lo = (uint32_t)(uint64_t)v;
 }
 
 /* High word of an int64 (floor(v / 2^32), always an int32), from its bits: no shift of a
@@ -56,8 +72,8 @@ AMB_INLINE int32_t amb_pid_dnode(const amb_pid_coef_t *p, amb_pid_state_t *s, in
  * in the direction of the saturation it is held (the state keeps I) and out recomputed from u
  * with hi(I) in place of hi(I'): two SMLAL, u - hi(I') i_scale (= the sum without the
  * integrator, within the contract's bound) + hi(I) i_scale; else I' is stored. Returns out
- * saturated to +-umax. The state and the gains are read anew here, so that the common path
- * need not keep them. */
+ * saturated to +-umax. The state (still I) is read anew here, so that the common path need not
+ * keep I. */
 static inline int32_t amb_pid_saturated(amb_pid_state_t *s, int64_t i_new, int32_t out,
                                         int64_t u, unsigned fp, unsigned fi, int32_t umax)
 {
@@ -65,13 +81,13 @@ static inline int32_t amb_pid_saturated(amb_pid_state_t *s, int64_t i_new, int32
     int32_t i_scale = INT32_C(1) << (fp + 32u - fi);
     AMB_OPAQUE(s);
     AMB_OPAQUE(i_scale);
-    i_old = s->integ;
+    i_old = amb_integ(s);
     if (AMB_LIKELY((out > 0) ? (i_new > i_old) : (i_new < i_old))) {
         u += (int64_t)(-amb_hi32(i_new)) * i_scale;   /* |hi(I')| <= ilim_hi <= 2^30 */
         u += (int64_t)amb_hi32(i_old) * i_scale;
         out = (int32_t)amb_floor_shift(u, fp);
     } else {
-        s->integ = i_new;
+        amb_set_integ(s, i_new);
     }
     return (out > umax) ? umax : ((out < -umax) ? -umax : out);
 }
@@ -80,9 +96,9 @@ static inline int32_t amb_pid_saturated(amb_pid_state_t *s, int64_t i_new, int32
  * the cross feedback kca wp + kcb wq (the other plane's derivative nodes; kca = -kcb = +-kc),
  * all in one 64-bit accumulator in the PID frame 2^fp (fp >= 32). Returns the PID output in DAC
  * counts with the controller's positive sign, saturated to +-umax. The integrator frame fi
- * (fp + 2 <= fi <= fp + 32) enters through i_scale = 2^(fp + 32 - fi); |kd| + 2|kc| < 2^31 (all checked by
- * codegen.quantize and amb_ctrl.h). The clamp and the saturation are tested with one unsigned
- * compare each; their work is on rare paths. */
+ * (fp + 2 <= fi <= fp + 32) enters through i_scale = 2^(fp + 32 - fi); |kd| + 2|kc| < 2^31
+ * (all checked by codegen.quantize and amb_ctrl.h). The clamp and the saturation are tested
+ * with one unsigned compare each; their work is on rare paths. */
 AMB_INLINE int32_t amb_pid_output(const amb_pid_coef_t *p, amb_pid_state_t *s, int32_t e,
                                   int32_t w, int32_t kca, int32_t wp, int32_t kcb, int32_t wq,
                                   unsigned fp, unsigned fi, int32_t umax)
@@ -91,14 +107,14 @@ AMB_INLINE int32_t amb_pid_output(const amb_pid_coef_t *p, amb_pid_state_t *s, i
                                                           PID frame: a multiplier (one SMLAL) */
     int64_t u = amb_half(fp) + (int64_t)p->kp * e + (int64_t)p->kd * w
                 + (int64_t)kca * wp + (int64_t)kcb * wq;
-    int64_t i_new = s->integ + (int64_t)p->ki * e;
+    int64_t i_new = amb_integ(s) + (int64_t)p->ki * e;
     const int32_t ihi = amb_hi32(i_new);
     int32_t out;
     AMB_OPAQUE(i_scale);
     u += (int64_t)ihi * i_scale;
     /* clamp to +-ilim_hi 2^32: in range iff the high word is in [-ilim_hi, ilim_hi); then u
      * takes the clamped value's high word instead (two SMLAL: u - ihi i_scale is the sum without
-     * the integrator; -ihi cannot overflow, |ihi| <= ilim_hi + 1 here) */
+     * the integrator; -ihi cannot overflow: |I| <= 2^62 and |ki e| < 2^60, so |ihi| < 2^31) */
     if (AMB_UNLIKELY((uint32_t)ihi + (uint32_t)p->ilim_hi >= 2u * (uint32_t)p->ilim_hi)) {
         const int32_t lim = (ihi >= 0) ? p->ilim_hi : -p->ilim_hi;
         u += (int64_t)(-ihi) * i_scale;
@@ -109,7 +125,7 @@ AMB_INLINE int32_t amb_pid_output(const amb_pid_coef_t *p, amb_pid_state_t *s, i
     if (AMB_UNLIKELY((uint32_t)out + (uint32_t)umax > 2u * (uint32_t)umax)) {   /* |out| > umax */
         return amb_pid_saturated(s, i_new, out, u, fp, fi, umax);
     }
-    s->integ = i_new;
+    amb_set_integ(s, i_new);
     return out;
 }
 

@@ -139,7 +139,8 @@ class M4Emulator:
     exact instruction counts and a cycle estimate per step. Needs the ``unicorn`` package."""
 
     def __init__(self, elf: str | Path, cc: str = CROSS_CC):
-        from unicorn import UC_ARCH_ARM, UC_HOOK_CODE, UC_MODE_MCLASS, UC_MODE_THUMB, Uc
+        from unicorn import (UC_ARCH_ARM, UC_HOOK_CODE, UC_HOOK_MEM_WRITE, UC_MODE_MCLASS,
+                             UC_MODE_THUMB, Uc)
         from unicorn.arm_const import (UC_ARM_REG_LR, UC_ARM_REG_R0, UC_ARM_REG_R1,
                                        UC_ARM_REG_R2, UC_ARM_REG_SP)
         self._regs = (UC_ARM_REG_R0, UC_ARM_REG_R1, UC_ARM_REG_R2, UC_ARM_REG_SP, UC_ARM_REG_LR)
@@ -166,8 +167,14 @@ class M4Emulator:
         self.adc = RAM_BASE + 0x8000
         self.dac = RAM_BASE + 0x8100
         self._trace: list[int] = []
+        self._dac_writes: list[tuple[int, int]] = []     # (trace index, channel)
         uc.hook_add(UC_HOOK_CODE, lambda _u, addr, _size, _d: self._trace.append(addr))
+        uc.hook_add(UC_HOOK_MEM_WRITE, self._on_write, begin=self.dac, end=self.dac + 15)
+        self.dac_write_cycles: list[int] = []
         self._call("amb_ctrl_init", self.ctrl, 0, 0)
+
+    def _on_write(self, _uc, _access, address, _size, _value, _data) -> None:
+        self._dac_writes.append((len(self._trace) - 1, (address - self.dac) // 4))
 
     def _call(self, name: str, r0: int, r1: int, r2: int) -> int:
         uc = self._uc
@@ -178,6 +185,7 @@ class M4Emulator:
         uc.reg_write(SP, RAM_BASE + RAM_SIZE - 16)
         uc.reg_write(LR, RETURN_TRAP | 1)
         self._trace = []
+        self._dac_writes = []
         uc.emu_start(self.symbols[name] | 1, RETURN_TRAP)
         return uc.reg_read(R0)
 
@@ -190,7 +198,9 @@ class M4Emulator:
         return rc if rc < 2 ** 31 else rc - 2 ** 32
 
     def step(self, adc) -> tuple[list[int], int, int]:
-        """One step; returns (dac, instructions executed, estimated cycles)."""
+        """One step; returns (dac, instructions executed, estimated cycles). Afterwards
+        ``dac_write_cycles[j]`` is the estimated cycle (from the call) by which dac[j] was
+        stored: the ADC-to-DAC latency of channel j inside the step."""
         import struct
         self._uc.mem_write(self.adc, struct.pack("<4i", *(int(a) for a in adc)))
         self._call("amb_ctrl_step", self.ctrl, self.adc, self.dac)
@@ -198,6 +208,8 @@ class M4Emulator:
         tr = self._trace
         cyc = 0
         prev_load = False
+        written = dict(self._dac_writes)
+        self.dac_write_cycles = [0] * 4
         for k, addr in enumerate(tr):
             mnem, ops = self._dis.get(addr, ("?", ""))
             nxt = tr[k + 1] if k + 1 < len(tr) else None
@@ -207,6 +219,8 @@ class M4Emulator:
                 taken = True
             cyc += _cycles(mnem, ops, taken, prev_load)
             prev_load = mnem.startswith("ldr") and not mnem.startswith("ldrd")
+            if k in written:
+                self.dac_write_cycles[written[k]] = cyc
         return dac, len(tr), cyc
 
 

@@ -13,21 +13,28 @@ contract.
 Per DF1 section and channel (contract step 2)
     1 rounding pre-load (the accumulator must start at 2^(f-1); favourably one instruction,
       real code needs two: both accumulator words) + 5 SMLAL (the taps; the symmetric b0 pre-add
-      trades one SMLAL for one ADD) + 2 to assemble bits f..f+31 from the two words + 3 for the
-      node-range test (add, compare, branch not taken)                                  = 11
-PID per channel (contract step 3)
+      trades one SMLAL for one ADD) + 1 SSAT (the high-word saturation) + 2 to assemble bits
+      f..f+31 from the two words                                                         = 9
+    (before the high-word saturation: 2 to assemble + 3 for the node-range test = 11)
+PID per channel (contract step 4)
     1 (e - e1) + 1 pre-load + 2 SMLAL (derivative filter, result = the high word)
     + 1 pre-load + 2 SMLAL (kp e, kd w) + 1 SMLAL (integrator, into its own state words)
     + 3 clamp test + 1 SMLAL (integrator high word * i_scale) + 1 shift to DAC counts
-    + 3 output-range test (sign folded away, favourably)                                = 17
+    + 3 output-range test (sign folded away, favourably)                                = 16
+Cross feedback per channel (contract step 4): 2 SMLAL (kc w_p, -kc w_q into the same
+    accumulator); per step 1 negation (-kc) and the pending -> active adoption of kc (LDR, STR).
+Block form (every channel's front before any output): the outputs need the other plane's
+    derivative nodes, so e, w and the other plane's two w come back after the fronts: one LDM
+    of 4 words per channel (favourably: they are not adjacent in any one layout), since the
+    fronts' working set leaves no registers to keep the 8 node values of four channels.
 Input/output per channel: 1 SSAT (clamp and scale favourably in one) + 2 words of the LDM/STM
     that move adc[] and dac[].
 State, per channel, read once and written once with one LDM and one STM each: the (S + 1) node
     histories (2 words each), the derivative node (1) and the 64-bit integrator (2); every word
     changes every sample.
 Coefficients: the notch entry (4 words per section, shared by the four channels) loaded once per
-    step; each channel's PID gains (kp, kd, ki, dfilt_na1, ilim_hi: i_scale favourably an
-    immediate) once per channel.
+    step; each channel's PID gains (kp, kd, ki, dfilt_na1, ilim_hi: i_scale an immediate) once
+    per channel.
 Entry/exit: PUSH/POP of r4-r11 (the step needs more than the four scratch registers) and the
     pending -> active store of the notch switch.
 """
@@ -37,8 +44,12 @@ from dataclasses import dataclass
 
 __all__ = ["StepFloor", "step_floor_cycles"]
 
-SECTION_ARITH = 1 + 5 + 2 + 3        # pre-load, taps, assemble, range test
+SECTION_ARITH = 1 + 5 + 1 + 2        # pre-load, taps, SSAT of the high word, assemble
+SECTION_ARITH_RANGE_TEST = 1 + 5 + 2 + 3   # the same with a range test instead of the SSAT
 PID_ARITH = 1 + 1 + 2 + 1 + 2 + 1 + 3 + 1 + 1 + 3
+CROSS_ARITH = 2                      # kc w_p, -kc w_q: two SMLAL per channel
+CROSS_STEP = 1 + (2 + 1)             # -kc; LDR kc_pending, STR kc (the gain's adoption)
+BLOCK_REREAD_WORDS = 4               # e, w, w_p, w_q per channel after the fronts
 INPUT_ARITH = 1                      # SSAT (clamp and scale favourably one instruction)
 PID_COEF_WORDS = 5
 NOTCH_COEF_WORDS = 4                 # b0 (= b2), b1, na1, na2
@@ -57,10 +68,11 @@ class StepFloor:
     """Lower bound of one controller step on the Cortex-M4, in cycles, by part."""
     n_sections: int
     n_channels: int
-    arithmetic: int          # sections + PID + input clamp
-    memory: int              # the persistent state read and written once; adc in, dac out
+    arithmetic: int          # sections + PID + cross terms + input clamp
+    memory: int              # the persistent state read and written once; adc in, dac out;
+                             # the block form's re-read of the node values
     coefficients: int        # each coefficient word loaded once
-    entry_exit: int          # register save/restore, the notch-switch store
+    entry_exit: int          # register save/restore, the notch switch and gain adoption
 
     @property
     def total(self) -> int:
@@ -72,7 +84,8 @@ class StepFloor:
         return self.arithmetic + self.memory
 
 
-def step_floor_cycles(n_sections: int, n_channels: int = 4) -> StepFloor:
+def step_floor_cycles(n_sections: int, n_channels: int = 4, cross: bool = True,
+                      high_word_saturation: bool = True) -> StepFloor:
     """Contract floor of ``amb_ctrl_step`` for ``n_sections`` notch sections per channel.
 
     Parameters
@@ -81,6 +94,13 @@ def step_floor_cycles(n_sections: int, n_channels: int = 4) -> StepFloor:
         DF1 notch sections per channel (``AMB_NOTCH_SECTIONS``, 0..4).
     n_channels : int
         Bearing channels (4: xa, xb, ya, yb).
+    cross : bool
+        The contract with the gyroscopic cross feedback (the firmware's: two more SMLAL per
+        channel, the gain's adoption, and the block form's re-read of the node values); False
+        gives the decentralized contract of issue 3 for comparison.
+    high_word_saturation : bool
+        Node saturation by one SSAT of the accumulator's high word (the firmware's); False: a
+        range test and a select (issue 3's contract).
 
     Returns
     -------
@@ -92,11 +112,17 @@ def step_floor_cycles(n_sections: int, n_channels: int = 4) -> StepFloor:
     if n_channels < 1:
         raise ValueError(f"n_channels = {n_channels}: allowed >= 1")
     state_words = 2 * (n_sections + 1) + 1 + 2      # node histories, w1, integrator
+    sec = SECTION_ARITH if high_word_saturation else SECTION_ARITH_RANGE_TEST
+    per_channel = n_sections * sec + PID_ARITH + INPUT_ARITH + (CROSS_ARITH if cross else 0)
+    memory = n_channels * 2 * _block(state_words) + 2 * _block(n_channels)
+    if cross:
+        memory += n_channels * _block(BLOCK_REREAD_WORDS)
     return StepFloor(
         n_sections=n_sections,
         n_channels=n_channels,
-        arithmetic=n_channels * (n_sections * SECTION_ARITH + PID_ARITH + INPUT_ARITH),
-        memory=n_channels * 2 * _block(state_words) + 2 * _block(n_channels),
+        arithmetic=n_channels * per_channel + (1 if cross else 0),
+        memory=memory,
         coefficients=_block(NOTCH_COEF_WORDS * n_sections) + n_channels * _block(PID_COEF_WORDS),
-        entry_exit=2 * _block(CALLEE_SAVED + 1) + POP_PC_REFILL + NOTCH_SWITCH,
+        entry_exit=(2 * _block(CALLEE_SAVED + 1) + POP_PC_REFILL + NOTCH_SWITCH
+                    + (CROSS_STEP - 1 if cross else 0)),
     )
