@@ -264,9 +264,9 @@ class QuantizedDesign:
                                                "b_int": list(s.b_int), "a_int": list(s.a_int),
                                                "frac_bits": s.frac_bits} for s in e.sections]}
                                 for e in self.notch_table],
-                "schedule": [self._band_dict(b) for b in self.schedule]}
+                "schedule": [self.band_dict(b) for b in self.schedule]}
 
-    def _band_dict(self, b: QBand) -> dict:
+    def band_dict(self, b: QBand) -> dict:
         """One band of coefficients.json's schedule: the design's edges (rpm), its notch entry,
         the whole rpm the firmware selects it for, the cross fraction, the designed cross gain
         per rpm (A per m/s per rpm) and the firmware's: ``kc = rround(kc_slope_int * rpm,

@@ -5,7 +5,7 @@
 * ``amb_config.h``   constants and formats (macros of interfaces.md section 4), ABI guard;
 * ``amb_tables.c``   the const notch table and the PID coefficients (wiring by channel);
 * ``coefficients.json`` exactly interfaces.md section 4 (with its ``"schedule"``: the speed
-  bands, each with its notch entry and cross-feedback gains, :meth:`QuantizedDesign._band_dict`),
+  bands, each with its notch entry and cross-feedback gains, :meth:`QuantizedDesign.band_dict`),
   ``coefficients.csv`` (the same notch table for people) and ``schedule.csv`` (the same
   schedule);
 * ``design.json``    the frozen :class:`codegen.quantize.QuantizedDesign` (incl. the report);
@@ -103,7 +103,7 @@ def _schedule_csv(qd: QuantizedDesign) -> str:
     w = csv.writer(buf, lineterminator="\n")
     w.writerow(SCHEDULE_COLUMNS)
     for b in qd.schedule:
-        d = qd._band_dict(b)
+        d = qd.band_dict(b)
         w.writerow([b.index] + [repr(v) if isinstance(v, float) else v
                                 for v in (d[k] for k in SCHEDULE_COLUMNS[1:])])
     return buf.getvalue()

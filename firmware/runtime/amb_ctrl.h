@@ -4,7 +4,8 @@
  * -----------------------------
  *   amb_ctrl_t ctrl;                       complete type, statically allocatable, no heap
  *   amb_ctrl_init(&ctrl);                  zero state, speed 0 (band 0), notch entry
- *                                          AMB_NOTCH_DEFAULT_INDEX (band 0's)
+ *                                          AMB_NOTCH_DEFAULT_INDEX (band 0's); wires the
+ *                                          instance to its const tables: call it first
  *   amb_ctrl_step(&ctrl, adc, dac);        one sample of all channels, no floating point
  *   amb_ctrl_set_notch(&ctrl, index);      0 ok; AMB_ERR_RANGE: out of range, nothing changed
  *   amb_ctrl_set_speed(&ctrl, speed_rpm);  0 ok; AMB_ERR_RANGE (nothing changed) if speed_rpm < 0
