@@ -22,7 +22,7 @@ __all__ = [
     "Config", "Rotor", "Bearing", "Controller", "Notch", "Effects", "Schedule", "Uncertainty",
     "Synthesis", "DesignSource", "ConfigError", "table_index", "MAX_BANDS", "MIN_SPEED_FACTOR",
     "default_config", "default_config_text", "load_config", "config_from_dict", "to_toml",
-    "with_overrides", "parse_override", "config_hash",
+    "with_overrides", "parse_override", "config_hash", "paper_design", "BUILTINS",
 ]
 
 INF = math.inf
@@ -129,6 +129,7 @@ SCHEMA: dict[str, dict[str, Spec]] = {
         "band_edges_rpm": Spec(tuple, lo=0.0, hi=1e6, min_len=2, max_len=MAX_BANDS + 1),
         "fc1_offset_hz": Spec(tuple, lo=-1e6, hi=1e6, min_len=1, max_len=MAX_BANDS),
         "cross_fraction": Spec(tuple, lo=0.0, hi=2.0, min_len=1, max_len=MAX_BANDS),
+        "cross_stiffness_per_s": Spec(tuple, lo=0.0, hi=1e4, min_len=1, max_len=MAX_BANDS),
     },
     "uncertainty": {
         "kk_rel": Spec(float, lo=0.0, hi=0.5, hi_open=True),
@@ -243,10 +244,12 @@ class Effects:
 class Schedule:
     """The speed schedule: band ``k`` covers ``[band_edges_rpm[k], band_edges_rpm[k+1])`` (the last
     band includes its top edge, the schedule's top ``AMB_SPEED_MAX_RPM``) with the notch centre
-    ``notch.fc1_hz + fc1_offset_hz[k]`` and the cross feedback ``cross_fraction[k]``."""
+    ``notch.fc1_hz + fc1_offset_hz[k]`` and the cross feedback ``cross_fraction[k]`` (tilt rate)
+    and ``cross_stiffness_per_s[k]`` (tilt angle)."""
     band_edges_rpm: tuple[float, ...]
     fc1_offset_hz: tuple[float, ...]
     cross_fraction: tuple[float, ...]
+    cross_stiffness_per_s: tuple[float, ...]
 
     @property
     def n_bands(self) -> int:
@@ -497,7 +500,7 @@ def _check_schedule(cfg: Config, where: str) -> None:
         raise ConfigError(f"{where}schedule.band_edges_rpm = {_toml_text(e)}: the last edge (the "
                           f"schedule's top) must be >= {MIN_SPEED_FACTOR:g} x rotor.max_speed_rpm "
                           f"= {need:g} rpm")
-    for key in ("fc1_offset_hz", "cross_fraction"):
+    for key in ("fc1_offset_hz", "cross_fraction", "cross_stiffness_per_s"):
         v = getattr(sc, key)
         if len(v) != nb:
             raise ConfigError(f"{where}schedule.{key} = {_toml_text(v)}: needs one value per band, "
@@ -540,10 +543,38 @@ def _strict_from_dict(data: Mapping[str, Any], source: str) -> Config:
     return _build(merged, f"{source}: ")
 
 
+BUILTIN_PREFIX = "builtin:"
+BUILTINS = ("default", "paper")
+
+
+def paper_design(cfg: Config) -> Config:
+    """``cfg`` with the paper's own controller structure (``codegen/data/paper_design.toml``: a
+    decentralized PID, two grades of the eq. 7 notch at 1095 Hz for every speed, no cross
+    feedback); the schedule's single band reaches ``synthesis.speed_factor`` x the rotor's
+    top speed."""
+    text = resources.files(__package__).joinpath("data", "paper_design.toml").read_text(
+        encoding="utf-8")
+    data = tomllib.loads(text)
+    top = max(cfg.synthesis.speed_factor, MIN_SPEED_FACTOR) * cfg.rotor.max_speed_rpm
+    data["schedule"]["band_edges_rpm"] = [0.0, top]
+    return config_from_dict(data, source="paper design", base=cfg)
+
+
 def load_config(path: str | Path | None) -> Config:
-    """Read a TOML config file; keys it omits keep their built-in default values."""
+    """Read a TOML config file; keys it omits keep their built-in default values.
+
+    ``builtin:default`` is the built-in default; ``builtin:paper`` the default rotor and board
+    with the paper's own controller (:func:`paper_design`)."""
     if path is None:
         return default_config()
+    if isinstance(path, str) and path.startswith(BUILTIN_PREFIX):
+        name = path[len(BUILTIN_PREFIX):]
+        if name == "default":
+            return default_config()
+        if name == "paper":
+            return paper_design(default_config())
+        raise ConfigError(f"--config {path}: no such built-in config; allowed: "
+                          + ", ".join(BUILTIN_PREFIX + b for b in BUILTINS))
     p = Path(path)
     try:
         text = p.read_text(encoding="utf-8")
