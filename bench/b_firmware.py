@@ -42,7 +42,8 @@ N_STEPS = 20000
 TYPICAL_ADC = 100                          # white noise |adc| < this: no design here saturates
 SCHEDULE = {"band_edges_rpm": [0.0, 3000.0, 9000.0, 15000.5, 21000.0, 28800.0],
             "fc1_offset_hz": [0.0, -5.0, -10.0, -15.0, -20.0],
-            "cross_fraction": [0.0, 0.3, 0.6, 1.0, 2.0]}
+            "cross_fraction": [0.0, 0.3, 0.6, 1.0, 2.0],
+            "cross_stiffness_per_s": [0.0, 3.0, 6.0, 12.0, 40.0]}
 
 
 def _host_callgrind(gen: Path, tmp: Path) -> float | None:

@@ -5,14 +5,14 @@ against its bound, so the model also proves that the C (which uses int64) cannot
 the samples it is run on. The arithmetic is the contract of :mod:`codegen.quantize` (and of
 ``firmware/runtime/amb_ctrl.h``); the order of operations is the C's:
 
-per step: adopt the pending notch entry and cross gain; then, a block, every channel's front
+per step: adopt the pending notch entry and cross gains; then, a block, every channel's front
 ``x = clamp(adc) * 2**input_shift`` -> DF1 sections (node histories shared: the output history of
 section k is the input history of section k+1) -> the notch output ``e`` and the derivative node
-``w``; then every channel's output: PID on ``e`` and ``w`` plus the cross feedback ``kc`` times
-the other plane's ``w`` (in antiphase), ``dac = -sat(out)``.
+``w``; then every channel's output: PID on ``e`` and ``w`` plus the cross feedback, ``kc`` times
+the other plane's ``w`` and ``kcp`` times its ``e`` (in antiphase), ``dac = -sat(out)``.
 
 Speed: :meth:`FixedPointController.set_speed` (``amb_ctrl_set_speed``) takes whole rpm, selects
-the band and computes its cross gain in integers; it sets the pending notch entry to the band's
+the band and computes its cross gains in integers; it sets the pending notch entry to the band's
 (:meth:`set_notch` overrides it until the next ``set_speed``).
 
 Notch switch: the DF1 node histories are *kept*. They are past input and output samples of
@@ -68,11 +68,12 @@ class FixedPointController:
 
     # -- API mirroring amb_ctrl_init / _set_notch / _set_speed / _step -------------------
     def reset(self) -> None:
-        """Zero state, speed 0 (band 0, no cross gain), notch entry ``default_index``
+        """Zero state, speed 0 (band 0, no cross gains), notch entry ``default_index``
         (``amb_ctrl_init``)."""
         n = self.qd.n_sections
         self.active = self.pending = self.qd.default_index
         self.kc = self.kc_pending = self.qd.kc_int(0, 0)
+        self.kcp = self.kcp_pending = self.qd.kcp_int(0, 0)
         self.speed_rpm = 0
         self.band = 0
         self._z = [[[0, 0] for _ in range(n + 1)] for _ in self.qd.channels]
@@ -90,26 +91,27 @@ class FixedPointController:
 
     def set_speed(self, speed_rpm: int) -> int:
         """Select the band of ``speed_rpm`` (whole rpm) from the next step on: its notch entry
-        and its cross gain at that speed; 0 ok, 1 (``AMB_ERR_RANGE``) outside 0 ..
+        and its cross gains at that speed; 0 ok, 1 (``AMB_ERR_RANGE``) outside 0 ..
         ``speed_max_rpm`` (nothing changed)."""
         s = int(speed_rpm)
         if s != speed_rpm or not 0 <= s <= self.qd.speed_max_rpm:
             return 1
         k = self.qd.band_of(s)
-        kc = self.qd.kc_int(k, s)
+        kc, kcp = self.qd.kc_int(k, s), self.qd.kcp_int(k, s)
         idx = self.qd.schedule[k].notch_index
         # the firmware's own guards (never met by a design codegen.quantize made)
         if not 0 <= idx < len(self.qd.notch_table) or \
-                any(abs(p[1]) + 2 * abs(kc) > 2 ** 31 - 1 for p in self._pid):
+                any(abs(p[1]) + 2 * abs(kc) > 2 ** 31 - 1 or abs(p[0]) + 2 * abs(kcp) > 2 ** 31 - 1
+                    for p in self._pid):
             return 1
-        self.pending, self.kc_pending = idx, kc
+        self.pending, self.kc_pending, self.kcp_pending = idx, kc, kcp
         self.speed_rpm, self.band = s, k
         return 0
 
     def step(self, adc) -> list[int]:
         """One sample of all channels: ADC counts in, DAC counts out (sign applied)."""
         self.active = self.pending
-        self.kc = self.kc_pending
+        self.kc, self.kcp = self.kc_pending, self.kcp_pending
         secs = self._table[self.active]
         ew = [self._front(j, int(a), secs) for j, a in enumerate(adc)]
         return [self._output(j, ew) for j in range(len(ew))]
@@ -169,10 +171,10 @@ class FixedPointController:
         qd = self.qd
         kp, kd, ki, _na1, ilim = self._pid[j]
         e, w = ew[j]
-        # the other plane's derivative nodes, in antiphase (quantize module doc)
+        # the other plane's derivative nodes and notch outputs, in antiphase (quantize module doc)
         p, q = (2, 3) if j < 2 else (0, 1)
         sgn = -1 if j in (0, 3) else 1
-        cross = sgn * self.kc * (ew[p][1] - ew[q][1])
+        cross = sgn * (self.kc * (ew[p][1] - ew[q][1]) + self.kcp * (ew[p][0] - ew[q][0]))
         F = qd.pid_frac_bits
         k_i = F + 32 - qd.int_frac_bits      # the integrator's high word, shifted into frame F
         lim_hi = ilim >> 32

@@ -49,32 +49,38 @@ The fixed-point contract (the same text is in ``firmware/runtime/amb_ctrl.h``)
   ``out`` recomputed with ``I``. ``out`` is saturated to ``+-dac_max = 2**(dac_bits-1) - 1`` and
   ``dac = -out`` (the firmware applies the feedback sign: positive displacement, negative
   command).
-* **Gyroscopic cross feedback** (:mod:`codegen.design`): each output also gets the other plane's
-  derivative nodes, ``u_xa += -kc w_ya + kc w_yb``, ``u_xb += kc w_ya - kc w_yb``,
-  ``u_ya += kc w_xa - kc w_xb``, ``u_yb += -kc w_xa + kc w_xb`` (two more multiply-accumulates
-  into the same accumulator, before the rounding), with ``kc`` an int32 in the PID frame
-  ``2**F`` (DAC counts per data LSB of ``w``). The step is therefore a *block*: every
-  channel's notch output ``e`` and derivative node ``w`` first, then the four outputs.
-  ``kc`` is proportional to speed within a band: ``amb_ctrl_set_speed(s)`` computes, in
-  integers, ``kc = rround(kc_slope_int * s, kc_shift)`` (``s`` whole rpm, ``kc_slope_int`` the
-  band's int32 slope in frame ``2**(F + kc_shift)`` per rpm, ``1 <= kc_shift <= 62``; the
-  product is below ``2**62``). ``kc_slope_int = kc_cpe_per_rpm * 2**(F + kc_shift)`` rounded,
-  where ``kc_cpe_per_rpm = (kc / kd) per rpm * kd_cpe`` is the design's cross gain
-  (``DiscreteDesign.cross_ratio``) in the PID frame; ``kc_shift`` is the largest that keeps
-  every band's slope an int32.
-* **Bounds of the PID sum.** ``|e| <= 2**30``, ``|w| <= 2**31``; the gains satisfy ``|kp| <=
-  2**31 - 1`` and ``|kd| + 2 |kc| <= 2**31 - 1`` for every ``kc`` the schedule can produce (its
-  largest is at each band's top whole rpm, checked in integers), so ``|kp e| < 2**61``, ``|kd w|
-  + |kc w_p| + |kc w_q| < 2**62``, the integrator term ``<= 2**60`` and the pre-load ``<= 2**59``:
-  ``|u| < 2**63`` for *any* input, speed and state. The cross feedback costs PID-frame bits
-  only when ``kd + 2 kc`` needs them (``F`` is the largest frame for which the bounds hold).
+* **Gyroscopic cross feedback** (:mod:`codegen.design`): each output also gets the other
+  plane's notch outputs and derivative nodes in antiphase, ``u_j += s_j (kc (w_p - w_q) + kcp
+  (e_p - e_q))`` with ``p, q`` the other plane's channels (ya, yb for xa and xb; xa, xb for ya
+  and yb) and ``s_xa = s_yb = -1``, ``s_xb = s_ya = +1`` (the firmware computes each plane's
+  ``X = kc (w_p - w_q) + kcp (e_p - e_q)`` once, three multiply-accumulates with ``e_p - e_q`` an
+  int32, and adds ``-X`` and ``+X`` to its two outputs' accumulators before the rounding;
+  ``|X| < 2**62 + 2**61``): the rate part ``kc`` on the derivative nodes, the
+  angle part ``kcp`` (a cross-coupled stiffness) on the notch outputs, both int32 in the PID
+  frame ``2**F`` (DAC counts per data LSB of ``w`` or ``e``, like ``kd`` and ``kp``). The step
+  is therefore a *block*: every channel's notch output ``e`` and derivative node ``w`` first,
+  then the four outputs. Both gains are proportional to speed within a band:
+  ``amb_ctrl_set_speed(s)`` computes, in integers, ``kc = rround(kc_slope_int * s, kc_shift)``
+  and ``kcp = rround(kcp_slope_int * s, kcp_shift)`` (``s`` whole rpm; the slopes the band's
+  int32 in frames ``2**(F + kc_shift)`` and ``2**(F + kcp_shift)`` per rpm, ``1 <= shift <=
+  62``; the products are below ``2**62``). ``kc_slope_int = kc_cpe_per_rpm * 2**(F +
+  kc_shift)`` rounded, ``kc_cpe_per_rpm = (kc / kd) per rpm * kd_cpe`` the design's rate gain
+  (``DiscreteDesign.cross_ratios``) in the PID frame, and ``kcp_cpe_per_rpm = (kcp / kp) per rpm
+  * kp_cpe`` likewise; each shift is the largest that keeps every band's slope an int32.
+* **Bounds of the PID sum.** ``|e| <= 2**30``, ``|w| <= 2**31``; the gains satisfy ``|kp| +
+  2 |kcp| <= 2**31 - 1`` and ``|kd| + 2 |kc| <= 2**31 - 1`` for every gain the schedule can
+  produce (the largest at each band's top whole rpm, checked in integers), so ``|kp e| + |kcp
+  e_p| + |kcp e_q| < 2**61``, ``|kd w| + |kc w_p| + |kc w_q| < 2**62``, the integrator term
+  ``<= 2**60`` and the pre-load ``<= 2**59``: ``|u| < 2**63`` for *any* input, speed and state.
+  The cross feedback costs PID-frame bits only when ``kp + 2 kcp`` or ``kd + 2 kc`` needs them
+  (``F`` is the largest frame for which the bounds hold).
 * **Schedule.** The firmware selects bands by whole rpm: band ``k`` holds the speeds ``s`` with
   ``speed_min_rpm_int[k] <= s`` (``ceil`` of the band's lower edge) and below the next band's;
   ``AMB_SPEED_MAX_RPM = floor(top)``; a band with no whole rpm is refused. After
-  ``amb_ctrl_init`` the speed is 0 (band 0, ``kc = 0``) and the notch entry is band 0's (the
-  default index).
+  ``amb_ctrl_init`` the speed is 0 (band 0, ``kc = kcp = 0``) and the notch entry is band 0's
+  (the default index).
 
-Bounds that make every int64 sum safe are checked here (kp, kd + 2 kc int32, ki < 2**30,
+Bounds that make every int64 sum safe are checked here (kp + 2 kcp, kd + 2 kc int32, ki < 2**30,
 ``ilim <= 2**62``, ``F <= 60``);
 a design that does not fit is refused with :class:`codegen.errors.InputError` naming the table
 entry, the band or the key and the reason.
@@ -90,7 +96,7 @@ from scipy import signal
 
 from . import __version__
 from .config import config_hash
-from .design import cross_gain_A_per_m_s
+from .design import cross_gains
 from .discretize import Biquad, DiscreteBand, DiscreteDesign
 from .errors import InputError
 
@@ -184,11 +190,14 @@ class QBand:
 
     speed_min_rpm, speed_max_rpm: the design's band edges (rpm); speed_min_rpm_int,
     speed_max_rpm_int: the whole rpm the firmware selects this band for; notch_index, fc1_hz:
-    its entry of the notch table; cross_fraction: the share of the gyroscopic moment its cross
-    feedback compensates; kc_A_per_m_s_per_rpm: the designed cross gain kc (A per m/s of the
-    channels' filtered sensor velocity) per rpm; kc_cpe_per_rpm: the same in the PID frame's
-    unit (DAC counts per data LSB of w, per rpm, before rounding); kc_slope_int: the firmware's
-    slope, ``kc_cpe_per_rpm * 2**(pid_frac_bits + kc_shift)`` rounded."""
+    its entry of the notch table; cross_fraction, cross_stiffness_per_s: the design's shares of
+    the gyroscopic moment (rate part, angle part); kc_A_per_m_s_per_rpm, kcp_A_per_m_per_rpm:
+    the designed cross gains (A per m/s of the other plane's filtered sensor velocity
+    difference, A per m of its notched displacement difference) per rpm; kc_cpe_per_rpm,
+    kcp_cpe_per_rpm: the same in the PID frame's unit (DAC counts per data LSB of w or e, per
+    rpm, before rounding); kc_slope_int, kcp_slope_int: the firmware's slopes,
+    ``kc_cpe_per_rpm * 2**(pid_frac_bits + kc_shift)`` and ``kcp_cpe_per_rpm *
+    2**(pid_frac_bits + kcp_shift)`` rounded."""
     index: int
     speed_min_rpm: float
     speed_max_rpm: float
@@ -197,9 +206,13 @@ class QBand:
     notch_index: int
     fc1_hz: float
     cross_fraction: float
+    cross_stiffness_per_s: float
     kc_A_per_m_s_per_rpm: float
+    kcp_A_per_m_per_rpm: float
     kc_cpe_per_rpm: float
+    kcp_cpe_per_rpm: float
     kc_slope_int: int
+    kcp_slope_int: int
 
 
 @dataclass(frozen=True)
@@ -226,6 +239,7 @@ class QuantizedDesign:
     report: tuple[EntryReport, ...]
     schedule: tuple[QBand, ...]
     kc_shift: int               # kc = rround(kc_slope_int * speed_rpm, kc_shift), frame 2**F
+    kcp_shift: int              # kcp = rround(kcp_slope_int * speed_rpm, kcp_shift), frame 2**F
     speed_max_rpm: int          # AMB_SPEED_MAX_RPM: the schedule's top, whole rpm
 
     @property
@@ -240,9 +254,13 @@ class QuantizedDesign:
         return dataclasses.asdict(self)
 
     def kc_int(self, band: int, speed_rpm: int) -> int:
-        """The cross gain ``amb_ctrl_set_speed`` computes for ``speed_rpm`` in ``band`` (PID
-        frame), as in the module doc."""
+        """The cross rate gain ``amb_ctrl_set_speed`` computes for ``speed_rpm`` in ``band``
+        (PID frame), as in the module doc."""
         return rround(self.schedule[band].kc_slope_int * int(speed_rpm), self.kc_shift)
+
+    def kcp_int(self, band: int, speed_rpm: int) -> int:
+        """The cross angle gain ``amb_ctrl_set_speed`` computes (PID frame, module doc)."""
+        return rround(self.schedule[band].kcp_slope_int * int(speed_rpm), self.kcp_shift)
 
     def band_of(self, speed_rpm: int) -> int:
         """The band the firmware selects for a whole ``speed_rpm`` in 0 .. speed_max_rpm
@@ -268,16 +286,22 @@ class QuantizedDesign:
 
     def band_dict(self, b: QBand) -> dict:
         """One band of coefficients.json's schedule: the design's edges (rpm), its notch entry,
-        the whole rpm the firmware selects it for, the cross fraction, the designed cross gain
-        per rpm (A per m/s per rpm) and the firmware's: ``kc = rround(kc_slope_int * rpm,
-        kc_shift)``, ``kc / 2**pid_frac_bits`` DAC counts per data LSB of the other plane's
-        derivative nodes (``kc_slope_int / 2**kc_frac_bits`` per rpm)."""
+        the whole rpm the firmware selects it for, the cross shares, the designed cross gains
+        per rpm (rate part A per m/s per rpm, angle part A per m per rpm) and the firmware's:
+        ``kc = rround(kc_slope_int * rpm, kc_shift)``, ``kc / 2**pid_frac_bits`` DAC counts
+        per data LSB of the other plane's derivative nodes (``kc_slope_int / 2**kc_frac_bits``
+        per rpm); ``kcp`` likewise on its notch outputs."""
         return {"speed_min_rpm": b.speed_min_rpm, "speed_max_rpm": b.speed_max_rpm,
                 "notch_index": b.notch_index, "fc1_hz": b.fc1_hz,
                 "speed_min_rpm_int": b.speed_min_rpm_int, "speed_max_rpm_int": b.speed_max_rpm_int,
-                "cross_fraction": b.cross_fraction, "kc_A_per_m_s_per_rpm": b.kc_A_per_m_s_per_rpm,
+                "cross_fraction": b.cross_fraction,
+                "cross_stiffness_per_s": b.cross_stiffness_per_s,
+                "kc_A_per_m_s_per_rpm": b.kc_A_per_m_s_per_rpm,
+                "kcp_A_per_m_per_rpm": b.kcp_A_per_m_per_rpm,
                 "kc_slope_int": b.kc_slope_int, "kc_shift": self.kc_shift,
-                "kc_frac_bits": self.pid_frac_bits + self.kc_shift}
+                "kc_frac_bits": self.pid_frac_bits + self.kc_shift,
+                "kcp_slope_int": b.kcp_slope_int, "kcp_shift": self.kcp_shift,
+                "kcp_frac_bits": self.pid_frac_bits + self.kcp_shift}
 
 
 def _notch_frac_bits(dd: DiscreteDesign) -> int:
@@ -439,10 +463,11 @@ def quantize(dd: DiscreteDesign) -> QuantizedDesign:
               ch.pid.ki_ts_A_per_m * to_counts, ch.pid.integrator_limit_A / c.dac_A_per_lsb)
              for ch in dd.channels]
     bands = _schedule_bands(dd, gains)
-    kc_top = max([abs(b[6]) * b[3] for b in bands] + [0.0])    # largest |kc|, counts per LSB
-    big = max(max(abs(g[0]), abs(g[1]) + 2.0 * kc_top) for g in gains)
+    kc_top = max([abs(b.kc_cpe) * b.hi for b in bands] + [0.0])     # largest |kc|, |kcp|,
+    kcp_top = max([abs(b.kcp_cpe) * b.hi for b in bands] + [0.0])   # counts per LSB
+    big = max(max(abs(g[0]) + 2.0 * kcp_top, abs(g[1]) + 2.0 * kc_top) for g in gains)
     ilim_max = max(g[3] for g in gains)
-    # |u| <= |kd w| + 2|kc w| + |kp e| + |I 2**(F-FI)| + 2**(F-1)
+    # |u| <= |kd w| + 2|kc w| + |kp e| + 2|kcp e| + |I 2**(F-FI)| + 2**(F-1)
     #      <= 2**62 + 2**61 + 2**60 + 2**59 < 2**63 (module doc)
     F = min(PID_FRAC_MAX, math.floor(math.log2(PD_GAIN_LIMIT / big)) if big > 0 else PID_FRAC_MAX,
             math.floor(math.log2(ILIM_LIMIT / ilim_max)))
@@ -450,15 +475,9 @@ def quantize(dd: DiscreteDesign) -> QuantizedDesign:
         F -= 1
     if F < 32:
         pd_only = max(max(abs(g[0]), abs(g[1])) for g in gains)
-        if kc_top > 0 and pd_only * 2.0 ** 32 <= PD_GAIN_LIMIT and \
+        if (kc_top > 0 or kcp_top > 0) and pd_only * 2.0 ** 32 <= PD_GAIN_LIMIT and \
                 ilim_max * 2.0 ** 32 <= ILIM_LIMIT:
-            worst = max(bands, key=lambda b: abs(b[6]) * b[3])
-            raise InputError(f"schedule.cross_fraction = {worst[0].cross_fraction:g} (band "
-                             f"{worst[0].index}): the cross gain kc = {kc_top:.4g} DAC counts per "
-                             f"data LSB at {worst[3]} rpm, with kd + 2 kc, leaves fewer than 32 "
-                             f"fraction bits in the 64-bit PID frame: not representable; allowed: "
-                             f"kc below {(PD_GAIN_LIMIT / 2.0 ** 32 - pd_only) / 2:.3g} counts "
-                             f"per LSB")
+            raise _cross_too_large(bands, gains)
         raise InputError(f"PID gains (largest {big:.4g} DAC counts per data LSB) or "
                          f"controller.integrator_limit_A leave {F} < 32 fraction bits in the "
                          f"64-bit PID frame (the output is the accumulator's high word): not "
@@ -491,16 +510,17 @@ def quantize(dd: DiscreteDesign) -> QuantizedDesign:
             if abs(p.kp_int) > PD_GAIN_LIMIT or abs(p.ki_int) > GAIN_LIMIT:
                 raise InputError(f"channel {ch.name}: a PID gain overflows its limit (kp, kd "
                                  f"int32, ki below 2^30)")
-        kc_shift, qbands = _quantize_schedule(bands, F)
+        kc_shift, kcp_shift, qbands = _quantize_schedule(bands, F)
         kc_max = max(abs(rround(b.kc_slope_int * b.speed_max_rpm_int, kc_shift)) for b in qbands)
-        if all(abs(p.kd_int) + 2 * kc_max <= PD_GAIN_LIMIT for p in pids):
+        kcp_max = max(abs(rround(b.kcp_slope_int * b.speed_max_rpm_int, kcp_shift))
+                      for b in qbands)
+        if all(abs(p.kd_int) + 2 * kc_max <= PD_GAIN_LIMIT and
+               abs(p.kp_int) + 2 * kcp_max <= PD_GAIN_LIMIT for p in pids):
             break
         F -= 1
         FI = min(FI, F + 32)
         if F < 32:
-            raise InputError(f"schedule.cross_fraction: the cross gain kc = {kc_top:.4g} DAC "
-                             f"counts per data LSB at its band's top leaves fewer than 32 "
-                             f"fraction bits in the PID frame: not representable")
+            raise _cross_too_large(bands, gains)
 
     reports = []
     for q, l1 in zip(table, l1s):
@@ -516,14 +536,27 @@ def quantize(dd: DiscreteDesign) -> QuantizedDesign:
         dac_max=dac_max, input_shift=s_shift, n_sections=nsec, notch_frac_bits=f,
         dfilt_frac_bits=fw, pid_frac_bits=F, int_frac_bits=FI,
         default_index=dd.default_index, notch_table=tuple(table), pid=tuple(pids),
-        report=tuple(reports), schedule=qbands, kc_shift=kc_shift,
+        report=tuple(reports), schedule=qbands, kc_shift=kc_shift, kcp_shift=kcp_shift,
         speed_max_rpm=qbands[-1].speed_max_rpm_int)
 
 
-def _schedule_bands(dd: DiscreteDesign, gains) -> list[tuple]:
-    """Per band: (band, notch index, whole-rpm min, max, kc A per m/s per rpm, ratio per rpm,
-    kc counts per data LSB per rpm). A design without a schedule has one band, 0 .. the
-    config's top, with the default entry and no cross feedback."""
+@dataclass(frozen=True)
+class _BandGains:
+    """A band before the slopes are quantized: its whole-rpm range [lo, hi] and its cross gains
+    per rpm, physical (A per m/s, A per m) and in the PID frame's unit (counts per data LSB)."""
+    band: DiscreteBand
+    lo: int
+    hi: int
+    kc_si: float
+    kcp_si: float
+    kc_cpe: float
+    kcp_cpe: float
+
+
+def _schedule_bands(dd: DiscreteDesign, gains) -> list[_BandGains]:
+    """The schedule's bands with their whole-rpm ranges and cross gains per rpm. A design
+    without a schedule has one band, 0 .. the config's top, with the default entry and no cross
+    feedback."""
     cfg = dd.config
     top = math.floor(cfg.schedule.top_rpm + 1e-9)
     sched = dd.schedule or (DiscreteBand(0, 0.0, float(cfg.schedule.top_rpm), dd.default_index,
@@ -536,36 +569,66 @@ def _schedule_bands(dd: DiscreteDesign, gains) -> list[tuple]:
     if lo[0] != 0 or top > INT32_MAX:
         raise InputError(f"schedule.band_edges_rpm: the firmware's schedule runs from 0 to at "
                          f"most {INT32_MAX} whole rpm (got {lo[0]} .. {top})")
-    kd_cpe = gains[0][1]
+    kp_cpe, kd_cpe = gains[0][0], gains[0][1]
     out = []
     for b, a, z in zip(sched, lo, hi):
         if z < a:
             raise InputError(f"schedule.band_edges_rpm: band {b.index} ({b.speed_min_rpm:g} .. "
                              f"{b.speed_max_rpm:g} rpm) holds no whole rpm; the firmware selects "
                              f"bands by whole rpm (allowed: bands at least 1 rpm wide)")
-        ratio = dd.cross_ratio(1.0, b) if b.cross_fraction else 0.0
-        out.append((b, b.notch_index, a, z, cross_gain_A_per_m_s(cfg, b.cross_fraction, 1.0),
-                    ratio, ratio * kd_cpe))
-    if any(v[6] for v in out):
-        # the cross term is kc * w of the *other* channels: one kc serves all four only if their
-        # derivative parts (kd and filter pole) are the same
-        if len({(g[1], ch.pid.d_a1) for g, ch in zip(gains, dd.channels)}) != 1:
-            raise InputError("schedule.cross_fraction: cross feedback needs the same derivative "
-                             "gain and filter in every channel (one kc per band)")
+        rd, rp = dd.cross_ratios(1.0, b)
+        kc_si, kcp_si = cross_gains(cfg, b.cross_fraction, b.cross_stiffness_per_s, 1.0)
+        out.append(_BandGains(b, a, z, kc_si, kcp_si, rd * kd_cpe, rp * kp_cpe))
+    if any(v.kc_cpe or v.kcp_cpe for v in out):
+        # the cross terms are kc w and kcp e of the *other* channels: one pair of gains serves
+        # all four only if their P and D parts (kp, kd and the filter pole) are the same
+        if len({(g[0], g[1], ch.pid.d_a1) for g, ch in zip(gains, dd.channels)}) != 1:
+            raise InputError("schedule.cross_fraction: cross feedback needs the same PID gains "
+                             "and derivative filter in every channel (one kc, kcp per band)")
     return out
 
 
-def _quantize_schedule(bands, F: int) -> tuple[int, tuple[QBand, ...]]:
-    """kc_shift (the largest <= KC_SHIFT_MAX that keeps every slope an int32) and the bands."""
-    slope_max = max(abs(v[6]) for v in bands)
+def _cross_too_large(bands: list[_BandGains], gains) -> InputError:
+    """The error for a cross gain that leaves fewer than 32 bits in the PID frame."""
+    kp, kd = max(abs(g[0]) for g in gains), max(abs(g[1]) for g in gains)
+    rate = max(bands, key=lambda b: abs(b.kc_cpe) * b.hi)
+    angle = max(bands, key=lambda b: abs(b.kcp_cpe) * b.hi)
+    room = PD_GAIN_LIMIT / 2.0 ** 32
+    if (kd + 2 * abs(rate.kc_cpe) * rate.hi) / room >= (kp + 2 * abs(angle.kcp_cpe) * angle.hi) / room:
+        return InputError(f"schedule.cross_fraction = {rate.band.cross_fraction:g} (band "
+                          f"{rate.band.index}): the cross gain kc = "
+                          f"{abs(rate.kc_cpe) * rate.hi:.4g} DAC counts per data LSB at {rate.hi} "
+                          f"rpm, with kd + 2 kc, leaves fewer than 32 fraction bits in the 64-bit "
+                          f"PID frame: not representable; allowed: kc below "
+                          f"{(room - kd) / 2:.3g} counts per LSB")
+    return InputError(f"schedule.cross_stiffness_per_s = {angle.band.cross_stiffness_per_s:g} "
+                      f"(band {angle.band.index}): the cross gain kcp = "
+                      f"{abs(angle.kcp_cpe) * angle.hi:.4g} DAC counts per data LSB at {angle.hi} "
+                      f"rpm, with kp + 2 kcp, leaves fewer than 32 fraction bits in the 64-bit PID "
+                      f"frame: not representable; allowed: kcp below {(room - kp) / 2:.3g} "
+                      f"counts per LSB")
+
+
+def _slope_shift(slopes: list[float], F: int, key: str) -> int:
+    """The largest shift <= KC_SHIFT_MAX that keeps every slope an int32 in frame 2**(F + S)."""
+    slope_max = max(abs(v) for v in slopes)
     S = KC_SHIFT_MAX
     while S > 1 and abs(quantize_coefficient(slope_max, F + S)) > INT32_MAX:
         S -= 1
     if abs(quantize_coefficient(slope_max, F + S)) > INT32_MAX:
-        raise InputError(f"schedule.cross_fraction: a cross-gain slope of {slope_max:.4g} DAC "
-                         f"counts per data LSB per rpm does not fit the firmware's int32 slope")
-    qb = tuple(QBand(b.index, float(b.speed_min_rpm), float(b.speed_max_rpm), lo, hi, idx,
-                     float(b.fc1_hz), float(b.cross_fraction), float(kc_si), float(kc_cpe),
-                     quantize_coefficient(kc_cpe, F + S))
-               for b, idx, lo, hi, kc_si, _ratio, kc_cpe in bands)
-    return S, qb
+        raise InputError(f"schedule.{key}: a cross-gain slope of {slope_max:.4g} DAC counts per "
+                         f"data LSB per rpm does not fit the firmware's int32 slope")
+    return S
+
+
+def _quantize_schedule(bands: list[_BandGains], F: int) -> tuple[int, int, tuple[QBand, ...]]:
+    """kc_shift, kcp_shift and the quantized bands."""
+    S = _slope_shift([b.kc_cpe for b in bands], F, "cross_fraction")
+    Sp = _slope_shift([b.kcp_cpe for b in bands], F, "cross_stiffness_per_s")
+    qb = tuple(QBand(g.band.index, float(g.band.speed_min_rpm), float(g.band.speed_max_rpm),
+                     g.lo, g.hi, g.band.notch_index, float(g.band.fc1_hz),
+                     float(g.band.cross_fraction), float(g.band.cross_stiffness_per_s),
+                     float(g.kc_si), float(g.kcp_si), float(g.kc_cpe), float(g.kcp_cpe),
+                     quantize_coefficient(g.kc_cpe, F + S), quantize_coefficient(g.kcp_cpe, F + Sp))
+               for g in bands)
+    return S, Sp, qb

@@ -73,10 +73,14 @@ def _context(qd: QuantizedDesign) -> dict:
             "channels": list(qd.channels), "node_bits": str(NODE_BITS),
             "schedule_len": str(len(qd.schedule)), "speed_max_rpm": str(qd.speed_max_rpm),
             "kc_shift": str(qd.kc_shift), "kc_frac_bits": str(qd.pid_frac_bits + qd.kc_shift),
+            "kcp_shift": str(qd.kcp_shift),
+            "kcp_frac_bits": str(qd.pid_frac_bits + qd.kcp_shift),
             "bands": [{"index": b.index, "speed_min": str(b.speed_min_rpm_int),
                        "notch_index": str(b.notch_index), "kc_slope": str(b.kc_slope_int),
+                       "kcp_slope": str(b.kcp_slope_int),
                        "edges": f"{b.speed_min_rpm:g} .. {b.speed_max_rpm:g}",
-                       "fc1_hz": f"{b.fc1_hz:g}", "cross_fraction": f"{b.cross_fraction:g}"}
+                       "fc1_hz": f"{b.fc1_hz:g}", "cross_fraction": f"{b.cross_fraction:g}",
+                       "cross_stiffness": f"{b.cross_stiffness_per_s:g}"}
                       for b in qd.schedule]}
 
 
@@ -94,7 +98,9 @@ def _coefficients_csv(qd: QuantizedDesign) -> str:
 
 SCHEDULE_COLUMNS = ("band", "speed_min_rpm", "speed_max_rpm", "notch_index", "fc1_hz",
                     "speed_min_rpm_int", "speed_max_rpm_int", "cross_fraction",
-                    "kc_A_per_m_s_per_rpm", "kc_slope_int", "kc_shift", "kc_frac_bits")
+                    "cross_stiffness_per_s", "kc_A_per_m_s_per_rpm", "kcp_A_per_m_per_rpm",
+                    "kc_slope_int", "kc_shift", "kc_frac_bits", "kcp_slope_int", "kcp_shift",
+                    "kcp_frac_bits")
 
 
 def _schedule_csv(qd: QuantizedDesign) -> str:

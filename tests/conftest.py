@@ -63,10 +63,12 @@ def firmware_factory(tmp_path_factory):
 
 # A speed schedule pinned by hand (the synthesis is not needed to test the firmware): five bands,
 # one edge off the whole rpm, each band its own notch entry, cross fractions up to the config's
-# largest (2: the PID frame loses bits to kc).
+# largest (2: the PID frame loses bits to kc) and cross stiffnesses up to well beyond what damps
+# the precession (40/s: kcp = 0.46 kp at the top).
 SCHEDULE_OVERRIDES = {"band_edges_rpm": [0.0, 3000.0, 9000.0, 15000.5, 21000.0, 28800.0],
                       "fc1_offset_hz": [0.0, -5.0, -10.0, -15.0, -20.0],
-                      "cross_fraction": [0.0, 0.3, 0.6, 1.0, 2.0]}
+                      "cross_fraction": [0.0, 0.3, 0.6, 1.0, 2.0],
+                      "cross_stiffness_per_s": [0.0, 3.0, 6.0, 12.0, 40.0]}
 
 
 def scheduled_config() -> Config:

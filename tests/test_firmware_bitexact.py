@@ -175,8 +175,10 @@ def test_set_speed_selects_band_and_gain_at_next_step(scheduled_build):
             want = qd.schedule[k]
             assert c.band == k and c.speed_rpm == s
             kc = (want.kc_slope_int * s + (1 << (qd.kc_shift - 1))) >> qd.kc_shift
+            kcp = (want.kcp_slope_int * s + (1 << (qd.kcp_shift - 1))) >> qd.kcp_shift
             c.step([0, 0, 0, 0])
             assert c.active_index == want.notch_index and c.cross_gain == kc
+            assert c.cross_gain_angle == kcp
     assert qd.schedule[3].speed_min_rpm_int == 15001        # the edge at 15000.5 rpm
     # pending until the step
     assert c.set_speed(top) == 0
@@ -205,9 +207,10 @@ def test_set_speed_selects_band_and_gain_at_next_step(scheduled_build):
 
 
 def test_cross_gain_integers_against_the_design(scheduled_build, scheduled_cfg):
-    """kc of the firmware (C, at every band's ends and 2000 random speeds) equals the Python
-    mirror, and kc / 2^F equals the design's kc/kd ratio times kd in the PID frame to the
-    rounding of the slope and of kc (|error| <= 1/2 + speed / 2^(kc_shift + 1) LSB)."""
+    """kc and kcp of the firmware (C, at every band's ends and 2000 random speeds) equal the
+    Python mirror, and kc / 2^F, kcp / 2^F equal the design's kc/kd and kcp/kp ratios times kd
+    and kp in the PID frame to the rounding of the slope and of the gain (|error| <= 1/2 +
+    speed / 2^(shift + 1) LSB)."""
     from codegen.design import design_controller
     from codegen.discretize import discretize
     qd = scheduled_build.qd
@@ -218,18 +221,24 @@ def test_cross_gain_integers_against_the_design(scheduled_build, scheduled_cfg):
     speeds = [v for b in qd.schedule for v in (b.speed_min_rpm_int, b.speed_max_rpm_int)]
     speeds += [int(v) for v in rng.integers(0, qd.speed_max_rpm + 1, 2000)]
     F = qd.pid_frac_bits
-    kd_cpe = qd.pid[0].kd_cpe
-    worst = 0.0
+    kp_cpe, kd_cpe = qd.pid[0].kp_cpe, qd.pid[0].kd_cpe
+    worst = [0.0, 0.0]
     for s in speeds:
         assert c.set_speed(s) == 0 == py.set_speed(s)
         c.step([0, 0, 0, 0])
         py.step([0, 0, 0, 0])
-        assert c.cross_gain == py.kc == qd.kc_int(qd.band_of(s), s)
-        want = dd.cross_ratio(float(s)) * kd_cpe * 2.0 ** F
-        err = abs(c.cross_gain - want)
-        assert err <= 0.5 + s / 2.0 ** (qd.kc_shift + 1) + 1e-6 * abs(want)
-        worst = max(worst, err)
-    assert 0.0 < worst
+        k = qd.band_of(s)
+        assert c.cross_gain == py.kc == qd.kc_int(k, s)
+        assert c.cross_gain_angle == py.kcp == qd.kcp_int(k, s)
+        rd, rp = dd.cross_ratios(float(s))
+        for i, (got, want, shift) in enumerate(((c.cross_gain, rd * kd_cpe * 2.0 ** F,
+                                                 qd.kc_shift),
+                                                (c.cross_gain_angle, rp * kp_cpe * 2.0 ** F,
+                                                 qd.kcp_shift))):
+            err = abs(got - want)
+            assert err <= 0.5 + s / 2.0 ** (shift + 1) + 1e-6 * abs(want)
+            worst[i] = max(worst[i], err)
+    assert min(worst) > 0.0
 
 
 @pytest.mark.parametrize("dfilt_hz,integral_hz", [(500.0, 0.0), (250.0, 5.0)])

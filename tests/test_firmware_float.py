@@ -87,12 +87,12 @@ def test_snr_with_cross_feedback_against_float_design(scheduled_cfg, speed_rpm):
     each channel driven by its own multisine scaled so that the float output peaks at half the
     DAC range, on the PID sum before its final rounding, cross terms included.
 
-    The error is the nodes' rounding and nothing else: the derivative nodes w are rounded to 1
-    LSB (variance 1/12 each), and u_j sees kd w_j + kc (w_p - w_q), so w alone predicts an
-    error power (kd^2 + 2 kc^2) / 12; the rounding of the notch output e, which w
-    differentiates, adds about as much again (measured 1.94 to 2.04 times the prediction at
-    every speed): gated at 2.5 times. A wrong gain, sign or band would be orders of magnitude
-    above. Where kc <= 2 kd (cross fractions up to 0.6 here) the SNR also meets CMSIS's 115 dB;
+    The error is the nodes' rounding and nothing else: the derivative nodes w and the notch
+    outputs e are rounded to 1 LSB (variance 1/12 each), and u_j sees kd w_j + kc (w_p - w_q) +
+    kp e_j + kcp (e_p - e_q), which predicts an error power (kd^2 + 2 kc^2 + kp^2 + 2 kcp^2) /
+    12 from the nodes' own rounding; the rounding of e, which w differentiates, adds about as
+    much again through kd and kc (measured 1.94 to 2.04 times the prediction at every speed):
+    gated at 2.5 times. A wrong gain, sign or band would be orders of magnitude above. Where kc <= 2 kd (cross fractions up to 0.6 here) the SNR also meets CMSIS's 115 dB;
     with full compensation and more (kc up to 8.1 kd at the top with cross_fraction 2) the
     output is mostly the cross term of an input 8x smaller at the same output level, and the
     same rounding gives 113 to 120 dB (still 15 dB below the 16-bit DAC's own quantization)."""
@@ -125,7 +125,9 @@ def test_snr_with_cross_feedback_against_float_design(scheduled_cfg, speed_rpm):
     assert (band.cross_fraction == 0) == np.allclose(ss.D[2:, :2], 0.0)
     frame = 2.0 ** qd.pid_frac_bits
     kd, kc = qd.pid[0].kd_int / frame, m.kc / frame
-    predicted = (kd ** 2 + 2 * kc ** 2) / 12.0
+    kp, kcp = qd.pid[0].kp_int / frame, m.kcp / frame
+    predicted = (kd ** 2 + 2 * kc ** 2 + kp ** 2 + 2 * kcp ** 2) / 12.0
+    assert (m.kcp < 0) == (band.cross_stiffness_per_s > 0)
     for j in range(4):
         err = np.mean((u[:, j] - uf[:, j]) ** 2)
         assert err <= 2.5 * predicted

@@ -67,15 +67,16 @@ def test_coefficients_json_matches_interface(firmware_build):
 
 
 BAND_KEYS = ["speed_min_rpm", "speed_max_rpm", "notch_index", "fc1_hz", "speed_min_rpm_int",
-             "speed_max_rpm_int", "cross_fraction", "kc_A_per_m_s_per_rpm", "kc_slope_int",
-             "kc_shift", "kc_frac_bits"]
+             "speed_max_rpm_int", "cross_fraction", "cross_stiffness_per_s",
+             "kc_A_per_m_s_per_rpm", "kcp_A_per_m_per_rpm", "kc_slope_int", "kc_shift",
+             "kc_frac_bits", "kcp_slope_int", "kcp_shift", "kcp_frac_bits"]
 
 
 def test_schedule_in_json_csv_and_c_table(scheduled_build, scheduled_cfg):
     """coefficients.json's "schedule": one band per config band, its edges, its table entry,
-    the whole rpm the firmware selects it for, the cross fraction, the designed cross gain per
-    rpm and the firmware's slope; schedule.csv holds the same; the C table the same integers."""
-    from codegen.design import cross_gain_A_per_m_s
+    the whole rpm the firmware selects it for, the cross shares, the designed cross gains per
+    rpm and the firmware's slopes; schedule.csv holds the same; the C table the same integers."""
+    from codegen.design import cross_gains
     gen, qd = scheduled_build.generated_dir, scheduled_build.qd
     d = json.loads((gen / "coefficients.json").read_text())
     sc = scheduled_cfg.schedule
@@ -87,13 +88,19 @@ def test_schedule_in_json_csv_and_c_table(scheduled_build, scheduled_cfg):
         assert (b["speed_min_rpm"], b["speed_max_rpm"]) == sc.band_edges_rpm[k:k + 2]
         assert grid[b["notch_index"]] == b["fc1_hz"] == 1095.0 + sc.fc1_offset_hz[k]
         assert b["cross_fraction"] == sc.cross_fraction[k]
-        assert b["kc_A_per_m_s_per_rpm"] == pytest.approx(
-            cross_gain_A_per_m_s(scheduled_cfg, sc.cross_fraction[k], 1000.0) / 1000.0, rel=1e-12)
-        assert b["kc_frac_bits"] == qd.pid_frac_bits + b["kc_shift"]
-        assert abs(b["kc_slope_int"]) < 2 ** 31
-        # the firmware's slope is the design's gain in the PID frame
-        kc_cpe = b["kc_slope_int"] / 2.0 ** b["kc_frac_bits"]
-        assert kc_cpe == pytest.approx(qd.schedule[k].kc_cpe_per_rpm, rel=1e-8, abs=1e-30)
+        assert b["cross_stiffness_per_s"] == sc.cross_stiffness_per_s[k]
+        kc, kcp = cross_gains(scheduled_cfg, sc.cross_fraction[k], sc.cross_stiffness_per_s[k],
+                              1000.0)
+        assert b["kc_A_per_m_s_per_rpm"] == pytest.approx(kc / 1000.0, rel=1e-12)
+        assert b["kcp_A_per_m_per_rpm"] == pytest.approx(kcp / 1000.0, rel=1e-12)
+        assert (kcp < 0) == (k > 0)                          # a positive stiffness: kcp < 0
+        for part in ("kc", "kcp"):
+            assert b[f"{part}_frac_bits"] == qd.pid_frac_bits + b[f"{part}_shift"]
+            assert abs(b[f"{part}_slope_int"]) < 2 ** 31
+            # the firmware's slope is the design's gain in the PID frame
+            cpe = b[f"{part}_slope_int"] / 2.0 ** b[f"{part}_frac_bits"]
+            want = getattr(qd.schedule[k], f"{part}_cpe_per_rpm")
+            assert cpe == pytest.approx(want, rel=1e-8, abs=1e-30)
         lo = math.ceil(b["speed_min_rpm"])
         assert b["speed_min_rpm_int"] == lo
         assert b["speed_max_rpm_int"] == (bands[k + 1]["speed_min_rpm_int"] - 1
@@ -106,9 +113,11 @@ def test_schedule_in_json_csv_and_c_table(scheduled_build, scheduled_cfg):
     c = (gen / "amb_tables.c").read_text()
     h = (gen / "amb_config.h").read_text()
     for b in bands:
-        assert f"{{ {b['speed_min_rpm_int']}, {b['notch_index']}u, {b['kc_slope_int']} }}" in c
+        assert (f"{{ {b['speed_min_rpm_int']}, {b['notch_index']}u, {b['kc_slope_int']}, "
+                f"{b['kcp_slope_int']} }}") in c
     assert "#define AMB_SCHEDULE_LEN 5\n" in h and "#define AMB_SPEED_MAX_RPM 28800\n" in h
     assert f"#define AMB_KC_SHIFT {bands[0]['kc_shift']}\n" in h
+    assert f"#define AMB_KCP_SHIFT {bands[0]['kcp_shift']}\n" in h
 
 
 def test_csv_equals_json_and_design_json(firmware_build):
@@ -201,6 +210,7 @@ PRECONDITIONS = [
     ("AMB_SPEED_MAX_RPM", "2147483648", "AMB_SPEED_MAX_RPM"),
     ("AMB_KC_SHIFT", "0", "AMB_KC_SHIFT"),
     ("AMB_KC_SHIFT", "63", "AMB_KC_SHIFT"),
+    ("AMB_KCP_SHIFT", "0", "AMB_KCP_SHIFT"),
 ]
 
 

@@ -215,24 +215,29 @@ def test_high_word_saturation():
                 assert y - lo < 2 ** (32 - f)
 
 
-def test_pid_frame_holds_the_cross_gain(scheduled_cfg):
-    """With cross feedback, |kd| + 2 |kc| <= 2^31 - 1 for the largest kc any speed gives (at
-    each band's top whole rpm), kc's slope fits an int32 with the largest shift, and F is the
-    largest frame for which that holds (one more bit breaks kp or kd + 2 kc)."""
+def test_pid_frame_holds_the_cross_gains(scheduled_cfg):
+    """With cross feedback, |kd| + 2 |kc| <= 2^31 - 1 and |kp| + 2 |kcp| <= 2^31 - 1 for the
+    largest gains any speed gives (at each band's top whole rpm), each slope fits an int32 with
+    the largest shift, and F is the largest frame for which that holds (one more bit breaks
+    kp + 2 kcp or kd + 2 kc)."""
     dd = discretize(design_controller(scheduled_cfg))
     qd = quantize(dd)
-    F, S = qd.pid_frac_bits, qd.kc_shift
+    F = qd.pid_frac_bits
     kd = max(abs(p.kd_int) for p in qd.pid)
+    kp = max(abs(p.kp_int) for p in qd.pid)
     kc_max = max(abs(qd.kc_int(b.index, b.speed_max_rpm_int)) for b in qd.schedule)
-    assert kd + 2 * kc_max <= 2 ** 31 - 1
-    assert kc_max > 2 ** 29                                  # the cross gain uses the frame
-    slopes = [b.kc_slope_int for b in qd.schedule]
-    assert max(abs(v) for v in slopes) <= 2 ** 31 - 1
-    assert max(abs(quantize_coefficient(b.kc_cpe_per_rpm, F + S + 1)) for b in qd.schedule) \
-        > 2 ** 31 - 1                                        # the shift is the largest
+    kcp_max = max(abs(qd.kcp_int(b.index, b.speed_max_rpm_int)) for b in qd.schedule)
+    assert kd + 2 * kc_max <= 2 ** 31 - 1 and kp + 2 * kcp_max <= 2 ** 31 - 1
+    assert kc_max > 2 ** 29 and kcp_max > kp / 4              # the cross gains use the frame
+    for part, S in (("kc", qd.kc_shift), ("kcp", qd.kcp_shift)):
+        slopes = [getattr(b, f"{part}_slope_int") for b in qd.schedule]
+        assert max(abs(v) for v in slopes) <= 2 ** 31 - 1
+        assert max(abs(quantize_coefficient(getattr(b, f"{part}_cpe_per_rpm"), F + S + 1))
+                   for b in qd.schedule) > 2 ** 31 - 1       # the shift is the largest
     p = qd.pid[0]
     kc1 = max(abs(b.kc_cpe_per_rpm) * b.speed_max_rpm_int for b in qd.schedule)
-    assert max(abs(p.kp_cpe), abs(p.kd_cpe) + 2 * kc1) * 2.0 ** (F + 1) > 2 ** 31 - 1
+    kcp1 = max(abs(b.kcp_cpe_per_rpm) * b.speed_max_rpm_int for b in qd.schedule)
+    assert max(abs(p.kp_cpe) + 2 * kcp1, abs(p.kd_cpe) + 2 * kc1) * 2.0 ** (F + 1) > 2 ** 31 - 1
     # without cross feedback the frame is the default's (the cross costs bits only if used)
     assert quantize(discretize(design_controller(default_config()))).pid_frac_bits == 40 > F
 
@@ -244,8 +249,15 @@ def test_refuses_unrepresentable_schedules(scheduled_cfg):
     with pytest.raises(InputError, match=r"schedule.cross_fraction = 5000 \(band 4\).*at 28800 "
                                          r"rpm.*fewer than 32 fraction bits"):
         quantize(big)
+    stiff = dataclasses.replace(dd, schedule=tuple(
+        dataclasses.replace(b, cross_stiffness_per_s=1e8) if b.index == 3 else b
+        for b in dd.schedule))
+    with pytest.raises(InputError, match=r"schedule.cross_stiffness_per_s = 1e\+08 \(band 3\)"
+                                         r".*at 20999 rpm.*kp \+ 2 kcp.*fewer than 32"):
+        quantize(stiff)
     thin = default_config().replace(schedule={"band_edges_rpm": [0.0, 100.2, 100.7, 28800.0],
                                               "fc1_offset_hz": [0.0, 0.0, 0.0],
-                                              "cross_fraction": [0.0, 0.0, 0.0]})
+                                              "cross_fraction": [0.0, 0.0, 0.0],
+                                              "cross_stiffness_per_s": [0.0, 0.0, 0.0]})
     with pytest.raises(InputError, match=r"band 1 \(100.2 .. 100.7 rpm\) holds no whole rpm"):
         quantize(discretize(design_controller(thin)))

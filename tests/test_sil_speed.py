@@ -54,7 +54,7 @@ def test_sil_speed_reaches_the_firmware_bit_exact(loop, qd):
     # the cross feedback matters: the same ADC codes without it give other DAC codes
     plain = FixedPointController(qd)
     assert plain.set_speed(20000) == 0
-    plain.kc_pending = 0
+    plain.kc_pending = plain.kcp_pending = 0
     assert not np.array_equal(plain.run(b.adc), b.dac)
 
 

@@ -25,11 +25,12 @@ typedef struct {
 void amb_channel_reset(amb_channel_t *ch);
 
 /* A channel's step in two halves (composed in amb_ctrl.c, every channel's front before any
- * output: the cross feedback needs the other plane's derivative nodes of the same sample):
+ * output: the cross feedback needs the other plane's notch outputs and derivative nodes of the
+ * same sample):
  *   front:  x = amb_channel_input(adc); v = amb_channel_section(ch, &notch[k], k, v) for k = 0..;
  *           w = amb_channel_dnode(ch, pid_coef, v)   (the notch output e is kept as the last
  *           node's history z1[AMB_NOTCH_SECTIONS], w as the PID state w1);
- *   output: dac = amb_channel_output(ch, pid_coef, kca, wp, kcb, wq).
+ *   output: dac = amb_channel_output(ch, pid_coef, +-amb_channel_cross(p, q, kc, kcp)).
  * Feedback sign applied: a positive displacement gives a negative command. */
 AMB_INLINE int32_t amb_channel_input(int32_t adc)
 {
@@ -57,13 +58,23 @@ AMB_INLINE int32_t amb_channel_dnode(amb_channel_t *ch, const amb_pid_coef_t *pi
     return amb_pid_dnode(pid_coef, &ch->pid, e, e1, (unsigned)AMB_DFILT_FRAC_BITS);
 }
 
-/* The output from this sample's e and w (stored by the front) and the cross feedback. */
-AMB_INLINE int32_t amb_channel_output(amb_channel_t *ch, const amb_pid_coef_t *pid_coef,
-                                      int32_t kca, int32_t wp, int32_t kcb, int32_t wq)
+/* The cross term X of the plane of channels p, q (amb_pid_cross) from their states, with the
+ * gains kc, kcp in use. */
+AMB_INLINE int64_t amb_channel_cross(const amb_channel_t *p, const amb_channel_t *q, int32_t kc,
+                                     int32_t kcp)
 {
-    return -amb_pid_output(pid_coef, &ch->pid, ch->z1[AMB_NOTCH_SECTIONS], ch->pid.w1,
-                           kca, wp, kcb, wq, (unsigned)AMB_PID_FRAC_BITS,
-                           (unsigned)AMB_INT_FRAC_BITS, AMB_DAC_MAX);
+    return amb_pid_cross(kc, p->pid.w1, q->pid.w1, kcp, p->z1[AMB_NOTCH_SECTIONS],
+                         q->z1[AMB_NOTCH_SECTIONS]);
+}
+
+/* The output from this sample's e and w (stored by the front) and the cross feedback s X of
+ * the other plane (amb_ctrl.h, step 4: s = -1 for xa and yb, +1 for xb and ya). */
+AMB_INLINE int32_t amb_channel_output(amb_channel_t *ch, const amb_pid_coef_t *pid_coef,
+                                      int64_t cross)
+{
+    return -amb_pid_output(pid_coef, &ch->pid, ch->z1[AMB_NOTCH_SECTIONS], ch->pid.w1, cross,
+                           (unsigned)AMB_PID_FRAC_BITS, (unsigned)AMB_INT_FRAC_BITS,
+                           AMB_DAC_MAX);
 }
 
 #endif /* AMB_CHANNEL_H */

@@ -13,6 +13,8 @@ void amb_ctrl_init(amb_ctrl_t *c)
     c->pending = c->active;
     c->kc = 0;                 /* = rround(kc_slope * 0, AMB_KC_SHIFT): speed 0 */
     c->kc_pending = 0;
+    c->kcp = 0;
+    c->kcp_pending = 0;
     c->speed_rpm = 0;
     c->band = 0u;
 }
@@ -26,11 +28,27 @@ int amb_ctrl_set_notch(amb_ctrl_t *c, uint32_t index)
     return 0;
 }
 
+/* rround(slope * speed, shift) for a whole speed in 0..INT32_MAX: |slope * speed| < 2^62, no
+ * overflow. */
+static int64_t amb_speed_gain(int32_t slope, int32_t speed_rpm, unsigned shift)
+{
+    return amb_floor_shift(amb_half(shift) + (int64_t)slope * speed_rpm, shift);
+}
+
+/* |g| <= (INT32_MAX - |k|) / 2, i.e. |k| + 2 |g| < 2^31: the gain k with its cross gain g keeps
+ * the PID sum in int64 (amb_ctrl.h, step 4). */
+static int amb_gain_fits(int64_t g, int32_t k)
+{
+    const int64_t g_abs = (g < 0) ? -g : g;
+    return g_abs <= ((int64_t)INT32_MAX - (int64_t)amb_abs_u32(k)) / 2;
+}
+
 int amb_ctrl_set_speed(amb_ctrl_t *c, int32_t speed_rpm)
 {
     uint32_t k = (uint32_t)AMB_SCHEDULE_LEN - 1u;
     uint32_t j;
     int64_t kc;
+    int64_t kcp;
     if (speed_rpm < 0 || speed_rpm > (int32_t)AMB_SPEED_MAX_RPM) {
         return AMB_ERR_RANGE;
     }
@@ -40,18 +58,16 @@ int amb_ctrl_set_speed(amb_ctrl_t *c, int32_t speed_rpm)
     if (amb_schedule[k].notch_index >= (uint32_t)AMB_NOTCH_TABLE_LEN) {
         return AMB_ERR_RANGE;
     }
-    /* |kc_slope * speed| < 2^62: no overflow, then the contract's rounding */
-    kc = amb_floor_shift(amb_half((unsigned)AMB_KC_SHIFT)
-                         + (int64_t)amb_schedule[k].kc_slope * speed_rpm, (unsigned)AMB_KC_SHIFT);
+    kc = amb_speed_gain(amb_schedule[k].kc_slope, speed_rpm, (unsigned)AMB_KC_SHIFT);
+    kcp = amb_speed_gain(amb_schedule[k].kcp_slope, speed_rpm, (unsigned)AMB_KCP_SHIFT);
     for (j = 0u; j < (uint32_t)AMB_N_CHANNELS; ++j) {
-        /* |kd| + 2 |kc| < 2^31 keeps the PID sum in int64 (amb_ctrl.h, step 4) */
-        const int64_t kc_abs = (kc < 0) ? -kc : kc;
-        if (kc_abs > ((int64_t)INT32_MAX - (int64_t)amb_abs_u32(c->pid[j].kd)) / 2) {
+        if (!amb_gain_fits(kc, c->pid[j].kd) || !amb_gain_fits(kcp, c->pid[j].kp)) {
             return AMB_ERR_RANGE;
         }
     }
     c->pending = &amb_notch_table[amb_schedule[k].notch_index];
     c->kc_pending = (int32_t)kc;
+    c->kcp_pending = (int32_t)kcp;
     c->speed_rpm = speed_rpm;
     c->band = k;
     return 0;
@@ -87,11 +103,14 @@ void amb_ctrl_step(amb_ctrl_t *c, const int32_t adc[AMB_N_CHANNELS],
 {
     const amb_biquad_coef_t *notch;
     int32_t kc;
+    int32_t kcp;
     const amb_notch_entry_t *entry = c->pending;
     const amb_pid_coef_t *pid = c->pid;
     c->active = entry;                       /* sample boundary: adopt a requested entry */
-    kc = c->kc_pending;                      /* ... and cross gain */
+    kc = c->kc_pending;                      /* ... and the cross gains */
+    kcp = c->kcp_pending;
     c->kc = kc;
+    c->kcp = kcp;
 #if AMB_NOTCH_SECTIONS > 0
     notch = entry->sec;
 #else
@@ -104,14 +123,16 @@ void amb_ctrl_step(amb_ctrl_t *c, const int32_t adc[AMB_N_CHANNELS],
     amb_channel_front(&c->ch[1], notch, &pid[1], adc[1]);
     amb_channel_front(&c->ch[2], notch, &pid[2], adc[2]);
     amb_channel_front(&c->ch[3], notch, &pid[3], adc[3]);
-    /* ... then the outputs, each with the other plane's derivative nodes in antiphase (last
-     * channel first: the order the Cortex-M4 build measured fastest in) */
-    dac[3] = amb_channel_output(&c->ch[3], &pid[3], -kc, c->ch[0].pid.w1,
-                                kc, c->ch[1].pid.w1);
-    dac[2] = amb_channel_output(&c->ch[2], &pid[2], kc, c->ch[0].pid.w1,
-                                -kc, c->ch[1].pid.w1);
-    dac[1] = amb_channel_output(&c->ch[1], &pid[1], kc, c->ch[2].pid.w1,
-                                -kc, c->ch[3].pid.w1);
-    dac[0] = amb_channel_output(&c->ch[0], &pid[0], -kc, c->ch[2].pid.w1,
-                                kc, c->ch[3].pid.w1);
+    /* ... then each plane's cross term and the outputs, each with the other plane's in
+     * antiphase (last channel first: the order the Cortex-M4 build measured fastest in) */
+    {
+        const int64_t x_x = amb_channel_cross(&c->ch[0], &c->ch[1], kc, kcp);
+        dac[3] = amb_channel_output(&c->ch[3], &pid[3], -x_x);
+        dac[2] = amb_channel_output(&c->ch[2], &pid[2], x_x);
+    }
+    {
+        const int64_t x_y = amb_channel_cross(&c->ch[2], &c->ch[3], kc, kcp);
+        dac[1] = amb_channel_output(&c->ch[1], &pid[1], x_y);
+        dac[0] = amb_channel_output(&c->ch[0], &pid[0], -x_y);
+    }
 }

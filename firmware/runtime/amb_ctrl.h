@@ -10,7 +10,7 @@
  *   amb_ctrl_set_notch(&ctrl, index);      0 ok; AMB_ERR_RANGE: out of range, nothing changed
  *   amb_ctrl_set_speed(&ctrl, speed_rpm);  0 ok; AMB_ERR_RANGE (nothing changed) if speed_rpm < 0
  *                                          or > AMB_SPEED_MAX_RPM: selects the schedule's band
- *                                          (its notch entry and its cross gain at that speed)
+ *                                          (its notch entry and its cross gains at that speed)
  *
  * Fixed-point contract (the Python model codegen.fixedpoint is the bit-exact reference)
  * -------------------------------------------------------------------------------------
@@ -43,16 +43,19 @@
  *    Steps 1-3 run for every channel before any output (a block): the outputs need the other
  *    plane's w of the same sample.
  * 4. PID and gyroscopic cross feedback, per channel j, with p, q the other plane's channels
- *    (for xa, xb: ya, yb; for ya, yb: xa, xb) and kc the cross gain in use:
+ *    (for xa, xb: ya, yb; for ya, yb: xa, xb) and kc, kcp the cross gains in use (rate part on
+ *    the derivative nodes, angle part on the notch outputs):
  *        I'  = clamp(I + ki e, +-ilim_hi 2^32)      integrator, own int64 state, frame 2^FI
- *        u   = kp e + kd w + s_j kc (w_p - w_q) + floor(I' / 2^32) i_scale
- *              s_xa = s_yb = -1, s_xb = s_ya = +1     (the cross term: two SMLAL)
+ *        u   = kp e + kd w + s_j (kc (w_p - w_q) + kcp (e_p - e_q)) + floor(I' / 2^32) i_scale
+ *              s_xa = s_yb = -1, s_xb = s_ya = +1     (X = kc (w_p - w_q) + kcp (e_p - e_q):
+ *                                                   three SMLAL per plane, e_p - e_q an
+ *                                                   int32; its two outputs add -X and +X)
  *              i_scale = 2^(F + 32 - FI)            (int64, frame 2^F; the integrator enters
  *                                                   through its high word: one SMLAL)
  *        out = rround(u, F)                         DAC counts (F >= 32: a high-word shift)
  *    with F = AMB_PID_FRAC_BITS, FI = AMB_INT_FRAC_BITS in [F + 2, F + 32]. |u| < 2^63 for
- *    any input: |kp e| < 2^61, |kd w| + 2 |kc w| < 2^62 (|kd| + 2 |kc| < 2^31), the integrator
- *    term <= 2^60, the pre-load <= 2^59.
+ *    any input: |kp e| + 2 |kcp e| < 2^61 (|kp| + 2 |kcp| < 2^31), |kd w| + 2 |kc w| < 2^62
+ *    (|kd| + 2 |kc| < 2^31), the integrator term <= 2^60, the pre-load <= 2^59.
  *    The clamp, the anti-windup and the output saturation are tested on the common path
  *    with one unsigned range compare each; their work is on a rare branch.
  *    anti-windup: if |out| > AMB_DAC_MAX and I' moved further in that direction, I is held
@@ -62,24 +65,27 @@
  *
  * Layout of the step (the contract fixes the values, not the order): every channel's front
  * (steps 1-3) is computed, its node histories and w stored in its state, before any output;
- * the outputs then read e, w and the other plane's w back from the states. The rare paths
- * (integrator clamp, output saturation) correct the accumulator instead of recomputing it
- * (exact: the same integer sums).
+ * then each plane's cross term X from its two channels' e and w, and each output from its own
+ * e and w and the other plane's X. The rare paths (integrator clamp, output saturation)
+ * correct the accumulator by one SMLAL of a high-word difference (an int32: |ki e| < 2^60)
+ * instead of recomputing it (exact: the same integer sums).
  *
- * Speed schedule: amb_schedule[k] = {speed_min_rpm, notch_index, kc_slope}, band k holding the
- * whole speeds from speed_min_rpm (band 0: 0) up to the next band's minus one, the last band up
- * to AMB_SPEED_MAX_RPM. amb_ctrl_set_speed(s) selects the band of s and computes its cross gain
- *        kc = rround(kc_slope s, AMB_KC_SHIFT)       (int64 product < 2^62; kc in frame 2^F)
+ * Speed schedule: amb_schedule[k] = {speed_min_rpm, notch_index, kc_slope, kcp_slope}, band k
+ * holding the whole speeds from speed_min_rpm (band 0: 0) up to the next band's minus one, the
+ * last band up to AMB_SPEED_MAX_RPM. amb_ctrl_set_speed(s) selects the band of s and computes
+ * its cross gains
+ *        kc  = rround(kc_slope s, AMB_KC_SHIFT)      (int64 products < 2^62; frame 2^F)
+ *        kcp = rround(kcp_slope s, AMB_KCP_SHIFT)
  * (proportional to speed within a band), and requests the band's notch entry; a band whose
- * entry is not in the table, or whose kc would break |kd| + 2 |kc| < 2^31 for a channel's kd,
- * is refused like an out-of-range speed (a table codegen.quantize did not make); so |kc| <
- * 2^30 always and -kc is an int32.
+ * entry is not in the table, or whose gains would break |kd| + 2 |kc| < 2^31 or |kp| + 2 |kcp|
+ * < 2^31 for a channel, is refused like an out-of-range speed (a table codegen.quantize did not
+ * make); so |kc|, |kcp| < 2^30 always and -kc, -kcp are int32.
  * amb_ctrl_set_notch overrides the band's entry until the next amb_ctrl_set_speed; the cross
- * gain stays the speed's.
+ * gains stay the speed's.
  *
- * Switching: amb_ctrl_set_notch and amb_ctrl_set_speed write a pending entry (and gain);
+ * Switching: amb_ctrl_set_notch and amb_ctrl_set_speed write a pending entry (and gains);
  * amb_ctrl_step adopts them at its start (a sample boundary), so a whole step always uses one
- * entry and one gain. The DF1 node histories are kept across a switch: they are past samples
+ * entry and one pair of gains. The DF1 node histories are kept across a switch: they are past samples
  * of the cascade's signals, valid whichever coefficients follow, so the new filter continues
  * from the signal instead of restarting from zero (clearing would inject a step of the full
  * signal into the PID). Call set_notch, set_speed and step from the same context.
@@ -145,8 +151,8 @@
 #if AMB_SCHEDULE_LEN < 1 || AMB_SPEED_MAX_RPM < 0 || AMB_SPEED_MAX_RPM > INT32_MAX
 #error "AMB_SCHEDULE_LEN must be >= 1 and AMB_SPEED_MAX_RPM (the schedule's top) 0..INT32_MAX"
 #endif
-#if AMB_KC_SHIFT < 1 || AMB_KC_SHIFT > 62
-#error "AMB_KC_SHIFT must be 1..62 (kc = rround(kc_slope * speed, AMB_KC_SHIFT))"
+#if AMB_KC_SHIFT < 1 || AMB_KC_SHIFT > 62 || AMB_KCP_SHIFT < 1 || AMB_KCP_SHIFT > 62
+#error "AMB_KC_SHIFT and AMB_KCP_SHIFT must be 1..62 (kc = rround(kc_slope * speed, AMB_KC_SHIFT))"
 #endif
 
 #include "amb_biquad.h"
@@ -165,7 +171,9 @@ typedef struct {
 typedef struct {
     int32_t speed_min_rpm;     /* first whole rpm of the band (band 0: 0) */
     uint32_t notch_index;      /* its entry of amb_notch_table */
-    int32_t kc_slope;          /* cross gain per rpm, frame 2^(AMB_PID_FRAC_BITS + AMB_KC_SHIFT) */
+    int32_t kc_slope;          /* cross rate gain per rpm, frame 2^(AMB_PID_FRAC_BITS + AMB_KC_SHIFT) */
+    int32_t kcp_slope;         /* cross angle gain per rpm, frame 2^(AMB_PID_FRAC_BITS +
+                                  AMB_KCP_SHIFT) */
 } amb_band_t;
 
 /* Generated (amb_tables.c). */
@@ -179,8 +187,10 @@ typedef struct {
                                           instance points at its const coefficients) */
     const amb_notch_entry_t *active;   /* notch entry in use */
     const amb_notch_entry_t *pending;  /* requested entry, adopted at the start of the next step */
-    int32_t kc;          /* cross gain in use, frame 2^AMB_PID_FRAC_BITS */
-    int32_t kc_pending;  /* requested cross gain, adopted with it */
+    int32_t kc;          /* cross gains in use, frame 2^AMB_PID_FRAC_BITS: rate part */
+    int32_t kcp;         /* ... angle part */
+    int32_t kc_pending;  /* requested cross gains, adopted with the entry */
+    int32_t kcp_pending;
     int32_t speed_rpm;   /* speed of the last accepted amb_ctrl_set_speed (0 after init) */
     uint32_t band;       /* its band */
 } amb_ctrl_t;

@@ -70,8 +70,8 @@ AMB_INLINE int32_t amb_pid_dnode(const amb_pid_coef_t *p, amb_pid_state_t *s, in
 
 /* The rare path of amb_pid_output: |out| > umax. Anti-windup: if the integrator moved further
  * in the direction of the saturation it is held (the state keeps I) and out recomputed from u
- * with hi(I) in place of hi(I'): two SMLAL, u - hi(I') i_scale (= the sum without the
- * integrator, within the contract's bound) + hi(I) i_scale; else I' is stored. Returns out
+ * with hi(I) in place of hi(I'), u + (hi(I) - hi(I')) i_scale (the same sum as with I, within
+ * the contract's bound); else I' is stored. Returns out
  * saturated to +-umax. The state (still I) is read anew here, so that the common path need not
  * keep I. */
 static inline int32_t amb_pid_saturated(amb_pid_state_t *s, int64_t i_new, int32_t out,
@@ -83,8 +83,8 @@ static inline int32_t amb_pid_saturated(amb_pid_state_t *s, int64_t i_new, int32
     AMB_OPAQUE(i_scale);
     i_old = amb_integ(s);
     if (AMB_LIKELY((out > 0) ? (i_new > i_old) : (i_new < i_old))) {
-        u += (int64_t)(-amb_hi32(i_new)) * i_scale;   /* |hi(I')| <= ilim_hi <= 2^30 */
-        u += (int64_t)amb_hi32(i_old) * i_scale;
+        /* one SMLAL of hi(I) - hi(I'), an int32 (|I' - I| <= |ki e| < 2^60) */
+        u += (int64_t)(amb_hi32(i_old) - amb_hi32(i_new)) * i_scale;
         out = (int32_t)amb_floor_shift(u, fp);
     } else {
         amb_set_integ(s, i_new);
@@ -92,33 +92,41 @@ static inline int32_t amb_pid_saturated(amb_pid_state_t *s, int64_t i_new, int32
     return (out > umax) ? umax : ((out < -umax) ? -umax : out);
 }
 
+/* The other plane's cross term X = kc (w_p - w_q) + kcp (e_p - e_q) of two channels' derivative
+ * nodes w and notch outputs e (e_p - e_q is an int32: both are in the node range), |X| <
+ * 2^62 + 2^61 (|kc|, |kcp| < 2^30). */
+AMB_INLINE int64_t amb_pid_cross(int32_t kc, int32_t w_p, int32_t w_q, int32_t kcp, int32_t e_p,
+                                 int32_t e_q)
+{
+    return (int64_t)kc * w_p + (int64_t)(-kc) * w_q + (int64_t)kcp * (e_p - e_q);
+}
+
 /* The output of one sample: P on e, D on w (this sample's derivative node), the integrator, and
- * the cross feedback kca wp + kcb wq (the other plane's derivative nodes; kca = -kcb = +-kc),
- * all in one 64-bit accumulator in the PID frame 2^fp (fp >= 32). Returns the PID output in DAC
- * counts with the controller's positive sign, saturated to +-umax. The integrator frame fi
- * (fp + 2 <= fi <= fp + 32) enters through i_scale = 2^(fp + 32 - fi); |kd| + 2|kc| < 2^31
- * (all checked by codegen.quantize and amb_ctrl.h). The clamp and the saturation are tested
- * with one unsigned compare each; their work is on rare paths. */
+ * the cross feedback cross = +-X of the other plane (amb_pid_cross), all in one 64-bit
+ * accumulator in the PID frame 2^fp (fp >= 32). Returns
+ * the PID output in DAC counts with the controller's positive sign, saturated to +-umax. The
+ * integrator frame fi (fp + 2 <= fi <= fp + 32) enters through i_scale = 2^(fp + 32 - fi);
+ * |kd| + 2|kc| < 2^31 and |kp| + 2|kcp| < 2^31 (all checked by codegen.quantize and amb_ctrl.h).
+ * The clamp and the saturation are tested with one unsigned compare each; their work is on
+ * rare paths. */
 AMB_INLINE int32_t amb_pid_output(const amb_pid_coef_t *p, amb_pid_state_t *s, int32_t e,
-                                  int32_t w, int32_t kca, int32_t wp, int32_t kcb, int32_t wq,
-                                  unsigned fp, unsigned fi, int32_t umax)
+                                  int32_t w, int64_t cross, unsigned fp, unsigned fi,
+                                  int32_t umax)
 {
     int32_t i_scale = INT32_C(1) << (fp + 32u - fi);   /* the integrator's high word into the
                                                           PID frame: a multiplier (one SMLAL) */
-    int64_t u = amb_half(fp) + (int64_t)p->kp * e + (int64_t)p->kd * w
-                + (int64_t)kca * wp + (int64_t)kcb * wq;
+    int64_t u = cross + amb_half(fp) + (int64_t)p->kp * e + (int64_t)p->kd * w;
     int64_t i_new = amb_integ(s) + (int64_t)p->ki * e;
     const int32_t ihi = amb_hi32(i_new);
     int32_t out;
     AMB_OPAQUE(i_scale);
     u += (int64_t)ihi * i_scale;
     /* clamp to +-ilim_hi 2^32: in range iff the high word is in [-ilim_hi, ilim_hi); then u
-     * takes the clamped value's high word instead (two SMLAL: u - ihi i_scale is the sum without
-     * the integrator; -ihi cannot overflow: |I| <= 2^62 and |ki e| < 2^60, so |ihi| < 2^31) */
+     * takes the clamped value's high word instead: one SMLAL of lim - ihi, an int32 (|I| <=
+     * ilim <= 2^62 before the increment and |ki e| < 2^60, so |lim - ihi| <= 2^28 + 1) */
     if (AMB_UNLIKELY((uint32_t)ihi + (uint32_t)p->ilim_hi >= 2u * (uint32_t)p->ilim_hi)) {
         const int32_t lim = (ihi >= 0) ? p->ilim_hi : -p->ilim_hi;
-        u += (int64_t)(-ihi) * i_scale;
-        u += (int64_t)lim * i_scale;
+        u += (int64_t)(lim - ihi) * i_scale;
         i_new = (int64_t)lim * (INT64_C(1) << 32);
     }
     out = (int32_t)amb_floor_shift(u, fp);

@@ -41,7 +41,8 @@ class CompiledController:
             getattr(lib, name).argtypes = []
         for name, typ in (("amb_ctrl_active_index", ctypes.c_uint32),
                           ("amb_ctrl_speed", ctypes.c_int32), ("amb_ctrl_band", ctypes.c_uint32),
-                          ("amb_ctrl_cross_gain", ctypes.c_int32)):
+                          ("amb_ctrl_cross_gain", ctypes.c_int32),
+                          ("amb_ctrl_cross_gain_angle", ctypes.c_int32)):
             getattr(lib, name).restype = typ
             getattr(lib, name).argtypes = [ctypes.c_void_p]
         lib.amb_ctrl_schedule_len.restype = ctypes.c_uint32
@@ -131,8 +132,13 @@ class CompiledController:
 
     @property
     def cross_gain(self) -> int:
-        """The cross gain ``kc`` in use (PID frame), adopted at the last step."""
+        """The cross rate gain ``kc`` in use (PID frame), adopted at the last step."""
         return int(self._lib.amb_ctrl_cross_gain(self._ptr))
+
+    @property
+    def cross_gain_angle(self) -> int:
+        """The cross angle gain ``kcp`` in use (PID frame), adopted at the last step."""
+        return int(self._lib.amb_ctrl_cross_gain_angle(self._ptr))
 
     def run(self, adc_block) -> np.ndarray:
         """``n`` steps in C over ``adc_block[n, 4]`` (int32 counts); returns ``dac_block[n, 4]``."""

@@ -21,11 +21,13 @@ PID per channel (contract step 4)
     + 1 pre-load + 2 SMLAL (kp e, kd w) + 1 SMLAL (integrator, into its own state words)
     + 3 clamp test + 1 SMLAL (integrator high word * i_scale) + 1 shift to DAC counts
     + 3 output-range test (sign folded away, favourably)                                = 16
-Cross feedback per channel (contract step 4): 2 SMLAL (kc w_p, -kc w_q into the same
-    accumulator); per step 1 negation (-kc) and the pending -> active adoption of kc (LDR, STR).
+Cross feedback (contract step 4), per plane: X = kc (w_p - w_q) + kcp (e_p - e_q) of the other
+    plane's derivative nodes and notch outputs: 1 (e_p - e_q) + 1 (-kc) + 3 SMLAL = 5, shared by
+    its two outputs; per output 2 (+X or -X into the accumulator: a 64-bit add or subtract);
+    per step the pending -> active adoption of kc and kcp (two LDR, two STR).
 Block form (every channel's front before any output): the outputs need the other plane's
-    derivative nodes, so e, w and the other plane's two w come back after the fronts: one LDM
-    of 4 words per channel (favourably: they are not adjacent in any one layout), since the
+    nodes, so they come back after the fronts: per plane one LDM of its 4 words (e and w of
+    both channels, favourably adjacent), per channel one LDM of its own e and w, since the
     fronts' working set leaves no registers to keep the 8 node values of four channels.
 Input/output per channel: 1 SSAT (clamp and scale favourably in one) + 2 words of the LDM/STM
     that move adc[] and dac[].
@@ -47,9 +49,11 @@ __all__ = ["StepFloor", "step_floor_cycles"]
 SECTION_ARITH = 1 + 5 + 1 + 2        # pre-load, taps, SSAT of the high word, assemble
 SECTION_ARITH_RANGE_TEST = 1 + 5 + 2 + 3   # the same with a range test instead of the SSAT
 PID_ARITH = 1 + 1 + 2 + 1 + 2 + 1 + 3 + 1 + 1 + 3
-CROSS_ARITH = 2                      # kc w_p, -kc w_q: two SMLAL per channel
-CROSS_STEP = 1 + (2 + 1)             # -kc; LDR kc_pending, STR kc (the gain's adoption)
-BLOCK_REREAD_WORDS = 4               # e, w, w_p, w_q per channel after the fronts
+CROSS_PLANE_ARITH = 1 + 1 + 3       # e_p - e_q, -kc, kc w_p - kc w_q + kcp (e_p - e_q)
+CROSS_OUTPUT_ARITH = 2               # +-X into the output's accumulator
+CROSS_ADOPT = (2 + 1) + 2            # LDR kc, kcp (pipelined), STR kc, kcp
+BLOCK_PLANE_WORDS = 4                # e, w of a plane's two channels, after the fronts
+BLOCK_CHANNEL_WORDS = 2              # a channel's own e, w, after the fronts
 INPUT_ARITH = 1                      # SSAT (clamp and scale favourably one instruction)
 PID_COEF_WORDS = 5
 NOTCH_COEF_WORDS = 4                 # b0 (= b2), b1, na1, na2
@@ -95,9 +99,9 @@ def step_floor_cycles(n_sections: int, n_channels: int = 4, cross: bool = True,
     n_channels : int
         Bearing channels (4: xa, xb, ya, yb).
     cross : bool
-        The contract with the gyroscopic cross feedback (the firmware's: two more SMLAL per
-        channel, the gain's adoption, and the block form's re-read of the node values); False
-        gives the decentralized contract of issue 3 for comparison.
+        The contract with the gyroscopic cross feedback (the firmware's: each plane's cross
+        term, its two outputs' share, the gains' adoption, and the block form's re-read of the
+        node values); False gives the decentralized contract of issue 3 for comparison.
     high_word_saturation : bool
         Node saturation by one SSAT of the accumulator's high word (the firmware's); False: a
         range test and a select (issue 3's contract).
@@ -113,16 +117,20 @@ def step_floor_cycles(n_sections: int, n_channels: int = 4, cross: bool = True,
         raise ValueError(f"n_channels = {n_channels}: allowed >= 1")
     state_words = 2 * (n_sections + 1) + 1 + 2      # node histories, w1, integrator
     sec = SECTION_ARITH if high_word_saturation else SECTION_ARITH_RANGE_TEST
-    per_channel = n_sections * sec + PID_ARITH + INPUT_ARITH + (CROSS_ARITH if cross else 0)
+    n_planes = n_channels // 2
+    per_channel = n_sections * sec + PID_ARITH + INPUT_ARITH
+    arithmetic = n_channels * per_channel
     memory = n_channels * 2 * _block(state_words) + 2 * _block(n_channels)
+    entry_exit = 2 * _block(CALLEE_SAVED + 1) + POP_PC_REFILL + NOTCH_SWITCH
     if cross:
-        memory += n_channels * _block(BLOCK_REREAD_WORDS)
+        arithmetic += n_planes * CROSS_PLANE_ARITH + n_channels * CROSS_OUTPUT_ARITH
+        memory += n_planes * _block(BLOCK_PLANE_WORDS) + n_channels * _block(BLOCK_CHANNEL_WORDS)
+        entry_exit += CROSS_ADOPT
     return StepFloor(
         n_sections=n_sections,
         n_channels=n_channels,
-        arithmetic=n_channels * per_channel + (1 if cross else 0),
+        arithmetic=arithmetic,
         memory=memory,
         coefficients=_block(NOTCH_COEF_WORDS * n_sections) + n_channels * _block(PID_COEF_WORDS),
-        entry_exit=(2 * _block(CALLEE_SAVED + 1) + POP_PC_REFILL + NOTCH_SWITCH
-                    + (CROSS_STEP - 1 if cross else 0)),
+        entry_exit=entry_exit,
     )

@@ -12,6 +12,7 @@ int32_t amb_ctrl_speed_max_rpm(void);
 int32_t amb_ctrl_speed(const amb_ctrl_t *c);
 uint32_t amb_ctrl_band(const amb_ctrl_t *c);
 int32_t amb_ctrl_cross_gain(const amb_ctrl_t *c);
+int32_t amb_ctrl_cross_gain_angle(const amb_ctrl_t *c);
 void amb_ctrl_run(amb_ctrl_t *c, uint32_t n, const int32_t *adc, int32_t *dac);
 
 size_t amb_ctrl_sizeof(void) { return sizeof(amb_ctrl_t); }
@@ -27,6 +28,7 @@ int32_t amb_ctrl_speed_max_rpm(void) { return (int32_t)AMB_SPEED_MAX_RPM; }
 int32_t amb_ctrl_speed(const amb_ctrl_t *c) { return c->speed_rpm; }
 uint32_t amb_ctrl_band(const amb_ctrl_t *c) { return c->band; }
 int32_t amb_ctrl_cross_gain(const amb_ctrl_t *c) { return c->kc; }
+int32_t amb_ctrl_cross_gain_angle(const amb_ctrl_t *c) { return c->kcp; }
 
 /* n steps; adc and dac are row-major [n][AMB_N_CHANNELS]. */
 void amb_ctrl_run(amb_ctrl_t *c, uint32_t n, const int32_t *adc, int32_t *dac)
