@@ -20,14 +20,17 @@ def register(sub) -> None:
 
 def schedule_line(qd) -> str:
     """The speed schedule in one line: per band its first whole rpm, notch centre and cross
-    fraction, and the largest cross gain (kc / kd at the top of its band)."""
-    bands = " | ".join(f"{b.speed_min_rpm_int} rpm: {b.fc1_hz:g} Hz, cross {b.cross_fraction:g}"
-                       for b in qd.schedule)
-    kd = max(abs(p.kd_int) for p in qd.pid)
-    top = max(qd.schedule, key=lambda b: abs(qd.kc_int(b.index, b.speed_max_rpm_int)))
-    ratio = abs(qd.kc_int(top.index, top.speed_max_rpm_int)) / kd if kd else 0.0
-    cross = (f"largest cross gain kc/kd {ratio:.3g} at {top.speed_max_rpm_int} rpm" if ratio
-             else "no cross feedback")
+    shares (rate, angle), and the largest cross gains (kc / kd, kcp / kp at their bands' tops)."""
+    bands = " | ".join(f"{b.speed_min_rpm_int} rpm: {b.fc1_hz:g} Hz, cross {b.cross_fraction:g} "
+                       f"+ {b.cross_stiffness_per_s:g}/s" for b in qd.schedule)
+    parts = []
+    for name, gain, ref in (("kc/kd", qd.kc_int, "kd_int"), ("kcp/kp", qd.kcp_int, "kp_int")):
+        k = max(abs(getattr(p, ref)) for p in qd.pid)
+        top = max(qd.schedule, key=lambda b: abs(gain(b.index, b.speed_max_rpm_int)))
+        ratio = abs(gain(top.index, top.speed_max_rpm_int)) / k if k else 0.0
+        if ratio:
+            parts.append(f"{name} {ratio:.3g} at {top.speed_max_rpm_int} rpm")
+    cross = f"largest cross gains {', '.join(parts)}" if parts else "no cross feedback"
     return f"schedule: {len(qd.schedule)} band(s) to {qd.speed_max_rpm} rpm ({bands}); {cross}"
 
 

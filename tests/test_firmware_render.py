@@ -239,7 +239,8 @@ def test_firmware_command(tmp_path, capsys):
     assert cli_main(["firmware", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "null shift" in text and "headroom" in text
-    assert "schedule: 1 band(s) to 28800 rpm (0 rpm: 1095 Hz, cross 0); no cross feedback" in text
+    assert ("schedule: 1 band(s) to 28800 rpm (0 rpm: 1095 Hz, cross 0 + 0/s); no cross feedback"
+            in text)
     assert sorted(p.name for p in out.iterdir()) == sorted(GENERATED_FILES)
     bad = tmp_path / "bad.toml"
     bad.write_text("[notch]\ngrades = 7\n")
