@@ -2,9 +2,9 @@
 
 ``render_firmware(cfg, out_dir)`` runs design -> discretize -> quantize and writes, atomically:
 
-* ``amb_config.h``   constants and formats (macros of interfaces.md section 4), ABI guard;
+* ``amb_config.h``   constants and formats (the macros of docs/c_api.md), ABI guard;
 * ``amb_tables.c``   the const notch table and the PID coefficients (wiring by channel);
-* ``coefficients.json`` exactly interfaces.md section 4 (with its ``"schedule"``: the speed
+* ``coefficients.json`` as docs/formats.md describes it (with its ``"schedule"``: the speed
   bands, each with its notch entry and cross-feedback gains, :meth:`QuantizedDesign.band_dict`),
   ``coefficients.csv`` (the same notch table for people) and ``schedule.csv`` (the same
   schedule);

@@ -1,6 +1,6 @@
 """Generated files: determinism, banner, ABI guard, the header's preconditions, coefficients.json
-(interfaces.md section 4, with the schedule), CSV = JSON, design.json, strict compilation of
-every file, and the `firmware` command."""
+(docs/formats.md, with the schedule), CSV = JSON, design.json, strict compilation of every
+file, and the `firmware` command."""
 from __future__ import annotations
 
 import csv
@@ -152,7 +152,7 @@ def test_every_file_compiles_with_strict_flags(firmware_build, tmp_path):
                   str(tmp_path / (src.stem + ".o"))], tmp_path)
         assert p.returncode == 0, p.stderr
         assert p.stderr == ""
-    # a caller including amb_ctrl.h only: static allocation, the macros of interfaces.md 4
+    # a caller including amb_ctrl.h only: static allocation, the macros of docs/c_api.md
     main = tmp_path / "caller.c"
     main.write_text(
         '#include "amb_ctrl.h"\n'
