@@ -115,9 +115,10 @@ def test_schedule_in_json_csv_and_c_table(scheduled_build, scheduled_cfg):
     for b in bands:
         assert (f"{{ {b['speed_min_rpm_int']}, {b['notch_index']}u, {b['kc_slope_int']}, "
                 f"{b['kcp_slope_int']} }}") in c
-    assert "#define AMB_SCHEDULE_LEN 5\n" in h and "#define AMB_SPEED_MAX_RPM 28800\n" in h
-    assert f"#define AMB_KC_SHIFT {bands[0]['kc_shift']}\n" in h
-    assert f"#define AMB_KCP_SHIFT {bands[0]['kcp_shift']}\n" in h
+    for name, value in (("AMB_SCHEDULE_LEN", 5), ("AMB_SPEED_MAX_RPM", 28800),
+                        ("AMB_KC_SHIFT", bands[0]["kc_shift"]),
+                        ("AMB_KCP_SHIFT", bands[0]["kcp_shift"])):
+        assert re.search(rf"^#define {name} {value}\b", h, re.M), name
 
 
 def test_csv_equals_json_and_design_json(firmware_build):
