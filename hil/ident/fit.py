@@ -14,14 +14,14 @@ alone; the floor sets the detection limit at a 1 % drop of error^2. Improving is
 supported by the data: with a large effect every candidate absorbs some of it
 (:mod:`hil.ident.decision` decides which the data support).
 
-Uncertainty: the one-sigma of every fitted parameter from the curvature of chi2 at the optimum:
-with ``J`` the weighted residual's Jacobian in the fit variables (each real residual has unit
-variance when the model is right), ``cov = A^-1 B A^-1``, ``A = J^T J``, ``B = J^T C J`` with
-``C`` the correlation of neighbouring lines' residuals measured on the fit's residual (the
-Welch estimate's lines share the window's leakage; :func:`_covariance`), times the weights'
-own noise (:attr:`hil.ident.fitdata.FitData.weight_noise_factor`: the variances are estimated
-from the same data) and ``max(1, chi2/N)`` when the model leaves a misfit (Birge's ratio),
-and carried to the SI value through the derivative of the variable transform. A parameter whose optimum sits on a bound of its range other than its
+Uncertainty: the one-sigma of every fitted parameter from the curvature of chi2 at the optimum,
+with the residuals' correlation taken in: with ``J`` the weighted residual's Jacobian in the
+fit variables, ``cov = A^-1 B A^-1``, ``A = J^T J`` (the curvature) and ``B = J^T C J`` with
+``C`` the residuals' correlation measured on the fit's own residual (:func:`_covariance`: the
+16 channel pairs of a line share the sensors' noise, neighbouring lines the Welch window's
+leakage), times the weights' own noise (:attr:`hil.ident.fitdata.FitData.weight_noise_factor`:
+the variances are estimated from the same data). The plain curvature assumes none of that.
+The result is carried to the SI value through the derivative of the variable transform. A parameter whose optimum sits on a bound of its range other than its
 null value is flagged (``at_bound``): there the curvature is no uncertainty and the value is
 where the fit ran out of range, not an estimate.
 """
@@ -91,21 +91,22 @@ def pair_name(causes) -> str:
 
 def _covariance(J: np.ndarray, r: np.ndarray, data) -> np.ndarray:
     """Covariance of the fit variables: ``A^-1 B A^-1`` with ``A = J^T J`` and ``B = J^T C J``,
-    ``C`` the correlation of the residuals, unit on the diagonal and ``rho_k`` between the
-    residuals ``k`` lines apart (:attr:`hil.ident.fitdata.FitData.neighbours`), each ``rho_k``
-    measured on the fit's own residual ``r`` (the Welch estimate's neighbouring lines share
-    leakage; a misfit left in the residual also correlates its neighbours, which only widens
-    the sigma)."""
+    ``C`` the correlation of the residuals as measured on the fit's own residual: within a line
+    (its 32 real residuals, one 32 x 32 matrix pooled over the lines: the channel pairs share
+    the sensors' noise) and between lines one and two apart (the Welch estimate's leakage);
+    pooled, it is not the noisy per-line sandwich, and its scale carries any misfit left."""
     D = _column_scale(J)
     Js = J / D                              # columns of one size: the variables' units differ
     A = Js.T @ Js
-    B = A.copy()
-    for k, (a, b) in data.neighbours.items():
-        if a.size == 0:
-            continue
-        rho = float(np.clip(np.mean(r[a] * r[b]) / max(np.mean(r * r), 1e-300), -0.5, 0.9))
-        C = Js[a].T @ Js[b]
-        B += rho * (C + C.T)
+    index, neighbours = data.lines
+    R, Jl = r[index], Js[index]                                # (n_lines, 32), (n_lines, 32, k)
+    C0 = R.T @ R / len(R)
+    B = np.einsum("lik,ij,ljm->km", Jl, C0, Jl)
+    for a, b in neighbours.values():
+        if a.size:
+            Ck = R[a].T @ R[b] / len(a)
+            X = np.einsum("lik,ij,ljm->km", Jl[a], Ck, Jl[b])
+            B += X + X.T
     Ai = np.linalg.pinv(A)
     return (Ai @ B @ Ai) / np.outer(D, D)
 
@@ -121,12 +122,11 @@ def _uncertainty(cands: list[Candidate], x: np.ndarray, jac: np.ndarray, chi2: f
     """One-sigma of the SI parameters (module doc) at the fit variables ``x``."""
     J = np.asarray(jac, float)
     try:
-        if r is None:
+        if r is None or data is None:
             D = _column_scale(J)
-            cov = np.linalg.pinv((J / D).T @ (J / D)) / np.outer(D, D)
+            cov = np.linalg.pinv((J / D).T @ (J / D)) / np.outer(D, D) * max(1.0, chi2 / N)
         else:
-            cov = _covariance(J, r, data)
-        cov = cov * max(1.0, chi2 / N) * (data.weight_noise_factor if data is not None else 1.0)
+            cov = _covariance(J, r, data) * data.weight_noise_factor
     except np.linalg.LinAlgError:
         cov = np.full((len(x), len(x)), np.nan)
     sx = np.sqrt(np.maximum(np.diag(cov), 0.0))

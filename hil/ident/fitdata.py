@@ -73,33 +73,34 @@ class FitData:
         """``(nu - 2) / (nu - 4)``, nu the real degrees of freedom of the weights' variances
         (the smallest over the speeds): the weights are estimated from the data, and a fit
         weighted by noisy inverse variances scatters by this factor more (in variance) than
-        its curvature says."""
+        with exact ones."""
         nu = min(2.0 * s.frf.dof for s in self.speeds)
         return (nu - 2.0) / (nu - 4.0) if nu > 4.0 else math.inf
 
     @functools.cached_property
-    def neighbours(self) -> dict[int, tuple[np.ndarray, np.ndarray]]:
-        """Positions in the residual vector (:meth:`hil.ident.response.PlantCache.residual`:
-        per speed the real parts of ``(nf, 4, 4)`` then the imaginary parts) of the pairs of
-        residuals ``k`` estimate lines apart (k = 1, 2: the same channel pair and part). The
-        Welch estimate's errors at neighbouring lines are correlated (the Hann window's
-        leakage), which :mod:`hil.ident.fit` accounts for in the uncertainty."""
-        out: dict[int, tuple[list, list]] = {1: ([], []), 2: ([], [])}
-        off = 0
+    def lines(self) -> tuple[np.ndarray, dict[int, tuple[np.ndarray, np.ndarray]]]:
+        """The residual vector (:meth:`hil.ident.response.PlantCache.residual`: per speed the
+        real parts of ``(nf, 4, 4)`` then the imaginary parts) by line: ``(index, neighbours)``
+        with ``index`` (n_lines, 32) the positions of each line's 32 real residuals, and
+        ``neighbours[k] = (a, b)`` the pairs of lines (rows of ``index``) ``k`` estimate lines
+        apart at one speed (k = 1, 2). The residuals of one line are correlated (the 16
+        channel pairs share the sensors' noise), and so are neighbouring lines' (the Hann
+        window's leakage): :mod:`hil.ident.fit` takes both into its uncertainty."""
+        idx, na, nb = [], {1: [], 2: []}, {1: [], 2: []}
+        off = row = 0
         for s in self.speeds:
             nf = len(s.f_hz)
+            block = np.arange(nf * 16).reshape(nf, 16)
+            idx.append(np.hstack([off + block, off + nf * 16 + block]))
             df = s.frf.f_hz[1] - s.frf.f_hz[0]
             lag = np.rint(np.subtract.outer(s.f_hz, s.f_hz) / df).astype(int)   # (nf, nf)
-            block = np.arange(nf * 16).reshape(nf, 16)
             for k in (1, 2):
                 b, a = np.nonzero(lag == k)                   # f_b - f_a = k lines
-                for part in (0, nf * 16):
-                    out[k][0].append(off + part + block[a].ravel())
-                    out[k][1].append(off + part + block[b].ravel())
+                na[k].append(row + a)
+                nb[k].append(row + b)
             off += 2 * nf * 16
-        return {k: (np.concatenate(v[0]) if v[0] else np.zeros(0, int),
-                    np.concatenate(v[1]) if v[1] else np.zeros(0, int))
-                for k, v in out.items()}
+            row += nf
+        return np.vstack(idx), {k: (np.concatenate(na[k]), np.concatenate(nb[k])) for k in na}
 
 
 def prepare(ms: MeasurementSet, cfg: Config, resolution_hz: float = 5.0, f_lo: float = 15.0,
