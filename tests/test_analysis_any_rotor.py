@@ -9,11 +9,15 @@ import pytest
 from codegen import analysis as an
 from codegen import study as st
 from codegen.cli import main
-from codegen.config import default_config, load_config
+from codegen.config import load_config
+
+# the paper's own controller on the default rotor and board (the built-in default ships the
+# synthesized design): these tests reproduce and check the paper's structure
+PAPER_CFG = load_config("builtin:paper")
 
 ROTOR2 = Path(__file__).parent / "data" / "rotor_env1900.toml"
 CFG2 = load_config(ROTOR2)
-CFG = default_config()
+CFG = PAPER_CFG
 
 
 def test_second_rotor_is_what_it_says():

@@ -5,9 +5,13 @@ import pytest
 
 from codegen import analysis as an
 from codegen.calibration import calibrate, kk_for_env_frequency, kv_range
-from codegen.config import default_config, load_config, to_toml
+from codegen.config import load_config, to_toml
 
-CFG = default_config()
+# the paper's own controller on the default rotor and board (the built-in default ships the
+# synthesized design): these tests reproduce and check the paper's structure
+PAPER_CFG = load_config("builtin:paper")
+
+CFG = PAPER_CFG
 
 
 def test_kk_round_trip_from_synthetic_f_p1():

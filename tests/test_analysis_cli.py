@@ -8,13 +8,17 @@ import pytest
 
 from codegen import analysis as an
 from codegen.cli import main
-from codegen.config import default_config, load_config
+from codegen.config import load_config
+
+# the paper's own controller on the default rotor and board (the built-in default ships the
+# synthesized design): these tests reproduce and check the paper's structure
+PAPER_CFG = load_config("builtin:paper")
 
 QUICK_FIGS = ("fig13_damping_vs_fc1.png", "fig9_speed_no_notch.png", "fig11_configured.png",
               "sweep_configured.png", "whirl.png")
 FULL_FIGS = QUICK_FIGS + ("fig6_kv_locus.png", "fig7_kk_locus.png", "fig8_fc1_locus.png",
                           "fig11_calibrated.png", "sweep_calibrated.png")
-CFG = default_config()
+CFG = PAPER_CFG
 
 
 @pytest.fixture(scope="module")
@@ -99,7 +103,7 @@ def test_full_report(tmp_path, capsys):
     _check_wording(text)
     assert "Quick mode" not in text
     cal = load_config(out / "calibrated.toml")
-    d = default_config()
+    d = PAPER_CFG
     assert cal.replace(rotor={"kk_Nm_per_rad": d.rotor.kk_Nm_per_rad,
                               "kv_Nms_per_rad": d.rotor.kv_Nms_per_rad}) == d
     f = an.env_pole(cal.replace(notch={"grades": 0}), 0.0).freq_hz

@@ -5,9 +5,13 @@ import numpy as np
 import pytest
 
 from codegen import analysis as an
-from codegen.config import default_config
+from codegen.config import load_config
 
-CFG = default_config()
+# the paper's own controller on the default rotor and board (the built-in default ships the
+# synthesized design): these tests reproduce and check the paper's structure
+PAPER_CFG = load_config("builtin:paper")
+
+CFG = PAPER_CFG
 NO_NOTCH = CFG.replace(notch={"grades": 0})
 
 

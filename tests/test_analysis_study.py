@@ -9,10 +9,14 @@ import pytest
 from codegen import analysis as an
 from codegen import paper
 from codegen import study as st
-from codegen.config import default_config, load_config
+from codegen.config import load_config
 from codegen.design import design_controller, notch_tf
 
-CFG = default_config()
+# the paper's own controller on the default rotor and board (the built-in default ships the
+# synthesized design): these tests reproduce and check the paper's structure
+PAPER_CFG = load_config("builtin:paper")
+
+CFG = PAPER_CFG
 CFG2 = load_config(Path(__file__).parent / "data" / "rotor_env1900.toml")
 
 

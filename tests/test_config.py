@@ -22,6 +22,9 @@ INTERFACE_KEYS = {
     "effects": dict(delay_s=0.0, kk_drop_at_rated=0.0, second_mode_hz=0.0,
                     second_mode_damping_ratio=0.0, second_mode_gain_per_kg=0.0),
 }
+# The notch keys are controller keys: the built-in default ships the synthesized design, so
+# their interface values (the paper's figure 14 board) are the paper design's.
+CONTROLLER_SECTIONS = ("notch",)
 
 
 def run_cli(*args, input_text=None):
@@ -31,10 +34,13 @@ def run_cli(*args, input_text=None):
 
 def test_default_has_every_interface_key_with_its_value():
     cfg = default_config().to_dict()
+    paper = load_config("builtin:paper").to_dict()
     for sec, keys in INTERFACE_KEYS.items():
         for key, value in keys.items():
-            assert cfg[sec][key] == value, f"{sec}.{key}"
-            assert type(cfg[sec][key]) is type(value), f"{sec}.{key} type"
+            got = (paper if sec in CONTROLLER_SECTIONS else cfg)[sec][key]
+            assert got == value, f"{sec}.{key}"
+            assert type(got) is type(value), f"{sec}.{key} type"
+            assert type(cfg[sec][key]) is type(value), f"{sec}.{key} type (default)"
 
 
 def test_config_command_prints_the_default_file():
@@ -104,4 +110,5 @@ def test_table_grid_holds_the_default_fc1():
     n = default_config().notch
     grid = n.table_fc1_hz()
     assert grid[0] == 1000.0 and grid[-1] == 1250.0 and len(grid) == 51
-    assert grid[19] == n.fc1_hz
+    assert n.fc1_hz in grid
+    assert grid[19] == load_config("builtin:paper").notch.fc1_hz == 1095.0

@@ -4,13 +4,17 @@ import math
 import numpy as np
 import pytest
 
-from codegen.config import default_config
+from codegen.config import load_config
 from codegen.design import (channel_ss, controller_ss, design_controller, fc1_from_circuit,
                             notch_tf)
 from codegen.lti import feedback_closed_loop, freqresp
 from codegen.model import continuous_plant
 
-CFG = default_config()
+# the paper's own controller on the default rotor and board (the built-in default ships the
+# synthesized design): these tests reproduce and check the paper's structure
+PAPER_CFG = load_config("builtin:paper")
+
+CFG = PAPER_CFG
 
 
 def test_pid_gains_from_stiffness_and_damping():

@@ -19,12 +19,16 @@ import math
 import numpy as np
 import pytest
 
-from codegen.config import default_config
+from codegen.config import load_config
 from codegen.design import design_controller, notch_tf
 from codegen.discretize import _pid_discrete_ss, discretize, notch_sections, sos_response
 from codegen.lti import freqresp
 
-CFG = default_config()
+# the paper's own controller on the default rotor and board (the built-in default ships the
+# synthesized design): these tests reproduce and check the paper's structure
+PAPER_CFG = load_config("builtin:paper")
+
+CFG = PAPER_CFG
 
 
 def _hc_notch(notch, s):

@@ -15,10 +15,14 @@ import pytest
 from scipy.optimize import linear_sum_assignment
 
 from codegen import analysis as an
-from codegen.config import default_config
+from codegen.config import load_config
 from codegen.model import eq6_matrices
 
-CFG = default_config()
+# the paper's own controller on the default rotor and board (the built-in default ships the
+# synthesized design): these tests reproduce and check the paper's structure
+PAPER_CFG = load_config("builtin:paper")
+
+CFG = PAPER_CFG
 
 
 def _pc_plant(cfg, rpm):

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 from scipy import signal
 
-from codegen.config import default_config, with_overrides
+from codegen.config import load_config, with_overrides
 from codegen.design import design_controller
 from codegen.discretize import discretize
 from codegen.fixedpoint import FixedPointController
@@ -17,7 +17,11 @@ from codegen.model import CHANNELS, sampled_plant
 from codegen.quantize import quantize
 from hil.sim.rig import RigUnstableError, make_excitation, run_rig
 
-DESIGN = default_config()
+# the paper's own controller on the default rotor and board (the built-in default ships the
+# synthesized design): these tests reproduce and check the paper's structure
+PAPER_CFG = load_config("builtin:paper")
+
+DESIGN = PAPER_CFG
 TRUTH = with_overrides(DESIGN, ["effects.delay_s=5e-5"])
 SPEEDS = (0.0, 3000.0)
 COLS = (["t_s"] + [f"u_{c}_A" for c in CHANNELS] + [f"i_{c}_A" for c in CHANNELS]

@@ -3,7 +3,7 @@ sampled-data analysis; the paper's behaviour in SIL."""
 import numpy as np
 import pytest
 
-from codegen.config import default_config
+from codegen.config import load_config
 from codegen.design import design_controller
 from codegen.discretize import discrete_controller_ss, discretize
 from codegen.fixedpoint import FixedPointController
@@ -15,7 +15,11 @@ from hil.sim.plant_step import step_linear
 from hil.sim.sil import SilLoop
 from hil.sim.windows import BANDS
 
-CFG = default_config()
+# the paper's own controller on the default rotor and board (the built-in default ships the
+# synthesized design): these tests reproduce and check the paper's structure
+PAPER_CFG = load_config("builtin:paper")
+
+CFG = PAPER_CFG
 
 
 @pytest.fixture(scope="module")

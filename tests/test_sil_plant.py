@@ -7,12 +7,16 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from codegen.config import default_config
+from codegen.config import load_config
 from codegen.design import design_controller
 from codegen.discretize import discrete_controller_ss, discretize
 from codegen.lti import feedback_closed_loop
 from codegen.model import continuous_plant, rotor_model, sampled_plant
 from hil.sim.plant_step import prepare_plant, step_linear
+
+# the paper's own controller on the default rotor and board (the built-in default ships the
+# synthesized design): these tests reproduce and check the paper's structure
+PAPER_CFG = load_config("builtin:paper")
 
 CASES = {
     "default": {},
@@ -26,7 +30,7 @@ CASES = {
 
 def _cfg(name):
     over = CASES[name]
-    return default_config().replace(**over) if over else default_config()
+    return PAPER_CFG.replace(**over) if over else PAPER_CFG
 
 
 def _closed_loop_z(p, K):
@@ -143,7 +147,7 @@ def test_command_reaches_plant_after_the_delay():
 
 def test_force_input_matches_continuous_integration():
     """Gf: a constant bearing force held over one sample, from rest, integrated by an ODE solver."""
-    cfg = default_config()
+    cfg = PAPER_CFG
     p = prepare_plant(cfg, 15000.0)
     cont = continuous_plant(cfg, 15000.0)
     rot, _ = rotor_model(cfg, 15000.0)

@@ -15,12 +15,16 @@ import numpy as np
 import pytest
 
 from codegen import analysis
-from codegen.config import default_config
+from codegen.config import load_config
 from hil.sim.sil_report import write_report
 from hil.sim.sil_study import run_study
 from hil.sim.windows import BANDS
 
-CFG = default_config()
+# the paper's own controller on the default rotor and board (the built-in default ships the
+# synthesized design): these tests reproduce and check the paper's structure
+PAPER_CFG = load_config("builtin:paper")
+
+CFG = PAPER_CFG
 
 
 @pytest.fixture(scope="module")

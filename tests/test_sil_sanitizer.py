@@ -12,16 +12,20 @@ from dataclasses import dataclass
 import numpy as np
 import pytest
 
-from codegen.config import default_config, with_overrides
+from codegen.config import load_config, with_overrides
 from codegen.render import render_firmware
 from hil.sim import sil_experiments as E
 from hil.target.build import SANITIZE_FLAGS, build_executable
 from hil.sim.plant_step import Touchdown
 from hil.sim.sil import CSRC_DIR, SilLoop, cached_touchdown
 
+# the paper's own controller on the default rotor and board (the built-in default ships the
+# synthesized design): these tests reproduce and check the paper's structure
+PAPER_CFG = load_config("builtin:paper")
+
 pytestmark = pytest.mark.skipif(shutil.which("gcc") is None, reason="gcc not found")
 
-CFG = default_config()
+CFG = PAPER_CFG
 CFG0 = CFG.replace(notch={"grades": 0})
 DELAY = ["effects.delay_s=3.7e-05"]         # a fractional loop delay: the G1 / g1_h paths
 MAGIC = b"SILSAN1\0"

@@ -4,14 +4,18 @@ import math
 import numpy as np
 import pytest
 
-from codegen.config import default_config, with_overrides
+from codegen.config import load_config, with_overrides
 from codegen.errors import InputError
 from hil.sim import sil_experiments as E
 from hil.sim.plant_step import Touchdown, prepare_plant, prepare_touchdown
 from hil.sim.sil import SilLoop
 from hil.sim.windows import windows
 
-CFG = default_config()
+# the paper's own controller on the default rotor and board (the built-in default ships the
+# synthesized design): these tests reproduce and check the paper's structure
+PAPER_CFG = load_config("builtin:paper")
+
+CFG = PAPER_CFG
 
 
 def _bearing_from_sensors(y: np.ndarray, cfg) -> np.ndarray:

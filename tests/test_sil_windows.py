@@ -8,12 +8,16 @@ import numpy as np
 import pytest
 
 from codegen import analysis
-from codegen.config import default_config, load_config
+from codegen.config import load_config
 from codegen.paper import TABLE1_FC1_HZ, measured
 from hil.sim import sil_experiments as E
 from hil.sim.windows import ENV_BAND_MARGIN, band_targets, table1_fc1_hz, windows
 
-CFG = default_config()
+# the paper's own controller on the default rotor and board (the built-in default ships the
+# synthesized design): these tests reproduce and check the paper's structure
+PAPER_CFG = load_config("builtin:paper")
+
+CFG = PAPER_CFG
 R = CFG.rotor
 # the second rotor of the "any rotor" tests (ENV 1.9 kHz, other inertias), on its own 10 kHz
 # board and on the 20 kHz board of tests/test_second_rotor.py

@@ -1,0 +1,81 @@
+"""The built-in default ships the synthesized design: it is current for the default model, and an
+independent evaluation (python-control's closed loop of the full 4x4 sampled-data loop, no
+code of the synthesis) finds it meets the goal over the whole grid: every channel in zone A on
+the nominal model from 0 to 1.2 x max speed, zone B over the uncertainty set, no mode with
+negative damping."""
+from __future__ import annotations
+
+import control
+import numpy as np
+import pytest
+
+from codegen.config import default_config, load_config
+from codegen.design import design_controller
+from codegen.discretize import discrete_controller_ss, discretize
+from codegen.model import sampled_plant
+from codegen.synthesis.evaluate import frequency_grid, uncertainty_corners
+from codegen.synthesis.optimize import model_hash
+
+CFG = default_config()
+
+
+def test_default_design_is_current_for_its_model():
+    """If this fails the model (rotor, bearing, board, effects, uncertainty, goal) changed
+    without a new synthesis: run `amb-codesign design --out d` and pin d/designed.toml's
+    controller keys and model_hash in codegen/default_config.toml."""
+    assert CFG.design.method == "synthesized"
+    assert CFG.design.model_hash == model_hash(CFG)
+    assert CFG.schedule.top_rpm >= 1.2 * CFG.rotor.max_speed_rpm
+    # the paper's design is one config away, and it is the paper's structure
+    paper = load_config("builtin:paper")
+    assert paper.design.method == "manual" and paper.schedule.n_bands == 1
+    assert paper.schedule.cross_fraction == (0.0,) and paper.notch.fc1_hz == 1095.0
+    assert paper.rotor == CFG.rotor and paper.controller.fs_hz == CFG.controller.fs_hz
+
+
+def _independent(cfg, speed_rpm):
+    """Poles and the largest channel sensitivity peak of the 4x4 loop, with python-control."""
+    ts = 1.0 / cfg.controller.fs_hz
+    P = sampled_plant(cfg, speed_rpm)
+    K = discrete_controller_ss(discretize(design_controller(cfg)), speed_rpm=speed_rpm)
+    L = control.ss(P.A, P.B, P.C, P.D, ts) * control.ss(K.A, K.B, K.C, K.D, ts)
+    S = control.feedback(control.ss([], [], [], np.eye(4), ts), L)
+    z = S.poles()
+    s = np.log(z.astype(complex)) / ts
+    zeta = (-s.real / np.abs(s)).min()
+    f = np.unique(np.concatenate([frequency_grid(cfg, n_log=600, env_step_rel=2.5e-4)]))
+    Sf = S.frequency_response(2 * np.pi * f).frdata
+    peak = max(np.abs(Sf[j, j]).max() for j in range(4))
+    return float(np.abs(z).max()), float(zeta), float(peak)
+
+
+@pytest.mark.slow
+def test_default_design_meets_the_goal_by_an_independent_evaluation():
+    s = CFG.synthesis
+    top = s.speed_factor * CFG.rotor.max_speed_rpm
+    speeds = np.linspace(0.0, top, int(round(top / s.speed_step_rpm)) + 1)
+    worst = {"nominal": 0.0, "all": 0.0, "zeta": 1.0, "radius": 0.0}
+    for corner in uncertainty_corners(CFG):
+        cfg = corner.apply(CFG)
+        for v in speeds:
+            radius, zeta, peak = _independent(cfg, float(v))
+            worst["radius"] = max(worst["radius"], radius)
+            worst["zeta"] = min(worst["zeta"], zeta)
+            worst["all"] = max(worst["all"], peak)
+            if corner.nominal:
+                worst["nominal"] = max(worst["nominal"], peak)
+    assert worst["radius"] < 1.0
+    assert worst["zeta"] > 0.0
+    assert worst["nominal"] < s.peak_nominal_max
+    assert worst["all"] < s.peak_uncertain_max
+
+
+def test_default_design_at_three_speeds_by_an_independent_evaluation():
+    """The fast tier's share of the check above: standstill, rated and the schedule's top on
+    the nominal model and the corner that binds (kk -10 %, kv x 0.5)."""
+    corner = [c for c in uncertainty_corners(CFG) if c.kk_factor < 1 and c.kv_factor < 1][0]
+    for cfg, goal in ((CFG, CFG.synthesis.peak_nominal_max),
+                      (corner.apply(CFG), CFG.synthesis.peak_uncertain_max)):
+        for v in (0.0, CFG.rotor.rated_speed_rpm, CFG.schedule.top_rpm):
+            radius, zeta, peak = _independent(cfg, v)
+            assert radius < 1.0 and zeta > 0.0 and peak < goal, (v, radius, zeta, peak)
