@@ -9,12 +9,14 @@ import numpy as np
 import pytest
 
 from codegen import analysis as an
-from codegen.config import ConfigError, default_config, with_overrides
+from codegen.config import ConfigError, load_config, with_overrides
 from codegen.design import controller_ss, cross_gain_A_per_m_s, cross_gains, design_controller
 from codegen.discretize import discrete_channel_ss, discrete_controller_ss, discretize
 from codegen.lti import feedback_closed_loop, freqresp
 from codegen.model import continuous_plant, rpm_to_rad_s, sampled_plant
 
+# the paper's single-band structure as the base: each test sets the schedule it needs
+PAPER = load_config("builtin:paper")
 SCHED = ["schedule.band_edges_rpm=[0, 8000, 16000, 28800]",
          "schedule.fc1_offset_hz=[0, -5, -15]",
          "schedule.cross_fraction=[0.1, 0.2, 0.3]",
@@ -35,7 +37,7 @@ def test_full_compensation_undoes_the_gyroscopic_split():
     sits where it sits at standstill; without it the mode splits into nutation and precession.
     (With the default 4 kHz amplifier the 0.6 deg lag of the large cross term at 40 Hz leaves a
     +-15 % split; with a 1 MHz amplifier and derivative roll-off it is 0.12 %.)"""
-    base = default_config().replace(
+    base = PAPER.replace(
         rotor={"kk_Nm_per_rad": 1e11}, notch={"grades": 0},
         bearing={"amplifier_bandwidth_hz": 1e6},
         controller={"fs_hz": 4e6, "derivative_filter_hz": 1e6,
@@ -55,7 +57,7 @@ def test_full_compensation_undoes_the_gyroscopic_split():
 
 
 def test_discrete_cross_equals_python_control_interconnection():
-    cfg = with_overrides(default_config(), SCHED)
+    cfg = with_overrides(PAPER, SCHED)
     dd = discretize(design_controller(cfg))
     speed = 20000.0
     K = discrete_controller_ss(dd, speed_rpm=speed)
@@ -102,7 +104,7 @@ def test_cross_stiffness_damps_the_backward_precession():
     """The angle part of the cross feedback is a cross-coupled stiffness g H: with g > 0 it
     damps the backward precession (a few Hz at top speed, where the bearings' own damping fades)
     and leaves the forward nutation nearly where it was (its effect scales as 1/frequency)."""
-    base = default_config().replace(controller={"integral_corner_hz": 0.0})
+    base = PAPER.replace(controller={"integral_corner_hz": 0.0})
     w0 = an.whirl_modes(base, 24000.0)
     w1 = an.whirl_modes(base.replace(schedule={"cross_stiffness_per_s": [12.0]}), 24000.0)
     assert w1["precession"].damping_ratio > 2.0 * w0["precession"].damping_ratio > 0
@@ -113,7 +115,7 @@ def test_cross_stiffness_damps_the_backward_precession():
 def test_loop_with_cross_feedback_keeps_its_rotational_symmetry():
     """The whirl reduction (x + j y) of the analysis needs the loop to commute with a rotation:
     the skew cross coupling keeps it; its eigenvalues equal the real loop's."""
-    cfg = with_overrides(default_config(), SCHED)
+    cfg = with_overrides(PAPER, SCHED)
     dd = discretize(design_controller(cfg))
     P, K = sampled_plant(cfg, 20000.0), discrete_controller_ss(dd, speed_rpm=20000.0)
     T = feedback_closed_loop(P, K)
@@ -127,7 +129,7 @@ def test_loop_with_cross_feedback_keeps_its_rotational_symmetry():
 
 
 def test_schedule_bands_pick_their_table_entries():
-    cfg = with_overrides(default_config(), SCHED)
+    cfg = with_overrides(PAPER, SCHED)
     dd = discretize(design_controller(cfg))
     grid = cfg.notch.table_fc1_hz()
     assert [b.fc1_hz for b in dd.schedule] == [1095.0, 1090.0, 1080.0]
@@ -149,11 +151,11 @@ def test_schedule_bands_pick_their_table_entries():
 
 def test_schedule_refuses_off_grid_centres_and_short_tops():
     with pytest.raises(ConfigError, match="fc1_offset_hz\\[1\\]"):
-        with_overrides(default_config(), ["schedule.band_edges_rpm=[0, 8000, 28800]",
+        with_overrides(PAPER, ["schedule.band_edges_rpm=[0, 8000, 28800]",
                                           "schedule.fc1_offset_hz=[0, -7]",
                                           "schedule.cross_fraction=[0, 0]",
                                           "schedule.cross_stiffness_per_s=[0, 0]"])
     with pytest.raises(ConfigError, match="1.2 x rotor.max_speed_rpm"):
-        with_overrides(default_config(), ["schedule.band_edges_rpm=[0, 24000]"])
+        with_overrides(PAPER, ["schedule.band_edges_rpm=[0, 24000]"])
     with pytest.raises(ConfigError, match="not on the board's notch table"):
-        with_overrides(default_config(), ["notch.fc1_hz=1097"])
+        with_overrides(PAPER, ["notch.fc1_hz=1097"])

@@ -42,7 +42,8 @@ def test_short_search_returns_a_design_that_reevaluates_to_its_numbers(short):
 
 
 def test_model_hash_is_the_model_not_the_controller():
-    cfg = default_config()
+    cfg = paper_design(default_config())
+    assert model_hash(cfg) == model_hash(default_config())
     h = model_hash(cfg)
     changed_ctrl = cfg.replace(notch={"q_factor": 0.9, "fc1_hz": 1050.0},
                                controller={"integral_corner_hz": 0.1},

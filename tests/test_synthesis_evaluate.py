@@ -13,7 +13,7 @@ import control
 import numpy as np
 import pytest
 
-from codegen.config import default_config, with_overrides
+from codegen.config import default_config, load_config, with_overrides
 from codegen.design import design_controller
 from codegen.discretize import discrete_controller_ss, discretize
 from codegen.lti import freqresp
@@ -33,7 +33,7 @@ CASES = {
 
 
 def _cfg(name):
-    return with_overrides(default_config(), CASES[name])
+    return with_overrides(load_config("builtin:paper"), CASES[name])
 
 
 @pytest.mark.parametrize("name", list(CASES))
