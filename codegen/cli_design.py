@@ -65,8 +65,14 @@ def _design(args) -> int:
                    grid=result.grid if result is not None else None)
     prog.update("board requirements")
     board = board_requirements(designed)
+    prog.update("structure variants")
+    from .synthesis import evaluate as E
+    from .synthesis.variants import structure_variants
+    grid = result.grid if result is not None else E.build_plant_grid(
+        designed, synth.speeds_rpm, E.uncertainty_corners(designed))
+    variants = structure_variants(designed, grid)
     with atomic_dir(args.out) as tmp:
-        render_report(tmp, paper, synth, result, board)
+        render_report(tmp, paper, synth, result, board, variants)
         header = (f"amb-codesign design: synthesized for model {designed.design.model_hash} "
                   f"from config {config_hash(cfg)}"
                   if result is not None else f"amb-codesign design --assess-only of config "

@@ -24,7 +24,7 @@ CFG = PAPER_CFG
 @pytest.fixture(scope="module")
 def quick(tmp_path_factory):
     out = tmp_path_factory.mktemp("analysis")
-    assert main(["analyze", "--out", str(out), "--quick"]) == 0
+    assert main(["analyze", "--config", "builtin:paper", "--out", str(out), "--quick"]) == 0
     return out
 
 
@@ -98,7 +98,7 @@ def test_full_report(tmp_path, capsys):
     """The full-resolution report (what `make analyze` writes): the calibrated config is valid,
     reproduces f_p1, and its band is quoted the same in the report and by `calibrate`."""
     out = tmp_path / "full"
-    assert main(["analyze", "--out", str(out)]) == 0
+    assert main(["analyze", "--config", "builtin:paper", "--out", str(out)]) == 0
     text = _check_folder(out, FULL_FIGS)
     _check_wording(text)
     assert "Quick mode" not in text

@@ -247,7 +247,7 @@ def _stacked_solve(A: np.ndarray, B: np.ndarray, z: np.ndarray) -> np.ndarray:
 
 
 def _sens_at(grid: "PlantGrid", ctrl: "ChannelController", r: np.ndarray, index: np.ndarray,
-             f_hz: np.ndarray) -> np.ndarray:
+             f_hz: np.ndarray, trans_ctrl: "ChannelController | None" = None) -> np.ndarray:
     """``|S_jj|`` at per-point frequencies ``f_hz (m, k)`` (Hz, >= 0): the plants and the
     controller solved at those frequencies (used at the lightly damped closed-loop poles, where
     a fixed grid would miss a narrow peak)."""
@@ -257,28 +257,35 @@ def _sens_at(grid: "PlantGrid", ctrl: "ChannelController", r: np.ndarray, index:
     Kp = xk @ ctrl.Ci[0] + ctrl.Di
     Dp = xk @ ctrl.Cd[0] + ctrl.Dd
     Kn, Dn = np.conj(Kp), np.conj(Dp)                   # real-coefficient channel controller
+    if trans_ctrl is None:
+        Kt = Kp
+    else:
+        Kt = _stacked_solve(trans_ctrl.A, trans_ctrl.B, zp) @ trans_ctrl.Ci[0] + trans_ctrl.Di
     Pt = _stacked_solve(grid.trans_A, grid.trans_B, zp) @ grid.trans_C[0]
     Ap, Bp, Cp = grid.Ap[index], grid.Bp[index], grid.Cp[index]
     Pp = np.einsum("mkn,mn->mk", _stacked_solve(Ap, Bp, zp), Cp[:, 0])
     Pn = np.einsum("mkn,mn->mk", _stacked_solve(Ap, Bp, zn), Cp[:, 0])
     rr = 2j * r[:, None]
-    S = 0.5 / (1.0 + Pt * Kp) + 0.25 / (1.0 + Pp * (Kp + rr * Dp)) \
+    S = 0.5 / (1.0 + Pt * Kt) + 0.25 / (1.0 + Pp * (Kp + rr * Dp)) \
         + 0.25 * np.conj(1.0 / (1.0 + Pn * (Kn + rr * Dn)))
     return np.abs(S)
 
 
 def evaluate_band(grid: PlantGrid, ctrl: ChannelController, ratio_per_rpm: float,
-                  index: np.ndarray) -> BandResult:
+                  index: np.ndarray, trans_ctrl: ChannelController | None = None) -> BandResult:
     """The band's controller at the grid points ``index``: the cross ratio at a point is
-    ``ratio_per_rpm * speed``."""
+    ``ratio_per_rpm * speed``. ``trans_ctrl``: a different controller for the translation
+    loop (a modal formulation, e.g. integral action on the translation only); default
+    ``ctrl``."""
+    tc = ctrl if trans_ctrl is None else trans_ctrl
     fs = grid.fs_hz
     index = np.asarray(index)
     r = ratio_per_rpm * grid.speeds_rpm[index]
     m = len(index)
     # translation: real, one loop
     Mt = _closed_loop(grid.trans_A[None].astype(complex), grid.trans_B[None], grid.trans_C[None],
-                      ctrl.A, ctrl.B, ctrl.Ci[None].astype(complex),
-                      np.array([ctrl.Di], complex))[0].real
+                      tc.A, tc.B, tc.Ci[None].astype(complex),
+                      np.array([tc.Di], complex))[0].real
     tz = zeta_of_z(np.linalg.eigvals(Mt), fs)
     # tilt: complex, stacked over the points
     Ck = ctrl.Ci[None] + 2j * r[:, None, None] * ctrl.Cd[None]
@@ -291,7 +298,7 @@ def evaluate_band(grid: PlantGrid, ctrl: ChannelController, ratio_per_rpm: float
     zmin = zeta[rows, k]
     zhz = np.abs(np.angle(ev[rows, k])) * fs / (2 * np.pi)
     # sensitivity of a channel on the grid: S = St/2 + (Sp + conj(Sn))/4
-    St = 0.5 / (1.0 + grid.trans_P * ctrl.K_f)
+    St = 0.5 / (1.0 + grid.trans_P * tc.K_f)
     rr = 2j * r[:, None]
     Sp = 1.0 + grid.Pp[index] * (ctrl.K_f[None] + rr * ctrl.D_f[None])
     Sn = 1.0 + grid.Pn[index] * np.conj(ctrl.K_f[None] + np.conj(rr) * ctrl.D_f[None])
@@ -305,14 +312,14 @@ def evaluate_band(grid: PlantGrid, ctrl: ChannelController, ratio_per_rpm: float
     zsel = np.take_along_axis(zeta, order, axis=1)
     fsel = np.abs(np.angle(np.take_along_axis(ev, order, axis=1))) * fs / (2 * np.pi)
     fsel = np.where((zsel < PEAK_POLE_ZETA) & (fsel > 0.1), fsel, grid.f_hz[j][:, None])
-    Sq = _sens_at(grid, ctrl, r, index, fsel)
+    Sq = _sens_at(grid, ctrl, r, index, fsel, tc)
     q = np.argmax(Sq, axis=1)
     # a lightly damped pole's peak sits up to ~zeta f off its frequency (the nearby zero pulls
     # it): sample +-zeta f/2 and +-zeta f around the pole that gave the largest value
     zq = np.take_along_axis(zsel, q[:, None], axis=1)
     fq = np.take_along_axis(fsel, q[:, None], axis=1)
     fr = fq * (1.0 + np.clip(zq, 1e-4, PEAK_POLE_ZETA) * np.array([[-1.0, -0.5, 0.5, 1.0]]))
-    Sr = _sens_at(grid, ctrl, r, index, fr)
+    Sr = _sens_at(grid, ctrl, r, index, fr, tc)
     Sq = np.concatenate([Sq, Sr], axis=1)
     fall = np.concatenate([fsel, fr], axis=1)
     q = np.argmax(Sq, axis=1)

@@ -149,7 +149,7 @@ def _summary_rows(a: Assessment) -> list[str]:
 
 
 def render_report(out_dir: Path, paper: Assessment, synth: Assessment, result=None,
-                  board=None) -> Path:
+                  board=None, variants=None) -> Path:
     """Write the figures and ``report.md`` into ``out_dir`` (an existing directory)."""
     out = Path(out_dir)
     both = [paper, synth]
@@ -214,6 +214,15 @@ def render_report(out_dir: Path, paper: Assessment, synth: Assessment, result=No
             P(f"| {m.speed_rpm:.0f} | {m.channel} | {m.peak:.2f} | {m.disk_margin:.3f} | "
               f"{m.disk_gain_margin[0]:.2f} - {dg_hi} | {m.disk_phase_margin_deg:.1f} | "
               f"{m.gain_margin[0]:.2f}, {gm_hi} | {m.phase_margin_deg:.1f} |")
+        P("")
+    if variants:
+        P("## What each part of the structure buys (the design with one part removed)\n")
+        P("Same grid, same goal, not re-optimized (codegen.synthesis.variants).\n")
+        P("| variant | nominal peak | worst peak | least damping | score |")
+        P("|---|---|---|---|---|")
+        for v in variants:
+            P(f"| {v.name} | {v.peak_nominal:.2f} | {v.peak_uncertain:.2f} | "
+              f"{v.zeta_min:+.4f} | {v.score:+.3f} |")
         P("")
     if board is not None:
         P("## What the board must deliver (the synthesized design re-discretized)\n")

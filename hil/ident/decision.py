@@ -1,5 +1,5 @@
 """The decision on a measurement set: the nominal model, every candidate fitted, the selection,
-the diagnosis object and its JSON (interfaces.md section 5).
+the diagnosis object and its JSON (docs/formats.md).
 
 Metric (``metric`` in the JSON)
 -------------------------------

@@ -8,7 +8,8 @@ from __future__ import annotations
 from codegen.config import default_config
 
 from .candidates import candidates
-from .diagnose import METRIC, SUMMARY_METRIC
+from .diagnose import METRIC
+from .summary import SUMMARY_METRIC
 from .measurement import I_LIMIT_A, MIN_SEGMENTS, TOML_NAME, X_LIMIT_M, columns
 
 __all__ = ["formats"]
