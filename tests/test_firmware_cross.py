@@ -32,8 +32,9 @@ def test_cross_compile_and_size(firmware_build, tmp_path):
     names = sorted(cb.sizes)
     assert names == ["amb_biquad.o", "amb_channel.o", "amb_ctrl.o", "amb_pid.o", "amb_tables.o"]
     text, data, bss = cb.total
-    # the table is const (flash): 51 entries x (4 + 2 sections x 16) bytes + PID 4 x 24 bytes
-    assert cb.sizes["amb_tables.o"][0] >= 51 * (4 + 2 * 16) + 4 * 24
+    # the tables are const (flash): 51 entries x (4 + 2 sections x 16) bytes + PID 4 x 20
+    # bytes + the schedule's one band x 12 bytes
+    assert cb.sizes["amb_tables.o"][0] >= 51 * (4 + 2 * 16) + 4 * 20 + 12
     assert data == 0 and bss == 0            # no mutable globals: the caller owns amb_ctrl_t
     # no floating point and no library calls in the firmware objects
     nm = subprocess.run([CROSS_CC.replace("gcc", "nm"), "-u", *map(str, cb.objects)],
@@ -53,39 +54,47 @@ def test_cross_cli(firmware_build):
     assert "total" in p.stdout and "amb_ctrl.o" in p.stdout
 
 
-def test_m4_image_bitexact_in_emulator(firmware_build, schedule, tmp_path):
+def test_m4_image_bitexact_in_emulator(scheduled_build, schedule, tmp_path):
+    """The Cortex-M4 image of the scheduled design (cross feedback, speed changes every few
+    samples, notch overrides, saturation) equals the Python model in the emulator."""
     _need_cross()
     require_module("unicorn", "unicorn", "pip install unicorn: the CPU emulator")
     from hil.target.cross import M4Emulator
-    em = M4Emulator(link_m4_image(firmware_build.generated_dir, tmp_path))
-    py = FixedPointController(firmware_build.qd)
-    segs = schedule.make(firmware_build.qd, 1000, seed=31)
-    for idx, blk in segs:
-        if idx is not None:
-            assert em.set_notch(idx) == py.set_notch(idx)
+    em = M4Emulator(link_m4_image(scheduled_build.generated_dir, tmp_path))
+    py = FixedPointController(scheduled_build.qd)
+    segs = schedule.make(scheduled_build.qd, 3000, seed=31)
+    rcs, kc_max = [], 0
+    for req, blk in segs:
+        rc = schedule.apply(py, req)
+        assert schedule.apply(em, req) == rc
+        rcs += rc
         for row in blk:
             d, n_instr, cycles = em.step(row)
             assert d == py.step(row)
             assert 0 < n_instr <= cycles
+            kc_max = max(kc_max, abs(py.kc))
+    assert 0 in rcs and 1 in rcs and kc_max > abs(scheduled_build.qd.pid[0].kd_int)
 
 
 @pytest.mark.parametrize("grades", [0, 2, 4])
-def test_m4_step_costs_at_least_the_contract_floor(grades, tmp_path):
-    """hil.target.m4_floor is a lower bound: no emulated step of real code beats it (if one did, the
-    floor would count an operation the contract does not need, and the bench's verdict on the
-    speed goal would be wrong)."""
+def test_m4_step_costs_at_least_the_contract_floor(scheduled_cfg, grades, tmp_path):
+    """hil.target.m4_floor is a lower bound: no emulated step of real code (the scheduled design
+    at a speed with cross feedback, typical input and zeros) beats it (if one did, the floor
+    would count an operation the contract does not need, and the bench's verdict on the speed
+    goal would be wrong)."""
     _need_cross()
     require_module("unicorn", "unicorn", "pip install unicorn: the CPU emulator")
-    from codegen.config import default_config
     from codegen.render import render_firmware
     from hil.target.cross import M4Emulator
     from hil.target.m4_floor import step_floor_cycles
-    render_firmware(default_config().replace(notch={"grades": grades}), tmp_path / "g")
+    render_firmware(scheduled_cfg.replace(notch={"grades": grades}), tmp_path / "g")
     em = M4Emulator(link_m4_image(tmp_path / "g", tmp_path / "o"))
+    assert em.set_speed(12000) == 0
     floor = step_floor_cycles(grades)
+    assert floor.total > step_floor_cycles(grades, cross=False).total
     rng = np.random.default_rng(5)
     for k in range(200):
-        adc = rng.integers(-3000, 3000, 4) if k % 2 else np.zeros(4, int)
+        adc = rng.integers(-100, 100, 4) if k % 2 else np.zeros(4, int)
         _, n_instr, cycles = em.step(adc)
         assert cycles >= floor.total
         assert n_instr >= floor.arithmetic        # every counted instruction is one
