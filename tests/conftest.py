@@ -132,12 +132,15 @@ SCHEDULE_OVERRIDES = {"band_edges_rpm": [0.0, 3000.0, 9000.0, 15000.5, 21000.0, 
 
 
 def scheduled_config() -> Config:
-    return default_config().replace(schedule=SCHEDULE_OVERRIDES)
+    """The paper's controller (one notch shape, fc1 = 1095 Hz at standstill) with
+    :data:`SCHEDULE_OVERRIDES` (the default ships a synthesized schedule of its own)."""
+    from codegen.config import paper_design
+    return paper_design(default_config()).replace(schedule=SCHEDULE_OVERRIDES)
 
 
 @pytest.fixture(scope="session")
 def scheduled_cfg() -> Config:
-    """The default rotor with :data:`SCHEDULE_OVERRIDES`."""
+    """The default rotor, the paper's controller, :data:`SCHEDULE_OVERRIDES`."""
     return scheduled_config()
 
 

@@ -101,9 +101,11 @@ def test_env_local_fit_recovers_a_known_pole():
 
 
 def test_summary_form_recovers_kk(tmp_path):
-    """A summary generated from a model with kk changed: env_stiffness is named and recovered."""
+    """A summary generated from a model with kk changed: env_stiffness is named and recovered
+    (the paper's structure: the summary's numbers are of a board with one notch at fc1)."""
     from codegen import analysis
-    cfg = DESIGN
+    from codegen.config import paper_design
+    cfg = paper_design(DESIGN)
     true = cfg.replace(rotor={"kk_Nm_per_rad": 0.92 * cfg.rotor.kk_Nm_per_rad})
     f0 = analysis.env_pole(true.replace(notch={"grades": 0}), 0.0).freq_hz
     f_flag0 = analysis.flag_branch(true, 0.0).freq_hz

@@ -40,12 +40,16 @@ def test_image_quadrature_against_a_fine_kernel():
 
 def test_model_estimate_explains_the_smoothed_peak(tmp_path):
     """8 s of rig data with a correct model: near the ENV peak the exact model response misfits
-    the estimate by the smoothing (chi2/dof ~1.9); the model's Welch image fits within noise."""
-    ms = read_measurement(run_rig(DESIGN, tmp_path / "s", speeds_rpm=[0.0], duration_s=8.0,
-                                  seed=5, design_cfg=DESIGN))
-    s = prepare(ms, DESIGN).speeds[0]
-    plant = sampled_plant(DESIGN, 0.0)
-    f_env = analysis.flag_branch(DESIGN, 0.0).freq_hz        # the loop's ENV peak
+    the estimate by the smoothing (chi2/dof ~1.9); the model's Welch image fits within noise.
+    The paper's design gives the sharpest loop ENV peak (zeta 0.004 at 1124 Hz), the case the
+    image is for."""
+    from codegen.config import paper_design
+    design = paper_design(DESIGN)
+    ms = read_measurement(run_rig(design, tmp_path / "s", speeds_rpm=[0.0], duration_s=8.0,
+                                  seed=5, design_cfg=design))
+    s = prepare(ms, design).speeds[0]
+    plant = sampled_plant(design, 0.0)
+    f_env = analysis.flag_branch(design, 0.0).freq_hz        # the loop's ENV peak
     near = np.abs(s.f_hz[s.dense] - f_env) < 30.0
     chi = {}
     for name, Pm in (("exact", plant_freqresp(plant, s.f_hz)), ("image", model_estimate(plant, s))):

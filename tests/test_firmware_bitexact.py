@@ -91,7 +91,8 @@ def test_chunked_equals_one_pass(scheduled_build, schedule):
 def test_set_notch_pending_adopted_at_next_step(firmware_build):
     qd = firmware_build.qd
     c = CompiledController(firmware_build.lib_path)
-    assert c.active_index == qd.default_index == 19
+    cfg = firmware_build.config
+    assert c.active_index == qd.default_index == cfg.notch.table_fc1_hz().index(cfg.notch.fc1_hz)
     assert c.set_notch(3) == 0
     assert c.active_index == qd.default_index            # not before the step
     c.step([0, 0, 0, 0])

@@ -76,7 +76,9 @@ def test_extra_sources_plant_loop_in_c(firmware_build, tmp_path):
 
 def test_binding_checks(firmware_build):
     c = CompiledController(firmware_build.lib_path, expected_table_len=51)
-    assert c.sizeof > 0 and c.table_len == 51 and c.default_index == 19
+    assert c.sizeof > 0 and c.table_len == 51
+    assert c.default_index == firmware_build.qd.default_index == \
+        firmware_build.config.notch.table_fc1_hz().index(firmware_build.config.notch.fc1_hz)
     with pytest.raises(RuntimeError, match="AMB_NOTCH_TABLE_LEN"):
         CompiledController(firmware_build.lib_path, expected_table_len=50)
     with pytest.raises(ValueError):
@@ -85,6 +87,7 @@ def test_binding_checks(firmware_build):
         c.step([1, 2, 3])
     assert c.run(np.zeros((0, 4), np.int32)).shape == (0, 4)
     assert c.set_notch(-1) != 0 and c.set_notch(2 ** 40) != 0
-    assert c.schedule_len == 1 and c.speed_max_rpm == 28800
+    sc = firmware_build.config.schedule
+    assert c.schedule_len == sc.n_bands and c.speed_max_rpm == sc.top_rpm == 28800
     assert c.set_speed(-1) != 0 and c.set_speed(2 ** 40) != 0 and c.set_speed(0.5) != 0
-    assert c.set_speed(28800) == 0 and c.speed_rpm == 28800 and c.band == 0
+    assert c.set_speed(28800) == 0 and c.speed_rpm == 28800 and c.band == sc.n_bands - 1

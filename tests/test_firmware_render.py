@@ -14,6 +14,8 @@ import sys
 
 import pytest
 
+from codegen.config import table_index
+
 from codegen import __version__
 from codegen.cli import main as cli_main
 from codegen.config import config_hash, default_config
@@ -45,7 +47,7 @@ def test_coefficients_json_matches_interface(firmware_build):
     d = json.loads((firmware_build.generated_dir / "coefficients.json").read_text())
     assert list(d) == ["fs_hz", "channels", "default_index", "notch_table", "schedule"]
     assert d["fs_hz"] == 10000.0 and d["channels"] == ["xa", "xb", "ya", "yb"]
-    assert d["default_index"] == 19
+    assert d["default_index"] == table_index(cfg.notch, cfg.notch.fc1_hz) == qd.default_index
     grid = cfg.notch.table_fc1_hz()
     assert [e["fc1_hz"] for e in d["notch_table"]] == grid == [1000.0 + 5 * i for i in range(51)]
     assert d["notch_table"][19]["fc1_hz"] == 1095.0
@@ -86,7 +88,7 @@ def test_schedule_in_json_csv_and_c_table(scheduled_build, scheduled_cfg):
     for k, b in enumerate(bands):
         assert list(b) == BAND_KEYS
         assert (b["speed_min_rpm"], b["speed_max_rpm"]) == sc.band_edges_rpm[k:k + 2]
-        assert grid[b["notch_index"]] == b["fc1_hz"] == 1095.0 + sc.fc1_offset_hz[k]
+        assert grid[b["notch_index"]] == b["fc1_hz"] == scheduled_cfg.notch.fc1_hz + sc.fc1_offset_hz[k]
         assert b["cross_fraction"] == sc.cross_fraction[k]
         assert b["cross_stiffness_per_s"] == sc.cross_stiffness_per_s[k]
         kc, kcp = cross_gains(scheduled_cfg, sc.cross_fraction[k], sc.cross_stiffness_per_s[k],
@@ -198,8 +200,8 @@ PRECONDITIONS = [
     ("AMB_DFILT_FRAC_BITS", "30", "AMB_DFILT_FRAC_BITS"),
     ("AMB_PID_FRAC_BITS", "31", "AMB_PID_FRAC_BITS"),
     ("AMB_PID_FRAC_BITS", "61", "AMB_PID_FRAC_BITS"),
-    ("AMB_INT_FRAC_BITS", "41", "AMB_INT_FRAC_BITS"),
-    ("AMB_INT_FRAC_BITS", "73", "AMB_INT_FRAC_BITS"),
+    ("AMB_INT_FRAC_BITS", "F+1", "AMB_INT_FRAC_BITS"),      # F = the build's AMB_PID_FRAC_BITS
+    ("AMB_INT_FRAC_BITS", "F+33", "AMB_INT_FRAC_BITS"),
     ("AMB_INPUT_SCALE", "8191", "AMB_INPUT_SCALE"),
     ("AMB_INPUT_SHIFT AMB_INPUT_SCALE", "16 65536", "node range"),
     ("AMB_ADC_MAX", "32766", "two's complement"),
@@ -225,6 +227,8 @@ def test_header_preconditions_refuse_a_foreign_config(firmware_build, tmp_path, 
     shutil.copytree(firmware_build.generated_dir, gen)
     cfgh = gen / "amb_config.h"
     text = cfgh.read_text()
+    F = int(re.search(r"^#define AMB_PID_FRAC_BITS (\d+)", text, flags=re.M).group(1))
+    value = " ".join(str(F + int(v[2:])) if v.startswith("F+") else v for v in value.split())
     for m, v in zip(macro.split(), value.split()):
         text, n = re.subn(rf"^#define {m} .*$", f"#define {m} {v}", text, flags=re.M)
         assert n == 1
@@ -237,7 +241,7 @@ def test_header_preconditions_refuse_a_foreign_config(firmware_build, tmp_path, 
 
 def test_firmware_command(tmp_path, capsys):
     out = tmp_path / "gen"
-    assert cli_main(["firmware", "--out", str(out)]) == 0
+    assert cli_main(["firmware", "--config", "builtin:paper", "--out", str(out)]) == 0
     text = capsys.readouterr().out
     assert "null shift" in text and "headroom" in text
     assert ("schedule: 1 band(s) to 28800 rpm (0 rpm: 1095 Hz, cross 0 + 0/s); no cross feedback"
@@ -248,7 +252,7 @@ def test_firmware_command(tmp_path, capsys):
     assert cli_main(["firmware", "--config", str(bad), "--out", str(tmp_path / "x")]) == 2
     assert "notch.grades" in capsys.readouterr().err
     assert not (tmp_path / "x").exists()
-    p = subprocess.run([sys.executable, "-m", "codegen", "firmware", "--out", str(tmp_path / "y")],
-                       capture_output=True, text=True)
+    p = subprocess.run([sys.executable, "-m", "codegen", "firmware", "--config", "builtin:paper",
+                        "--out", str(tmp_path / "y")], capture_output=True, text=True)
     assert p.returncode == 0, p.stderr
     assert (tmp_path / "y" / "amb_config.h").read_bytes() == (out / "amb_config.h").read_bytes()

@@ -9,7 +9,7 @@ from fractions import Fraction
 import numpy as np
 import pytest
 
-from codegen.config import default_config
+from codegen.config import default_config, paper_design
 from codegen.design import design_controller
 from codegen.discretize import Biquad, discretize
 from codegen.errors import InputError
@@ -18,9 +18,14 @@ from codegen.quantize import (NODE_BITS, NODE_LIMIT, NOTCH_FRAC_MAX, quantize, q
                               rround)
 
 
+# the paper's controller (no cross feedback, one band): the formats' mechanics; the shipped
+# synthesized default is checked on its own below
+PAPER = paper_design(default_config())
+
+
 @pytest.fixture(scope="module")
 def dd():
-    return discretize(design_controller(default_config()))
+    return discretize(design_controller(PAPER))
 
 
 @pytest.fixture(scope="module")
@@ -161,7 +166,7 @@ def test_refuses_asymmetric_numerator(dd):
 
 
 def test_refuses_no_headroom():
-    cfg = default_config().replace(notch={"q_factor": 100.0, "feedback_k": 0.99},
+    cfg = PAPER.replace(notch={"q_factor": 100.0, "feedback_k": 0.99},
                                    controller={"adc_bits": 24})
     with pytest.raises(InputError, match=r"adc_bits = 24.*l1.*overflows the 32-bit"):
         quantize(discretize(design_controller(cfg)))
@@ -181,9 +186,9 @@ def test_pid_gains_precision(dd, qd):
         assert abs(val) < lim
         assert abs(val / 2 ** fb - cpe) <= 2.0 ** -(fb + 1)
         assert abs(val) >= 2 ** bits
-    ilim_counts = dd.channels[0].pid.integrator_limit_A / default_config().controller.dac_A_per_lsb
+    ilim_counts = dd.channels[0].pid.integrator_limit_A / PAPER.controller.dac_A_per_lsb
     assert FI == min(F + 32, math.floor(math.log2(2 ** 62 / ilim_counts)))
-    c = default_config().controller
+    c = PAPER.controller
     assert p_int.kp_cpe == pytest.approx(dd.channels[0].pid.kp_A_per_m * c.adc_m_per_lsb
                                          / c.dac_A_per_lsb / 2 ** qd.input_shift, rel=1e-15)
     # the clamp is a multiple of 2^32 in the integrator frame (a high-word test), rounded there
@@ -238,8 +243,9 @@ def test_pid_frame_holds_the_cross_gains(scheduled_cfg):
     kc1 = max(abs(b.kc_cpe_per_rpm) * b.speed_max_rpm_int for b in qd.schedule)
     kcp1 = max(abs(b.kcp_cpe_per_rpm) * b.speed_max_rpm_int for b in qd.schedule)
     assert max(abs(p.kp_cpe) + 2 * kcp1, abs(p.kd_cpe) + 2 * kc1) * 2.0 ** (F + 1) > 2 ** 31 - 1
-    # without cross feedback the frame is the default's (the cross costs bits only if used)
-    assert quantize(discretize(design_controller(default_config()))).pid_frac_bits == 40 > F
+    # without cross feedback the frame is the paper design's (the cross costs bits only if used)
+    from codegen.config import paper_design
+    assert quantize(discretize(design_controller(PAPER))).pid_frac_bits == 40 > F
 
 
 def test_refuses_unrepresentable_schedules(scheduled_cfg):
@@ -255,9 +261,20 @@ def test_refuses_unrepresentable_schedules(scheduled_cfg):
     with pytest.raises(InputError, match=r"schedule.cross_stiffness_per_s = 1e\+08 \(band 3\)"
                                          r".*at 20999 rpm.*kp \+ 2 kcp.*fewer than 32"):
         quantize(stiff)
-    thin = default_config().replace(schedule={"band_edges_rpm": [0.0, 100.2, 100.7, 28800.0],
+    thin = PAPER.replace(schedule={"band_edges_rpm": [0.0, 100.2, 100.7, 28800.0],
                                               "fc1_offset_hz": [0.0, 0.0, 0.0],
                                               "cross_fraction": [0.0, 0.0, 0.0],
                                               "cross_stiffness_per_s": [0.0, 0.0, 0.0]})
     with pytest.raises(InputError, match=r"band 1 \(100.2 .. 100.7 rpm\) holds no whole rpm"):
         quantize(discretize(design_controller(thin)))
+
+
+def test_the_shipped_design_keeps_its_gains_precise():
+    """The synthesized default's cross gains (kcp up to 3.4 kp at the top) cost the PID frame one
+    bit: kp and kd keep >= 23 significant bits (relative error < 2^-23)."""
+    qd = quantize(discretize(design_controller(default_config())))
+    p = qd.pid[0]
+    F = qd.pid_frac_bits
+    for val, cpe in ((p.kp_int, p.kp_cpe), (p.kd_int, p.kd_cpe)):
+        assert abs(val / 2 ** F - cpe) <= 2.0 ** -(F + 1)
+        assert abs(val) >= 2 ** 23

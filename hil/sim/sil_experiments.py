@@ -115,11 +115,15 @@ def spectrum_peak(x: np.ndarray, fs_hz: float, band_hz: tuple[float, float]):
     return float(f[k]), float(X[k]), f, X
 
 
-def _controller(cfg: Config, fc1_hz: float | None):
+def _controller(cfg: Config, fc1_hz: float | None, speed_rpm: float = 0.0):
+    """The linear controller the SIL's firmware runs at ``speed_rpm`` (after
+    ``amb_ctrl_set_speed``: its band's notch entry and cross feedback), with the notch entry of
+    ``fc1_hz`` pinned if given (as :meth:`hil.sim.sil.SilLoop.set_notch` pins it)."""
     dd = discretize(design_controller(cfg))
-    if fc1_hz is None or cfg.notch.grades == 0:
-        return discrete_controller_ss(dd)
-    return discrete_controller_ss(dd, notch=dd.notch_table[notch_index(cfg, fc1_hz)].sections)
+    notch = None
+    if fc1_hz is not None and cfg.notch.grades > 0:
+        notch = dd.notch_table[notch_index(cfg, fc1_hz)].sections
+    return discrete_controller_ss(dd, notch=notch, speed_rpm=float(speed_rpm))
 
 
 # ----------------------------------------------------------------------------- ENV impulse
@@ -209,7 +213,7 @@ def analytic_sensitivity(cfg: Config, speed_rpm: float, fc1_hz: float | None,
                          f_hz: np.ndarray) -> np.ndarray:
     """``S = (I + P K)^-1`` of the sampled-data loop at ``f_hz``: (nf, 4, 4)."""
     P = freqresp(sampled_plant(cfg, speed_rpm), f_hz)
-    K = freqresp(_controller(cfg, fc1_hz), f_hz)
+    K = freqresp(_controller(cfg, fc1_hz, speed_rpm), f_hz)
     eye = np.eye(4)[None]
     return np.linalg.inv(eye + P @ K)
 
@@ -384,7 +388,7 @@ def gain_margins(cfg: Config, speed_rpm: float = 0.0) -> tuple[float, float]:
     above the second."""
     from codegen.lti import StateSpace, feedback_closed_loop
     P = sampled_plant(cfg, speed_rpm)
-    K = _controller(cfg, None)
+    K = _controller(cfg, None, speed_rpm)
     w = windows(cfg)
     g_env, g_rigid = 0.0, math.inf
     for g in np.geomspace(1.0, 0.01, 120):
