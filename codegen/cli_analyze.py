@@ -16,7 +16,8 @@ import math
 
 from . import paper
 from .cli_basic import add_config_arg
-from .config import config_hash, load_config, to_toml
+from .config import config_hash, to_toml
+from .synthesis.resolve import load_design_config
 from .errors import InputError
 from .progress import Progress
 
@@ -50,7 +51,7 @@ def register(sub) -> None:
 
 def _analyze(args) -> int:
     from .report_analysis import build_report
-    cfg = load_config(args.config)
+    cfg = load_design_config(args.config)
     with Progress("analyze") as prog:
         out = build_report(cfg, args.out, quick=args.quick, progress=prog)
         prog.done("report written")
@@ -74,7 +75,7 @@ def _calibrate(args) -> int:
 
     from .calibration import calibrate
     from .fileio import write_text_atomic
-    cfg = load_config(args.config)
+    cfg = load_design_config(args.config)
     band = _parse_band(args.band)
     f = args.f_p1_hz
     if not (0 < f < cfg.controller.fs_hz / 2) or not math.isfinite(f):

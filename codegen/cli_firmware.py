@@ -4,7 +4,7 @@ from __future__ import annotations
 import math
 
 from .cli_basic import add_config_arg
-from .config import load_config
+from .synthesis.resolve import load_design_config
 
 DEFAULT_OUT = "firmware/generated"
 
@@ -36,7 +36,7 @@ def schedule_line(qd) -> str:
 
 def _firmware(args) -> int:
     from .render import render_firmware
-    cfg = load_config(args.config)
+    cfg = load_design_config(args.config)
     qd = render_firmware(cfg, args.out)
     print("\n".join(summary_lines(qd, args.out)))
     return 0

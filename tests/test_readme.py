@@ -81,8 +81,59 @@ def _quantization():
             f"{math.floor(math.log10(shift))}", str(len(rep)), f"{math.trunc(depth):d}")
 
 
+def _assessments():
+    from codegen.config import paper_design
+    from codegen.synthesis.assess import assess
+    d = default_config()
+    return (assess(paper_design(d), "paper", campbell=False), assess(d, "shipped",
+                                                                      campbell=False))
+
+
+def _synthesis_table():
+    paper, synth = _assessments()
+    return (f"{paper.peak_nominal:.2f}", f"{synth.peak_nominal:.2f}",
+            f"{paper.peak_uncertain:.2f}", f"{synth.peak_uncertain:.2f}",
+            f"{paper.zeta_worst:+.4f}", f"{synth.zeta_worst:+.4f}")
+
+
+def _variants():
+    from codegen.synthesis import evaluate as E
+    from codegen.synthesis.variants import structure_variants
+    d = default_config()
+    top = d.synthesis.speed_factor * d.rotor.max_speed_rpm
+    n = int(round(top / d.synthesis.speed_step_rpm)) + 1
+    grid = E.build_plant_grid(d, __import__("numpy").linspace(0.0, top, n),
+                              E.uncertainty_corners(d))
+    v = {x.name: x for x in structure_variants(d, grid)}
+    last = f"one band for all speeds, band {d.schedule.n_bands - 1}'s values"
+    return (f"{v['no angle part (cross stiffness g = 0)'].peak_nominal:.2f}",
+            f"{v['no rate part (cross share c = 0)'].peak_nominal:.2f}",
+            f"{v['no cross feedback (c = g = 0)'].peak_nominal:.2f}",
+            f"{v['integral action on the translation only'].peak_nominal:.2f}",
+            f"{v[last].peak_nominal:.2f}", f"{v[last].peak_uncertain:.2f}")
+
+
+def _board_requirements():
+    from codegen.synthesis.board import board_requirements
+    b = board_requirements(default_config())
+    return f"{b.min_fs_hz:.0f}", f"{1e6 * b.max_extra_delay_s:.1f}"
+
+
 # (name, README regex, computing function(tmp_path_factory) or function())
 FIGURES = [
+    ("synthesis table",
+     r"\| nominal sensitivity peak \| ([\d.]+) \(the backward precession.*?\| \*\*([\d.]+)\*\* \|\n"
+     r"\| worst peak over the uncertainty set \| ([\d.]+) \| \*\*([\d.]+)\*\* \|\n"
+     r"\| least damping of any mode \| ([-+\d.]+) \(the nutation.*?\| \*\*([-+\d.]+)\*\* \|",
+     lambda t: _synthesis_table()),
+    ("structure variants",
+     r"without the angle part the nominal peak is ([\d.]+), without\s+the rate part ([\d.]+), "
+     r"without any cross feedback ([\d.]+); integral action on the translation\s+only changes "
+     r"nothing \(([\d.]+)\); a single band with the top band's values does as well as the\s+"
+     r"four \(([\d.]+) / ([\d.]+)\)", lambda t: _variants()),
+    ("board requirements",
+     r"down to a sample rate of\s+([\d]+) Hz and with up to ([\d.]+) us of extra loop delay",
+     lambda t: _board_requirements()),
     ("firmware output",
      r"(wrote amb_config\.h.*\n)(formats: .*\n)(notch table: .*\n)(schedule: .*\n)"
      r"(largest internal gain.*)\n",
@@ -115,7 +166,7 @@ def test_readme_figure_is_what_the_code_computes(name, pattern, compute, tmp_pat
 
 def test_the_figure_check_can_fail():
     """A stale number in the phrase is caught: the regex still matches, the value differs."""
-    pattern, compute = FIGURES[3][1], FIGURES[3][2]
+    _, pattern, compute = next(f for f in FIGURES if f[0] == "free-free ENV")
     stale = re.sub(r"\*\*[\d.]+ Hz\*\*", "**1130.0 Hz**", README)
     assert re.search(pattern, stale).groups() != compute(None)
 

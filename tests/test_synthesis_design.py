@@ -78,6 +78,23 @@ def test_stale_synthesized_design_resolves_to_its_models_synthesis(short, tmp_pa
     assert r.config.rotor == stale.rotor                     # the model is the config's
     assert params_of_config(r.config) == params_of_config(other.config)
     assert "made for model" in r.message()
+    # the firmware command builds that controller, and says why
+    import json
+    import subprocess
+    import sys
+    cfg_file = tmp_path / "stale.toml"
+    cfg_file.write_text(to_toml(stale))
+    env = dict(__import__("os").environ, AMB_CODESIGN_CACHE=str(tmp_path))
+    proc = subprocess.run([sys.executable, "-m", "codegen", "firmware", "--config", str(cfg_file),
+                           "--out", str(tmp_path / "gen")], capture_output=True, text=True,
+                          env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert "made for model" in proc.stderr
+    coef = json.loads((tmp_path / "gen" / "coefficients.json").read_text())
+    want = r.config.notch.table_fc1_hz().index(r.config.notch.fc1_hz)
+    assert coef["default_index"] == want
+    assert [b["cross_stiffness_per_s"] for b in coef["schedule"]] == \
+        list(r.config.schedule.cross_stiffness_per_s)
 
 
 @pytest.mark.slow

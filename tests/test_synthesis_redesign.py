@@ -1,26 +1,30 @@
-"""The co-design loop closed with measured data, on the virtual rig: the true rotor's kk is 15 %
-below the design model's, which the shipped design (robust to +-10 %) does not survive above
-about 18000 rpm. Data recorded at 0, 6000 and 12000 rpm (where it still holds) are diagnosed
-(blind: only the measurement set goes to `diagnose`), the extended model is redesigned, and the
-new design is run on the same true plant: the linear loop on the truth and the compiled
-firmware in the rig. The redesign must be better on the true plant: stable over the whole
-schedule with a lower worst sensitivity peak."""
+"""The co-design loop closed with measured data, on the virtual rig: the true plant has 60 us of
+extra loop delay the design model does not know; the shipped design (made without it) stays
+stable but its sensitivity at the schedule's top reaches zone D. Data recorded at the rig's
+default speeds are diagnosed (blind: only the measurement set goes to `diagnose`), the extended
+model is redesigned (`design --quick`), and the new design is run on the same true plant, as the
+linear loop and as the compiled firmware in SIL: the redesign must be better on the true plant,
+and the model gain (the diagnosis) and the control gain (the redesign) are both reported.
+
+(A kk 15 % below the model is the other example of the issue: there the ENV's backward branch
+descends below the board's notch table (1000 Hz at its lower end) at speed, and no design on
+this board holds the top of the range: the synthesis reports the table's end as what binds.)"""
 from __future__ import annotations
 
 import json
 import subprocess
 import sys
 
-import numpy as np
 import pytest
 
 from codegen.config import default_config, load_config, with_overrides
 from codegen.synthesis.assess import assess
 from codegen.synthesis.resolve import apply_controller
+from hil.sim import sil_experiments as E
 
 pytestmark = pytest.mark.slow
 
-KK_FACTOR = 0.85
+DELAY_S = 6e-5
 
 
 def _cli(*args, cwd):
@@ -33,52 +37,51 @@ def _cli(*args, cwd):
 @pytest.fixture(scope="module")
 def loop(tmp_path_factory):
     work = tmp_path_factory.mktemp("redesign")
-    design = default_config()
-    kk = KK_FACTOR * design.rotor.kk_Nm_per_rad
-    _cli("rig", "--out", "m", "--set", f"rotor.kk_Nm_per_rad={kk!r}", "--speeds",
-         "0,6000,12000", "--seed", "5", cwd=work)
+    _cli("rig", "--out", "m", "--set", f"effects.delay_s={DELAY_S!r}", "--seed", "5", cwd=work)
     diag = json.loads(_cli("diagnose", "m", "--json", "--out", "report", cwd=work))
     _cli("design", "--quick", "--config", "report/extended.toml", "--baseline",
          "builtin:default", "--out", "redesign", cwd=work)
-    truth = with_overrides(design, [f"rotor.kk_Nm_per_rad={kk!r}"])
-    return dict(work=work, design=design, truth=truth, diag=diag,
-                redesigned=load_config(work / "redesign" / "designed.toml"))
+    design = default_config()
+    truth = with_overrides(design, [f"effects.delay_s={DELAY_S!r}"])
+    redesigned = load_config(work / "redesign" / "designed.toml")
+    return dict(work=work, design=design, truth=truth, diag=diag, redesigned=redesigned,
+                before=assess(apply_controller(truth, design), "before", campbell=False),
+                after=assess(apply_controller(truth, redesigned), "after", campbell=False))
 
 
-def test_diagnosis_names_the_stiffness(loop):
+def test_diagnosis_names_the_delay(loop):
     d = loop["diag"]
-    assert d["cause"] == "env_stiffness"
-    kk = d["parameters"]["kk_Nm_per_rad"]
-    assert kk == pytest.approx(loop["truth"].rotor.kk_Nm_per_rad, rel=0.03)
-    assert d["gain"] > 2.0
+    assert d["cause"] == "delay"
+    assert d["parameters"]["delay_s"] == pytest.approx(DELAY_S, rel=0.05)
+    assert d["gain"] > 3.0
 
 
 def test_the_redesign_is_a_new_controller_for_the_new_model(loop):
     new, old = loop["redesigned"], loop["design"]
     assert new.design.method == "synthesized" and new.design.model_hash != old.design.model_hash
-    assert new.rotor.kk_Nm_per_rad == pytest.approx(loop["diag"]["parameters"]["kk_Nm_per_rad"])
+    assert new.effects.delay_s == pytest.approx(loop["diag"]["parameters"]["delay_s"])
     assert (new.notch, new.schedule) != (old.notch, old.schedule)
+    text = (loop["work"] / "redesign" / "report.md").read_text()
+    assert "baseline (builtin:default)" in text
 
 
 def test_the_redesign_is_better_on_the_true_plant(loop):
+    before, after, truth = loop["before"], loop["after"], loop["truth"]
+    goal = truth.synthesis.peak_nominal_max
+    # the true rotor is the nominal row of each assessment (corners are relative to the truth)
+    assert before.peak[0].max() > goal > after.peak[0].max()
+    assert after.zeta_min[0].min() > 0.0
+    assert after.peak_uncertain < before.peak_uncertain
+
+
+def test_the_redesigned_firmware_is_better_on_the_true_plant_in_sil(loop):
+    """The compiled firmware of each design on the true plant at the schedule's top, where the
+    old design's peak is: the measured sensitivity falls from zone D to zone A."""
     truth = loop["truth"]
-    before = assess(apply_controller(truth, loop["design"]), "before", campbell=False)
-    after = assess(apply_controller(truth, loop["redesigned"]), "after", campbell=False)
-    # on the true rotor (its nominal row: the truth itself)
-    assert before.zeta_min[0].min() < 0.0 < after.zeta_min[0].min()
-    assert after.peak[0].max() < truth.synthesis.peak_nominal_max
-    assert after.peak[0].max() < before.peak[0].max()
-    # the report of the redesign shows both, with the baseline named
-    text = (loop["work"] / "redesign" / "report.md").read_text()
-    assert "baseline" in text
-
-
-def test_the_redesigned_firmware_holds_the_true_rotor_where_the_old_one_is_lost(loop):
-    from hil.sim.rig import RigUnstableError, run_rig
-    truth, work = loop["truth"], loop["work"]
-    with pytest.raises(RigUnstableError):
-        run_rig(truth, work / "old_fast", speeds_rpm=(21600.0,), duration_s=0.5,
-                design_cfg=loop["design"])
-    out = run_rig(truth, work / "new_fast", speeds_rpm=(21600.0,), duration_s=0.5,
-                  design_cfg=loop["redesigned"])
-    assert (out / "measurement.toml").is_file()
+    top = truth.schedule.top_rpm
+    old = E.sensitivity(apply_controller(truth, loop["design"]), top, f_lo_hz=2.0, period_s=2.0)
+    new = E.sensitivity(apply_controller(truth, loop["redesigned"]), top, f_lo_hz=2.0,
+                        period_s=2.0)
+    assert old.stable and new.stable
+    assert min(old.zones) in ("C", "D") and new.zones == ["A"] * 4
+    assert new.peak.max() < old.peak.min()

@@ -311,7 +311,7 @@ def _de_run(cfg, grid, grades, edges, bounds, seed, maxiter, popsize, prog, init
         prog.update(f"grades {grades}: generation {gen[0]}, best score {-f(xk):+.3f}")
 
     if init is None:
-        init_arg, x0 = "sobol", _start_vector(cfg, lo, hi)
+        init_arg, x0 = "sobol", _start_vector(cfg, lo, hi, pb)
     else:
         init_arg, x0 = init, None
     r = optimize.differential_evolution(f, list(zip(lo, hi)), seed=seed, maxiter=maxiter,
@@ -320,12 +320,21 @@ def _de_run(cfg, grid, grades, edges, bounds, seed, maxiter, popsize, prog, init
     return float(-r.fun), r.x, pb, r.population
 
 
-def _start_vector(cfg: Config, lo, hi) -> np.ndarray:
-    """The config's own controller as a starting member, clipped into the bounds."""
+def _start_vector(cfg: Config, lo, hi, pb: "_Problem | None" = None) -> np.ndarray:
+    """The config's own controller as a starting member, clipped into the bounds: its shared
+    parameters with the band set (of its bands) that scores best as the set for every band."""
     p = params_of_config(cfg)
-    x = [p.q_factor, p.feedback_k, p.omega2_ratio, p.derivative_filter_hz, p.integral_corner_hz,
-         p.fc1_hz[0], p.cross_fraction[0], p.cross_stiffness_per_s[0]]
-    return np.clip(np.array(x, float), lo, hi)
+    shared = [p.q_factor, p.feedback_k, p.omega2_ratio, p.derivative_filter_hz,
+              p.integral_corner_hz]
+    sets = [[p.fc1_hz[k], p.cross_fraction[k], p.cross_stiffness_per_s[k]]
+            for k in range(p.n_bands)]
+    cands = [np.clip(np.array(shared + b, float), lo, hi) for b in sets]
+    if pb is None or len(cands) == 1:
+        return cands[0]
+    ns = len(shared)
+    nb = len(pb.edges) - 1
+    scores = [pb.score(pb.params(x[:ns], [x[ns:]] * nb)) for x in cands]
+    return cands[int(np.argmax(scores))]
 
 
 def _simplex(x: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray:

@@ -172,6 +172,11 @@ def render_report(out_dir: Path, paper: Assessment, synth: Assessment, result=No
         P("| quantity | value | goal |\n|---|---|---|")
         L.extend(_summary_rows(a))
         P("")
+    P(f"**Control gain** of {synth.label} over {paper.label}, on this model: nominal peak "
+      f"{paper.peak_nominal:.2f} -> {synth.peak_nominal:.2f} (x{paper.peak_nominal / synth.peak_nominal:.2f}), "
+      f"worst peak over the uncertainty set {paper.peak_uncertain:.2f} -> "
+      f"{synth.peak_uncertain:.2f}, least damping {paper.zeta_worst:+.4f} -> "
+      f"{synth.zeta_worst:+.4f}.\n")
     if result is not None:
         P(f"Synthesis: score min(m_S, m_zeta) = {result.margins.score:+.3f} (sensitivity "
           f"margin m_S = {result.margins.m_peak:+.3f}, damping margin m_zeta = "

@@ -14,7 +14,8 @@ import math
 import sys
 
 from codegen.cli_basic import add_config_arg
-from codegen.config import load_config, with_overrides
+from codegen.config import with_overrides
+from codegen.synthesis.resolve import load_design_config
 from codegen.errors import InputError
 from codegen.progress import Progress
 
@@ -66,7 +67,7 @@ def _parse_speeds(text: str) -> list[float]:
 def _rig(args) -> int:
     from .rig import DEFAULT_NOISE_M_RMS, run_rig
     from .sil_report import plural
-    design = load_config(args.config)
+    design = load_design_config(args.config)
     truth = with_overrides(design, args.set)
     speeds = _parse_speeds(args.speeds)
     noise = DEFAULT_NOISE_M_RMS if args.noise_m_rms is None else args.noise_m_rms
@@ -82,7 +83,7 @@ def _rig(args) -> int:
 
 def _sil(args) -> int:
     from .sil_report import write_report
-    cfg = load_config(args.config)
+    cfg = load_design_config(args.config)
     with Progress("sil") as p:
         path = write_report(cfg, args.out, quick=args.quick, progress=p)
     print(f"wrote {path}", file=sys.stderr)
