@@ -121,3 +121,22 @@ def test_the_paper_design_fails_the_goal_where_the_analysis_says():
     lost = a.speeds_rpm[np.flatnonzero(a.zeta_min[0] < 0)]
     assert lost.min() == pytest.approx(22800.0)
     assert not a.met()
+
+
+@pytest.mark.slow
+def test_synthesis_runs_on_any_rotor():
+    """The second rotor of the "any rotor" tests (ENV at 1.9 kHz, other inertias, its own notch
+    table): a short synthesis works in that rotor's own windows and beats its hand-pinned
+    controller (the paper's structure) on its own grid."""
+    from pathlib import Path
+
+    from codegen.config import load_config
+    cfg = load_config(Path(__file__).parent / "data" / "rotor_env1900.toml")
+    res = synthesize(cfg, grades_options=(2,), maxiter=4, popsize=4, seed=3)
+    assert res.config.design.model_hash == model_hash(cfg)
+    grid = cfg.notch.table_fc1_hz()
+    assert all(cfg.notch.table_fc1_min_hz <= res.config.notch.fc1_hz + o <=
+               cfg.notch.table_fc1_max_hz for o in res.config.schedule.fc1_offset_hz)
+    assert res.config.notch.fc1_hz in grid
+    pinned = margins(E.evaluate_params(res.grid, params_of_config(cfg)), cfg)
+    assert res.margins.score > pinned.score
