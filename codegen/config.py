@@ -20,12 +20,18 @@ from .errors import ConfigError
 
 __all__ = [
     "Config", "Rotor", "Bearing", "Controller", "Notch", "Effects", "Schedule", "Uncertainty",
-    "Synthesis", "DesignSource", "ConfigError", "table_index", "MAX_BANDS", "MIN_SPEED_FACTOR",
+    "Synthesis", "DesignSource", "ConfigError", "signed_counts", "table_index", "MAX_BANDS", "MIN_SPEED_FACTOR",
     "default_config", "default_config_text", "load_config", "config_from_dict", "to_toml",
     "with_overrides", "parse_override", "config_hash", "paper_design", "BUILTINS",
 ]
 
 INF = math.inf
+
+
+def signed_counts(bits: int) -> tuple[int, int]:
+    """The range of a signed two's-complement converter of ``bits`` bits:
+    ``(-2^(bits-1), 2^(bits-1) - 1)``."""
+    return -(2 ** (bits - 1)), 2 ** (bits - 1) - 1
 
 
 @dataclass(frozen=True)
@@ -186,22 +192,22 @@ class Controller:
     derivative_filter_hz: float
     integrator_limit_A: float
 
-    # The converter ranges, defined once (signed two's-complement counts).
+    # The converter ranges, defined once (signed two's-complement counts: signed_counts).
     @property
     def adc_min(self) -> int:
         """Most negative ADC count, ``-2^(adc_bits-1)``."""
-        return -(2 ** (self.adc_bits - 1))
+        return signed_counts(self.adc_bits)[0]
 
     @property
     def adc_max(self) -> int:
         """Largest ADC count, ``2^(adc_bits-1) - 1``."""
-        return 2 ** (self.adc_bits - 1) - 1
+        return signed_counts(self.adc_bits)[1]
 
     @property
     def dac_max(self) -> int:
         """Largest DAC count magnitude, ``2^(dac_bits-1) - 1`` (the firmware saturates to
         ``+-dac_max``, symmetric)."""
-        return 2 ** (self.dac_bits - 1) - 1
+        return signed_counts(self.dac_bits)[1]
 
     @property
     def dac_limit_A(self) -> float:

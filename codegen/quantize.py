@@ -96,7 +96,7 @@ import numpy as np
 from scipy import signal
 
 from . import __version__
-from .config import config_hash
+from .config import config_hash, signed_counts
 from .design import cross_gains
 from .discretize import Biquad, DiscreteBand, DiscreteDesign
 from .errors import InputError
@@ -245,11 +245,11 @@ class QuantizedDesign:
 
     @property
     def adc_min(self) -> int:
-        return -(2 ** (self.adc_bits - 1))
+        return signed_counts(self.adc_bits)[0]
 
     @property
     def adc_max(self) -> int:
-        return 2 ** (self.adc_bits - 1) - 1
+        return signed_counts(self.adc_bits)[1]
 
     def to_dict(self) -> dict:
         return dataclasses.asdict(self)
