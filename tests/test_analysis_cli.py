@@ -116,7 +116,7 @@ def test_full_report(tmp_path, capsys):
                     if not re.match(r"\| [\w.]+ = ", ln))
     _one_number(own, lim.loop_rpm)
     capsys.readouterr()
-    assert main(["calibrate", "--out", str(tmp_path / "c.toml")]) == 0
+    assert main(["calibrate", "--config", "builtin:paper", "--out", str(tmp_path / "c.toml")]) == 0
     line = capsys.readouterr().out
     band = re.search(r"; (band .*); wrote", line).group(1)
     assert band in text                                         # the command's words, verbatim
