@@ -42,7 +42,8 @@ def test_short_search_returns_a_design_that_reevaluates_to_its_numbers(short):
 
 
 def test_model_hash_is_the_model_not_the_controller():
-    cfg = default_config()
+    cfg = paper_design(default_config())
+    assert model_hash(cfg) == model_hash(default_config())
     h = model_hash(cfg)
     changed_ctrl = cfg.replace(notch={"q_factor": 0.9, "fc1_hz": 1050.0},
                                controller={"integral_corner_hz": 0.1},
@@ -77,6 +78,23 @@ def test_stale_synthesized_design_resolves_to_its_models_synthesis(short, tmp_pa
     assert r.config.rotor == stale.rotor                     # the model is the config's
     assert params_of_config(r.config) == params_of_config(other.config)
     assert "made for model" in r.message()
+    # the firmware command builds that controller, and says why
+    import json
+    import subprocess
+    import sys
+    cfg_file = tmp_path / "stale.toml"
+    cfg_file.write_text(to_toml(stale))
+    env = dict(__import__("os").environ, AMB_CODESIGN_CACHE=str(tmp_path))
+    proc = subprocess.run([sys.executable, "-m", "codegen", "firmware", "--config", str(cfg_file),
+                           "--out", str(tmp_path / "gen")], capture_output=True, text=True,
+                          env=env)
+    assert proc.returncode == 0, proc.stderr
+    assert "made for model" in proc.stderr
+    coef = json.loads((tmp_path / "gen" / "coefficients.json").read_text())
+    want = r.config.notch.table_fc1_hz().index(r.config.notch.fc1_hz)
+    assert coef["default_index"] == want
+    assert [b["cross_stiffness_per_s"] for b in coef["schedule"]] == \
+        list(r.config.schedule.cross_stiffness_per_s)
 
 
 @pytest.mark.slow
@@ -103,3 +121,22 @@ def test_the_paper_design_fails_the_goal_where_the_analysis_says():
     lost = a.speeds_rpm[np.flatnonzero(a.zeta_min[0] < 0)]
     assert lost.min() == pytest.approx(22800.0)
     assert not a.met()
+
+
+@pytest.mark.slow
+def test_synthesis_runs_on_any_rotor():
+    """The second rotor of the "any rotor" tests (ENV at 1.9 kHz, other inertias, its own notch
+    table): a short synthesis works in that rotor's own windows and beats its hand-pinned
+    controller (the paper's structure) on its own grid."""
+    from pathlib import Path
+
+    from codegen.config import load_config
+    cfg = load_config(Path(__file__).parent / "data" / "rotor_env1900.toml")
+    res = synthesize(cfg, grades_options=(2,), maxiter=4, popsize=4, seed=3)
+    assert res.config.design.model_hash == model_hash(cfg)
+    grid = cfg.notch.table_fc1_hz()
+    assert all(cfg.notch.table_fc1_min_hz <= res.config.notch.fc1_hz + o <=
+               cfg.notch.table_fc1_max_hz for o in res.config.schedule.fc1_offset_hz)
+    assert res.config.notch.fc1_hz in grid
+    pinned = margins(E.evaluate_params(res.grid, params_of_config(cfg)), cfg)
+    assert res.margins.score > pinned.score

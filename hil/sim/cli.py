@@ -15,7 +15,7 @@ import math
 import sys
 
 from codegen.cli_basic import add_config_arg
-from codegen.config import load_config
+from codegen.synthesis.resolve import load_design_config
 from codegen.errors import InputError
 from codegen.progress import Progress
 
@@ -71,7 +71,7 @@ def _rig(args) -> int:
     from .rig import DEFAULT_NOISE_M_RMS, run_rig, split_overrides
     from .sil_report import plural
     speeds = _parse_speeds(args.speeds)
-    design, truth = split_overrides(load_config(args.config), args.set, speeds)
+    design, truth = split_overrides(load_design_config(args.config), args.set, speeds)
     noise = DEFAULT_NOISE_M_RMS if args.noise_m_rms is None else args.noise_m_rms
     with Progress("rig") as p:
         out = run_rig(truth, args.out, speeds_rpm=speeds, duration_s=args.duration_s,
@@ -85,7 +85,7 @@ def _rig(args) -> int:
 
 def _sil(args) -> int:
     from .sil_report import write_report
-    cfg = load_config(args.config)
+    cfg = load_design_config(args.config)
     with Progress("sil") as p:
         path = write_report(cfg, args.out, quick=args.quick, progress=p)
     print(f"wrote {path}", file=sys.stderr)

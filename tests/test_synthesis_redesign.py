@@ -1,0 +1,87 @@
+"""The co-design loop closed with measured data, on the virtual rig: the true plant has 60 us of
+extra loop delay the design model does not know; the shipped design (made without it) stays
+stable but its sensitivity at the schedule's top reaches zone D. Data recorded at the rig's
+default speeds are diagnosed (blind: only the measurement set goes to `diagnose`), the extended
+model is redesigned (`design --quick`), and the new design is run on the same true plant, as the
+linear loop and as the compiled firmware in SIL: the redesign must be better on the true plant,
+and the model gain (the diagnosis) and the control gain (the redesign) are both reported.
+
+(A kk 15 % below the model is the other example of the issue: there the ENV's backward branch
+descends below the board's notch table (1000 Hz at its lower end) at speed, and no design on
+this board holds the top of the range: the synthesis reports the table's end as what binds.)"""
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+
+from codegen.config import default_config, load_config, with_overrides
+from codegen.synthesis.assess import assess
+from codegen.synthesis.resolve import apply_controller
+from hil.sim import sil_experiments as E
+
+pytestmark = pytest.mark.slow
+
+DELAY_S = 6e-5
+
+
+def _cli(*args, cwd):
+    p = subprocess.run([sys.executable, "-m", "codegen", *map(str, args)], cwd=cwd,
+                       capture_output=True, text=True)
+    assert p.returncode == 0, p.stderr
+    return p.stdout
+
+
+@pytest.fixture(scope="module")
+def loop(tmp_path_factory):
+    work = tmp_path_factory.mktemp("redesign")
+    _cli("rig", "--out", "m", "--set", f"effects.delay_s={DELAY_S!r}", "--seed", "5", cwd=work)
+    diag = json.loads(_cli("diagnose", "m", "--json", "--out", "report", cwd=work))
+    _cli("design", "--quick", "--config", "report/extended.toml", "--baseline",
+         "builtin:default", "--out", "redesign", cwd=work)
+    design = default_config()
+    truth = with_overrides(design, [f"effects.delay_s={DELAY_S!r}"])
+    redesigned = load_config(work / "redesign" / "designed.toml")
+    return dict(work=work, design=design, truth=truth, diag=diag, redesigned=redesigned,
+                before=assess(apply_controller(truth, design), "before", campbell=False),
+                after=assess(apply_controller(truth, redesigned), "after", campbell=False))
+
+
+def test_diagnosis_names_the_delay(loop):
+    d = loop["diag"]
+    assert d["cause"] == "delay"
+    assert d["parameters"]["delay_s"] == pytest.approx(DELAY_S, rel=0.05)
+    assert d["gain"] > 3.0
+
+
+def test_the_redesign_is_a_new_controller_for_the_new_model(loop):
+    new, old = loop["redesigned"], loop["design"]
+    assert new.design.method == "synthesized" and new.design.model_hash != old.design.model_hash
+    assert new.effects.delay_s == pytest.approx(loop["diag"]["parameters"]["delay_s"])
+    assert (new.notch, new.schedule) != (old.notch, old.schedule)
+    text = (loop["work"] / "redesign" / "report.md").read_text()
+    assert "baseline (builtin:default)" in text
+
+
+def test_the_redesign_is_better_on_the_true_plant(loop):
+    before, after, truth = loop["before"], loop["after"], loop["truth"]
+    goal = truth.synthesis.peak_nominal_max
+    # the true rotor is the nominal row of each assessment (corners are relative to the truth)
+    assert before.peak[0].max() > goal > after.peak[0].max()
+    assert after.zeta_min[0].min() > 0.0
+    assert after.peak_uncertain < before.peak_uncertain
+
+
+def test_the_redesigned_firmware_is_better_on_the_true_plant_in_sil(loop):
+    """The compiled firmware of each design on the true plant at the schedule's top, where the
+    old design's peak is: the measured sensitivity falls from zone D to zone A."""
+    truth = loop["truth"]
+    top = truth.schedule.top_rpm
+    old = E.sensitivity(apply_controller(truth, loop["design"]), top, f_lo_hz=2.0, period_s=2.0)
+    new = E.sensitivity(apply_controller(truth, loop["redesigned"]), top, f_lo_hz=2.0,
+                        period_s=2.0)
+    assert old.stable and new.stable
+    assert min(old.zones) in ("C", "D") and new.zones == ["A"] * 4
+    assert new.peak.max() < old.peak.min()
