@@ -17,16 +17,17 @@ from codegen.errors import InputError
 from hil.ident.board import board_check
 from hil.ident.diagnose import diagnose_path
 from hil.ident.measurement import read_measurement
-from hil.sim.rig import run_rig
+from hil.sim.rig import controller_in_use, run_rig
 
 DESIGN = default_config()
-BOARD = DESIGN.replace(notch={"fc1_hz": 1040.0})
+BOARD_FC1_HZ = 1100.0     # 75 Hz above the default's band-0 entry: the data's controller sees it
+BOARD = DESIGN.replace(notch={"fc1_hz": BOARD_FC1_HZ})
 SPEEDS = (0.0, 8000.0)
 
 
 @pytest.fixture(scope="module")
 def board_set(tmp_path_factory) -> Path:
-    """The board runs fc1 = 1040 Hz; the plant is the design's."""
+    """The board runs fc1 = BOARD_FC1_HZ; the plant is the design's."""
     out = tmp_path_factory.mktemp("board") / "set"
     return run_rig(DESIGN, out, speeds_rpm=SPEEDS, duration_s=1.0, seed=12, design_cfg=BOARD)
 
@@ -56,22 +57,28 @@ def test_a_mismatch_is_the_headline_and_the_fit_uses_the_recorded_controller(boa
     assert b["recorded"] is True and b["matches"] is False
     assert b["config_hash_recorded"] == config_hash(BOARD)
     assert b["config_hash_design"] == config_hash(DESIGN)
-    assert any("1040" in x and "1095" in x for x in b["differences"])
+    assert any(f"{BOARD_FC1_HZ:g}" in x and f"{DESIGN.notch.fc1_hz:g}" in x
+               for x in b["differences"])
     assert "recorded controller" in b["fit_uses"]
-    assert [r["fc1_hz"] for r in b["runs"]] == [1040.0, 1040.0]
-    assert [r["design_notch_index"] for r in b["runs"]] == [19, 19]
+    # per run the schedule's band: the board's entry and the design's (band offsets apply to both)
+    table = BOARD.notch.table_fc1_hz()
+    assert [r["fc1_hz"] for r in b["runs"]] == [table[controller_in_use(BOARD, s)[1]]
+                                                for s in SPEEDS]
+    assert b["runs"][0]["fc1_hz"] == BOARD_FC1_HZ
+    assert [r["design_notch_index"] for r in b["runs"]] == [controller_in_use(DESIGN, s)[1]
+                                                            for s in SPEEDS]
     # with the board's controller in the fit the plant is the design's: nothing else differs
     assert js["cause"] == "none"
     assert all(c["ok"] for c in js["controller_check"])
     md = (out / "diagnosis.md").read_text().splitlines()
     first = next(line for line in md[1:] if line.strip())
     assert first.startswith("**Board: the controller that ran is not the design config's.**")
-    assert "1040" in first
+    assert f"{BOARD_FC1_HZ:g}" in first
 
 
 def test_without_the_record_the_fit_assumes_the_design_and_the_data_check_objects(board_set,
                                                                                 tmp_path):
-    """The same data without [controller]: the fit assumes the design's 1095 Hz notch, so the
+    """The same data without [controller]: the fit assumes the design's notch, so the
     controller estimated from the data disagrees with it (the plant estimate itself does not
     depend on the controller: the cause stays none)."""
     d = _copy(board_set, tmp_path / "plain", _strip_record,
@@ -92,7 +99,7 @@ def test_a_recorded_table_alone_gives_the_fit_its_notch(board_set, tmp_path):
               drop=("controller.toml",))
     b = board_check(read_measurement(d), DESIGN)
     assert b.matches is False and "notch table" in b.fit_uses
-    assert any("1040" in x for x in b.differences)
+    assert any(f"{BOARD_FC1_HZ:g}" in x for x in b.differences)
     dg = diagnose_path(d, DESIGN, with_design_effect=False)
     assert dg.cause == "none" and all(c["ok"] for c in dg.controller_check)
 
@@ -117,8 +124,9 @@ def test_a_pid_difference_is_named(board_set):
 
 def test_runs_at_one_speed_with_different_entries_are_refused(board_set, tmp_path):
     def two_at_zero(t):
-        t = t.replace("speed_rpm = 8000.0", "speed_rpm = 0.0")
-        return t.replace("notch_index = 8\n", "notch_index = 7\n", 1)
+        # both runs at 0 rpm, the second with its own (8000 rpm) entry: one speed, two entries
+        assert len(set(re.findall(r"notch_index = (\d+)", t))) == 2
+        return t.replace("speed_rpm = 8000.0", "speed_rpm = 0.0")
     d = _copy(board_set, tmp_path / "two", two_at_zero)
     with pytest.raises(InputError, match="ran different notch entries"):
         board_check(read_measurement(d), DESIGN)
@@ -128,8 +136,8 @@ def test_runs_at_one_speed_with_different_entries_are_refused(board_set, tmp_pat
     (lambda t: t.replace("[controller]", "[controller]\nnope = 1"), "unknown key nope"),
     (lambda t: t.replace('coefficients = "coefficients.json"', 'coefficients = "gone.json"'),
      "missing file gone.json"),
-    (lambda t: t.replace("notch_index = 8", "notch_index = 51", 1), "notch_index = 51"),
-    (lambda t: t.replace("notch_index = 8", "notch_index = -1", 1), "notch_index = -1"),
+    (lambda t: re.sub(r"notch_index = \d+", "notch_index = 51", t, count=1), "notch_index = 51"),
+    (lambda t: re.sub(r"notch_index = \d+", "notch_index = -1", t, count=1), "notch_index = -1"),
     (lambda t: t.replace('config_hash = "', 'config_hash = 7 #"'), "config_hash = 7"),
 ])
 def test_controller_record_defects_are_one_line_errors(board_set, tmp_path, edit, pattern):
@@ -157,5 +165,5 @@ def test_the_record_is_part_of_the_set(board_set):
     meta = tomllib.loads((board_set / "measurement.toml").read_text())
     assert ms.controller.files == (meta["controller"]["coefficients"],
                                    meta["controller"]["config"])
-    assert [r.notch_index for r in ms.runs] == [8, 8]
+    assert [r.notch_index for r in ms.runs] == [controller_in_use(BOARD, s)[1] for s in SPEEDS]
     assert ms.runs[0].angle_rad is not None

@@ -73,10 +73,12 @@ def test_the_logged_commands_are_the_recorded_firmware(tmp_path):
     r = ms.runs[0]
     adc = np.round(r.x_m / c.adc_m_per_lsb).astype(np.int64)
     dac = np.round((r.i_A - r.u_A) / c.dac_A_per_lsb).astype(np.int64)
-    assert np.array_equal(FixedPointController(quantize(discretize(design_controller(rec))))
-                          .run(adc), dac)
-    assert not np.array_equal(FixedPointController(quantize(discretize(
-        design_controller(DESIGN)))).run(adc), dac)
+    def commands(cfg):
+        fw = FixedPointController(quantize(discretize(design_controller(cfg))))
+        assert fw.set_speed(int(r.speed_rpm)) == 0         # as the rig's loop sets it
+        return fw.run(adc)
+    assert np.array_equal(commands(rec), dac)
+    assert not np.array_equal(commands(DESIGN), dac)
 
 
 def test_controller_keys_go_to_the_firmware_plant_keys_to_the_truth():
@@ -98,7 +100,7 @@ def _changed_value(sec, key):
                ("effects", "second_mode_damping_ratio"): 0.02,
                ("effects", "second_mode_gain_per_kg"): None, ("rotor", "max_speed_rpm"): None,
                ("effects", "sensor_filter_hz"): 9000.0, ("effects", "eddy_current_hz"): 2e4,
-               ("controller", "fs_hz"): None, ("design", "method"): '"synthesized"',
+               ("controller", "fs_hz"): None, ("design", "method"): '"manual"',
                ("design", "model_hash"): '"abc"', ("uncertainty", "kv_factor_max"): 3.0,
                ("uncertainty", "kv_factor_min"): 0.4}
     if (sec, key) in special:
