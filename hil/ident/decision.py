@@ -152,6 +152,17 @@ def _needs_both(pair: CandidateFit, members: list[CandidateFit], N: int) -> bool
     return True
 
 
+def _supported_pairs(fits: list[CandidateFit], cache: PlantCache, chi2_nom: float, cfg: Config,
+                     progress: Progress, n_anchors: int = 0
+                     ) -> tuple[list[CandidateFit], list[CandidateFit]]:
+    """The pairs fitted (:func:`_search_pairs`) and, best first, those the data support within
+    ``TIE_MARGIN`` of the best one's BIC; only these keep ``significant`` in the returned list."""
+    pairs = _search_pairs(fits, cache, chi2_nom, cfg, progress, n_anchors)
+    good = [p for p in pairs if p.significant]
+    good = [p for p in good if p.bic - good[0].bic < TIE_MARGIN] if good else []
+    return [dataclasses.replace(p, significant=p in good) for p in pairs], good
+
+
 def _search_pairs(fits: list[CandidateFit], cache: PlantCache, chi2_nom: float, cfg: Config,
                   progress: Progress, n_anchors: int = 0) -> list[CandidateFit]:
     """The pairs worth fitting, fitted jointly and marked supported (module doc).
@@ -230,10 +241,7 @@ def decide(data: FitData, with_design_effect: bool = True, t0: float | None = No
         # a single cause within the noise may still leave a second one: the pairs anchored on
         # it, adopted only if the pair needs both (improves on the single by the same tests)
         progress.update(f"pairs with {top.cause}", force=True)
-        pairs = _search_pairs(fits, cache, chi2_nom, cfg, progress, n_anchors=1)
-        good = [p for p in pairs if p.significant]
-        good = [p for p in good if p.bic - good[0].bic < TIE_MARGIN] if good else []
-        pairs = [dataclasses.replace(p, significant=p in good) for p in pairs]
+        pairs, good = _supported_pairs(fits, cache, chi2_nom, cfg, progress, n_anchors=1)
         if good:
             chosen = good[0]
             cause = chosen.cause
@@ -266,10 +274,7 @@ def decide(data: FitData, with_design_effect: bool = True, t0: float | None = No
                f"{', '.join(top.at_bound)} at the end of its range" if top.at_bound
                else f"leaves error {top.error:.3g} (> {math.sqrt(FIT_TOL):.3g}, noise level 1)")
         progress.update("pairs of causes", force=True)
-        pairs = _search_pairs(fits, cache, chi2_nom, cfg, progress)
-        good = [p for p in pairs if p.significant]
-        good = [p for p in good if p.bic - good[0].bic < TIE_MARGIN] if good else []
-        pairs = [dataclasses.replace(p, significant=p in good) for p in pairs]
+        pairs, good = _supported_pairs(fits, cache, chi2_nom, cfg, progress)
         if good:
             chosen = good[0]
             cause = chosen.cause
