@@ -9,6 +9,7 @@ import pytest
 from codegen import analysis
 from codegen.model import sampled_plant
 from hil.ident.diagnose import diagnose_path, model_estimate, plant_freqresp, prepare
+from hil.ident.fitdata import IMAGE_MIN_LINES
 from hil.ident.frf import spectral_kernel, welch_image
 from hil.ident.measurement import read_measurement
 from hil.sim.rig import run_rig
@@ -58,9 +59,17 @@ def test_model_estimate_explains_the_smoothed_peak(tmp_path):
         chi[name] = float(np.sum(np.abs(d) ** 2) / (2 * d.size))
     assert chi["exact"] > 1.4
     assert chi["image"] < 1.2
-    # outside the ENV band the two are the same lines
+    # the lowest lines (the kernel would reach DC) are the exact response, the rest images
     rest = np.setdiff1d(np.arange(len(s.f_hz)), s.dense)
+    df = s.frf.f_hz[1] - s.frf.f_hz[0]
+    assert rest.size and np.all(s.f_hz[rest] <= IMAGE_MIN_LINES * df)
+    assert np.all(s.f_hz[s.dense] > IMAGE_MIN_LINES * df)
     assert np.array_equal(model_estimate(plant, s)[rest], plant_freqresp(plant, s.f_hz)[rest])
+    # away from any sharp peak the image is the response (a smooth function's mean)
+    far = s.dense[np.abs(s.f_hz[s.dense] - f_env) > 300.0]
+    rel = np.abs(model_estimate(plant, s)[far] - plant_freqresp(plant, s.f_hz)[far]).max() \
+        / np.abs(plant_freqresp(plant, s.f_hz)[far]).max()
+    assert rel < 0.015                   # measured 0.0078 (paper design, 8 s, 0 rpm)
 
 
 @pytest.mark.slow

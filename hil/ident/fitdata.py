@@ -5,7 +5,11 @@ Lines used: the lines of the plant estimate between ``f_lo`` and ``f_hi`` whose 
 uncertainty over the 16 pairs is below ``max_rel_sigma`` (the informative band: from 15 Hz to
 2-4.5 kHz with the rig's default excitation); all of them in the ENV band of the speed
 (:func:`hil.ident.windows.env_band_hz`: where the ENV of every kk the fit tries can sit), every
-second one elsewhere (:func:`prepare`).
+second one elsewhere (:func:`prepare`). Every used line above ``IMAGE_MIN_LINES`` lines is
+compared as the Welch estimate forms it (:func:`hil.ident.response.model_estimate`), for every
+model alike: a model read as an image on some lines and exactly on others is favoured by the
+switch itself (a "second mode" at 72 Hz with no gain improved 64 s records of a correct model
+by Delta chi2 = 640, all of it the image of the low-frequency lines).
 
 Weights: the plant variance of :mod:`hil.ident.frf` propagated to first order into the
 closed-loop residual ``dT = S dP Si``; the variance estimated from ``nu = 2 (M - 4)`` real
@@ -36,7 +40,12 @@ from .frf import Frf, WelchImage, estimate_set, excitation_band_hz, welch_image
 from .measurement import MeasurementSet
 from .windows import env_band_hz
 
-__all__ = ["SpeedData", "FitData", "prepare", "converter_warnings", "EXCITATION_FAIL_MAX"]
+__all__ = ["SpeedData", "FitData", "prepare", "converter_warnings", "EXCITATION_FAIL_MAX",
+           "IMAGE_MIN_LINES"]
+
+#: Lines at or below this many resolution steps are compared exactly, not as Welch images:
+#: there the window's kernel reaches DC, a pole of an integrating controller.
+IMAGE_MIN_LINES = 5
 
 
 @dataclass(frozen=True)
@@ -53,7 +62,7 @@ class SpeedData:
     K_fine: np.ndarray | None = None    # that controller on image.f_fine_hz
     dropped_biased: int = 0             # band lines the excitation check dropped (lines, burst)
     band_hz: tuple[float, float] = (0.0, math.inf)   # the analysed band (f_lo, f_hi)
-    env_band_hz: tuple[float, float] = (0.0, 0.0)    # the ENV band: every line, Welch images
+    env_band_hz: tuple[float, float] = (0.0, 0.0)    # the ENV band: every line used
     controller: StateSpace | None = None     # the controller the fit assumes here (m -> A)
 
 
@@ -110,9 +119,9 @@ def prepare(ms: MeasurementSet, cfg: Config, resolution_hz: float = 5.0, f_lo: f
 
     Every line inside the ENV band (where the lines are 1-2 per half-power width of the ENV
     peak; ``dense_band_hz``, Hz, or per speed :func:`hil.ident.windows.env_band_hz` of the
-    config) is kept and compared as the Welch estimate forms it; outside it every
-    ``decimate``-th line (the response is smooth there: the fit loses little and runs twice as
-    fast)."""
+    config) is kept; outside it every ``decimate``-th line (the response is smooth there: the
+    fit loses little and runs twice as fast). Every used line above ``IMAGE_MIN_LINES``
+    resolution steps is compared as the Welch estimate forms it (module doc)."""
     frfs = estimate_set(ms, resolution_hz)
     board = board_check(ms, cfg)
     f_hi = excitation_band_hz(ms.fs_hz)[1] if f_hi is None else f_hi   # 0.9 fs/2
@@ -137,7 +146,7 @@ def prepare(ms: MeasurementSet, cfg: Config, resolution_hz: float = 5.0, f_lo: f
         # else the design's, after amb_ctrl_set_speed (the schedule's band at this speed)
         ctrl = board.controller_ss(fr.speed_rpm)
         K = freqresp(ctrl, f)
-        dpos = np.flatnonzero(dense[use])
+        dpos = np.flatnonzero(f > IMAGE_MIN_LINES * (fr.f_hz[1] - fr.f_hz[0]))
         image = K_fine = None
         if dpos.size:
             image = welch_image(f[dpos], fr.nperseg, ms.fs_hz)

@@ -7,10 +7,12 @@ the sensors, ``T = (I + P K)^-1 P`` with the controller K that ran (:mod:`hil.id
 channel pair by its standard uncertainty (the weights of :class:`hil.ident.fitdata.SpeedData`).
 The plant residual alone is not used: the open-loop plant has undamped poles (the free rotor's
 whirl at speed), and where a model pole sweeps across a line the plant residual spikes, which
-makes the fit's landscape rugged. Around the ENV ``P_model`` is the model as the estimate forms
-it (:func:`model_estimate`: the Welch image of its closed loop, smoothed by the window's kernel
-like the data), so the smoothing of the 12 Hz wide peak is not a residual: it grew with the
-record length and was named ``env_damping`` for a correct model at 64 s per speed.
+makes the fit's landscape rugged. ``P_model`` is the model as the estimate forms it
+(:func:`model_estimate`: the Welch image of its closed loop, smoothed by the window's kernel
+like the data) on every line but the lowest, for every model alike, so the smoothing of a sharp
+peak is not a residual: around the 12 Hz wide ENV peak it grew with the record length and was
+named ``env_damping`` for a correct model at 64 s per speed; read as an image only around a
+candidate's own mode, the switch alone was named ``second_mode``.
 """
 from __future__ import annotations
 
@@ -21,10 +23,8 @@ from codegen.lti import freqresp
 from codegen.model import sampled_plant
 
 from .fitdata import FitData, SpeedData
-from .frf import welch_image
 
-__all__ = ["plant_freqresp", "model_estimate", "closed_loop_response", "PlantCache", "chi2_of",
-           "image_positions", "MODE_IMAGE_WIDTHS"]
+__all__ = ["plant_freqresp", "model_estimate", "closed_loop_response", "PlantCache", "chi2_of"]
 
 
 def plant_freqresp(ss, f_hz: np.ndarray) -> np.ndarray:
@@ -54,47 +54,17 @@ def plant_freqresp(ss, f_hz: np.ndarray) -> np.ndarray:
     return CVg @ VBf + ss.D[None]
 
 
-#: Around a model's second mode the lines are read as the Welch estimate forms them too (like
-#: the ENV band): within this many half-power half-widths of the mode (at least
-#: ``MODE_IMAGE_MIN_LINES`` lines either side): a lightly damped mode smoothed by the window
-#: reads as extra damping otherwise, by several of the damping ratio's sigmas at 5 Hz lines
-#: (``tests/test_diagnose_blind.py`` checks every recovered parameter against its sigma).
-MODE_IMAGE_WIDTHS = 8.0
-MODE_IMAGE_MIN_LINES = 6
 
-
-def image_positions(cfg: Config, s: SpeedData) -> np.ndarray | None:
-    """Positions (in ``s.f_hz``) of the lines compared as the Welch estimate forms them: the
-    ENV band's (``s.dense``) and, when the config has a second mode, those around it."""
-    dense = s.dense
-    e = cfg.effects
-    if e.second_mode_hz <= 0.0 or e.second_mode_gain_per_kg == 0.0:
-        return dense
-    df = s.frf.f_hz[1] - s.frf.f_hz[0]
-    half = max(MODE_IMAGE_WIDTHS * max(e.second_mode_damping_ratio, 1e-3) * e.second_mode_hz,
-               MODE_IMAGE_MIN_LINES * df)
-    # (not where the window's kernel would reach DC, a pole of an integrating controller)
-    near = np.flatnonzero((np.abs(s.f_hz - e.second_mode_hz) <= half) & (s.f_hz > 5.0 * df))
-    if near.size == 0:
-        return dense
-    return near if dense is None else np.union1d(dense, near)
-
-
-def model_estimate(plant, s: SpeedData, dense: np.ndarray | None = None) -> np.ndarray:
-    """The model plant as the measurement estimates it, (nf, 4, 4) at ``s.f_hz``: its response,
-    except on the ``s.dense`` lines (the ENV band), where a 12 Hz wide peak is smoothed by the
-    5 Hz estimate's own window: there it is the Welch image ``T_hat Ti_hat^-1`` of the model's
-    closed loop with that controller (T = (I + P K)^-1 P excitation -> sensor,
-    Ti = I - K T excitation -> command, both smoothed by the kernel), as P_hat = G_xu G_iu^-1
-    forms it from the data. Without it the smoothing reads as extra ENV damping once records
-    are long enough (a correct model was diagnosed ``env_damping`` from 64 s records).
-
-    ``dense`` (positions in ``s.f_hz``, :func:`image_positions`) replaces ``s.dense``: the
-    lines around a model's second mode are read the same way."""
-    if dense is None or (s.dense is not None and np.array_equal(dense, s.dense)):
-        dense, image, K_fine = s.dense, s.image, s.K_fine
-    else:
-        image, K_fine = _image_for(s, dense)
+def model_estimate(plant, s: SpeedData) -> np.ndarray:
+    """The model plant as the measurement estimates it, (nf, 4, 4) at ``s.f_hz``: on the
+    ``s.dense`` lines (all but the lowest, :mod:`hil.ident.fitdata`) the Welch image
+    ``T_hat Ti_hat^-1`` of the model's closed loop with the controller that ran (T = (I + P K)^-1
+    P excitation -> sensor, Ti = I - K T excitation -> command, both smoothed by the estimate's
+    kernel), as P_hat = G_xu G_iu^-1 forms it from the data; its response elsewhere. Without
+    it a 12 Hz wide ENV peak smoothed by the 5 Hz estimate reads as extra ENV damping once
+    records are long enough (a correct model was diagnosed ``env_damping`` from 64 s
+    records)."""
+    dense, image, K_fine = s.dense, s.image, s.K_fine
     if image is None:
         return plant_freqresp(plant, s.f_hz)
     rest = np.ones(len(s.f_hz), bool)
@@ -111,22 +81,6 @@ def model_estimate(plant, s: SpeedData, dense: np.ndarray | None = None) -> np.n
     return P
 
 
-_IMAGES: dict = {}
-
-
-def _image_for(s: SpeedData, dense: np.ndarray):
-    """The Welch image and the controller on its fine grid for other lines of ``s``, cached."""
-    key = (id(s), dense.tobytes())
-    hit = _IMAGES.get(key)
-    if hit is None or hit[0] is not s:
-        image = welch_image(s.f_hz[dense], s.frf.nperseg, s.frf.fs_hz)
-        hit = (s, image, freqresp(s.controller, image.f_fine_hz))
-        if len(_IMAGES) > 256:
-            _IMAGES.clear()
-        _IMAGES[key] = hit
-    return hit[1], hit[2]
-
-
 class PlantCache:
     """Sampled-plant responses at the used lines, cached by (config, speed)."""
 
@@ -140,7 +94,7 @@ class PlantCache:
         hit = self.cache.get(key)
         if hit is None:
             self.n_evals += 1
-            hit = [model_estimate(sampled_plant(cfg, s.speed_rpm), s, image_positions(cfg, s))
+            hit = [model_estimate(sampled_plant(cfg, s.speed_rpm), s)
                    for s in self.data.speeds]
             if len(self.cache) > 4000:
                 self.cache.clear()
