@@ -2,8 +2,9 @@
  *
  * The arithmetic contract is documented once, in amb_ctrl.h. This header holds the primitive
  * operations (floor shift, saturation) and the section kernel, as static inline functions so
- * that the controller step compiles to straight-line code: on the Cortex-M4 each tap is one
- * SMLAL into an accumulator pre-loaded with the rounding constant.
+ * that the controller step compiles to straight-line code: on the Cortex-M4 each product is one
+ * SMLAL into an accumulator pre-loaded with the rounding constant (four per section: the two
+ * symmetric taps share one).
  */
 #ifndef AMB_BIQUAD_H
 #define AMB_BIQUAD_H
@@ -125,21 +126,19 @@ static inline int32_t amb_node_out(int64_t acc)
            + (int32_t)((uint32_t)u >> AMB_NOTCH_FRAC_BITS);
 }
 
-/* One DF1 section (coefficients with f = AMB_NOTCH_FRAC_BITS fraction bits). x1, x2: input
- * history x[n-1], x[n-2] (updated here); y1, y2: output history y[n-1], y[n-2] (the next
- * node's input history, updated by whoever owns that node). Output first, state update
- * after. */
-static inline int32_t amb_biquad_step(const amb_biquad_coef_t *c, int32_t x, int32_t *x1,
-                                      int32_t *x2, int32_t y1, int32_t y2)
+/* One DF1 section (coefficients with f = AMB_NOTCH_FRAC_BITS fraction bits) from values: x the
+ * input (node k), x1, x2 its history x[n-1], x[n-2]; y1, y2 the output history y[n-1], y[n-2].
+ * Returns the output y (node k + 1); moving the histories is the caller's (output first, state
+ * update after). The symmetric taps b0 x + b2 x2 (b2 == b0) are one multiply of x + x2: both are
+ * node values in [-2^30, 2^30 - 1] (the scaled input too), so the sum is an int32, and the
+ * accumulator holds the same integer as with two products. */
+AMB_INLINE int32_t amb_biquad_step(const amb_biquad_coef_t *c, int32_t x, int32_t x1, int32_t x2,
+                                   int32_t y1, int32_t y2)
 {
-    int64_t acc = amb_half((unsigned)AMB_NOTCH_FRAC_BITS);
-    acc += (int64_t)c->b0 * x;
-    acc += (int64_t)c->b1 * *x1;
-    acc += (int64_t)c->b0 * *x2;
+    int64_t acc = amb_half((unsigned)AMB_NOTCH_FRAC_BITS) + (int64_t)c->b0 * (x + x2);
+    acc += (int64_t)c->b1 * x1;
     acc += (int64_t)c->na1 * y1;
     acc += (int64_t)c->na2 * y2;
-    *x2 = *x1;
-    *x1 = x;
     return amb_node_out(acc);
 }
 #endif

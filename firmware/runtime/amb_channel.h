@@ -27,9 +27,9 @@ void amb_channel_reset(amb_channel_t *ch);
 /* A channel's step in two halves (composed in amb_ctrl.c, every channel's front before any
  * output: the cross feedback needs the other plane's notch outputs and derivative nodes of the
  * same sample):
- *   front:  x = amb_channel_input(adc); v = amb_channel_section(ch, &notch[k], k, v) for k = 0..;
- *           w = amb_channel_dnode(ch, pid_coef, v)   (the notch output e is kept as the last
- *           node's history z1[AMB_NOTCH_SECTIONS], w as the PID state w1);
+ *   front:  amb_channel_front(ch, notch, pid_coef, adc): the input, the notch cascade and the
+ *           derivative node (the notch output e is kept as the last node's history
+ *           z1[AMB_NOTCH_SECTIONS], w as the PID state w1);
  *   output: dac = amb_channel_output(ch, pid_coef, +-amb_channel_cross(p, q, kc, kcp)).
  * Feedback sign applied: a positive displacement gives a negative command. */
 AMB_INLINE int32_t amb_channel_input(int32_t adc)
@@ -40,22 +40,53 @@ AMB_INLINE int32_t amb_channel_input(int32_t adc)
 }
 
 #if AMB_NOTCH_SECTIONS > 0
-/* Section k of the cascade: input v (node k), returns node k + 1. */
-AMB_INLINE int32_t amb_channel_section(amb_channel_t *ch, const amb_biquad_coef_t *sec,
-                                       uint32_t k, int32_t v)
+/* Section k of the cascade. In: *v node k's value, *h1, *h2 its history (read by section k - 1 as
+ * its output history, or from the state for k = 0). Reads node k + 1's history, stores node k's
+ * (z1[k] = v, z2[k] = h1) and returns node k + 1's value and history in *v, *h1, *h2: each
+ * history word is loaded once per step and carried to the next section in registers. */
+AMB_INLINE void amb_channel_section(amb_channel_t *ch, const amb_biquad_coef_t *sec, uint32_t k,
+                                    int32_t *v, int32_t *h1, int32_t *h2)
 {
-    return amb_biquad_step(sec, v, &ch->z1[k], &ch->z2[k], ch->z1[k + 1u], ch->z2[k + 1u]);
+    const int32_t y1 = ch->z1[k + 1u];
+    const int32_t y2 = ch->z2[k + 1u];
+    const int32_t y = amb_biquad_step(sec, *v, *h1, *h2, y1, y2);
+    ch->z1[k] = *v;
+    ch->z2[k] = *h1;
+    *v = y;
+    *h1 = y1;
+    *h2 = y2;
 }
 #endif
 
-/* The last node e (the notch output) -> its history; returns the derivative node w. */
-AMB_INLINE int32_t amb_channel_dnode(amb_channel_t *ch, const amb_pid_coef_t *pid_coef,
-                                     int32_t e)
+/* One channel's front, the cascade unrolled (AMB_NOTCH_SECTIONS <= 4, checked in amb_ctrl.h):
+ * the notch output e and the derivative node w, both kept in the channel's state. */
+AMB_INLINE void amb_channel_front(amb_channel_t *ch, const amb_biquad_coef_t *notch,
+                                  const amb_pid_coef_t *pid_coef, int32_t adc)
 {
-    const int32_t e1 = ch->z1[AMB_NOTCH_SECTIONS];
-    ch->z2[AMB_NOTCH_SECTIONS] = e1;
-    ch->z1[AMB_NOTCH_SECTIONS] = e;
-    return amb_pid_dnode(pid_coef, &ch->pid, e, e1, (unsigned)AMB_DFILT_FRAC_BITS);
+    int32_t v = amb_channel_input(adc);
+    int32_t h1 = ch->z1[0];
+    int32_t h2 = ch->z2[0];
+    AMB_OPAQUE(notch);      /* the entry's coefficients are loaded anew for each channel (they
+                               are the same for all four; kept live instead, gcc spills them) */
+#if AMB_NOTCH_SECTIONS > 0
+    amb_channel_section(ch, &notch[0], 0u, &v, &h1, &h2);
+#else
+    (void)notch;
+#endif
+#if AMB_NOTCH_SECTIONS > 1
+    amb_channel_section(ch, &notch[1], 1u, &v, &h1, &h2);
+#endif
+#if AMB_NOTCH_SECTIONS > 2
+    amb_channel_section(ch, &notch[2], 2u, &v, &h1, &h2);
+#endif
+#if AMB_NOTCH_SECTIONS > 3
+    amb_channel_section(ch, &notch[3], 3u, &v, &h1, &h2);
+#endif
+    /* the last node e -> its history; e1 (its previous sample) feeds the derivative node */
+    ch->z1[AMB_NOTCH_SECTIONS] = v;
+    ch->z2[AMB_NOTCH_SECTIONS] = h1;
+    (void)h2;
+    (void)amb_pid_dnode(pid_coef, &ch->pid, v, h1, (unsigned)AMB_DFILT_FRAC_BITS);
 }
 
 /* The cross term X of the plane of channels p, q (amb_pid_cross) from their states, with the
@@ -67,14 +98,13 @@ AMB_INLINE int64_t amb_channel_cross(const amb_channel_t *p, const amb_channel_t
                          q->z1[AMB_NOTCH_SECTIONS]);
 }
 
-/* The output from this sample's e and w (stored by the front) and the cross feedback s X of
+/* The DAC count from this sample's e and w (stored by the front) and the cross feedback s X of
  * the other plane (amb_ctrl.h, step 4: s = -1 for xa and yb, +1 for xb and ya). */
 AMB_INLINE int32_t amb_channel_output(amb_channel_t *ch, const amb_pid_coef_t *pid_coef,
                                       int64_t cross)
 {
-    return -amb_pid_output(pid_coef, &ch->pid, ch->z1[AMB_NOTCH_SECTIONS], ch->pid.w1, cross,
-                           (unsigned)AMB_PID_FRAC_BITS, (unsigned)AMB_INT_FRAC_BITS,
-                           AMB_DAC_MAX);
+    return amb_pid_dac(pid_coef, &ch->pid, ch->z1[AMB_NOTCH_SECTIONS], ch->pid.w1, cross,
+                       (unsigned)AMB_PID_FRAC_BITS, (unsigned)AMB_INT_FRAC_BITS);
 }
 
 #endif /* AMB_CHANNEL_H */

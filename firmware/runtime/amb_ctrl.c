@@ -73,31 +73,6 @@ int amb_ctrl_set_speed(amb_ctrl_t *c, int32_t speed_rpm)
     return 0;
 }
 
-/* One channel's front, the cascade unrolled (AMB_NOTCH_SECTIONS <= 4, checked in amb_ctrl.h):
- * the notch output and the derivative node, both kept in the channel's state. */
-AMB_INLINE void amb_channel_front(amb_channel_t *ch, const amb_biquad_coef_t *notch,
-                                  const amb_pid_coef_t *pid_coef, int32_t adc)
-{
-    int32_t v = amb_channel_input(adc);
-    AMB_OPAQUE(notch);      /* the entry's coefficients are loaded anew for each channel (they
-                               are the same for all four; kept live instead, gcc spills them) */
-#if AMB_NOTCH_SECTIONS > 0
-    v = amb_channel_section(ch, &notch[0], 0u, v);
-#else
-    (void)notch;
-#endif
-#if AMB_NOTCH_SECTIONS > 1
-    v = amb_channel_section(ch, &notch[1], 1u, v);
-#endif
-#if AMB_NOTCH_SECTIONS > 2
-    v = amb_channel_section(ch, &notch[2], 2u, v);
-#endif
-#if AMB_NOTCH_SECTIONS > 3
-    v = amb_channel_section(ch, &notch[3], 3u, v);
-#endif
-    (void)amb_channel_dnode(ch, pid_coef, v);
-}
-
 void amb_ctrl_step(amb_ctrl_t *c, const int32_t adc[AMB_N_CHANNELS],
                    int32_t dac[AMB_N_CHANNELS])
 {

@@ -56,8 +56,6 @@
  *    with F = AMB_PID_FRAC_BITS, FI = AMB_INT_FRAC_BITS in [F + 2, F + 32]. |u| < 2^63 for
  *    any input: |kp e| + 2 |kcp e| < 2^61 (|kp| + 2 |kcp| < 2^31), |kd w| + 2 |kc w| < 2^62
  *    (|kd| + 2 |kc| < 2^31), the integrator term <= 2^60, the pre-load <= 2^59.
- *    The clamp, the anti-windup and the output saturation are tested on the common path
- *    with one unsigned range compare each; their work is on a rare branch.
  *    anti-windup: if |out| > AMB_DAC_MAX and I' moved further in that direction, I is held
  *    (I' = I) and out recomputed. out is saturated to +-AMB_DAC_MAX.
  * 5. Output: dac[j] = -out (the firmware applies the feedback sign: a positive displacement
@@ -65,10 +63,16 @@
  *
  * Layout of the step (the contract fixes the values, not the order): every channel's front
  * (steps 1-3) is computed, its node histories and w stored in its state, before any output;
- * then each plane's cross term X from its two channels' e and w, and each output from its own
- * e and w and the other plane's X. The rare paths (integrator clamp, output saturation)
- * correct the accumulator by one SMLAL of a high-word difference (an int32: |ki e| < 2^60)
- * instead of recomputing it (exact: the same integer sums).
+ * each history word is loaded once and carried from one section to the next, and the
+ * symmetric taps are one product b0 (x + x[n-2]) (an int32 sum of two node values; the same
+ * integer). Then each plane's cross term X from its two channels' e and w, and each output from
+ * its own e and w and the other plane's X. Steps 4-5 without a branch on the common path but
+ * the two tests: dac = SSAT(-SSAT(out)) (two SSATs: -out saturated to +-AMB_DAC_MAX), the
+ * saturation detected as dac != -out, the clamp by one unsigned range compare. Their work is
+ * on rare paths, which correct the accumulator by one SMLAL of a high-word difference (an
+ * int32: |ki e| < 2^60) instead of recomputing it (exact: the same integer sums); the
+ * anti-windup's "moved further" is decided by the signs of ki, e and out (amb_pid.h,
+ * amb_pid_saturated: the same decisions wherever they change a value).
  *
  * Speed schedule: amb_schedule[k] = {speed_min_rpm, notch_index, kc_slope, kcp_slope}, band k
  * holding the whole speeds from speed_min_rpm (band 0: 0) up to the next band's minus one, the

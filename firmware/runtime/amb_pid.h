@@ -68,28 +68,38 @@ AMB_INLINE int32_t amb_pid_dnode(const amb_pid_coef_t *p, amb_pid_state_t *s, in
     return w;
 }
 
-/* The rare path of amb_pid_output: |out| > umax. Anti-windup: if the integrator moved further
- * in the direction of the saturation it is held (the state keeps I) and out recomputed from u
- * with hi(I) in place of hi(I'), u + (hi(I) - hi(I')) i_scale (the same sum as with I, within
- * the contract's bound); else I' is stored. Returns out
- * saturated to +-umax. The state (still I) is read anew here, so that the common path need not
- * keep I. */
-static inline int32_t amb_pid_saturated(amb_pid_state_t *s, int64_t i_new, int32_t out,
-                                        int64_t u, unsigned fp, unsigned fi, int32_t umax)
+/* The DAC count of a PID output o (DAC counts, the controller's sign): -o saturated to
+ * +-AMB_DAC_MAX = 2^(B-1) - 1, B = AMB_DAC_BITS, with two SSATs and no branch: -SSAT(o, B) lies
+ * in [-2^(B-1) + 1, 2^(B-1)], and the second SSAT takes 2^(B-1) to 2^(B-1) - 1. (Neither
+ * negation can overflow: SSAT(o, B) >= -2^(B-1) > INT32_MIN.) */
+static inline int32_t amb_dac_count(int32_t o)
 {
-    int64_t i_old;
-    int32_t i_scale = INT32_C(1) << (fp + 32u - fi);
-    AMB_OPAQUE(s);
-    AMB_OPAQUE(i_scale);
-    i_old = amb_integ(s);
-    if (AMB_LIKELY((out > 0) ? (i_new > i_old) : (i_new < i_old))) {
-        /* one SMLAL of hi(I) - hi(I'), an int32 (|I' - I| <= |ki e| < 2^60) */
-        u += (int64_t)(amb_hi32(i_old) - amb_hi32(i_new)) * i_scale;
-        out = (int32_t)amb_floor_shift(u, fp);
-    } else {
-        amb_set_integ(s, i_new);
+    return AMB_SSAT(-AMB_SSAT(o, AMB_DAC_BITS), AMB_DAC_BITS);
+}
+
+/* The rare path of amb_pid_dac: |o| > AMB_DAC_MAX (the DAC saturated). Anti-windup: if the
+ * integrator moved further in the direction of the saturation it is held (the state keeps I)
+ * and the output recomputed from u with hi(I) in place of hi(I'), u + (hi(I) - hi(I')) i_scale
+ * (one SMLAL of an int32: |I' - I| <= |ki e| < 2^60); else I' is stored. Returns the DAC count.
+ * "Moved further" (I' > I for o > 0, I' < I for o < 0, the contract's test) is decided by the
+ * signs of ki, e and o alone, which gives the same result: ki e > 0 gives I' > I, or I' = I
+ * when the clamp holds I' at ilim = I (the clamp only lowers I' to ilim, and |I| <= ilim);
+ * ki e < 0 likewise; and wherever I' = I (ki e = 0 among them) holding and storing agree, the
+ * state and the sum being the same. The state (still I) is read anew here, so that the common
+ * path need not keep I. */
+static inline int32_t amb_pid_saturated(amb_pid_state_t *s, int32_t ki, int32_t e, int64_t i_new,
+                                        int64_t u, int32_t o, int32_t dac, unsigned fp,
+                                        unsigned fi)
+{
+    if ((((uint32_t)ki ^ (uint32_t)e ^ (uint32_t)o) >> 31) == 0u) {   /* sign(ki e) = sign(o) */
+        int32_t i_scale = INT32_C(1) << (fp + 32u - fi);
+        AMB_OPAQUE(i_scale);
+        AMB_OPAQUE(s);
+        u += (int64_t)(s->integ_hi - amb_hi32(i_new)) * i_scale;
+        return amb_dac_count((int32_t)amb_floor_shift(u, fp));
     }
-    return (out > umax) ? umax : ((out < -umax) ? -umax : out);
+    amb_set_integ(s, i_new);
+    return dac;
 }
 
 /* The other plane's cross term X = kc (w_p - w_q) + kcp (e_p - e_q) of two channels' derivative
@@ -101,24 +111,25 @@ AMB_INLINE int64_t amb_pid_cross(int32_t kc, int32_t w_p, int32_t w_q, int32_t k
     return (int64_t)kc * w_p + (int64_t)(-kc) * w_q + (int64_t)kcp * (e_p - e_q);
 }
 
-/* The output of one sample: P on e, D on w (this sample's derivative node), the integrator, and
+/* One sample's DAC count: P on e, D on w (this sample's derivative node), the integrator, and
  * the cross feedback cross = +-X of the other plane (amb_pid_cross), all in one 64-bit
- * accumulator in the PID frame 2^fp (fp >= 32). Returns
- * the PID output in DAC counts with the controller's positive sign, saturated to +-umax. The
+ * accumulator u in the PID frame 2^fp (fp >= 32); o = floor(u / 2^fp) is the PID output in DAC
+ * counts with the controller's positive sign, and the result -o saturated (amb_dac_count). The
  * integrator frame fi (fp + 2 <= fi <= fp + 32) enters through i_scale = 2^(fp + 32 - fi);
  * |kd| + 2|kc| < 2^31 and |kp| + 2|kcp| < 2^31 (all checked by codegen.quantize and amb_ctrl.h).
- * The clamp and the saturation are tested with one unsigned compare each; their work is on
- * rare paths. */
-AMB_INLINE int32_t amb_pid_output(const amb_pid_coef_t *p, amb_pid_state_t *s, int32_t e,
-                                  int32_t w, int64_t cross, unsigned fp, unsigned fi,
-                                  int32_t umax)
+ * The clamp and the saturation are tested with one compare each (the saturation's: the
+ * saturated count against -o); their work is on rare paths. */
+AMB_INLINE int32_t amb_pid_dac(const amb_pid_coef_t *p, amb_pid_state_t *s, int32_t e, int32_t w,
+                               int64_t cross, unsigned fp, unsigned fi)
 {
     int32_t i_scale = INT32_C(1) << (fp + 32u - fi);   /* the integrator's high word into the
                                                           PID frame: a multiplier (one SMLAL) */
+    const int32_t ki = p->ki;
     int64_t u = cross + amb_half(fp) + (int64_t)p->kp * e + (int64_t)p->kd * w;
-    int64_t i_new = amb_integ(s) + (int64_t)p->ki * e;
+    int64_t i_new = amb_integ(s) + (int64_t)ki * e;
     const int32_t ihi = amb_hi32(i_new);
-    int32_t out;
+    int32_t o;
+    int32_t dac;
     AMB_OPAQUE(i_scale);
     u += (int64_t)ihi * i_scale;
     /* clamp to +-ilim_hi 2^32: in range iff the high word is in [-ilim_hi, ilim_hi); then u
@@ -129,12 +140,13 @@ AMB_INLINE int32_t amb_pid_output(const amb_pid_coef_t *p, amb_pid_state_t *s, i
         u += (int64_t)(lim - ihi) * i_scale;
         i_new = (int64_t)lim * (INT64_C(1) << 32);
     }
-    out = (int32_t)amb_floor_shift(u, fp);
-    if (AMB_UNLIKELY((uint32_t)out + (uint32_t)umax > 2u * (uint32_t)umax)) {   /* |out| > umax */
-        return amb_pid_saturated(s, i_new, out, u, fp, fi, umax);
+    o = (int32_t)amb_floor_shift(u, fp);
+    dac = amb_dac_count(o);
+    if (AMB_UNLIKELY((uint32_t)dac + (uint32_t)o != 0u)) {      /* dac != -o: |o| > DAC_MAX */
+        return amb_pid_saturated(s, ki, e, i_new, u, o, dac, fp, fi);
     }
     amb_set_integ(s, i_new);
-    return out;
+    return dac;
 }
 
 #endif /* AMB_PID_H */

@@ -2,7 +2,7 @@
 
 ``python -m hil.target.cross firmware/generated`` (what ``make cross`` runs) compiles every ``.c`` of
 ``firmware/runtime`` and the generated directory with ``arm-none-eabi-gcc -mcpu=cortex-m4
--mthumb -O2 -ffreestanding`` plus the project's strict warning flags, and prints
+-mthumb -O2 -frename-registers -ffreestanding`` (:data:`CROSS_FLAGS`, why these below) plus the project's strict warning flags, and prints
 ``arm-none-eabi-size`` per object and in total. Exit 0 on success, 1 on a compile error, 2 when
 the directory or the cross compiler is missing.
 """
@@ -23,12 +23,16 @@ __all__ = ["CROSS_CC", "CROSS_FLAGS", "CrossBuild", "cross_compile", "link_m4_im
            "M4Emulator", "main"]
 
 CROSS_CC = "arm-none-eabi-gcc"
-# -O2, measured against the alternatives on the emulated step (typical input, GCC 12.2): -O3
-# emits the same amb_ctrl_step (~490 cycles); -Os ~816 cycles (it keeps amb_biquad_step and
-# amb_pid_step out of line: 12 calls per step, each saving and restoring registers);
-# -fno-schedule-insns, -fsched-pressure and other -mtune choices move it by under 3 % either
-# way. No floating point is used in the step, so the float ABI does not matter.
-CROSS_FLAGS = ("-mcpu=cortex-m4", "-mthumb", "-O2", "-ffreestanding")
+# -O2 -frename-registers, measured against the alternatives on the emulated step (GCC 12.2, the
+# bench's inputs): -frename-registers lets the scheduler after register allocation move the
+# loads of a section (coefficients, node histories) next to each other, which the M4 pipelines
+# (one cycle each after the first) instead of two cycles each between multiplies: 20 cycles
+# fewer per step, typical and stress alike. -O3 emits the same step; -Os keeps the saturation
+# path inline and the common path out of line (about 20 cycles more typical, a shorter worst
+# step); -fno-schedule-insns2, -fsched-pressure, -mtune choices other than cortex-m4 and
+# -fira-algorithm=priority are slower. No floating point is used in the step, so the float ABI
+# does not matter.
+CROSS_FLAGS = ("-mcpu=cortex-m4", "-mthumb", "-O2", "-frename-registers", "-ffreestanding")
 
 
 @dataclass(frozen=True)
@@ -173,8 +177,9 @@ class M4Emulator:
         self.dac_write_cycles: list[int] = []
         self._call("amb_ctrl_init", self.ctrl, 0, 0)
 
-    def _on_write(self, _uc, _access, address, _size, _value, _data) -> None:
-        self._dac_writes.append((len(self._trace) - 1, (address - self.dac) // 4))
+    def _on_write(self, _uc, _access, address, size, _value, _data) -> None:
+        for k in range(max(1, size // 4)):      # STRD/STM write several channels at once
+            self._dac_writes.append((len(self._trace) - 1, (address - self.dac) // 4 + k))
 
     def _call(self, name: str, r0: int, r1: int, r2: int) -> int:
         uc = self._uc
@@ -208,7 +213,9 @@ class M4Emulator:
         tr = self._trace
         cyc = 0
         prev_load = False
-        written = dict(self._dac_writes)
+        written: dict[int, list[int]] = {}
+        for k, j in self._dac_writes:
+            written.setdefault(k, []).append(j)
         self.dac_write_cycles = [0] * 4
         for k, addr in enumerate(tr):
             mnem, ops = self._dis.get(addr, ("?", ""))
@@ -219,8 +226,9 @@ class M4Emulator:
                 taken = True
             cyc += _cycles(mnem, ops, taken, prev_load)
             prev_load = mnem.startswith("ldr") and not mnem.startswith("ldrd")
-            if k in written:
-                self.dac_write_cycles[written[k]] = cyc
+            for j in written.get(k, ()):
+                if 0 <= j < 4:
+                    self.dac_write_cycles[j] = cyc
         return dac, len(tr), cyc
 
 
