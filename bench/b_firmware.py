@@ -2,27 +2,34 @@
 DCL's anchor and the contract floor.
 
 * host: instructions per step counted by ``valgrind --tool=callgrind`` (deterministic) on the
-  host build of the vector driver, collecting only inside ``amb_ctrl_step``;
-* Cortex-M4: the ``arm-none-eabi-gcc -mcpu=cortex-m4 -mthumb -O2`` image run in an
-  instruction-level emulator (Unicorn): exact instructions per step and a cycle estimate from
-  the M4's cycle table (hil.target.cross._cycles: a model, not a measurement on silicon; no wait
-  states); the static size of amb_ctrl_step and of the whole firmware (arm-none-eabi-size);
-  the cycle by which each dac[j] is stored (the ADC-to-DAC latency inside the step).
+  host build of the vector driver, collecting only inside ``amb_ctrl_step`` (default design);
+* Cortex-M4: the image built with :data:`hil.target.cross.CROSS_FLAGS` (``arm-none-eabi-gcc
+  -mcpu=cortex-m4 -mthumb -O2 -frename-registers``) run in an instruction-level emulator
+  (Unicorn): exact instructions per step and a cycle estimate from the M4's cycle table
+  (hil.target.cross._cycles: a model, not a measurement on silicon; no wait states); the static
+  size of amb_ctrl_step, amb_ctrl_set_speed and the whole firmware (arm-none-eabi-size); the
+  cycle by which each dac[j] is stored (the ADC-to-DAC latency inside the step).
+
+Designs: the default config (the shipped synthesized design: its speed schedule with a notch
+entry and cross-feedback gains per band, codegen/default_config.toml), at standstill (kc = 0:
+the cross products still run) and at the schedule's top speed; and the default config with
+the hand-set five-band schedule below (cross fractions 0 .. 2, the tests' one), at 12000 rpm
+(kc about kd) and at its top, 28800 rpm (kc about 8 kd). The cross term's share kc/kd is
+printed beside each.
 
 Inputs (the same seeds every run): *typical* is white noise of |adc| < 100 counts, which no
 design here saturates (the cycle count does not depend on the values then); *|adc| < 3000* is
 the earlier benchmark's typical input, which the PD's high-frequency gain saturates in part of
 the steps; *stress* is 2000 steps in four kinds of 250 (|adc| < 3000, uniform full range,
-full-scale +-, zero) with a notch switch every 500 and, for a scheduled design, a speed change
-every 7 steps; its mean and its largest step. Designs: the default config (one band, no cross
-feedback: kc = 0, the cross SMLALs still run) and a hand-set five-band schedule (cross
-fractions 0 .. 2, the tests' one) at 12000 rpm (kc = 1.0 kd) and at its top, 28800 rpm (kc =
-8.1 kd).
+full-scale +-, zero) with a notch switch every 500 and a speed change every 7 steps (both
+designs are scheduled), from standstill; its mean, its largest step and the mean by kind.
 
 Anchor: TI's DCL ~27 cycles per DF22 biquad and ~65 per PID, i.e. ~476 cycles for our four
-channels with two notch grades; the goal: one step with the cross feedback at or under it.
-Beside it the floor of the fixed-point contract (:mod:`hil.target.m4_floor`: only the operations
-the contract requires, for perfect code), with the cross feedback and without (issue 3's).
+channels with two notch grades; the goal: one step with the cross feedback at or under it,
+typical, stress mean and stress max each compared. Beside it the floor of the fixed-point
+contract (:mod:`hil.target.m4_floor`: only the operations the contract requires, for perfect
+code), with the cross feedback and without (issue 3's), and a breakdown from builds with 0, 2
+and 4 notch grades (per section, per channel without the notch).
 """
 from __future__ import annotations
 
@@ -139,19 +146,23 @@ def _m4(tmp: Path) -> None:
     base = default_config()
     qd0, em0 = _emulator(base, tmp / "d")
     qd1, em1 = _emulator(base.replace(schedule=SCHEDULE), tmp / "s")
-    kd = max(abs(p.kd_int) for p in qd1.pid)
     print("   cortex-m4 amb_ctrl_step, emulated cycles (instructions) per step:")
-    for label, qd, em, speed in (("default design (one band, kc = 0)", qd0, em0, 0),
+    typicals = []
+    top0 = qd0.speed_max_rpm
+    for label, qd, em, speed in (("default design at 0 rpm", qd0, em0, 0),
+                                 (f"default design at {top0} rpm", qd0, em0, top0),
                                  ("5-band schedule at 12000 rpm", qd1, em1, 12000),
                                  ("5-band schedule at 28800 rpm", qd1, em1, 28800)):
         ins, typ, sat0 = _noise(em, qd, speed, TYPICAL_ADC)
         _, mid, sat = _noise(em, qd, speed, 3000)
         assert sat0 == 0.0, "the typical input saturates: lower TYPICAL_ADC"
-        kc = qd.kc_int(qd.band_of(speed), speed) / kd
+        kc = qd.kc_int(qd.band_of(speed), speed) / max(abs(p.kd_int) for p in qd.pid)
+        typicals.append(typ)
         print(f"     {label:<36s} kc/kd {kc:4.2f}: typical {typ:.0f} ({ins:.0f}); |adc| < 3000 "
               f"{mid:.0f} (DAC saturated in {100 * sat:.0f} % of the steps)")
     stress = {}
-    for label, qd, em in (("default design", qd0, em0), ("5-band schedule", qd1, em1)):
+    for label, qd, em in ((f"default design ({len(qd0.schedule)} bands)", qd0, em0),
+                          ("5-band schedule", qd1, em1)):
         cyc, kinds = _stress(em, qd, 0)
         stress[label] = cyc
         by_kind = "/".join(f"{cyc[kinds == k].mean():.0f}" for k in range(4))
@@ -170,12 +181,14 @@ def _m4(tmp: Path) -> None:
           f"{fl.coefficients} + entry/exit {fl.entry_exit}; ours/floor {typ / fl.total:.2f} "
           f"typical, {cyc.mean() / fl.total:.2f} stress (the decentralized contract of issue 3: "
           f"{old.total})")
-    verdict = [f"{name} {v:.0f} {'<=' if v <= DCL_ANCHOR_CYCLES else '>'} {DCL_ANCHOR_CYCLES} "
-               f"({v / DCL_ANCHOR_CYCLES:.2f}x)"
-               for name, v in (("typical", typ), ("stress mean", cyc.mean()),
-                               ("stress max", cyc.max()))]
+    def verdict(name: str, v: float) -> str:
+        return (f"{name} {v:.0f} {'<=' if v <= DCL_ANCHOR_CYCLES else '>'} {DCL_ANCHOR_CYCLES} "
+                f"({v / DCL_ANCHOR_CYCLES:.2f}x)")
+    parts = [verdict("typical (largest of the four)", max(typicals))]
+    for label, c in stress.items():
+        parts.append(f"{label}: {verdict('stress mean', c.mean())}, {verdict('stress max', c.max())}")
     print(f"   goal, one step with the cross feedback at or under TI DCL's {DCL_ANCHOR_CYCLES} "
-          f"cycles: {'; '.join(verdict)}")
+          f"cycles: {'; '.join(parts)}")
 
 
 def _m4_breakdown(tmp: Path) -> None:

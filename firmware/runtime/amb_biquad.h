@@ -3,8 +3,8 @@
  * The arithmetic contract is documented once, in amb_ctrl.h. This header holds the primitive
  * operations (floor shift, saturation) and the section kernel, as static inline functions so
  * that the controller step compiles to straight-line code: on the Cortex-M4 each product is one
- * SMLAL into an accumulator pre-loaded with the rounding constant (four per section: the two
- * symmetric taps share one).
+ * SMULL or SMLAL (four per section: the two symmetric taps share one), and the rounding
+ * constant one 64-bit add of an immediate.
  */
 #ifndef AMB_BIQUAD_H
 #define AMB_BIQUAD_H
@@ -48,7 +48,7 @@ typedef struct {
  * a negative value that way (implementation-defined in C99, never undefined; GCC, Clang, IAR
  * and Arm Compiler document it; detected below by the preprocessor, or forced with
  * -DAMB_ARITHMETIC_SHIFT=0), else computed on uint64 with a 2^63 bias, which never shifts a
- * negative value. Both give the same result. Rounding (half up) is the caller's pre-load of
+ * negative value. Both give the same result. Rounding (half up) is the caller's addition of
  * 2^(f-1) into the accumulator: amb_half(f). */
 #ifndef AMB_ARITHMETIC_SHIFT
 #if ((-1) >> 1) == -1 && ((-8) >> 2) == -2
@@ -68,7 +68,7 @@ static inline int64_t amb_floor_shift(int64_t v, unsigned f)
 #endif
 }
 
-/* The rounding pre-load 2^(f-1): floor((v + 2^(f-1)) / 2^f) is v / 2^f rounded half up. */
+/* The rounding term 2^(f-1): floor((v + 2^(f-1)) / 2^f) is v / 2^f rounded half up. */
 static inline int64_t amb_half(unsigned f)
 {
     return INT64_C(1) << (f - 1u);
@@ -131,15 +131,16 @@ static inline int32_t amb_node_out(int64_t acc)
  * Returns the output y (node k + 1); moving the histories is the caller's (output first, state
  * update after). The symmetric taps b0 x + b2 x2 (b2 == b0) are one multiply of x + x2: both are
  * node values in [-2^30, 2^30 - 1] (the scaled input too), so the sum is an int32, and the
- * accumulator holds the same integer as with two products. */
+ * accumulator holds the same integer as with two products. The rounding term is added last (an
+ * immediate: the constant needs no register kept across the step; the same integer). */
 AMB_INLINE int32_t amb_biquad_step(const amb_biquad_coef_t *c, int32_t x, int32_t x1, int32_t x2,
                                    int32_t y1, int32_t y2)
 {
-    int64_t acc = amb_half((unsigned)AMB_NOTCH_FRAC_BITS) + (int64_t)c->b0 * (x + x2);
+    int64_t acc = (int64_t)c->b0 * (x + x2);
     acc += (int64_t)c->b1 * x1;
     acc += (int64_t)c->na1 * y1;
     acc += (int64_t)c->na2 * y2;
-    return amb_node_out(acc);
+    return amb_node_out(acc + amb_half((unsigned)AMB_NOTCH_FRAC_BITS));
 }
 #endif
 

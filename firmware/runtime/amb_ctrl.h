@@ -18,8 +18,8 @@
  * signed overflow and no left shift of a negative value can occur for any input, speed or
  * call sequence (bounds chosen and checked by codegen.quantize, the formats' preconditions
  * checked below by the preprocessor).
- * Rounding, everywhere: rround(v, f) = floor((v + 2^(f-1)) / 2^f), round half up: the
- * accumulator is pre-loaded with 2^(f-1) (amb_half) and floored by amb_floor_shift (an
+ * Rounding, everywhere: rround(v, f) = floor((v + 2^(f-1)) / 2^f), round half up: 2^(f-1)
+ * (amb_half) is added to the accumulator and the sum floored by amb_floor_shift (an
  * arithmetic right shift where the compiler defines one, else a uint64 computation; same
  * bits). Node range: [AMB_NODE_MIN, AMB_NODE_MAX] = [-2^30, 2^30 - 1]. satn(acc, f), the
  * high-word saturation: the accumulator's high word h is clamped to [-2^(f-2), 2^(f-2) - 1]
@@ -33,7 +33,7 @@
  *    with f = AMB_NOTCH_FRAC_BITS fraction bits (Q2.30 or a wider integer part if a section's
  *    coefficient sum needs it), b2 == b0, denominators stored negated:
  *        y = satn(2^(f-1) + b0 x + b1 x[n-1] + b0 x[n-2] + na1 y[n-1] + na2 y[n-2], f)
- *    (the rounding pre-load and the high-word saturation). The last node is the notch
+ *    (the rounding term and the high-word saturation). The last node is the notch
  *    output e.
  * 3. Derivative node on e (e1 its previous sample; e - e1 fits in int32):
  *        w   = rround((e - e1) 2^(fw-1) + dfilt_na1 w[n-1], fw)  fw = AMB_DFILT_FRAC_BITS

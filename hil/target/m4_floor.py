@@ -11,8 +11,8 @@ hand-scheduler could still win, and a goal below the floor cannot be met without
 contract.
 
 Per DF1 section and channel (contract step 2)
-    1 rounding pre-load (the accumulator must start at 2^(f-1); favourably one instruction,
-      real code needs two: both accumulator words) + 5 SMLAL (the taps; the symmetric b0 pre-add
+    1 rounding term (2^(f-1) into the accumulator; favourably one instruction, real code needs
+      two: a pre-load of both accumulator words, or a 64-bit add) + 5 SMLAL (the taps; the symmetric b0 pre-add
       trades one SMLAL for one ADD) + 1 SSAT (the high-word saturation) + 2 to assemble bits
       f..f+31 from the two words                                                         = 9
     (before the high-word saturation: 2 to assemble + 3 for the node-range test = 11)
