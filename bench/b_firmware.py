@@ -4,7 +4,7 @@ DCL's anchor and the contract floor.
 * host: instructions per step counted by ``valgrind --tool=callgrind`` (deterministic) on the
   host build of the vector driver, collecting only inside ``amb_ctrl_step`` (default design);
 * Cortex-M4: the image built with :data:`hil.target.cross.CROSS_FLAGS` (``arm-none-eabi-gcc
-  -mcpu=cortex-m4 -mthumb -O2 -frename-registers``) run in an instruction-level emulator
+  -mcpu=cortex-m4 -mthumb -O2 -frename-registers -fno-gcse``) run in an instruction-level emulator
   (Unicorn): exact instructions per step and a cycle estimate from the M4's cycle table
   (hil.target.cross._cycles: a model, not a measurement on silicon; no wait states); the static
   size of amb_ctrl_step, amb_ctrl_set_speed and the whole firmware (arm-none-eabi-size); the
@@ -186,7 +186,8 @@ def _m4(tmp: Path) -> None:
                 f"({v / DCL_ANCHOR_CYCLES:.2f}x)")
     parts = [verdict("typical (largest of the four)", max(typicals))]
     for label, c in stress.items():
-        parts.append(f"{label}: {verdict('stress mean', c.mean())}, {verdict('stress max', c.max())}")
+        parts.append(f"{label}: {verdict('stress mean', c.mean())}, "
+                     f"{verdict('stress max', c.max())}")
     print(f"   goal, one step with the cross feedback at or under TI DCL's {DCL_ANCHOR_CYCLES} "
           f"cycles: {'; '.join(parts)}")
 

@@ -1,7 +1,7 @@
 """Cortex-M4 cross build (`make cross`): every file compiles with arm-none-eabi-gcc
--mcpu=cortex-m4 -mthumb -O2 -frename-registers -ffreestanding and the strict flags; the linked
-image, run instruction by instruction in an emulator (Unicorn, if installed), equals the Python
-model.
+-mcpu=cortex-m4 -mthumb -O2 -frename-registers -fno-gcse -ffreestanding
+(hil.target.cross.CROSS_FLAGS) and the strict flags; the linked image, run instruction by
+instruction in an emulator (Unicorn, if installed), equals the Python model.
 
 Without the cross compiler (or unicorn, for the emulated runs) the tests skip with a reason,
 unless AMB_REQUIRE_CROSS=1 (AMB_REQUIRE_UNICORN=1), as in CI, where they fail (conftest.require)."""

@@ -2,7 +2,8 @@
 
 ``python -m hil.target.cross firmware/generated`` (what ``make cross`` runs) compiles every ``.c`` of
 ``firmware/runtime`` and the generated directory with ``arm-none-eabi-gcc -mcpu=cortex-m4
--mthumb -O2 -frename-registers -ffreestanding`` (:data:`CROSS_FLAGS`, why these below) plus the project's strict warning flags, and prints
+-mthumb -O2 -frename-registers -fno-gcse -ffreestanding`` (:data:`CROSS_FLAGS`, why these
+below) plus the project's strict warning flags, and prints
 ``arm-none-eabi-size`` per object and in total. Exit 0 on success, 1 on a compile error, 2 when
 the directory or the cross compiler is missing.
 """
@@ -23,16 +24,19 @@ __all__ = ["CROSS_CC", "CROSS_FLAGS", "CrossBuild", "cross_compile", "link_m4_im
            "M4Emulator", "main"]
 
 CROSS_CC = "arm-none-eabi-gcc"
-# -O2 -frename-registers, measured against the alternatives on the emulated step (GCC 12.2, the
-# bench's inputs): -frename-registers lets the scheduler after register allocation move the
-# loads of a section (coefficients, node histories) next to each other, which the M4 pipelines
-# (one cycle each after the first) instead of two cycles each between multiplies: 20 cycles
-# fewer per step, typical and stress alike. -O3 emits the same step; -Os keeps the saturation
-# path inline and the common path out of line (about 20 cycles more typical, a shorter worst
-# step); -fno-schedule-insns2, -fsched-pressure, -mtune choices other than cortex-m4 and
-# -fira-algorithm=priority are slower. No floating point is used in the step, so the float ABI
-# does not matter.
-CROSS_FLAGS = ("-mcpu=cortex-m4", "-mthumb", "-O2", "-frename-registers", "-ffreestanding")
+# -O2 -frename-registers -fno-gcse, measured against the alternatives on the emulated step (GCC
+# 12.2, the bench's inputs; each flag is worth cycles in the typical step and the stress alike):
+# -frename-registers lets the scheduler after register allocation move the loads of a section
+# (coefficients, node histories) next to each other, which the M4 pipelines (one cycle each
+# after the first) instead of two cycles each between multiplies: about 20 cycles per step;
+# -fno-gcse stops global CSE from keeping constants and loaded values in registers across the
+# whole straight-line step (the M4 has 13 to spare; what does not fit is spilled): about 8
+# more. -O3 emits the same step; -Os keeps the saturation path inline and the common path out
+# of line (about 25 cycles more typical, a shorter worst step); -fno-schedule-insns2,
+# -fsched-pressure, -mtune choices other than cortex-m4 and -fira-algorithm=priority are
+# slower. No floating point is used in the step, so the float ABI does not matter.
+CROSS_FLAGS = ("-mcpu=cortex-m4", "-mthumb", "-O2", "-frename-registers", "-fno-gcse",
+               "-ffreestanding")
 
 
 @dataclass(frozen=True)
