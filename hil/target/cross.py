@@ -32,7 +32,7 @@ CROSS_CC = "arm-none-eabi-gcc"
 # -fno-gcse stops global CSE from keeping constants and loaded values in registers across the
 # whole straight-line step (the M4 has 13 to spare; what does not fit is spilled): about 8
 # more. -O3 emits the same step; -Os keeps the saturation path inline and the common path out
-# of line (about 25 cycles more typical, a shorter worst step); -fno-schedule-insns2,
+# of line (34 cycles more typical, a worst step 9 shorter); -fno-schedule-insns2,
 # -fsched-pressure, -mtune choices other than cortex-m4 and -fira-algorithm=priority are
 # slower. No floating point is used in the step, so the float ABI does not matter.
 CROSS_FLAGS = ("-mcpu=cortex-m4", "-mthumb", "-O2", "-frename-registers", "-fno-gcse",

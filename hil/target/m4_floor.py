@@ -12,9 +12,9 @@ contract.
 
 Per DF1 section and channel (contract step 2)
     1 rounding term (2^(f-1) into the accumulator; favourably one instruction, real code needs
-      two: a pre-load of both accumulator words, or a 64-bit add) + 5 SMLAL (the taps; the symmetric b0 pre-add
-      trades one SMLAL for one ADD) + 1 SSAT (the high-word saturation) + 2 to assemble bits
-      f..f+31 from the two words                                                         = 9
+      two: a pre-load of both accumulator words, or a 64-bit add) + 5 SMLAL (the taps; the
+      symmetric b0 pre-add trades one SMLAL for one ADD) + 1 SSAT (the high-word saturation)
+      + 2 to assemble bits f..f+31 from the two words                                    = 9
     (before the high-word saturation: 2 to assemble + 3 for the node-range test = 11)
 PID per channel (contract step 4)
     1 (e - e1) + 1 pre-load + 2 SMLAL (derivative filter, result = the high word)
