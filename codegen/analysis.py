@@ -54,7 +54,7 @@ __all__ = [
     "closed_loop", "closed_loop_poles", "loop_modes", "env_family", "flag_branch",
     "env_pole", "whirl_modes", "sweep", "windows", "fc1_band", "stable_fc1_band", "speed_limit",
     "stable_speed_range", "optimum_fc1", "free_rotor_env_pole", "track_branches", "speed_grid",
-    "first_unstable_speed", "stable_run",
+    "first_unstable_speed", "stable_run", "plant_state_pairs", "channel_state_group", "eig_modes",
 ]
 
 GROUPS = ("env", "tilt", "translation", "notch", "pid", "amplifier", "delay", "second_mode")
@@ -312,15 +312,12 @@ class _Layout:
     tilt: tuple[int, int, int, int] | None
 
 
-def _layout(plant: StateSpace, ctrl: StateSpace) -> _Layout:
-    """The x/y split of the loop state ``[plant; controller]`` and the group of every state.
-
-    Plant: the delay line's states are read from ``plant.delay`` (a
-    :class:`codegen.lti.DelayLine`: blocks of the four commands in channel order); the physical
-    states are the model's rotor states and the coil currents. Controller: four channel blocks
-    (``xa.``, ``xb.``, ``ya.``, ``yb.`` by :func:`codegen.lti.block_diag`) of notch and PID
-    states. A state this does not know is an error (its group would be a guess).
-    """
+def plant_state_pairs(plant: StateSpace) -> list[tuple[int, int, str]]:
+    """The plant half of the loop's x/y split: ``(x-plane state index, its y-plane partner,
+    group)`` for every x-plane state of a plant from :mod:`codegen.model` (the rotor's states,
+    the coil currents and, of a sampled plant, the delay line read from ``plant.delay``, a
+    :class:`codegen.lti.DelayLine` of blocks of the four commands in channel order). A state
+    this does not know is an error (its group would be a guess)."""
     pairs: list[tuple[int, int, str]] = []
     line = plant.delay
     n_phys = plant.n_states if line is None else line.n_physical
@@ -339,13 +336,34 @@ def _layout(plant: StateSpace, ctrl: StateSpace) -> _Layout:
         for k in range(1, line.blocks + 1):
             s = line.block(k).start
             pairs += [(s + a, s + b, "delay") for a, b in zip(x_in, y_in)]
+    return pairs
+
+
+def channel_state_group(name: str) -> str | None:
+    """The group of a state of one channel's controller (:func:`codegen.discretize.
+    discrete_channel_ss`, :func:`codegen.design.channel_ss`) by its name within the channel:
+    ``"notch"`` or ``"pid"``; None if neither."""
+    return "notch" if name.startswith("notch") else "pid" if name.startswith("pid") else None
+
+
+def _layout(plant: StateSpace, ctrl: StateSpace) -> _Layout:
+    """The x/y split of the loop state ``[plant; controller]`` and the group of every state.
+
+    Plant: the delay line's states are read from ``plant.delay`` (a
+    :class:`codegen.lti.DelayLine`: blocks of the four commands in channel order); the physical
+    states are the model's rotor states and the coil currents. Controller: four channel blocks
+    (``xa.``, ``xb.``, ``ya.``, ``yb.`` by :func:`codegen.lti.block_diag`) of notch and PID
+    states. A state this does not know is an error (its group would be a guess).
+    """
+    pairs = plant_state_pairs(plant)
+    pos = {n: i for i, n in enumerate(plant.states)}
     off = plant.n_states
     cpos = {n: off + i for i, n in enumerate(ctrl.states)}
     for n in ctrl.states:
         ch, _, sub = n.partition(".")
         if ch in _Y_CH:
             continue
-        group = "notch" if sub.startswith("notch") else "pid" if sub.startswith("pid") else None
+        group = channel_state_group(sub)
         y = f"{_Y_CH[_X_CH.index(ch)]}.{sub}" if ch in _X_CH else None
         if group is None or y not in cpos:
             raise RuntimeError(f"controller state {n!r}: no x/y partner or group known to the "
@@ -377,14 +395,16 @@ def _whirl_matrix(A: np.ndarray, lay: _Layout) -> np.ndarray:
     return P + 1j * G
 
 
-def _tilt_transform(n: int, lay: _Layout, J1: float, J2: float) -> tuple[np.ndarray, np.ndarray]:
-    """T (complex state -> modal rotor coordinates) and its inverse."""
+def _tilt_transform(n: int, tilt: tuple[int, int, int, int] | None, J1: float, J2: float
+                    ) -> tuple[np.ndarray, np.ndarray]:
+    """T (complex state -> modal rotor coordinates) and its inverse; ``tilt`` the positions of
+    theta, theta', theta_dot, theta'_dot (None: no tilt states, T = I)."""
     T = np.eye(n)
     Ti = np.eye(n)
-    if lay.tilt is None:
+    if tilt is None:
         return T, Ti
     a, b = J1 / (J1 + J2), J2 / (J1 + J2)
-    th, thd, v, vd = lay.tilt
+    th, thd, v, vd = tilt
     for p, q in ((th, thd), (v, vd)):
         # phi = a theta + b theta' ; delta = theta - theta'
         T[p, p], T[p, q] = a, b
@@ -397,21 +417,33 @@ def _tilt_transform(n: int, lay: _Layout, J1: float, J2: float) -> tuple[np.ndar
 
 def _modes_of(A: np.ndarray, dt_s: float | None, lay: _Layout, J1: float, J2: float,
               vectors: bool = True):
-    M = _whirl_matrix(A, lay)
+    return eig_modes(_whirl_matrix(A, lay), lay.groups, lay.tilt, dt_s, J1, J2, vectors)[:2]
+
+
+def eig_modes(M: np.ndarray, groups: np.ndarray, tilt: tuple[int, int, int, int] | None,
+              dt_s: float | None, J1: float, J2: float, vectors: bool = True,
+              right: bool = False):
+    """Eigenvalues (s-plane, rad/s; ``s = log(z) / dt_s`` when ``dt_s`` is given) of a loop
+    matrix ``M`` (the whirl matrix ``P + jG`` of :func:`loop_modes`, or any block of it) and
+    their participation per group of :data:`GROUPS` (module doc): ``groups`` holds the group
+    index of every state of ``M``, ``tilt`` the positions of theta, theta', theta_dot,
+    theta'_dot (the rotor's tilt and the disk's) or None. Returns ``(s, share, vr)``: ``share``
+    (n_modes, len(GROUPS)) (None without ``vectors``), ``vr`` the right eigenvectors in the
+    coordinates of ``M`` (columns; only with ``right``, else None)."""
     n = M.shape[0]
     if not vectors:
-        return _to_s(np.linalg.eigvals(M), dt_s), None
-    T, Ti = _tilt_transform(n, lay, J1, J2)
+        return _to_s(np.linalg.eigvals(M), dt_s), None, None
+    T, Ti = _tilt_transform(n, tilt, J1, J2)
     Mt = T @ M @ Ti
     ev, vl, vr = scipy.linalg.eig(Mt, left=True, right=True)
     p = np.abs(np.conj(vl) * vr)                        # (state, mode)
     p /= np.maximum(p.sum(axis=0, keepdims=True), 1e-300)
     share = np.zeros((n, len(GROUPS)))
     for g in range(len(GROUPS)):
-        mask = lay.groups == g
+        mask = groups == g
         if mask.any():
             share[:, g] = p[mask].sum(axis=0)
-    return _to_s(ev, dt_s), share
+    return _to_s(ev, dt_s), share, (Ti @ vr if right else None)
 
 
 def loop_modes(cfg: Config, speed_rpm: float, fc1_hz: float | None = None,

@@ -270,23 +270,32 @@ class ModalPlant:
     ``G_r(w) = (G_rho(w) + conj(G_rho(-w)))/2``.
 
     ``trans`` and ``tilt`` are ``(A, B, C, D)`` tuples (tilt complex), discrete with
-    ``dt_s``.
+    ``dt_s``. ``trans_sources`` and ``tilt_sources`` name, per state of each part, the state of
+    the plant it comes from (its index): the x-plane rotor state itself, or the channel-``xa``
+    state of a per-channel block (amplifier, delay line, ...) whose ``(a +- b)/2`` it is.
     """
     trans: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
     tilt: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
     dt_s: float | None
     speed_rpm: float
+    trans_sources: tuple[int, ...] = ()
+    tilt_sources: tuple[int, ...] = ()
 
 
-def _split_transform(states: tuple[str, ...], n_rotor: int) -> tuple[np.ndarray, list, list]:
-    """Rows of T (new = T old) and the index lists of the four blocks [t_x, t_y, r_x, r_y]."""
+def _split_transform(states: tuple[str, ...], n_rotor: int
+                     ) -> tuple[np.ndarray, list, list, list[list[int]]]:
+    """Rows of T (new = T old), the index lists of the four blocks [t_x, t_y, r_x, r_y], their
+    sizes, and per block the source of every new state: the old state it is (a rotor state) or
+    the block's channel-a state (a per-channel state: ``(a +- b)/2``)."""
     n = len(states)
     rows: dict[tuple[str, str], list[np.ndarray]] = {(p, r): [] for p in "xy" for r in "tr"}
+    src: dict[tuple[str, str], list[int]] = {(p, r): [] for p in "xy" for r in "tr"}
     for i, name in enumerate(states[:n_rotor]):
         plane, role = _ROTOR_ROLES[name]
         v = np.zeros(n)
         v[i] = 1.0
         rows[(plane, role)].append(v)
+        src[(plane, role)].append(i)
     rest = n - n_rotor
     if rest % 4:
         raise RuntimeError("states after the rotor's must come in blocks of four channels")
@@ -297,11 +306,13 @@ def _split_transform(states: tuple[str, ...], n_rotor: int) -> tuple[np.ndarray,
                 v = np.zeros(n)
                 v[base + a], v[base + b] = 0.5, 0.5 * sgn
                 rows[(plane, role)].append(v)
+                src[(plane, role)].append(base + a)
     order = [("x", "t"), ("y", "t"), ("x", "r"), ("y", "r")]
     T = np.vstack([np.vstack(rows[k]) for k in order])
     sizes = [len(rows[k]) for k in order]
     edges = np.cumsum([0] + sizes)
-    return T, [np.arange(edges[k], edges[k + 1]) for k in range(4)], sizes
+    return (T, [np.arange(edges[k], edges[k + 1]) for k in range(4)], sizes,
+            [src[k] for k in order])
 
 
 def symmetric_split(ss: StateSpace, cfg: Config, speed_rpm: float) -> ModalPlant:
@@ -309,7 +320,7 @@ def symmetric_split(ss: StateSpace, cfg: Config, speed_rpm: float) -> ModalPlant
     :func:`sampled_plant` of ``cfg`` (see :class:`ModalPlant`); raises if the plant is not
     symmetric (unequal channels, or a state layout that breaks the module's convention)."""
     n_rotor = 16 if cfg.effects.second_mode_hz > 0.0 else 12
-    T, (tx, ty, rx, ry), _ = _split_transform(ss.states, n_rotor)
+    T, (tx, ty, rx, ry), _, sources = _split_transform(ss.states, n_rotor)
     Ti = np.linalg.inv(T)
     Mu = np.array([[0.5, 0.5, 0, 0], [0, 0, 0.5, 0.5], [0.5, -0.5, 0, 0], [0, 0, 0.5, -0.5]])
     Mu_inv = np.linalg.inv(Mu)
@@ -343,4 +354,5 @@ def symmetric_split(ss: StateSpace, cfg: Config, speed_rpm: float) -> ModalPlant
     P, G = A[np.ix_(rx, rx)], A[np.ix_(ry, rx)]
     tilt = (P + 1j * G, (B[np.ix_(rx, [2])] + 1j * B[np.ix_(ry, [2])]).astype(complex),
             C[np.ix_([2], rx)] + 1j * C[np.ix_([3], rx)], D[np.ix_([2], [2])] + 0j)
-    return ModalPlant(trans, tilt, ss.dt_s, float(speed_rpm))
+    return ModalPlant(trans, tilt, ss.dt_s, float(speed_rpm), tuple(sources[0]),
+                      tuple(sources[2]))

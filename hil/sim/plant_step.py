@@ -44,6 +44,7 @@ from scipy.linalg import cdf2rdf
 from codegen.config import Config
 from codegen.lti import DelayLine
 from codegen.model import continuous_plant, hold_integrals, rotor_model, sampled_plant
+from codegen.nonlinear import TOUCHDOWN_DAMPING_NS_PER_M, TOUCHDOWN_STIFFNESS_N_PER_M
 
 __all__ = ["SteppedPlant", "prepare_plant", "step_linear", "MODAL_COND_LIMIT", "Touchdown",
            "TouchdownArrays", "prepare_touchdown"]
@@ -253,8 +254,8 @@ class Touchdown:
         mass at a bearing), at least 4.
     """
     clearance_m: float
-    stiffness_N_per_m: float = 5e7
-    damping_Ns_per_m: float = 2e3
+    stiffness_N_per_m: float = TOUCHDOWN_STIFFNESS_N_PER_M
+    damping_Ns_per_m: float = TOUCHDOWN_DAMPING_NS_PER_M
     substeps: int | None = None
 
     def __post_init__(self):

@@ -36,6 +36,8 @@ from codegen.design import design_controller
 from codegen.discretize import discrete_controller_ss, discretize
 from codegen.lti import freqresp
 from codegen.model import sampled_plant
+from codegen.nonlinear import (TOUCHDOWN_ADC_FRACTION, TOUCHDOWN_DAMPING_NS_PER_M,
+                               TOUCHDOWN_STIFFNESS_N_PER_M, touchdown_clearance_m)
 
 from .plant_step import Touchdown
 from .sil import SilBlock, SilLoop
@@ -48,19 +50,9 @@ __all__ = ["matrix_pencil", "EnvFit", "env_impulse", "Sensitivity", "sensitivity
            "TOUCHDOWN_ADC_FRACTION", "RigPlantCheck", "rig_plant_check", "iv_plant_estimate"]
 
 ISO_ZONES = (("A", 3.0), ("B", 4.0), ("C", 5.0))
-# Touchdown clearance of the Fig. 2 experiment as a share of the ADC's reach, seen at the
-# bearing: the sensor reading of a tilt against the clearance (ls/lm times the bearing
-# displacement) plus the contact penetration and overshoot must stay inside the ADC's range.
-TOUCHDOWN_ADC_FRACTION = 0.75
-
-
-def touchdown_clearance_m(cfg: Config) -> float:
-    """The touchdown clearance of the Fig. 2 experiment, m: :data:`TOUCHDOWN_ADC_FRACTION` of the
-    ADC's reach moved from the sensor to the bearing (``lm/ls``), rounded to 5 um (125 um on
-    Table 2's geometry with a +-250 um ADC: below half of a typical 300 um air gap)."""
-    reach = min(-cfg.controller.adc_range_m[0], cfg.controller.adc_range_m[1])
-    c = TOUCHDOWN_ADC_FRACTION * reach * cfg.rotor.lm_m / cfg.rotor.ls_m
-    return max(5e-6, round(c / 5e-6) * 5e-6)
+# The touchdown clearance of the Fig. 2 experiment (TOUCHDOWN_ADC_FRACTION of the ADC's reach,
+# moved to the bearing) is defined with the describing-function analysis that predicts the limit
+# cycle (codegen.nonlinear); the SIL uses the same rule.
 
 
 # ----------------------------------------------------------------------------- helpers
@@ -321,8 +313,9 @@ class LimitCycle:
 
 def no_notch_limit_cycle(cfg: Config, duration_s: float = 1.0, kick_A: float = 0.05,
                          window_s: float = 0.5, touchdown_clearance_m: float | None = None,
-                         touchdown_stiffness_N_per_m: float = 5e7,
-                         touchdown_damping_Ns_per_m: float = 2e3) -> LimitCycle:
+                         touchdown_stiffness_N_per_m: float = TOUCHDOWN_STIFFNESS_N_PER_M,
+                         touchdown_damping_Ns_per_m: float = TOUCHDOWN_DAMPING_NS_PER_M
+                         ) -> LimitCycle:
     """Fig. 2 in SIL: the firmware built with ``notch.grades = 0`` at standstill, a small tilt
     kick, ``duration_s`` of free run; with ``touchdown_clearance_m`` (m) the plant has touchdown
     bearings of that clearance, stiffness and damping (:class:`hil.sim.plant_step.Touchdown`)."""

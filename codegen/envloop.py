@@ -1,0 +1,205 @@
+"""The closed loop of one speed, fast: split exactly into its translation and tilt parts.
+
+The rotor is symmetric and the four channels alike (:func:`codegen.model.symmetric_split`), so
+the loop of :mod:`codegen.analysis` (the sampled plant, the discrete four-channel controller,
+``v = -K y``) is block diagonal in translation and tilt coordinates, and its whirl matrix (the
+analysis's module doc) is the union of the translation loop (real, the same in x and y) and the
+tilt loop (complex, in ``rho = x + j y``). :class:`SplitLoops` closes each part with one
+channel's controller (:func:`codegen.discretize.discrete_channel_ss`, the realization the
+analysis uses) and computes the modes with the analysis's own participation
+(:func:`codegen.analysis.eig_modes`) on the analysis's groups
+(:func:`codegen.analysis.plant_state_pairs`, :func:`codegen.analysis.channel_state_group`):
+the same :class:`codegen.analysis.LoopModes` (eigenvalues, participations, ENV family, flag
+branch) as :func:`codegen.analysis.loop_modes`, from two loops of about 15 and 12 states
+instead of one of 26 complex states, and one channel's controller built instead of four
+(tests/test_envloop.py compares them).
+
+It serves whatever needs many loops: the summary form of the diagnosis
+(:mod:`hil.ident.summary_model`) and the harmonic balance of :mod:`codegen.nonlinear`, which
+also replaces the plant (``plant_fn``) and scales the controller's output (``gain``): the
+describing functions of the saturations and of the touchdown contact. Sampled loops without
+cross feedback only (the paper's decentralized structure): a speed whose band has cross
+feedback raises ``ValueError`` (:func:`codegen.analysis.loop_modes` handles those).
+"""
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+
+import numpy as np
+
+from . import analysis
+from .analysis import GROUPS, LoopModes
+from .config import Config
+from .design import design_controller
+from .discretize import discrete_channel_ss, discretize, notch_sections
+from .lti import StateSpace
+from .model import rotor_model, sampled_plant, symmetric_split
+
+__all__ = ["SplitLoops", "LoopPart", "split_plant", "bearing_map"]
+
+_TILT_NAMES = ("beta_rad", "beta_disk_rad", "betadot_rad_per_s", "betadot_disk_rad_per_s")
+
+
+@dataclass(frozen=True)
+class LoopPart:
+    """One part of a split plant: ``x[k+1] = A x + B u``, ``y = C x`` (SISO: ``u`` the part's
+    command ``(u_a +- u_b)/2`` in A, ``y`` its sensor reading ``(y_a +- y_b)/2`` in m); ``Cb``
+    its bearing displacement ``(d_a +- d_b)/2`` (m); ``groups`` the analysis group of every
+    state (index into :data:`codegen.analysis.GROUPS`), ``tilt`` the positions of theta,
+    theta', theta_dot, theta'_dot (None in the translation)."""
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    Cb: np.ndarray
+    groups: np.ndarray
+    tilt: tuple[int, int, int, int] | None
+
+
+def split_plant(cfg: Config, plant: StateSpace, speed_rpm: float, bearing_map: np.ndarray
+                ) -> tuple[LoopPart, LoopPart]:
+    """``(translation, tilt)`` of a plant of ``cfg`` at ``speed_rpm`` (from
+    :func:`codegen.model.sampled_plant`, or a plant of the same layout); ``bearing_map`` (4 x
+    n_states) reads the rotor's displacement at the four bearings (m)."""
+    m = symmetric_split(plant, cfg, speed_rpm)
+    mb = symmetric_split(StateSpace(plant.A, plant.B, bearing_map, np.zeros((4, 4)),
+                                    plant.states, plant.inputs, plant.outputs, plant.dt_s,
+                                    plant.delay), cfg, speed_rpm)
+    grp = {x: GROUPS.index(g) for x, _, g in analysis.plant_state_pairs(plant)}
+    pos = {n: i for i, n in enumerate(plant.states)}
+    where = {src: k for k, src in enumerate(m.tilt_sources)}
+    tilt = tuple(where[pos[n]] for n in _TILT_NAMES)
+    At, Bt, Ct, _ = m.trans
+    Ar, Br, Cr, _ = m.tilt
+    trans = LoopPart(At, Bt, Ct, mb.trans[2], np.array([grp[i] for i in m.trans_sources]), None)
+    rot = LoopPart(Ar, Br, Cr, mb.tilt[2], np.array([grp[i] for i in m.tilt_sources]), tilt)
+    return trans, rot
+
+
+@dataclass(frozen=True)
+class _Channel:
+    A: np.ndarray
+    B: np.ndarray
+    C: np.ndarray
+    D: np.ndarray
+    groups: np.ndarray
+
+
+class SplitLoops:
+    """The split loops of ``cfg`` (see the module doc), plants cached per speed and channel
+    controllers per notch centre.
+
+    Parameters
+    ----------
+    cfg : Config
+        The design (controller) and, unless ``plant_fn`` is given, the plant.
+    plant_fn : callable, optional
+        ``plant_fn(speed_rpm) -> (StateSpace, bearing_map)``: another sampled plant of the same
+        layout and sample time (e.g. with the describing-function gains of
+        :mod:`codegen.nonlinear`); default the config's :func:`codegen.model.sampled_plant`
+        with its bearing map.
+    gain : float
+        Factor on the controller's output (1: the linear controller).
+    """
+
+    def __init__(self, cfg: Config, plant_fn: Callable | None = None, gain: float = 1.0):
+        self.cfg = cfg
+        self.dt_s = 1.0 / cfg.controller.fs_hz
+        self.dd = discretize(design_controller(cfg))
+        self.gain = float(gain)
+        self._plant_fn = plant_fn or (lambda v: _default_plant(cfg, v))
+        self._plants: dict[float, tuple[LoopPart, LoopPart]] = {}
+        self._chans: dict[tuple, _Channel] = {}
+
+    def variant(self, plant_fn: Callable | None = None, gain: float = 1.0) -> "SplitLoops":
+        """The same controller (its discretization and channel cache shared) on another plant
+        and with another output gain (see the class doc)."""
+        new = object.__new__(SplitLoops)
+        new.__dict__.update(self.__dict__)
+        new.gain = float(gain)
+        cfg = self.cfg
+        new._plant_fn = plant_fn or (lambda v: _default_plant(cfg, v))
+        new._plants = {}
+        return new
+
+    # ---- parts
+    def plant(self, speed_rpm: float) -> tuple[LoopPart, LoopPart]:
+        """``(translation, tilt)`` at ``speed_rpm``."""
+        key = float(speed_rpm)
+        if key not in self._plants:
+            P, Cb = self._plant_fn(key)
+            self._plants[key] = split_plant(self.cfg, P, key, Cb)
+        return self._plants[key]
+
+    def channel(self, fc1_hz: float | None, speed_rpm: float = 0.0) -> _Channel:
+        """One channel's discrete controller at ``speed_rpm``: the band's notch entry, or the
+        notch at ``fc1_hz`` if given (as :func:`codegen.analysis.closed_loop`)."""
+        dd, cfg = self.dd, self.cfg
+        band = dd.band(float(speed_rpm)) if dd.schedule else None
+        if band is not None and any(r != 0.0 for r in dd.cross_ratios(float(speed_rpm), band)):
+            raise ValueError(f"{speed_rpm:g} rpm: the band has cross feedback; the split loops "
+                             f"hold decentralized controllers only (use codegen.analysis)")
+        key = (None if fc1_hz is None else float(fc1_hz),
+               None if fc1_hz is not None or band is None else band.notch_index)
+        if key not in self._chans:
+            if fc1_hz is not None:
+                analysis._check_fc1(cfg, float(fc1_hz))
+                notch = (notch_sections(dd.design.channels[0].notch.with_fc1(float(fc1_hz)),
+                                        dd.fs_hz) if cfg.notch.grades > 0 else None)
+            else:
+                notch = dd.notch_table[band.notch_index].sections if band is not None else None
+            ss = discrete_channel_ss(dd.channels[0], self.dt_s, notch)
+            grp = np.array([GROUPS.index(analysis.channel_state_group(n)) for n in ss.states])
+            self._chans[key] = _Channel(ss.A, ss.B, ss.C, ss.D, grp)
+        return self._chans[key]
+
+    # ---- loops
+    def _matrix(self, part: LoopPart, ch: _Channel) -> np.ndarray:
+        g = self.gain
+        n, q = part.A.shape[0], ch.A.shape[0]
+        dtype = np.result_type(part.A, complex) if np.iscomplexobj(part.A) else float
+        M = np.empty((n + q, n + q), dtype)
+        M[:n, :n] = part.A - g * ch.D[0, 0] * (part.B @ part.C)
+        M[:n, n:] = -g * part.B @ ch.C
+        M[n:, :n] = ch.B @ part.C
+        M[n:, n:] = ch.A
+        return M
+
+    def part_modes(self, which: str, speed_rpm: float, fc1_hz: float | None = None,
+                   right: bool = False):
+        """``(s, share, vr)`` of one part's loop (``which``: ``"tilt"`` or ``"translation"``):
+        as :func:`codegen.analysis.eig_modes`, the state ``[plant part; channel]``."""
+        trans, tilt = self.plant(speed_rpm)
+        part = tilt if which == "tilt" else trans
+        ch = self.channel(fc1_hz, speed_rpm)
+        r = self.cfg.rotor
+        return analysis.eig_modes(self._matrix(part, ch), np.concatenate([part.groups,
+                                                                           ch.groups]),
+                                  part.tilt, self.dt_s, r.J1e_kgm2, r.J2e_kgm2, True, right)
+
+    def modes(self, speed_rpm: float, fc1_hz: float | None = None) -> LoopModes:
+        """Every whirl mode of the loop (both parts), as :func:`codegen.analysis.loop_modes`."""
+        s1, sh1, _ = self.part_modes("tilt", speed_rpm, fc1_hz)
+        s2, sh2, _ = self.part_modes("translation", speed_rpm, fc1_hz)
+        return LoopModes(np.concatenate([s1, s2]), np.vstack([sh1, sh2]), float(speed_rpm),
+                         fc1_hz, True)
+
+    def flag_damping(self, speed_rpm: float, fc1_hz: float | None = None) -> float:
+        """The flag branch's damping ratio (the least damped mode of the ENV family)."""
+        lm = self.modes(speed_rpm, fc1_hz)
+        return lm.mode(lm.flag_index()).damping_ratio
+
+
+def bearing_map(cfg: Config, speed_rpm: float, n_states: int) -> np.ndarray:
+    """4 x ``n_states``: the rotor's displacement at the four bearings (m) from the state of a
+    plant of ``cfg`` (:func:`codegen.model.rotor_model`'s ``Cb`` on the rotor's states, which
+    come first; zero on the amplifier, the delay line and any other per-channel state)."""
+    rot, Cb = rotor_model(cfg, speed_rpm)
+    out = np.zeros((4, n_states))
+    out[:, :rot.n_states] = Cb
+    return out
+
+
+def _default_plant(cfg: Config, speed_rpm: float) -> tuple[StateSpace, np.ndarray]:
+    P = sampled_plant(cfg, speed_rpm)
+    return P, bearing_map(cfg, speed_rpm, P.n_states)

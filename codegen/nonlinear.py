@@ -1,0 +1,373 @@
+"""The ENV limit cycle without notch: describing functions and the harmonic balance of the
+sampled-data loop.
+
+Why
+---
+Without notch the ENV of the sampled-data loop is linearly unstable (the loop's phase lag at
+~1.2 kHz). It does not grow forever: the command saturates, the amplifier runs out of voltage,
+the rotor hits its touchdown bearings, and the oscillation settles into a limit cycle whose
+frequency is not the linear pole. What a measurement of the un-notched ENV (the paper's f_p1,
+Fig. 2) must be compared with is that limit cycle's frequency and amplitude.
+
+The nonlinearities (each per channel or per bearing axis, odd)
+-------------------------------------------------------------
+* **Current limit** ``current_limit_A``: the command is clipped to ``+-I`` (the DAC's range, or
+  the amplifier's current limit: whichever is smaller).
+* **Amplifier voltage limit** ``slew_limit_A_per_s``: the amplifier is the first-order current
+  loop ``di/dt = w_a (v - i)`` of :mod:`codegen.model`; with a supply ``V`` on a coil of
+  inductance ``L`` the coil current cannot change faster than ``R = V / L``, so the loop is
+  ``di/dt = sat_R(w_a (v - i))``.
+* **Touchdown bearings** ``touchdown_clearance_m``, ``_stiffness_N_per_m``,
+  ``_damping_Ns_per_m``: at each bearing axis a contact spring and damper act outside the
+  clearance (the SIL's :class:`hil.sim.plant_step.Touchdown`, whose clearance rule
+  :func:`touchdown_clearance_m` is defined here).
+
+Describing functions (input ``A sin wt``; :func:`saturation_df`, :func:`contact_df`)
+-----------------------------------------------------------------------------------
+* saturation at level ``L``, ``a = A / L``: ``N_s(a) = 1`` for ``a <= 1``, else
+  ``(2/pi) (asin(1/a) + sqrt(1 - 1/a^2) / a)``;
+* the contact spring behind a clearance ``c`` (a dead zone), ``a = A / c``:
+  ``k N_c(a)`` with ``N_c = 1 - N_s``; the contact damper's in-phase fundamental over the
+  contact arcs is ``d N_c(a)`` with the same factor (the integral of ``cos^2`` over
+  ``|sin| > 1/a``). The SIL's rule that a contact never pulls is not in the describing
+  function.
+
+Each becomes a linear element of amplitude-dependent gain: the current limit scales the
+controller's output by ``N_s``, the voltage limit turns the amplifier's corner into
+``N_s w_a``, the contact adds a stiffness ``k N_c`` and a damping ``d N_c`` at each bearing.
+
+Harmonic balance
+----------------
+The loop is the sampled-data loop of :mod:`codegen.analysis` (exact ZOH, delays, the discrete
+controller) with these gains, split into its tilt part (:mod:`codegen.envloop`; the ENV is a
+tilt mode, and at standstill the x and y planes are independent, so the describing functions of
+a planar oscillation and of a circular whirl are the same per axis). For a trial amplitude
+``X`` of the ENV's fundamental at the channel-``xa`` sensor, the ENV mode (the mode of largest
+ENV participation) of the loop with the gains gives, through its eigenvector, the amplitude at
+every nonlinearity's input: the controller's output (the current limit), the amplifier's error
+``w_a |V - I|`` (the voltage limit; ``V`` the held command's fundamental, ``|sinc(w Ts/2)|`` of
+the samples' amplitude), the bearing displacement (the contact); these give new gains, and the
+iteration repeats to a fixed point. The limit cycle is the amplitude ``X*`` at which the ENV
+mode of the balanced loop has zero damping (Brent's method on the damping over ``X``, on a
+geometric scan from below the first threshold), its frequency that mode's. With the damping
+rising through zero as ``X`` grows, the cycle is stable (a larger oscillation decays, a smaller
+one grows). If the linear ENV is stable there is no limit cycle (``bounded = False``, the
+frequency the linear pole's).
+
+About the cycle the slow rest of the loop (the rigid-body modes) sees the saturations'
+incremental gains, not their describing functions (a small slow offset passes a saturation
+only for the share ``(2/pi) asin(1/a)`` of the period, and a contact stiffens it for the rest):
+:attr:`LimitCycle.rigid_stable` says whether the rigid body stays suspended about the cycle or,
+as in the paper's Fig. 2 ("the low frequency section is excited by the high one, which causes
+rotor to impact touchdown bearing"), drifts into the touchdown bearings.
+
+The SIL (the compiled firmware with the DAC's saturation and the touchdown bearings in the loop)
+checks the result (tests/test_nonlinear.py): the balance is a one-harmonic approximation, and
+the SIL's oscillation carries harmonics and, with contact, the rigid body's response as well.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import brentq
+
+from .config import Config
+from .envloop import SplitLoops, bearing_map
+from .lti import StateSpace
+from .model import continuous_plant, rotor_model, sampled_plant
+
+__all__ = ["Saturations", "LimitCycle", "saturation_df", "contact_df", "limit_cycle",
+           "board_saturations", "touchdown_clearance_m", "saturation_incremental", "TOUCHDOWN_ADC_FRACTION",
+           "TOUCHDOWN_STIFFNESS_N_PER_M", "TOUCHDOWN_DAMPING_NS_PER_M", "amplitude_db"]
+
+# Touchdown clearance of the Fig. 2 experiment as a share of the ADC's reach, seen at the
+# bearing: the sensor reading of a tilt against the clearance (ls/lm times the bearing
+# displacement) plus the contact penetration and overshoot must stay inside the ADC's range.
+TOUCHDOWN_ADC_FRACTION = 0.75
+TOUCHDOWN_STIFFNESS_N_PER_M = 5e7     # contact stiffness of a steel backup bearing, N/m
+TOUCHDOWN_DAMPING_NS_PER_M = 2e3      # contact damping while in contact, N s/m
+
+_MAX_ITER = 60          # fixed-point iterations of the gains at one amplitude
+_GAIN_TOL = 1e-9        # ... until no gain moves more than this
+_SCAN_FACTOR = 1.5      # geometric step of the amplitude scan
+_SCAN_DECADES = 4.0     # how far above the first threshold the scan looks for the balance
+
+
+def touchdown_clearance_m(cfg: Config) -> float:
+    """The touchdown clearance of the Fig. 2 experiment, m: :data:`TOUCHDOWN_ADC_FRACTION` of the
+    ADC's reach moved from the sensor to the bearing (``lm/ls``), rounded to 5 um (125 um on
+    Table 2's geometry with a +-250 um ADC: below half of a typical 300 um air gap)."""
+    reach = min(-cfg.controller.adc_range_m[0], cfg.controller.adc_range_m[1])
+    c = TOUCHDOWN_ADC_FRACTION * reach * cfg.rotor.lm_m / cfg.rotor.ls_m
+    return max(5e-6, round(c / 5e-6) * 5e-6)
+
+
+@dataclass(frozen=True)
+class Saturations:
+    """The levels of the loop's nonlinearities (module doc); ``inf`` = absent."""
+    current_limit_A: float = math.inf
+    slew_limit_A_per_s: float = math.inf
+    touchdown_clearance_m: float = math.inf
+    touchdown_stiffness_N_per_m: float = TOUCHDOWN_STIFFNESS_N_PER_M
+    touchdown_damping_Ns_per_m: float = TOUCHDOWN_DAMPING_NS_PER_M
+
+    def __post_init__(self):
+        for name in ("current_limit_A", "slew_limit_A_per_s", "touchdown_clearance_m"):
+            v = getattr(self, name)
+            if not v > 0:
+                raise ValueError(f"Saturations.{name} = {v!r}: must be > 0 (inf: absent)")
+        for name in ("touchdown_stiffness_N_per_m", "touchdown_damping_Ns_per_m"):
+            v = getattr(self, name)
+            if not (v >= 0 and math.isfinite(v)):
+                raise ValueError(f"Saturations.{name} = {v!r}: must be finite and >= 0")
+
+
+def board_saturations(cfg: Config, touchdown: bool = True) -> Saturations:
+    """The nonlinearities the SIL has for ``cfg``: the DAC's current limit
+    (``controller.dac_limit_A``) and, with ``touchdown``, the touchdown bearings of the Fig. 2
+    experiment (:func:`touchdown_clearance_m`, the default contact stiffness and damping); no
+    voltage limit (the SIL's amplifier is linear)."""
+    return Saturations(cfg.controller.dac_limit_A, math.inf,
+                       touchdown_clearance_m(cfg) if touchdown else math.inf)
+
+
+def saturation_incremental(a: float) -> float:
+    """Incremental gain of a unit saturation for a slow signal riding on a sinusoid of amplitude
+    ``a`` (in units of the level; the dual-input describing function's bias gain): 1 for
+    ``a <= 1``, else ``(2/pi) asin(1/a)`` (the share of the period the saturation passes a small
+    offset)."""
+    return 1.0 if not a > 1.0 else (2.0 / math.pi) * math.asin(1.0 / a)
+
+
+def saturation_df(a: float) -> float:
+    """Describing function of a unit saturation for an input amplitude ``a`` (in units of the
+    level): 1 for ``a <= 1``, else ``(2/pi) (asin(1/a) + sqrt(1 - 1/a^2)/a)``."""
+    if not a > 1.0:
+        return 1.0
+    r = 1.0 / a
+    return (2.0 / math.pi) * (math.asin(r) + r * math.sqrt(max(1.0 - r * r, 0.0)))
+
+
+def contact_df(a: float) -> float:
+    """Describing-function factor of a contact behind a clearance for an amplitude ``a`` (in
+    units of the clearance): ``1 - saturation_df(a)``, the share of the contact's stiffness
+    (and damping) the fundamental sees."""
+    return 1.0 - saturation_df(a)
+
+
+def amplitude_db(amplitude_m: float, zero_db_m_pp: float) -> float:
+    """A sine's amplitude (m) in dB of a peak-to-peak reference (the paper's oscilloscope: 0 dB
+    = 35 um p-p)."""
+    return 20.0 * math.log10(2.0 * amplitude_m / zero_db_m_pp)
+
+
+@dataclass(frozen=True)
+class LimitCycle:
+    """The harmonic balance of the un-notched ENV at one speed (module doc).
+
+    ``bounded``: the linear ENV is unstable and a balance was found; then ``freq_hz`` and
+    ``amplitude_m`` (the fundamental's amplitude at the channel-``xa`` sensor, m) describe the
+    cycle, ``gains`` the describing-function gains (``current``, ``slew``, ``contact``) and the
+    amplitudes at the nonlinearities' inputs: ``command_A`` (the controller's output before the
+    limit), ``amplifier_error_A_per_s`` (``w_a |V - I|``), ``bearing_m`` (the rotor at the
+    bearing); ``current_A`` the coil current's fundamental. Without a balance (a stable linear
+    ENV, or no amplitude up to the scan's end that makes it marginal) ``freq_hz`` is the linear
+    pole's and ``amplitude_m`` NaN.
+    """
+    speed_rpm: float
+    bounded: bool
+    freq_hz: float
+    amplitude_m: float
+    linear_freq_hz: float
+    linear_damping_ratio: float
+    saturations: Saturations
+    gains: dict = field(default_factory=dict)
+    command_A: float = math.nan
+    current_A: float = math.nan
+    amplifier_error_A_per_s: float = math.nan
+    bearing_m: float = math.nan
+    iterations: int = 0
+    rigid_growth_per_s: float = math.nan
+
+    @property
+    def rigid_stable(self) -> bool | None:
+        """Whether the rest of the loop (the rigid-body modes) is stable about the cycle with
+        the incremental gains (module doc); None without a cycle."""
+        return None if not self.bounded else bool(self.rigid_growth_per_s < 0.0)
+
+    def amplitude_db(self, zero_db_m_pp: float) -> float:
+        """:func:`amplitude_db` of the cycle (NaN without one)."""
+        if not self.bounded:
+            return math.nan
+        return amplitude_db(self.amplitude_m, zero_db_m_pp)
+
+
+class _Balance:
+    """The loop of one config with describing-function gains, and the ENV mode's amplitudes."""
+
+    def __init__(self, cfg: Config, sat: Saturations, speed_rpm: float):
+        self.cfg = cfg.replace(notch={"grades": 0})
+        self.sat = sat
+        self.speed = float(speed_rpm)
+        self.loops = SplitLoops(self.cfg)
+        self.wa = 2.0 * math.pi * self.cfg.bearing.amplifier_bandwidth_hz
+        self.ts = 1.0 / self.cfg.controller.fs_hz
+        self.evals = 0
+
+    def _plant(self, n_slew: float, n_contact: float):
+        cfg, sat = self.cfg, self.sat
+        pc = cfg if n_slew == 1.0 else cfg.replace(
+            bearing={"amplifier_bandwidth_hz": cfg.bearing.amplifier_bandwidth_hz * n_slew})
+        cont = continuous_plant(pc, self.speed)
+        rot, Cb_rot = rotor_model(pc, self.speed)
+        if n_contact > 0.0:
+            nr = rot.n_states
+            Cb = np.zeros((4, cont.n_states))
+            Cb[:, :nr] = Cb_rot
+            k = n_contact * sat.touchdown_stiffness_N_per_m
+            d = n_contact * sat.touchdown_damping_Ns_per_m
+            A = cont.A.copy()
+            A[:nr] -= rot.B @ (k * Cb + d * (Cb @ cont.A))
+            cont = StateSpace(A, cont.B, cont.C, cont.D, cont.states, cont.inputs, cont.outputs)
+        P = sampled_plant(pc, self.speed, cont=cont)
+        return P, bearing_map(pc, self.speed, P.n_states)
+
+    def env_mode(self, gains: tuple[float, float, float]):
+        """``(s, amplitudes per unit sensor amplitude)`` of the ENV mode with the gains
+        ``(current, slew, contact)``: the command, the bearing displacement (per m at the
+        sensor), and the frequency (Hz)."""
+        nc, ns, nt = gains
+        lp = self.loops.variant(lambda v: self._plant(ns, nt), nc)
+        s, share, vr = lp.part_modes("tilt", self.speed, None, right=True)
+        self.evals += 1
+        env = share[:, 0].copy()                       # GROUPS[0] == "env"
+        env[s.imag <= 0] = -1.0
+        k = int(np.argmax(env))
+        _, tilt = lp.plant(self.speed)
+        ch = lp.channel(None, self.speed)
+        n = tilt.A.shape[0]
+        v = vr[:, k]
+        y = complex((tilt.C @ v[:n])[0])
+        if abs(y) == 0.0:
+            raise RuntimeError("the ENV mode does not show at the sensor")
+        u = complex((ch.C @ v[n:])[0] + ch.D[0, 0] * y)
+        b = complex((tilt.Cb @ v[:n])[0])
+        return complex(s[k]), abs(u / y), abs(b / y)
+
+    def rigid_growth(self, command_A: float, error_A_per_s: float, bearing_m: float) -> float:
+        """The largest real part (1/s) of the loop's other modes (every mode but the ENV's, both
+        parts) about the cycle: the controller's output, the amplifier's corner and the contact
+        with their incremental gains for slow signals (:func:`saturation_incremental`; the
+        contact's ``1 - `` that)."""
+        sat = self.sat
+        nc = saturation_incremental(command_A / sat.current_limit_A)
+        ns = saturation_incremental(error_A_per_s / sat.slew_limit_A_per_s)
+        nt = (1.0 - saturation_incremental(bearing_m / sat.touchdown_clearance_m)
+              if math.isfinite(sat.touchdown_clearance_m) else 0.0)
+        lp = self.loops.variant(lambda v: self._plant(ns, nt), nc)
+        worst = -math.inf
+        for part in ("tilt", "translation"):
+            s, share, _ = lp.part_modes(part, self.speed, None)
+            keep = share[:, 0] < 0.5                   # not the ENV
+            if keep.any():
+                worst = max(worst, float(np.max(s[keep].real)))
+        return worst
+
+    def gains_for(self, X: float, w: float, u_per_m: float, b_per_m: float, n_slew0: float):
+        """The describing-function gains for a sensor amplitude ``X`` (m) at ``w`` (rad/s)."""
+        sat = self.sat
+        u = X * u_per_m
+        nc = saturation_df(u / sat.current_limit_A)
+        nt = contact_df(X * b_per_m / sat.touchdown_clearance_m) \
+            if math.isfinite(sat.touchdown_clearance_m) else 0.0
+        ns = 1.0
+        if math.isfinite(sat.slew_limit_A_per_s):
+            R = sat.slew_limit_A_per_s
+            x = 0.5 * w * self.ts
+            vf = nc * u * (math.sin(x) / x if x > 0 else 1.0)
+
+            def err(n):                                # amplifier error amplitude at corner n wa
+                return self.wa * vf * w / abs(complex(n * self.wa, w))
+
+            h = lambda n: n - saturation_df(err(n) / R)   # noqa: E731  increasing in n
+            ns = 1.0 if h(1.0) <= 0.0 else brentq(h, 1e-9, 1.0, xtol=1e-12)
+        return nc, ns, nt
+
+    def at(self, X: float, gains: tuple[float, float, float]):
+        """The balanced gains at sensor amplitude ``X`` (fixed point from ``gains``), and the
+        ENV mode there: ``(gains, s, u_per_m, b_per_m, iterations)``."""
+        g = gains
+        for it in range(1, _MAX_ITER + 1):
+            s, u_m, b_m = self.env_mode(g)
+            new = self.gains_for(X, abs(s.imag), u_m, b_m, g[1])
+            if max(abs(a - b) for a, b in zip(new, g)) < _GAIN_TOL:
+                return new, s, u_m, b_m, it
+            # damped update: the contact gain is steep near the clearance
+            g = tuple(0.5 * (a + b) for a, b in zip(new, g)) if it > 8 else new
+        return g, s, u_m, b_m, _MAX_ITER
+
+
+def _zeta(s: complex) -> float:
+    return float(-s.real / abs(s))
+
+
+def limit_cycle(cfg: Config, sat: Saturations, speed_rpm: float = 0.0) -> LimitCycle:
+    """The harmonic balance of the ENV without notch (``notch.grades = 0``) at ``speed_rpm``
+    with the nonlinearities ``sat`` (module doc)."""
+    bal = _Balance(cfg, sat, speed_rpm)
+    one = (1.0, 1.0, 0.0)
+    s0, u0, b0 = bal.env_mode(one)
+    lin_f, lin_z = abs(s0.imag) / (2 * math.pi), _zeta(s0)
+    none = LimitCycle(float(speed_rpm), False, lin_f, math.nan, lin_f, lin_z, sat)
+    if lin_z >= 0.0:
+        return none
+    thresholds = [sat.current_limit_A / u0, sat.touchdown_clearance_m / b0]
+    if math.isfinite(sat.slew_limit_A_per_s):
+        # the amplifier saturates where w_a |V - I| = R (linear amplifier)
+        w = abs(s0.imag)
+        x = 0.5 * w * bal.ts
+        lin_err = bal.wa * u0 * math.sin(x) / x * w / abs(complex(bal.wa, w))
+        thresholds.append(sat.slew_limit_A_per_s / lin_err)
+    x_lo = min(thresholds)
+    if not math.isfinite(x_lo):
+        return none
+    cache: dict[float, tuple] = {}
+    state = {"g": one}
+
+    def zeta_at(X: float) -> float:
+        if X not in cache:
+            g, s, u_m, b_m, it = bal.at(X, state["g"])
+            state["g"] = g
+            cache[X] = (g, s, u_m, b_m, it)
+        return _zeta(cache[X][1])
+
+    X_prev, z_prev = 0.99 * x_lo, zeta_at(0.99 * x_lo)
+    X = X_prev
+    found = None
+    while X < x_lo * 10 ** _SCAN_DECADES:
+        X = X * _SCAN_FACTOR
+        z = zeta_at(X)
+        if z_prev < 0.0 <= z:
+            found = (X_prev, X)
+            break
+        X_prev, z_prev = X, z
+    if found is None:
+        return none
+    state["g"] = cache[found[0]][0]
+    Xs = brentq(zeta_at, found[0], found[1], xtol=1e-9 * found[1], rtol=1e-10)
+    g, s, u_m, b_m, it = cache[Xs] if Xs in cache else (None,) * 5
+    if g is None:
+        zeta_at(Xs)
+        g, s, u_m, b_m, it = cache[Xs]
+    w = abs(s.imag)
+    x = 0.5 * w * bal.ts
+    vf = g[0] * Xs * u_m * (math.sin(x) / x)
+    ns_wa = g[1] * bal.wa
+    cur = vf * ns_wa / abs(complex(ns_wa, w))
+    err = bal.wa * vf * w / abs(complex(ns_wa, w))
+    rigid = bal.rigid_growth(Xs * u_m, err, Xs * b_m)
+    return LimitCycle(float(speed_rpm), True, w / (2 * math.pi), float(Xs), lin_f, lin_z, sat,
+                      {"current": g[0], "slew": g[1], "contact": g[2]}, Xs * u_m, cur, err,
+                      Xs * b_m, bal.evals, rigid)
