@@ -18,6 +18,22 @@ def register(sub) -> None:
     p.set_defaults(func=_firmware)
 
 
+def schedule_line(qd) -> str:
+    """The speed schedule in one line: per band its first whole rpm, notch centre and cross
+    shares (rate, angle), and the largest cross gains (kc / kd, kcp / kp at their bands' tops)."""
+    bands = " | ".join(f"{b.speed_min_rpm_int} rpm: {b.fc1_hz:g} Hz, cross {b.cross_fraction:g} "
+                       f"+ {b.cross_stiffness_per_s:g}/s" for b in qd.schedule)
+    parts = []
+    for name, gain, ref in (("kc/kd", qd.kc_int, "kd_int"), ("kcp/kp", qd.kcp_int, "kp_int")):
+        k = max(abs(getattr(p, ref)) for p in qd.pid)
+        top = max(qd.schedule, key=lambda b: abs(gain(b.index, b.speed_max_rpm_int)))
+        ratio = abs(gain(top.index, top.speed_max_rpm_int)) / k if k else 0.0
+        if ratio:
+            parts.append(f"{name} {ratio:.3g} at {top.speed_max_rpm_int} rpm")
+    cross = f"largest cross gains {', '.join(parts)}" if parts else "no cross feedback"
+    return f"schedule: {len(qd.schedule)} band(s) to {qd.speed_max_rpm} rpm ({bands}); {cross}"
+
+
 def _firmware(args) -> int:
     from .render import render_firmware
     cfg = load_config(args.config)
@@ -29,7 +45,8 @@ def _firmware(args) -> int:
 def summary_lines(qd, out: str) -> list[str]:
     """What ``firmware`` prints about a rendered design: the files, the fixed-point formats,
     the notch table's quantization (worst null shift, Hz; shallowest null, dB; largest pole
-    radius) and the headroom to node saturation at full-scale input (bits, dB)."""
+    radius), the speed schedule (:func:`schedule_line`) and the headroom to node saturation at
+    full-scale input (bits, dB)."""
     from .render import GENERATED_FILES
     rep = qd.report
     lines = [f"wrote {', '.join(GENERATED_FILES)} to {out} (config {qd.config_hash})",
@@ -43,6 +60,7 @@ def summary_lines(qd, out: str) -> list[str]:
                      f" Hz, default [{qd.default_index}] {rep[qd.default_index].fc1_hz:g} Hz; "
                      f"worst null shift {shift:.3g} Hz, shallowest null {depth:.1f} dB, largest "
                      f"pole radius {max(r.pole_radius for r in rep):.6f}")
+    lines.append(schedule_line(qd))
     head = min(r.headroom_bits for r in rep)
     l1 = max(r.l1_gain for r in rep)
     lines.append(f"largest internal gain (l1) {l1:.4g}, headroom {head:.2f} bits "

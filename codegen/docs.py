@@ -370,6 +370,31 @@ COEFFICIENT_KEYS = {
     "b_int": "the numerator the firmware uses, times 2^frac_bits",
     "a_int": "the denominator the firmware uses, times 2^frac_bits (a_int[0] = 2^frac_bits)",
     "frac_bits": "fraction bits of the section's coefficients",
+    "schedule": "the speed schedule: one band per entry, its speeds, notch entry and cross "
+                "feedback (what `amb_ctrl_set_speed` selects)",
+    "speed_min_rpm": "the band's lower edge as designed, rpm",
+    "speed_max_rpm": "the band's upper edge as designed, rpm (the last band's is the "
+                     "schedule's top)",
+    "notch_index": "the band's entry of `notch_table`",
+    "speed_min_rpm_int": "the first whole rpm the firmware selects the band for",
+    "speed_max_rpm_int": "the last whole rpm the firmware selects the band for "
+                         "(AMB_SPEED_MAX_RPM for the last band)",
+    "cross_fraction": "share of the gyroscopic moment the cross feedback's rate part "
+                      "compensates (config `schedule.cross_fraction`)",
+    "cross_stiffness_per_s": "cross-coupled tilt stiffness of the angle part, in units of the "
+                             "gyroscopic moment, 1/s (config `schedule.cross_stiffness_per_s`)",
+    "kc_A_per_m_s_per_rpm": "designed rate gain kc per rpm: A per m/s of the other plane's "
+                            "filtered sensor velocity difference",
+    "kcp_A_per_m_per_rpm": "designed angle gain kcp per rpm: A per m of the other plane's "
+                           "notched sensor displacement difference",
+    "kc_slope_int": "the firmware's rate slope: kc = rround(kc_slope_int * rpm, kc_shift) in the "
+                    "PID frame (DAC counts * 2^pid_frac_bits per data LSB)",
+    "kc_shift": "the rounding shift of kc (AMB_KC_SHIFT)",
+    "kc_frac_bits": "pid_frac_bits + kc_shift: kc_slope_int / 2^kc_frac_bits is DAC counts per "
+                    "data LSB per rpm",
+    "kcp_slope_int": "the firmware's angle slope: kcp = rround(kcp_slope_int * rpm, kcp_shift)",
+    "kcp_shift": "the rounding shift of kcp (AMB_KCP_SHIFT)",
+    "kcp_frac_bits": "pid_frac_bits + kcp_shift",
 }
 
 
@@ -470,10 +495,12 @@ def formats_page() -> str:
            "gives byte-identical files; the C files carry a banner with the generator version "
            "and the config hash.", "",
            "### coefficients.json", "",
-           "The board's notch table. Each entry's sections in series are the whole notch "
-           "cascade: `H(z) = prod (b0 + b1 z^-1 + b2 z^-2) / (1 + a1 z^-1 + a2 z^-2)`; `b` and "
-           "`a` are the designed floats, `b_int / 2**frac_bits` and `a_int / 2**frac_bits` the "
-           "values the firmware uses (b2 = b0: the zeros stay on the unit circle).", "",
+           "The board's notch table and speed schedule. Each entry's sections in series are "
+           "the whole notch cascade: `H(z) = prod (b0 + b1 z^-1 + b2 z^-2) / (1 + a1 z^-1 + "
+           "a2 z^-2)`; `b` and `a` are the designed floats, `b_int / 2**frac_bits` and "
+           "`a_int / 2**frac_bits` the values the firmware uses (b2 = b0: the zeros stay on the "
+           "unit circle). Each band of the schedule names its entry and its cross-feedback "
+           "gains, designed (per rpm) and as the firmware computes them from a whole rpm.", "",
            "| key | meaning |", "|---|---|"]
     out += [f"| `{k}` | {_cell(COEFFICIENT_KEYS.get(k, '(not described: add it to codegen.docs.COEFFICIENT_KEYS)'))} |"
             for k in keys]
@@ -483,6 +510,10 @@ def formats_page() -> str:
             "The same table for people and spreadsheets, one row per section (`a1`, `a2` with "
             "their sign; `index`, `section` count from 0). Header:", "", "```text",
             _csv_header(files["coefficients.csv"]), "```", "",
+            "### schedule.csv", "",
+            "The schedule of coefficients.json for people, one row per band (`band` counts "
+            "from 0), the same columns as its keys. Header:", "", "```text",
+            _csv_header(files["schedule.csv"]), "```", "",
             "### quantization_report.csv", "",
             "One row per table entry. " + " ".join((EntryReport.__doc__ or "").split()), "",
             "```text", _csv_header(files["quantization_report.csv"]), "```", "",

@@ -84,8 +84,9 @@ def _quantization():
 # (name, README regex, computing function(tmp_path_factory) or function())
 FIGURES = [
     ("firmware output",
-     r"(wrote amb_config\.h.*\n)(formats: .*\n)(notch table: .*\n)(largest internal gain.*)\n",
-     lambda t: tuple(line + ("\n" if k < 3 else "") for k, line in enumerate(_firmware_lines()))),
+     r"(wrote amb_config\.h.*\n)(formats: .*\n)(notch table: .*\n)(schedule: .*\n)"
+     r"(largest internal gain.*)\n",
+     lambda t: tuple(line + ("\n" if k < 4 else "") for k, line in enumerate(_firmware_lines()))),
     ("cross sizes",
      r"The Cortex-M4 image is (\d+) bytes of text, (\d+) of them the notch and PID tables",
      _cross_sizes),
