@@ -32,9 +32,18 @@ Describing functions (input ``A sin wt``; :func:`saturation_df`, :func:`contact_
   ``|sin| > 1/a``). The SIL's rule that a contact never pulls is not in the describing
   function.
 
+* the voltage-limited amplifier, a saturation inside a first-order loop, has no closed form that
+  is accurate in phase (the classic one, the saturation's ``N_s`` on the loop's error, is 6 deg
+  off at deep saturation): :func:`amplifier_gain` is its exact fundamental, the current's
+  fundamental over the command's amplitude, from the periodic solution of
+  ``di/dt = sat_R(w_a (V sin wt - i))`` integrated once on a grid of the two numbers it depends
+  on, the linear error's amplitude over ``R`` and ``w / w_a`` (:func:`amplifier_table`), and
+  interpolated.
+
 Each becomes a linear element of amplitude-dependent gain: the current limit scales the
-controller's output by ``N_s``, the voltage limit turns the amplifier's corner into
-``N_s w_a``, the contact adds a stiffness ``k N_c`` and a damping ``d N_c`` at each bearing.
+controller's output by ``N_s``; the amplifier becomes, at the cycle's frequency, the
+first-order lag ``K w'/(j w + w')`` with the same complex gain; the contact adds a stiffness
+``k N_c`` and a damping ``d N_c`` at each bearing.
 
 Harmonic balance
 ----------------
@@ -67,10 +76,12 @@ the SIL's oscillation carries harmonics and, with contact, the rigid body's resp
 """
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from scipy.interpolate import RegularGridInterpolator
 from scipy.optimize import brentq
 
 from .config import Config
@@ -80,7 +91,8 @@ from .model import continuous_plant, rotor_model, sampled_plant
 
 __all__ = ["Saturations", "LimitCycle", "saturation_df", "contact_df", "limit_cycle",
            "board_saturations", "touchdown_clearance_m", "saturation_incremental", "TOUCHDOWN_ADC_FRACTION",
-           "TOUCHDOWN_STIFFNESS_N_PER_M", "TOUCHDOWN_DAMPING_NS_PER_M", "amplitude_db"]
+           "TOUCHDOWN_STIFFNESS_N_PER_M", "TOUCHDOWN_DAMPING_NS_PER_M", "amplitude_db",
+           "amplifier_gain", "amplifier_table"]
 
 # Touchdown clearance of the Fig. 2 experiment as a share of the ADC's reach, seen at the
 # bearing: the sensor reading of a tilt against the clearance (ls/lm times the bearing
@@ -157,6 +169,85 @@ def contact_df(a: float) -> float:
     return 1.0 - saturation_df(a)
 
 
+# The grid of amplifier_table: q = the linear amplifier's error amplitude over the slew limit,
+# w_a V W / (R |1 + jW|) (saturation starts at q = 1: the grid's first line), denser near 1, and
+# W = w / w_a; the RK4 steps per period and the periods run.
+_AMP_Q = 1.0 + np.geomspace(1e-4, 1e4, 89)
+_AMP_W = np.geomspace(0.02, 8.0, 49)
+_AMP_STEPS = 400
+_AMP_PERIODS = 16
+
+
+@functools.lru_cache(maxsize=1)
+def amplifier_table() -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """The voltage-limited amplifier's fundamental, tabulated: ``(q, W, ratio, share)``.
+
+    In time ``tau = w_a t`` and current in units of the command's amplitude ``V`` the amplifier
+    is ``di/dtau = sat_{1/s}(sin(W tau) - i)`` with ``s = w_a V / R``, so its fundamental
+    response depends on ``W = w / w_a`` and ``s`` only, tabulated in ``q = s W / |1 + jW|`` (the
+    linear amplifier's error amplitude over the limit: nothing saturates below ``q = 1``). Integrated (RK4, :data:`_AMP_STEPS` per period,
+    :data:`_AMP_PERIODS` periods from rest, all grid points at once), the last period gives
+    ``ratio``, the fundamental's complex gain over the linear amplifier's ``1 / (1 + jW)``
+    (1 where nothing saturates), and ``share``, the part of the period the error is not
+    saturated (the incremental gain of the amplifier's corner for a slow signal riding on the
+    sinusoid). ``(len(q), len(W))`` arrays."""
+    Q, W = np.meshgrid(_AMP_Q, _AMP_W, indexing="ij")
+    S = Q * np.abs(1.0 + 1j * W) / W
+    lim = 1.0 / S
+    h = 2.0 * np.pi / W / _AMP_STEPS
+    i = np.zeros_like(S)
+
+    def rate(t, i):
+        return np.clip(np.sin(W * t) - i, -lim, lim)
+
+    fund = np.zeros(S.shape, complex)
+    free = np.zeros(S.shape)
+    last = (_AMP_PERIODS - 1) * _AMP_STEPS
+    for k in range(_AMP_PERIODS * _AMP_STEPS):
+        t = k * h
+        k1 = rate(t, i)
+        k2 = rate(t + h / 2, i + h / 2 * k1)
+        k3 = rate(t + h / 2, i + h / 2 * k2)
+        k4 = rate(t + h, i + h * k3)
+        i = i + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+        if k >= last:                          # i at t + h of the last period
+            th = W * (t + h)
+            fund += i * (np.sin(th) + 1j * np.cos(th))
+            free += np.abs(np.sin(th) - i) < lim
+    fund *= 2.0 / _AMP_STEPS                   # phasor of V sin(wt): sin -> real, cos -> imag
+    ratio = fund * (1.0 + 1j * W)
+    return _AMP_Q, _AMP_W, ratio, free / _AMP_STEPS
+
+
+@functools.lru_cache(maxsize=1)
+def _amplifier_interp():
+    Q, W, ratio, share = amplifier_table()
+    pts = (np.log(Q - 1.0), np.log(W))
+    return (RegularGridInterpolator(pts, ratio.real, method="cubic"),
+            RegularGridInterpolator(pts, ratio.imag, method="cubic"),
+            RegularGridInterpolator(pts, share, method="linear"))
+
+
+def amplifier_gain(command_A: float, w_rad_s: float, corner_rad_s: float,
+                   slew_A_per_s: float) -> tuple[complex, float]:
+    """The voltage-limited amplifier's describing function for a sinusoidal command of
+    amplitude ``command_A`` at ``w_rad_s`` (module doc): ``(g, share)``, ``g`` the coil
+    current's fundamental over the command (complex; ``1 / (1 + j w / w_a)`` when nothing
+    saturates) and ``share`` the unsaturated part of the period (:func:`amplifier_table`).
+    Beyond the table (``q > 1e4``, ``w / w_a`` outside 0.02 .. 8) its edge is used."""
+    W = w_rad_s / corner_rad_s
+    lin = 1.0 / complex(1.0, W)
+    q = corner_rad_s * command_A / slew_A_per_s * W * abs(lin)
+    if not q > 1.0:                                       # the error never reaches R
+        return lin, 1.0
+    fr, fi, fs = _amplifier_interp()
+    lq = (math.log(_AMP_Q[0] - 1.0), math.log(_AMP_Q[-1] - 1.0))
+    x = np.array([[min(max(math.log(q - 1.0), lq[0]), lq[1]),
+                   min(max(math.log(W), math.log(_AMP_W[0])), math.log(_AMP_W[-1]))]])
+    ratio = complex(fr(x)[0], fi(x)[0])
+    return ratio * lin, float(min(max(fs(x)[0], 0.0), 1.0))
+
+
 def amplitude_db(amplitude_m: float, zero_db_m_pp: float) -> float:
     """A sine's amplitude (m) in dB of a peak-to-peak reference (the paper's oscilloscope: 0 dB
     = 35 um p-p)."""
@@ -169,12 +260,14 @@ class LimitCycle:
 
     ``bounded``: the linear ENV is unstable and a balance was found; then ``freq_hz`` and
     ``amplitude_m`` (the fundamental's amplitude at the channel-``xa`` sensor, m) describe the
-    cycle, ``gains`` the describing-function gains (``current``, ``slew``, ``contact``) and the
-    amplitudes at the nonlinearities' inputs: ``command_A`` (the controller's output before the
-    limit), ``amplifier_error_A_per_s`` (``w_a |V - I|``), ``bearing_m`` (the rotor at the
-    bearing); ``current_A`` the coil current's fundamental. Without a balance (a stable linear
-    ENV, or no amplitude up to the scan's end that makes it marginal) ``freq_hz`` is the linear
-    pole's and ``amplitude_m`` NaN.
+    cycle; ``gains`` the describing functions there: ``current`` (the current limit's),
+    ``amplifier`` (the amplifier's complex gain over the linear amplifier's at the cycle's
+    frequency: 1 without voltage limit) and ``contact``; the amplitudes at the nonlinearities:
+    ``command_A`` (the controller's output before the limit), ``current_A`` (the coil current's
+    fundamental), ``bearing_m`` (the rotor at the bearing). ``rigid_growth_per_s``: the largest
+    real part of the other modes about the cycle (:attr:`rigid_stable`). Without a balance (a
+    stable linear ENV, or no amplitude up to the scan's end that makes it marginal)
+    ``freq_hz`` is the linear pole's and ``amplitude_m`` NaN.
     """
     speed_rpm: float
     bounded: bool
@@ -186,9 +279,8 @@ class LimitCycle:
     gains: dict = field(default_factory=dict)
     command_A: float = math.nan
     current_A: float = math.nan
-    amplifier_error_A_per_s: float = math.nan
     bearing_m: float = math.nan
-    iterations: int = 0
+    evaluations: int = 0
     rigid_growth_per_s: float = math.nan
 
     @property
@@ -204,6 +296,24 @@ class LimitCycle:
         return amplitude_db(self.amplitude_m, zero_db_m_pp)
 
 
+@dataclass(frozen=True)
+class _Gains:
+    """Describing-function gains: the controller's output factor, the amplifier as the lag
+    ``k w'/(s + w')`` (``corner`` = w'/w_a), the contact's share of stiffness and damping."""
+    current: float = 1.0
+    amp_gain: float = 1.0
+    amp_corner: float = 1.0
+    contact: float = 0.0
+
+    def distance(self, o: "_Gains") -> float:
+        return max(abs(self.current - o.current), abs(self.amp_gain - o.amp_gain),
+                   abs(math.log(self.amp_corner / o.amp_corner)), abs(self.contact - o.contact))
+
+    def mix(self, o: "_Gains") -> "_Gains":
+        return _Gains(0.5 * (self.current + o.current), 0.5 * (self.amp_gain + o.amp_gain),
+                      math.sqrt(self.amp_corner * o.amp_corner), 0.5 * (self.contact + o.contact))
+
+
 class _Balance:
     """The loop of one config with describing-function gains, and the ENV mode's amplitudes."""
 
@@ -215,31 +325,33 @@ class _Balance:
         self.wa = 2.0 * math.pi * self.cfg.bearing.amplifier_bandwidth_hz
         self.ts = 1.0 / self.cfg.controller.fs_hz
         self.evals = 0
+        self._cont = continuous_plant(self.cfg, self.speed)
+        self._rot = rotor_model(self.cfg, self.speed)
+        self._coils = [k for k, n in enumerate(self._cont.states) if n.startswith("i_coil_")]
+        self._cb = bearing_map(self.cfg, self.speed, self._cont.n_states)
 
-    def _plant(self, n_slew: float, n_contact: float):
-        cfg, sat = self.cfg, self.sat
-        pc = cfg if n_slew == 1.0 else cfg.replace(
-            bearing={"amplifier_bandwidth_hz": cfg.bearing.amplifier_bandwidth_hz * n_slew})
-        cont = continuous_plant(pc, self.speed)
-        rot, Cb_rot = rotor_model(pc, self.speed)
-        if n_contact > 0.0:
+    def _plant(self, g: _Gains):
+        sat, cont = self.sat, self._cont
+        A, B = cont.A.copy(), cont.B.copy()
+        if g.amp_gain != 1.0 or g.amp_corner != 1.0:
+            w2 = g.amp_corner * self.wa
+            for k in self._coils:
+                A[k, k] = -w2
+                B[k] *= g.amp_gain * w2 / self.wa
+        if g.contact > 0.0:
+            rot, _ = self._rot
             nr = rot.n_states
-            Cb = np.zeros((4, cont.n_states))
-            Cb[:, :nr] = Cb_rot
-            k = n_contact * sat.touchdown_stiffness_N_per_m
-            d = n_contact * sat.touchdown_damping_Ns_per_m
-            A = cont.A.copy()
-            A[:nr] -= rot.B @ (k * Cb + d * (Cb @ cont.A))
-            cont = StateSpace(A, cont.B, cont.C, cont.D, cont.states, cont.inputs, cont.outputs)
-        P = sampled_plant(pc, self.speed, cont=cont)
-        return P, bearing_map(pc, self.speed, P.n_states)
+            k = g.contact * sat.touchdown_stiffness_N_per_m
+            d = g.contact * sat.touchdown_damping_Ns_per_m
+            A[:nr] -= rot.B @ (k * self._cb + d * (self._cb @ cont.A))
+        c = StateSpace(A, B, cont.C, cont.D, cont.states, cont.inputs, cont.outputs)
+        P = sampled_plant(self.cfg, self.speed, cont=c)
+        return P, bearing_map(self.cfg, self.speed, P.n_states)
 
-    def env_mode(self, gains: tuple[float, float, float]):
-        """``(s, amplitudes per unit sensor amplitude)`` of the ENV mode with the gains
-        ``(current, slew, contact)``: the command, the bearing displacement (per m at the
-        sensor), and the frequency (Hz)."""
-        nc, ns, nt = gains
-        lp = self.loops.variant(lambda v: self._plant(ns, nt), nc)
+    def env_mode(self, g: _Gains):
+        """``(s, |command| and |bearing displacement| per m at the sensor)`` of the ENV mode of
+        the loop with the gains ``g``."""
+        lp = self.loops.variant(lambda v: self._plant(g), g.current)
         s, share, vr = lp.part_modes("tilt", self.speed, None, right=True)
         self.evals += 1
         env = share[:, 0].copy()                       # GROUPS[0] == "env"
@@ -256,57 +368,64 @@ class _Balance:
         b = complex((tilt.Cb @ v[:n])[0])
         return complex(s[k]), abs(u / y), abs(b / y)
 
-    def rigid_growth(self, command_A: float, error_A_per_s: float, bearing_m: float) -> float:
-        """The largest real part (1/s) of the loop's other modes (every mode but the ENV's, both
-        parts) about the cycle: the controller's output, the amplifier's corner and the contact
-        with their incremental gains for slow signals (:func:`saturation_incremental`; the
-        contact's ``1 - `` that)."""
-        sat = self.sat
-        nc = saturation_incremental(command_A / sat.current_limit_A)
-        ns = saturation_incremental(error_A_per_s / sat.slew_limit_A_per_s)
-        nt = (1.0 - saturation_incremental(bearing_m / sat.touchdown_clearance_m)
-              if math.isfinite(sat.touchdown_clearance_m) else 0.0)
-        lp = self.loops.variant(lambda v: self._plant(ns, nt), nc)
-        worst = -math.inf
-        for part in ("tilt", "translation"):
-            s, share, _ = lp.part_modes(part, self.speed, None)
-            keep = share[:, 0] < 0.5                   # not the ENV
-            if keep.any():
-                worst = max(worst, float(np.max(s[keep].real)))
-        return worst
+    def held_command(self, command_A: float, current: float, w: float) -> float:
+        """The fundamental's amplitude of the held (ZOH) command after the current limit (A)."""
+        x = 0.5 * w * self.ts
+        return current * command_A * (math.sin(x) / x if x > 0 else 1.0)
 
-    def gains_for(self, X: float, w: float, u_per_m: float, b_per_m: float, n_slew0: float):
+    def gains_for(self, X: float, w: float, u_per_m: float, b_per_m: float) -> _Gains:
         """The describing-function gains for a sensor amplitude ``X`` (m) at ``w`` (rad/s)."""
         sat = self.sat
         u = X * u_per_m
         nc = saturation_df(u / sat.current_limit_A)
         nt = contact_df(X * b_per_m / sat.touchdown_clearance_m) \
             if math.isfinite(sat.touchdown_clearance_m) else 0.0
-        ns = 1.0
-        if math.isfinite(sat.slew_limit_A_per_s):
-            R = sat.slew_limit_A_per_s
-            x = 0.5 * w * self.ts
-            vf = nc * u * (math.sin(x) / x if x > 0 else 1.0)
+        if not math.isfinite(sat.slew_limit_A_per_s):
+            return _Gains(nc, 1.0, 1.0, nt)
+        g, _ = amplifier_gain(self.held_command(u, nc, w), w, self.wa, sat.slew_limit_A_per_s)
+        # the first-order lag k w'/(j w + w') with this gain at w
+        ph = min(max(-math.atan2(g.imag, g.real), 1e-9), 0.5 * math.pi - 1e-6)
+        w2 = w / math.tan(ph)
+        k = abs(g) * abs(complex(w2, w)) / w2
+        return _Gains(nc, k, w2 / self.wa, nt)
 
-            def err(n):                                # amplifier error amplitude at corner n wa
-                return self.wa * vf * w / abs(complex(n * self.wa, w))
-
-            h = lambda n: n - saturation_df(err(n) / R)   # noqa: E731  increasing in n
-            ns = 1.0 if h(1.0) <= 0.0 else brentq(h, 1e-9, 1.0, xtol=1e-12)
-        return nc, ns, nt
-
-    def at(self, X: float, gains: tuple[float, float, float]):
-        """The balanced gains at sensor amplitude ``X`` (fixed point from ``gains``), and the
-        ENV mode there: ``(gains, s, u_per_m, b_per_m, iterations)``."""
-        g = gains
+    def at(self, X: float, g0: _Gains):
+        """The balanced gains at sensor amplitude ``X`` (fixed point from ``g0``) and the ENV
+        mode there: ``(gains, s, u_per_m, b_per_m)``."""
+        g = g0
         for it in range(1, _MAX_ITER + 1):
             s, u_m, b_m = self.env_mode(g)
-            new = self.gains_for(X, abs(s.imag), u_m, b_m, g[1])
-            if max(abs(a - b) for a, b in zip(new, g)) < _GAIN_TOL:
-                return new, s, u_m, b_m, it
-            # damped update: the contact gain is steep near the clearance
-            g = tuple(0.5 * (a + b) for a, b in zip(new, g)) if it > 8 else new
-        return g, s, u_m, b_m, _MAX_ITER
+            new = self.gains_for(X, abs(s.imag), u_m, b_m)
+            if new.distance(g) < _GAIN_TOL:
+                return new, s, u_m, b_m
+            # damped update: the contact's gain is steep just beyond the clearance
+            g = new.mix(g) if it > 8 else new
+        return g, s, u_m, b_m
+
+    def rigid_growth(self, X: float, w: float, u_per_m: float, b_per_m: float,
+                     g: _Gains) -> float:
+        """The largest real part (1/s) of the loop's other modes (every mode but the ENV's, both
+        parts) about the cycle: the controller's output, the amplifier's corner and the contact
+        with their incremental gains for slow signals (:func:`saturation_incremental`, the
+        contact's ``1 -`` that, the amplifier's unsaturated share)."""
+        sat = self.sat
+        u = X * u_per_m
+        nc = saturation_incremental(u / sat.current_limit_A)
+        nt = (1.0 - saturation_incremental(X * b_per_m / sat.touchdown_clearance_m)
+              if math.isfinite(sat.touchdown_clearance_m) else 0.0)
+        share = 1.0
+        if math.isfinite(sat.slew_limit_A_per_s):
+            _, share = amplifier_gain(self.held_command(u, g.current, w), w, self.wa,
+                                      sat.slew_limit_A_per_s)
+        inc = _Gains(nc, 1.0, max(share, 1e-6), nt)
+        lp = self.loops.variant(lambda v: self._plant(inc), nc)
+        worst = -math.inf
+        for part in ("tilt", "translation"):
+            s, sh, _ = lp.part_modes(part, self.speed, None)
+            keep = sh[:, 0] < 0.5                      # not the ENV
+            if keep.any():
+                worst = max(worst, float(np.max(s[keep].real)))
+        return worst
 
 
 def _zeta(s: complex) -> float:
@@ -317,19 +436,19 @@ def limit_cycle(cfg: Config, sat: Saturations, speed_rpm: float = 0.0) -> LimitC
     """The harmonic balance of the ENV without notch (``notch.grades = 0``) at ``speed_rpm``
     with the nonlinearities ``sat`` (module doc)."""
     bal = _Balance(cfg, sat, speed_rpm)
-    one = (1.0, 1.0, 0.0)
+    one = _Gains()
     s0, u0, b0 = bal.env_mode(one)
     lin_f, lin_z = abs(s0.imag) / (2 * math.pi), _zeta(s0)
-    none = LimitCycle(float(speed_rpm), False, lin_f, math.nan, lin_f, lin_z, sat)
+    none = LimitCycle(float(speed_rpm), False, lin_f, math.nan, lin_f, lin_z, sat,
+                      evaluations=bal.evals)
     if lin_z >= 0.0:
         return none
+    w0 = abs(s0.imag)
     thresholds = [sat.current_limit_A / u0, sat.touchdown_clearance_m / b0]
     if math.isfinite(sat.slew_limit_A_per_s):
-        # the amplifier saturates where w_a |V - I| = R (linear amplifier)
-        w = abs(s0.imag)
-        x = 0.5 * w * bal.ts
-        lin_err = bal.wa * u0 * math.sin(x) / x * w / abs(complex(bal.wa, w))
-        thresholds.append(sat.slew_limit_A_per_s / lin_err)
+        # the amplifier's error w_a |V - I| of the linear amplifier reaches R
+        err = bal.wa * bal.held_command(u0, 1.0, w0) * w0 / abs(complex(bal.wa, w0))
+        thresholds.append(sat.slew_limit_A_per_s / err)
     x_lo = min(thresholds)
     if not math.isfinite(x_lo):
         return none
@@ -338,9 +457,8 @@ def limit_cycle(cfg: Config, sat: Saturations, speed_rpm: float = 0.0) -> LimitC
 
     def zeta_at(X: float) -> float:
         if X not in cache:
-            g, s, u_m, b_m, it = bal.at(X, state["g"])
-            state["g"] = g
-            cache[X] = (g, s, u_m, b_m, it)
+            cache[X] = bal.at(X, state["g"])
+            state["g"] = cache[X][0]
         return _zeta(cache[X][1])
 
     X_prev, z_prev = 0.99 * x_lo, zeta_at(0.99 * x_lo)
@@ -357,17 +475,13 @@ def limit_cycle(cfg: Config, sat: Saturations, speed_rpm: float = 0.0) -> LimitC
         return none
     state["g"] = cache[found[0]][0]
     Xs = brentq(zeta_at, found[0], found[1], xtol=1e-9 * found[1], rtol=1e-10)
-    g, s, u_m, b_m, it = cache[Xs] if Xs in cache else (None,) * 5
-    if g is None:
-        zeta_at(Xs)
-        g, s, u_m, b_m, it = cache[Xs]
+    zeta_at(Xs)
+    g, s, u_m, b_m = cache[Xs]
     w = abs(s.imag)
-    x = 0.5 * w * bal.ts
-    vf = g[0] * Xs * u_m * (math.sin(x) / x)
-    ns_wa = g[1] * bal.wa
-    cur = vf * ns_wa / abs(complex(ns_wa, w))
-    err = bal.wa * vf * w / abs(complex(ns_wa, w))
-    rigid = bal.rigid_growth(Xs * u_m, err, Xs * b_m)
+    gl = 1.0 / complex(1.0, w / bal.wa)                # the linear amplifier at w
+    amp = g.amp_gain * g.amp_corner * bal.wa / complex(g.amp_corner * bal.wa, w)
+    cur = abs(amp) * bal.held_command(Xs * u_m, g.current, w)
+    rigid = bal.rigid_growth(Xs, w, u_m, b_m, g)
     return LimitCycle(float(speed_rpm), True, w / (2 * math.pi), float(Xs), lin_f, lin_z, sat,
-                      {"current": g[0], "slew": g[1], "contact": g[2]}, Xs * u_m, cur, err,
-                      Xs * b_m, bal.evals, rigid)
+                      {"current": g.current, "amplifier": amp / gl, "contact": g.contact},
+                      Xs * u_m, cur, Xs * b_m, bal.evals, rigid)

@@ -1,10 +1,10 @@
 """The split loops (codegen.envloop) against the analysis's whole loop (codegen.analysis): the
 same eigenvalues, participations and flag branch, for several boards, speeds and notches.
 
-Tolerances, measured: the flag branch's frequency and damping agree to 4e-15 relative (Hz) and
-8e-15 (damping ratio), every participation to 5e-14; the eigenvalues away from the pure delay
-states (|z| > 1e-6; below that ``log|z|`` of a numerically zero eigenvalue is noise) to 3e-13 of
-their magnitude."""
+Measured agreement: the flag branch's frequency 3.6e-15 relative, its damping ratio 7.4e-15,
+every participation 4.4e-14, every eigenvalue 8.6e-15 as ``z`` (``log z`` has its branch cut on
+the negative real axis, where the derivative filter's poles sit); the tolerances are ten times
+that."""
 import numpy as np
 import pytest
 
@@ -34,9 +34,9 @@ def test_split_loops_give_the_analysis_modes(name, cfg):
         for f in (None, 1040.0, 1100.0):
             a, b = an.loop_modes(cfg, v, f), sl.modes(v, f)
             assert a.s.shape == b.s.shape
-            keep = np.abs(np.exp(a.s / fs)) > 1e-6
-            for x in a.s[keep]:
-                worst["s"] = max(worst["s"], np.min(np.abs(b.s - x)) / abs(x))
+            za, zb = np.exp(a.s / fs), np.exp(b.s / fs)   # z: no branch cut at angle pi
+            for x in za:
+                worst["s"] = max(worst["s"], np.min(np.abs(zb - x)))
             fa, fb = a.mode(a.flag_index()), b.mode(b.flag_index())
             worst["f"] = max(worst["f"], abs(fa.freq_hz - fb.freq_hz) / fa.freq_hz)
             worst["z"] = max(worst["z"], abs(fa.damping_ratio - fb.damping_ratio))
@@ -45,7 +45,7 @@ def test_split_loops_give_the_analysis_modes(name, cfg):
             assert sl.flag_damping(v, f) == pytest.approx(fa.damping_ratio, abs=1e-13)
     print(name, worst)
     assert worst["f"] < 4e-14 and worst["z"] < 8e-14 and worst["p"] < 5e-13
-    assert worst["s"] < 3e-12
+    assert worst["s"] < 9e-14
 
 
 def test_split_loops_refuse_cross_feedback():
