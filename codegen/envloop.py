@@ -61,18 +61,16 @@ def split_plant(cfg: Config, plant: StateSpace, speed_rpm: float, bearing_map: n
     """``(translation, tilt)`` of a plant of ``cfg`` at ``speed_rpm`` (from
     :func:`codegen.model.sampled_plant`, or a plant of the same layout); ``bearing_map`` (4 x
     n_states) reads the rotor's displacement at the four bearings (m)."""
-    m = symmetric_split(plant, cfg, speed_rpm)
-    mb = symmetric_split(StateSpace(plant.A, plant.B, bearing_map, np.zeros((4, 4)),
-                                    plant.states, plant.inputs, plant.outputs, plant.dt_s,
-                                    plant.delay), cfg, speed_rpm)
+    m = symmetric_split(plant, cfg, speed_rpm, bearing_map)
     grp = {x: GROUPS.index(g) for x, _, g in analysis.plant_state_pairs(plant)}
     pos = {n: i for i, n in enumerate(plant.states)}
     where = {src: k for k, src in enumerate(m.tilt_sources)}
     tilt = tuple(where[pos[n]] for n in _TILT_NAMES)
     At, Bt, Ct, _ = m.trans
     Ar, Br, Cr, _ = m.tilt
-    trans = LoopPart(At, Bt, Ct, mb.trans[2], np.array([grp[i] for i in m.trans_sources]), None)
-    rot = LoopPart(Ar, Br, Cr, mb.tilt[2], np.array([grp[i] for i in m.tilt_sources]), tilt)
+    trans = LoopPart(At, Bt, Ct, m.trans_outputs, np.array([grp[i] for i in m.trans_sources]),
+                     None)
+    rot = LoopPart(Ar, Br, Cr, m.tilt_outputs, np.array([grp[i] for i in m.tilt_sources]), tilt)
     return trans, rot
 
 

@@ -273,6 +273,7 @@ class ModalPlant:
     ``dt_s``. ``trans_sources`` and ``tilt_sources`` name, per state of each part, the state of
     the plant it comes from (its index): the x-plane rotor state itself, or the channel-``xa``
     state of a per-channel block (amplifier, delay line, ...) whose ``(a +- b)/2`` it is.
+    ``trans_outputs``, ``tilt_outputs``: the rows of :func:`symmetric_split`'s ``outputs``.
     """
     trans: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
     tilt: tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]
@@ -280,6 +281,8 @@ class ModalPlant:
     speed_rpm: float
     trans_sources: tuple[int, ...] = ()
     tilt_sources: tuple[int, ...] = ()
+    trans_outputs: np.ndarray | None = None
+    tilt_outputs: np.ndarray | None = None
 
 
 def _split_transform(states: tuple[str, ...], n_rotor: int
@@ -315,10 +318,13 @@ def _split_transform(states: tuple[str, ...], n_rotor: int
             [src[k] for k in order])
 
 
-def symmetric_split(ss: StateSpace, cfg: Config, speed_rpm: float) -> ModalPlant:
+def symmetric_split(ss: StateSpace, cfg: Config, speed_rpm: float,
+                    outputs: np.ndarray | None = None) -> ModalPlant:
     """The translation and tilt parts of a plant from :func:`continuous_plant` or
     :func:`sampled_plant` of ``cfg`` (see :class:`ModalPlant`); raises if the plant is not
-    symmetric (unequal channels, or a state layout that breaks the module's convention)."""
+    symmetric (unequal channels, or a state layout that breaks the module's convention).
+    ``outputs`` (4 x n_states, channel order, e.g. the displacement at the bearings) are split
+    as ``C`` is, into ``ModalPlant.trans_outputs`` and ``tilt_outputs``."""
     n_rotor = 16 if cfg.effects.second_mode_hz > 0.0 else 12
     T, (tx, ty, rx, ry), _, sources = _split_transform(ss.states, n_rotor)
     Ti = np.linalg.inv(T)
@@ -354,5 +360,9 @@ def symmetric_split(ss: StateSpace, cfg: Config, speed_rpm: float) -> ModalPlant
     P, G = A[np.ix_(rx, rx)], A[np.ix_(ry, rx)]
     tilt = (P + 1j * G, (B[np.ix_(rx, [2])] + 1j * B[np.ix_(ry, [2])]).astype(complex),
             C[np.ix_([2], rx)] + 1j * C[np.ix_([3], rx)], D[np.ix_([2], [2])] + 0j)
+    extra_t = extra_r = None
+    if outputs is not None:
+        Co = Mu @ np.asarray(outputs, float) @ Ti
+        extra_t, extra_r = Co[np.ix_([0], tx)], Co[np.ix_([2], rx)] + 1j * Co[np.ix_([3], rx)]
     return ModalPlant(trans, tilt, ss.dt_s, float(speed_rpm), tuple(sources[0]),
-                      tuple(sources[2]))
+                      tuple(sources[2]), extra_t, extra_r)

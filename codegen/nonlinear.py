@@ -329,6 +329,18 @@ class _Balance:
         self._rot = rotor_model(self.cfg, self.speed)
         self._coils = [k for k, n in enumerate(self._cont.states) if n.startswith("i_coil_")]
         self._cb = bearing_map(self.cfg, self.speed, self._cont.n_states)
+        self._split: dict[tuple, tuple] = {}
+
+    def _loops(self, g: _Gains) -> SplitLoops:
+        """The split loops with the gains ``g`` (plants cached per amplifier and contact gain:
+        the current limit's gain is the controller's)."""
+        key = (g.amp_gain, g.amp_corner, g.contact)
+        if key not in self._split:
+            self._split[key] = self._plant(g)
+            if len(self._split) > 64:
+                self._split.pop(next(iter(self._split)))
+        P = self._split[key]
+        return self.loops.variant(lambda v: P, g.current)
 
     def _plant(self, g: _Gains):
         sat, cont = self.sat, self._cont
@@ -351,7 +363,7 @@ class _Balance:
     def env_mode(self, g: _Gains):
         """``(s, |command| and |bearing displacement| per m at the sensor)`` of the ENV mode of
         the loop with the gains ``g``."""
-        lp = self.loops.variant(lambda v: self._plant(g), g.current)
+        lp = self._loops(g)
         s, share, vr = lp.part_modes("tilt", self.speed, None, right=True)
         self.evals += 1
         env = share[:, 0].copy()                       # GROUPS[0] == "env"
@@ -418,7 +430,7 @@ class _Balance:
             _, share = amplifier_gain(self.held_command(u, g.current, w), w, self.wa,
                                       sat.slew_limit_A_per_s)
         inc = _Gains(nc, 1.0, max(share, 1e-6), nt)
-        lp = self.loops.variant(lambda v: self._plant(inc), nc)
+        lp = self._loops(inc)
         worst = -math.inf
         for part in ("tilt", "translation"):
             s, sh, _ = lp.part_modes(part, self.speed, None)

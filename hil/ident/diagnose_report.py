@@ -35,7 +35,7 @@ from .fit import BIC_MARGIN, REL_FLOOR  # noqa: E402
 from .fitdata import EXCITATION_FAIL_MAX  # noqa: E402
 from .response import plant_freqresp  # noqa: E402
 
-__all__ = ["write_report", "extended_toml_text", "pair_table"]
+__all__ = ["write_report", "extended_toml_text", "pair_table", "write_summary_report"]
 
 
 def extended_toml_text(d: Diagnosis) -> str:
@@ -327,42 +327,5 @@ def _clean(obj):
     return obj
 
 
-def write_summary_report(res, out_dir: str | Path) -> Path:
-    """The summary form's report: ``diagnosis.md``, ``extended.toml``, ``diagnosis.json``."""
-    from .summary import SUMMARY_METRIC
-    out = Path(out_dir)
-    ext = ("extended" if res.extended_cause == "none" else
-           f"extended ({res.extended_cause.replace('+', ' + ')})")
-    L = ["# Diagnosis of a summary of measured numbers", "",
-         f"Source: {res.meta.get('source', '')}", "",
-         f"**{res.headline()[0].upper()}{res.headline()[1:]}.**", "",
-         f"- error of the design model on the board = {res.error_nominal:.4g}; of the "
-         f"{ext} model = {res.error_extended:.4g}",
-         f"- error of the same rotor under an ideal continuous controller = "
-         f"{res.errors['continuous']:.4g}",
-         f"- metric: {SUMMARY_METRIC}", "",
-         "Predictions in the unit of the measured number; `-`: the model cannot produce it (see "
-         "the notes); `<` / `>`: a band edge at the limit of the fc1 scan (the band extends "
-         "beyond it).", "",
-         f"| quantity | measured | sigma | board (design model) | ideal continuous | {ext} | note |",
-         "|---|---|---|---|---|---|---|"]
-    for i, q in enumerate(res.quantities):
-        L.append(f"| {q.name} | {q.value:g} {q.unit} | {q.sigma:g} | {res.cell('board', i)} | "
-                 f"{res.cell('continuous', i)} | {res.cell('extended', i)} | {q.note} |")
-    L += ["", "## Largest discrepancies (design model on the board)", ""]
-    for n, v, p, z in res.discrepancies()[:4]:
-        L.append(f"- {n}: measured {v:g}, predicted {p:.1f} ({z:+.1f} sigma)")
-    L += ["", "## Candidates (each fitted alone on the board model)", "",
-          "| cause | parameters | error |", "|---|---|---|"]
-    for c in res.candidates:
-        L.append(f"| {c['cause']} | {', '.join(f'{k} = {v:.5g}' for k, v in c['parameters'].items())} "
-                 f"| {c['error']:.4g} |")
-    L += ["", "## Notes", ""] + [f"- {n}" for n in res.notes] + [""]
-    with atomic_dir(out) as tmp:
-        (tmp / "diagnosis.md").write_text("\n".join(L), encoding="utf-8")
-        head = (f"extended config written by amb-codesign diagnose (summary form)\ncause: {res.cause}"
-                + "".join(f"\n{k} = {v:.6g}" for k, v in res.parameters.items()))
-        (tmp / "extended.toml").write_text(to_toml(res.extended, header=head), encoding="utf-8")
-        (tmp / "diagnosis.json").write_text(json.dumps(_clean(res.to_json()), indent=1) + "\n",
-                                            encoding="utf-8")
-    return out
+# The summary form's report lives with the summary form (hil.ident.summary_report).
+from .summary_report import write_summary_report  # noqa: E402,F401

@@ -1,26 +1,55 @@
 """The summary form of the diagnosis: a summary of measured numbers (the paper's, or any file of
-the same schema) against the design model on the board and the same rotor under an ideal
-continuous controller; the one-parameter candidates fitted on the board model, a forward step to
-a pair, the verdict and the gain."""
+the same schema) against the design model on the board and under an ideal continuous
+controller; single causes, a pair, and the board's unknowns fitted; the identifiability of the
+family; the verdict and the gain.
+
+The design model is the summary's controller structure on the config's board
+(:func:`hil.ident.summary_model.summary_design`: for the paper, ``controller = "paper"``, the
+paper's decentralized PID with two notch grades at one fc1 on the design config's rotor and
+board, never a synthesized controller) with the nonlinearities its board has in the SIL (the
+DAC's range, the touchdown bearings). What is fitted (:mod:`hil.ident.summary_fit`):
+
+1. every parameter of the family alone (the board's unknowns, the levels of the
+   nonlinearities, the physical causes), each inside its plausible range;
+2. a forward step from the best single: that one and each other parameter, refined jointly;
+3. the board: all the board's unknowns and levels together (the paper's board is unknown; the
+   rotor kept), from a few starts;
+4. a forward step on the board: each physical cause added to it, the best refined jointly.
+
+The best model by BIC (``chi2 + k ln n``) is the extended model. The cause: that model's
+label (a parameter of the family, ``a+b`` for a pair, ``board`` or ``board+<cause>``) when it
+reproduces the numbers (rms z <= :data:`EXPLAINS_RMS`) and improves on the design model
+significantly, ``none`` when the design model does already, else ``unexplained`` with the best
+model found. At the extended model, :func:`hil.ident.summary_fit.identifiability` says which
+parameters the numbers determine.
+
+Fits run in ``jobs`` worker processes (default: 2, the cores this project's machines have;
+``AMB_JOBS`` overrides), each on one BLAS thread.
+"""
 from __future__ import annotations
 
 import math
+import os
 import time
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from scipy import optimize
 
 from codegen.config import Config
 from codegen.paper import Quantity
 from codegen.progress import Progress
 
-from .candidates import SEPARATING_DATA, candidates, fmt_params
-from .summary_model import NAN_PENALTY, SummaryModel, read_summary, z_scores
+from .summary_fit import Fit, Fitter, Identifiability, Param, family, identifiability
+from .summary_model import (NAN_PENALTY, ModelPoint, SummaryModel, read_summary, summary_design,
+                            z_scores)
 from .threads import single_thread_blas
 
-__all__ = ["SummaryDiagnosis", "diagnose_summary", "SUMMARY_METRIC"]
+__all__ = ["SummaryDiagnosis", "diagnose_summary", "SUMMARY_METRIC", "EXPLAINS_RMS"]
+
+EXPLAINS_RMS = 1.5        # a model that leaves rms z at most this reproduces the numbers
+LR_5PCT = 3.84            # likelihood-ratio threshold, chi2_1 at 5 %
 
 
 @dataclass
@@ -29,7 +58,7 @@ class SummaryDiagnosis:
     meta: dict[str, Any]
     predictions: dict[str, list[float]]          # model name -> value per quantity
     errors: dict[str, float]                     # model name -> sqrt(mean z^2)
-    candidates: list[dict[str, Any]]
+    candidates: list[dict[str, Any]]             # the single parameters' fits, best first
     cause: str
     parameters: dict[str, float]
     error_nominal: float
@@ -37,9 +66,16 @@ class SummaryDiagnosis:
     extended: Config
     notes: list[str] = field(default_factory=list)
     fit_time_s: float = 0.0
-    combination: dict[str, Any] | None = None
+    combination: dict[str, Any] | None = None    # the forward step's pair
     extended_cause: str = "none"                 # what the extended model applies ("none": design)
     at_scan_limit: dict[str, list[bool]] = field(default_factory=dict)   # model -> per quantity
+    models: list[dict[str, Any]] = field(default_factory=list)   # every fitted model, best first
+    identifiability: dict[str, Any] | None = None
+    extended_model: ModelPoint | None = None
+    design_model: ModelPoint | None = None
+    limit_cycles: dict[str, Any] = field(default_factory=dict)   # model -> LimitCycle
+    family: list[dict[str, Any]] = field(default_factory=list)   # the parameters and ranges
+    predictions_made: int = 0
 
     def discrepancies(self, model: str = "board") -> list[tuple[str, float, float, float]]:
         """(name, measured, predicted, z) sorted by |z|, largest first."""
@@ -49,6 +85,7 @@ class SummaryDiagnosis:
         return sorted(rows, key=lambda r: -abs(r[3]))
 
     def to_json(self) -> dict[str, Any]:
+        lcs = {m: _lc_json(lc) for m, lc in self.limit_cycles.items()}
         return {
             "cause": self.cause, "parameters": self.parameters,
             **({"best_candidate": self.extended_cause}
@@ -58,6 +95,7 @@ class SummaryDiagnosis:
             "metric": SUMMARY_METRIC,
             "candidates": self.candidates,
             "kind": "summary",
+            "controller": self.meta.get("controller", "config"),
             "quantities": [{"name": q.name, "what": q.what, "measured": q.value, "sigma": q.sigma,
                             "unit": q.unit,
                             **{f"predicted_{m}": self.predictions[m][i] for m in self.predictions},
@@ -66,7 +104,12 @@ class SummaryDiagnosis:
             "model_errors": self.errors,
             "largest_discrepancies": [{"name": n, "measured": v, "predicted": p, "z": z}
                                       for n, v, p, z in self.discrepancies()[:3]],
+            "models": self.models,
+            "identifiability": self.identifiability,
+            "limit_cycles": lcs,
+            "family": self.family,
             "notes": self.notes, "fit_time_s": self.fit_time_s,
+            "predictions": self.predictions_made,
             **({"combination": self.combination} if self.combination else {}),
         }
 
@@ -101,9 +144,9 @@ class SummaryDiagnosis:
         L.append(f"error (rms z): board {self.errors['board']:.3g}, ideal continuous "
                  f"{self.errors['continuous']:.3g}, extended {self.errors['extended']:.3g}")
         L.append(self.headline())
-        for c in self.candidates:
-            pp = ", ".join(f"{k} = {v:.4g}" for k, v in c["parameters"].items())
-            L.append(f"  {c['cause']:20s} error {c['error']:8.3g}  {pp}")
+        for m in self.models[:8]:
+            pp = ", ".join(f"{k} = {v:.4g}" for k, v in m["parameters"].items())
+            L.append(f"  {m['cause']:28s} error {m['error']:8.3g}  {pp}")
         L += [f"note: {n}" for n in self.notes]
         return "\n".join(L) + "\n"
 
@@ -112,159 +155,272 @@ SUMMARY_METRIC = ("sqrt(mean(z^2)), z = (predicted - measured) / sigma over the 
                   f"(a number a model cannot produce counts as z = {NAN_PENALTY:g})")
 
 
-def diagnose_summary(path, cfg: Config, progress: Progress | None = None) -> SummaryDiagnosis:
-    """The summary form: what the design model on the board and the same rotor under an ideal
-    continuous controller predict for every measured number; the one-parameter candidates
-    fitted on the board model (the second mode is not fitted: a summary of ENV numbers does not
-    constrain three mode parameters); the gain.
+def _lc_json(lc) -> dict[str, Any] | None:
+    if lc is None:
+        return None
+    return {"bounded": lc.bounded, "freq_hz": lc.freq_hz, "amplitude_m": lc.amplitude_m,
+            "linear_freq_hz": lc.linear_freq_hz, "linear_damping_ratio": lc.linear_damping_ratio,
+            "current_gain": lc.gains.get("current"), "contact_gain": lc.gains.get("contact"),
+            "amplifier_gain_abs": (abs(lc.gains["amplifier"]) if "amplifier" in lc.gains
+                                   else None),
+            "amplifier_gain_deg": (math.degrees(np.angle(lc.gains["amplifier"]))
+                                   if "amplifier" in lc.gains else None),
+            "command_A": lc.command_A, "current_A": lc.current_A, "bearing_m": lc.bearing_m,
+            "rigid_stable": lc.rigid_stable}
+
+
+def diagnose_summary(path, cfg: Config, progress: Progress | None = None,
+                     jobs: int | None = None) -> SummaryDiagnosis:
+    """The summary form (module doc).
 
     ``path``: a summary TOML (or its directory), e.g. :data:`codegen.paper.MEASUREMENTS_PATH`.
-    ``progress``: where to report the stages (:class:`codegen.progress.Progress`; default
-    quiet)."""
+    ``cfg``: the design config (its rotor and board; with ``controller = "paper"`` its
+    :func:`codegen.config.paper_design`). ``progress``: where to report the stages
+    (:class:`codegen.progress.Progress`; default quiet). ``jobs``: worker processes for the fits
+    (default ``AMB_JOBS`` or 2; 1 runs everything in this process)."""
     progress = Progress("diagnose", enabled=False) if progress is None else progress
+    if jobs is None:
+        jobs = int(os.environ.get("AMB_JOBS", "2") or 2)
     with single_thread_blas():
-        return _diagnose_summary(path, cfg, progress)
+        return _diagnose_summary(path, cfg, progress, max(1, int(jobs)))
 
 
-def _diagnose_summary(path, cfg: Config, progress: Progress) -> SummaryDiagnosis:
+# --------------------------------------------------------------------------- worker side
+
+_WORK: dict[str, Any] = {}
+
+
+def _init_worker(path, cfg: Config) -> None:
+    from threadpoolctl import threadpool_limits
+    threadpool_limits(1, user_api="blas")
+    qs, meta = read_summary(path)
+    design = summary_design(cfg, meta)
+    _WORK.update(fitter=Fitter(ModelPoint.of(design), qs), params=family(design))
+
+
+def _run_job(job: tuple) -> tuple[Fit, int]:
+    """One fit in a worker: ``("one", label)``, ``("lm", label, labels, starts, base_labels,
+    base_u, max_nfev)``."""
+    fitter: Fitter = _WORK["fitter"]
+    params = {p.label: p for p in _WORK["params"]}
+    n0 = fitter.predictions
+    kind = job[0]
+    if kind == "one":
+        _, label, base_labels, base_u = job
+        base = fitter.model_at([params[k] for k in base_labels], base_u) if base_labels else None
+        fit = fitter.fit_one(params[label], base,
+                             label=(f"{'+'.join(base_labels)}+{label}" if base_labels else None))
+    else:
+        _, label, labels, starts, max_nfev = job
+        fit = fitter.fit_lm(label, [params[k] for k in labels], starts, max_nfev=max_nfev)
+    return fit, fitter.predictions - n0
+
+
+class _Pool:
+    """Runs fit jobs in worker processes (or here, with one job)."""
+
+    def __init__(self, path, cfg: Config, jobs: int, fitter: Fitter):
+        self.jobs, self.fitter = jobs, fitter
+        self.ex = None
+        self.predictions = 0
+        if jobs > 1:
+            import multiprocessing as mp
+            ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+            self.ex = ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker,
+                                          initargs=(path, cfg))
+        else:
+            _WORK.update(fitter=fitter, params=family(_design_of(fitter)))
+
+    def run(self, jobs: list[tuple], progress: Progress, what: str) -> list[Fit]:
+        out: list[Fit | None] = [None] * len(jobs)
+        if self.ex is None:
+            for i, j in enumerate(jobs):
+                progress.update(f"summary: {what} {j[1]}", i + 1, len(jobs), force=True)
+                out[i], n = _run_job(j)
+                self.predictions += 0                  # counted by the shared fitter
+        else:
+            futs = {self.ex.submit(_run_job, j): i for i, j in enumerate(jobs)}
+            for k, f in enumerate(as_completed(futs)):
+                i = futs[f]
+                out[i], n = f.result()
+                self.predictions += n
+                progress.update(f"summary: {what} {jobs[i][1]}", k + 1, len(jobs), force=True)
+        return out
+
+    def close(self) -> None:
+        if self.ex is not None:
+            self.ex.shutdown()
+
+
+def _design_of(fitter: Fitter) -> Config:
+    return fitter.base.cfg
+
+
+# --------------------------------------------------------------------------- the flow
+
+def _diagnose_summary(path, cfg: Config, progress: Progress, jobs: int) -> SummaryDiagnosis:
     t0 = time.perf_counter()
     qs, meta = read_summary(path)
-    board, cont = SummaryModel(True), SummaryModel(False)
+    design = summary_design(cfg, meta)
+    base = ModelPoint.of(design)
+    fitter = Fitter(base, qs, progress)
+    params = family(design)
+    by = {p.label: p for p in params}
+    n = len(qs)
     scans: dict[str, dict] = {"board": {}, "continuous": {}, "extended": {}}
     progress.update("summary: the design model on the board and under an ideal controller",
                     force=True)
-    preds = {"board": board.predict(cfg, qs, scans["board"]),
-             "continuous": cont.predict(cfg, qs, scans["continuous"])}
+    board_model = SummaryModel(True)
+    preds = {"board": board_model.predict(base, qs, scans["board"]),
+             "continuous": SummaryModel(False).predict(base, qs, scans["continuous"])}
     errs = {k: float(np.sqrt(np.mean(z_scores(v, qs) ** 2))) for k, v in preds.items()}
-    n = len(qs)
-    fits = []
-    singles = [c for c in candidates(cfg) if c.n_params == 1]
-    for i, cand in enumerate(singles):
-        lo, hi = cand.lo[0], cand.hi[0]
-        progress.update(f"summary: fitting {cand.cause}", i + 1, len(singles), force=True)
-
-        def cost(x, cand=cand):
-            c = cand.apply(cfg, cand.from_x((min(max(x, lo), hi),)))
-            return float(np.sum(z_scores(board.predict(c, qs), qs) ** 2))
-
-        grid = np.linspace(lo, hi, 9)
-        costs = [cost(g) for g in grid]
-        k = int(np.argmin(costs))
-        a, b = grid[max(k - 1, 0)], grid[min(k + 1, len(grid) - 1)]
-        r = optimize.minimize_scalar(cost, bounds=(a, b), method="bounded",
-                                     options={"xatol": 1e-3 * (hi - lo), "maxiter": 14})
-        x, c2 = (r.x, r.fun) if r.fun <= costs[k] else (grid[k], costs[k])
-        vals = cand.from_x((x,))
-        fits.append({"cause": cand.cause, "parameters": {cand.names[0]: float(vals[0])},
-                     "error": math.sqrt(c2 / n), "chi2": c2,
-                     "score": c2 + math.log(n), "config": cand.apply(cfg, vals)})
-    fits.sort(key=lambda f: f["score"])
     chi2_nom = float(np.sum(z_scores(preds["board"], qs) ** 2))
+    pool = _Pool(path, cfg, jobs, fitter)
+    try:
+        # 1. every parameter alone
+        singles = pool.run([("one", p.label, (), ()) for p in params], progress, "fitting")
+        singles.sort(key=lambda f: f.score)
+        # 2. forward step from the best single
+        best1 = singles[0]
+        pair_jobs = [("one", p.label, (best1.label,), tuple(best1.u)) for p in params
+                     if p.label != best1.label]
+        steps = pool.run(pair_jobs, progress, f"forward step {best1.label} +")
+        step = min(steps, key=lambda f: f.score)
+        a, b = best1.params[0], step.params[-1]
+        pair = pool.run([("lm", f"{a.label}+{b.label}", (a.label, b.label),
+                          ((best1.u[0], step.u[-1]),), 30)], progress, "refining")[0]
+        # 3. the board: its unknowns and levels together
+        board_params = [p for p in params if p.group in ("board", "level")]
+        starts = _board_starts(base, board_params, singles)
+        board = pool.run([("lm", "board", tuple(p.label for p in board_params), (s,), 25)
+                          for s in starts], progress, "the board from start")
+        board = min(board, key=lambda f: f.chi2)
+        # 4. forward step on the board: each physical cause added
+        causes = [p for p in params if p.group == "cause"]
+        b_labels = tuple(p.label for p in board_params)
+        on_board = pool.run([("one", c.label, b_labels, tuple(board.u)) for c in causes],
+                            progress, "on the board:")
+        ob = min(on_board, key=lambda f: f.score) if on_board else None
+        board_plus = None
+        if ob is not None and ob.chi2 < board.chi2 - LR_5PCT:
+            c = ob.params[-1]
+            board_plus = pool.run([("lm", f"board+{c.label}", b_labels + (c.label,),
+                                    (tuple(board.u) + (ob.u[-1],),), 20)],
+                                  progress, "refining")[0]
+    finally:
+        pool.close()
+    fits = singles + [pair, board] + ([board_plus] if board_plus is not None else [])
+    fits.sort(key=lambda f: f.score)
     best = fits[0]
-    notes = []
-    combination = None
-    # Significance for a handful of numbers: the likelihood-ratio test (chi2_1, 5 %: 3.84; 2.71
-    # for a one-sided parameter); "explains" = the remaining rms z is at most 2 (numbers read
-    # from figures).
-    lr = chi2_nom - best["chi2"]
-    if lr > 3.84 and best["error"] <= 2.0:
-        cause, params, ext, e_ext = best["cause"], best["parameters"], best["config"], best["error"]
-    elif errs["board"] <= 2.0:
-        cause, params, ext, e_ext = "none", {}, cfg, errs["board"]
+    notes: list[str] = []
+    # the verdict
+    lr = chi2_nom - best.chi2
+    if best.error <= EXPLAINS_RMS and lr > LR_5PCT:
+        cause = best.label
+    elif errs["board"] <= EXPLAINS_RMS:
+        cause = "none"
     else:
-        cause, params, ext, e_ext = "unexplained", {}, cfg, errs["board"]
-        if lr > 3.84:
-            params, ext, e_ext = best["parameters"], best["config"], best["error"]
-            notes.append(f"best single cause {best['cause']} ({fmt_params(best['parameters'])}) "
-                         f"leaves rms z = {best['error']:.3g}: no single candidate explains all "
-                         f"the numbers")
-            combo = _summary_pair(best, fits, cfg, board, qs, progress)
-            if combo is not None:
-                combination = combo
-                notes.append(f"forward step: {combo['cause'].replace('+', ' and ')} "
-                             f"({fmt_params(combo['parameters'])}) leave rms z = "
-                             f"{combo['error']:.3g}" + (" (within 2: extended.toml applies both)"
-                                                         if combo["error"] <= 2.0 else ""))
-                if combo["at_bound"]:
-                    notes.append(f"the pair's {combo['at_bound']} sits on its fit bound: not "
-                                 f"adopted (extended.toml keeps the single cause)")
-                elif combo["error"] <= 2.0 or combo["error"] ** 2 * n < best["chi2"] - 3.84:
-                    params, ext, e_ext = combo["parameters"], combo["config"], combo["error"]
-    ties = [f["cause"] for f in fits[1:] if f["score"] - best["score"] < 2.0]
-    for t in ties:
-        sep = SEPARATING_DATA.get(frozenset({best["cause"], t}), "more measured numbers")
-        notes.append(f"tie: {best['cause']} and {t} explain the numbers about equally; to "
-                     f"separate them: {sep}")
-    progress.update("summary: the extended model", force=True)
-    preds["extended"] = board.predict(ext, qs, scans["extended"])
+        cause = "unexplained"
+    use = best if cause != "none" else None
+    ext = best.model if use is not None else base
+    progress.update("summary: the extended model and its identifiability", force=True)
+    preds["extended"] = board_model.predict(ext, qs, scans["extended"])
+    errs["extended"] = float(np.sqrt(np.mean(z_scores(preds["extended"], qs) ** 2)))
+    ident = identifiability(fitter, best, params)
+    qk = _q_k_tie(fitter, best.model)
+    notes += _notes(qs, best, ident, qk, preds, scans, errs)
+    limit = {m: [bool(scans[m].get(q.name) is not None and math.isfinite(v)
+                      and scans[m][q.name].at_limit(v)) for q, v in zip(qs, vals)]
+             for m, vals in preds.items()}
+    lcs = {"board": board_model.limit_cycle(base), "extended": board_model.limit_cycle(ext)}
+    cand = [f.to_json() for f in singles]
+    res = SummaryDiagnosis(
+        qs, meta, preds, errs, cand, cause, dict(best.values) if use is not None or
+        cause == "unexplained" else {}, errs["board"], errs["extended"], ext.cfg, notes,
+        time.perf_counter() - t0, pair.to_json(),
+        best.label if (use is not None or cause == "unexplained") else "none", limit,
+        [f.to_json() for f in fits], {**ident.to_json(), "q_k_cosine": qk,
+                                      "at": best.label},
+        ext, base, lcs, [_param_json(p, base) for p in params],
+        fitter.predictions + pool.predictions)
+    if cause == "unexplained":
+        res.extended_model, res.extended = best.model, best.model.cfg
+        res.error_extended = best.error
+    progress.update(f"summary: cause {cause} ({res.predictions_made} model predictions)",
+                    force=True)
+    return res
+
+
+def _param_json(p: Param, base: ModelPoint) -> dict[str, Any]:
+    v = p.get(base)
+    return {"label": p.label, "name": p.name, "group": p.group, "unit": p.unit, "lo": p.lo,
+            "hi": p.hi, "log": p.log, "design": v if math.isfinite(v) else None, "why": p.why}
+
+
+def _board_starts(base: ModelPoint, board_params: list[Param], singles: list[Fit]) -> list:
+    """Starts of the board fit: the design board (clipped into the ranges), the design board
+    with each of the two best single board parameters at their fitted values, and the centre
+    of every range."""
+    u0 = [p.to_u(min(max(p.get(base), p.lo), p.hi)) for p in board_params]
+    starts = [tuple(u0)]
+    labels = [p.label for p in board_params]
+    for f in [f for f in singles if f.params[0].label in labels][:2]:
+        s = list(u0)
+        s[labels.index(f.params[0].label)] = float(f.u[0])
+        starts.append(tuple(s))
+    starts.append(tuple(0.5 for _ in board_params))
+    return starts
+
+
+def _q_k_tie(fitter: Fitter, model: ModelPoint) -> float:
+    """The cosine between the numbers' sensitivities to eq. 7's Q and k taken apart at
+    ``model`` (1: the numbers see one parameter, Q/(1-k))."""
+    n = model.cfg.notch
+    q, k = n.q_factor, n.feedback_k
+
+    def prm(name, key, lo, hi, log):
+        return Param(name, key, "board", "", lo, hi, log, "",
+                     lambda mp, key=key: getattr(mp.cfg.notch, key),
+                     lambda mp, v, key=key: mp.with_cfg(mp.cfg.replace(notch={key: v})))
+
+    pq = prm("notch_passive_q", "q_factor", 0.9 * q, 1.1 * q, True)
+    pk = prm("notch_feedback_k", "feedback_k", max(0.0, k - 0.01), min(0.98, k + 0.01), False)
+    J = fitter.jacobian([pq, pk], np.array([pq.to_u(q), pk.to_u(k)]), h=1e-2, base=model)
+    nrm = np.linalg.norm(J, axis=0)
+    if min(nrm) == 0:
+        return math.nan
+    return float(abs(J[:, 0] @ J[:, 1]) / (nrm[0] * nrm[1]))
+
+
+def _notes(qs, best: Fit, ident: Identifiability, qk: float, preds, scans, errs) -> list[str]:
+    out = []
+    worst = sorted(zip(qs, best.z), key=lambda t: -abs(t[1]))
+    off = [(q, z) for q, z in worst if abs(z) > EXPLAINS_RMS]
+    if off:
+        out.append(f"the best model ({best.label}) leaves " + ", ".join(
+            f"{q.name} at {z:+.2g} sigma" for q, z in off))
+    if best.at_bound:
+        out.append(f"the best model's {', '.join(best.at_bound)} sit(s) on the edge of the "
+                   f"plausible range")
+    out.append(f"identifiability at {best.label}: rank {ident.rank} of {len(ident.labels)} "
+               f"parameters from {len(qs)} numbers (singular values >= 1 of the sensitivity in "
+               f"units of the ranges); determined: {', '.join(ident.determined) or 'none'}")
+    for a, b, c in ident.ties()[:6]:
+        out.append(f"tie: {a} and {b} move the numbers alike (cosine {c:+.3f})")
+    if math.isfinite(qk):
+        out.append(f"eq. 7's Q and k separately: cosine {qk:.6f} (only Q/(1-k) enters)")
     for model, vals in preds.items():
         for q, v in zip(qs, vals):
             if not math.isfinite(v):
-                notes.append(f"{model}: cannot produce {q.name} (no stable fc1, or the flag branch "
-                             f"is unstable at that speed: zeta <= 0)")
+                out.append(f"{model}: cannot produce {q.name} (no oscillation without notch: "
+                           f"the ENV is stable; or no stable fc1; or the flag branch is "
+                           f"unstable at that speed)")
     for model, vals in preds.items():
         for q, v in zip(qs, vals):
             scan = scans[model].get(q.name)
             if scan is not None and math.isfinite(v) and scan.at_limit(v):
-                notes.append(f"{model}: {q.name} = {v:g} Hz is the limit of the fc1 scan "
-                             f"({scan.f_hz[0]:g}-{scan.f_hz[-1]:g} Hz, the analysis's window "
-                             f"around the free-free ENV): the band extends beyond it, and its z "
-                             f"is a lower bound")
-    errs["extended"] = float(np.sqrt(np.mean(z_scores(preds["extended"], qs) ** 2)))
-    cands = [{k: v for k, v in f.items() if k != "config"} for f in fits]
-    limit = {m: [bool(scans[m].get(q.name) is not None and math.isfinite(v)
-                      and scans[m][q.name].at_limit(v)) for q, v in zip(qs, vals)]
-             for m, vals in preds.items()}
-    applied = ("none" if ext is cfg else
-               combination["cause"] if combination is not None and ext is combination["config"]
-               else best["cause"])
-    res = SummaryDiagnosis(qs, meta, preds, errs, cands, cause, params, errs["board"], e_ext,
-                           ext, notes, time.perf_counter() - t0, None, applied, limit)
-    if combination is not None:
-        res.combination = {k: v for k, v in combination.items() if k != "config"}
-    progress.update(f"summary: cause {cause}", force=True)
-    return res
-
-
-def _summary_pair(best: dict, fits: list[dict], cfg: Config, board: SummaryModel,
-                  qs: list[Quantity], progress: Progress) -> dict | None:
-    """Forward step on the summary: the best single cause plus each other one-parameter cause
-    (a 7-point grid of the second with the first applied), the best pair refined jointly."""
-    by_name = {c.cause: c for c in candidates(cfg)}
-    ca = by_name[best["cause"]]
-    xa = ca.to_x(tuple(best["parameters"][n] for n in ca.names))[0]
-    n = len(qs)
-
-    def cost(cands, xs):
-        c = cfg
-        for cand, x in zip(cands, xs):
-            c = cand.apply(c, cand.from_x((min(max(x, cand.lo[0]), cand.hi[0]),)))
-        return float(np.sum(z_scores(board.predict(c, qs), qs) ** 2)), c
-
-    top = None
-    others = [f for f in fits if f["cause"] != best["cause"]]
-    for i, f in enumerate(others):
-        cb = by_name[f["cause"]]
-        progress.update(f"summary: forward step {ca.cause} + {cb.cause}", i + 1, len(others),
-                        force=True)
-        for xb in np.linspace(cb.lo[0], cb.hi[0], 7):
-            c2, _ = cost((ca, cb), (xa, xb))
-            if top is None or c2 < top[0]:
-                top = (c2, cb, xb)
-    if top is None:
-        return None
-    _, cb, xb = top
-    progress.update(f"summary: refining {ca.cause} + {cb.cause}", force=True)
-    r = optimize.minimize(lambda v: cost((ca, cb), v)[0], [xa, xb], method="Nelder-Mead",
-                          options={"maxfev": 40, "xatol": 1e-3, "fatol": 1e-2,
-                                   "initial_simplex": [[xa, xb],
-                                                       [xa + 0.05 * (ca.hi[0] - ca.lo[0]), xb],
-                                                       [xa, xb + 0.05 * (cb.hi[0] - cb.lo[0])]]})
-    c2, c = cost((ca, cb), r.x)
-    params = {ca.names[0]: float(ca.from_x((min(max(r.x[0], ca.lo[0]), ca.hi[0]),))[0]),
-              cb.names[0]: float(cb.from_x((min(max(r.x[1], cb.lo[0]), cb.hi[0]),))[0])}
-    at_bound = [cand.names[0] for cand, x in zip((ca, cb), r.x)
-                if min(x - cand.lo[0], cand.hi[0] - x) <= 1e-4 * (cand.hi[0] - cand.lo[0])]
-    return {"cause": f"{ca.cause}+{cb.cause}", "parameters": params, "error": math.sqrt(c2 / n),
-            "chi2": c2, "score": c2 + 2 * math.log(n), "config": c,
-            "at_bound": ", ".join(at_bound)}
+                out.append(f"{model}: {q.name} = {v:g} Hz is the limit of the fc1 scan "
+                           f"({scan.f_hz[0]:g}-{scan.f_hz[-1]:g} Hz, the analysis's window "
+                           f"around the free-free ENV): the band extends beyond it, and its z "
+                           f"is a lower bound")
+    return out

@@ -1,0 +1,179 @@
+"""The summary form's report: ``diagnosis.md``, ``summary_z.png``, ``extended.toml``,
+``diagnosis.json`` (written atomically into one directory).
+
+``diagnosis.md`` holds the verdict, every measured number beside the design model, the ideal
+continuous controller and the extended model, the limit cycles without notch, the fitted
+models (singles, the pair, the board, the board with a cause), the family of parameters with
+their plausible ranges and why, and the identifiability at the extended model (rank, one-sigma
+uncertainties, ties, correlated pairs). ``summary_z.png``: the z-score of every number under
+the design model, the best single and the extended model, and the singular values of the
+sensitivity matrix. ``extended.toml``: the extended model's config (the levels of the
+nonlinearities are not config keys: they are in the report and the JSON).
+"""
+from __future__ import annotations
+
+import io
+import json
+import math
+from pathlib import Path
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from codegen.config import to_toml  # noqa: E402
+from codegen.fileio import atomic_dir  # noqa: E402
+
+from .summary_model import z_scores  # noqa: E402
+
+__all__ = ["write_summary_report"]
+
+
+def _fmt(v, unit: str = "") -> str:
+    if v is None or (isinstance(v, float) and not math.isfinite(v)):
+        return "-"
+    a = abs(v)
+    if unit == "s":
+        return f"{v * 1e6:.4g} us"
+    if a != 0 and (a >= 1e5 or a < 1e-2):
+        return f"{v:.4g}"
+    return f"{v:.4g}"
+
+
+def _figure(res) -> bytes:
+    qs = res.quantities
+    names = [q.name for q in qs]
+    models = [("design model", res.predictions["board"])]
+    if res.models:
+        single = next((m for m in res.models if "+" not in m["cause"]
+                       and m["cause"] != "board"), None)
+    else:
+        single = None
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4.2), gridspec_kw={"width_ratios": [3, 1]})
+    x = np.arange(len(qs))
+    zs = [("design model", z_scores(res.predictions["board"], qs))]
+    if single is not None and single.get("z") is not None:
+        zs.append((f"best single ({single['cause']})", np.asarray(single["z"])))
+    zs.append((f"extended ({res.extended_cause})", z_scores(res.predictions["extended"], qs)))
+    w = 0.8 / len(zs)
+    for k, (lab, z) in enumerate(zs):
+        ax.bar(x + (k - (len(zs) - 1) / 2) * w, np.clip(z, -30, 30), w, label=lab)
+    ax.axhspan(-1.5, 1.5, color="0.9", zorder=0)
+    ax.axhline(0, color="k", lw=0.8)
+    ax.set_xticks(x, names, rotation=35, ha="right", fontsize=8)
+    ax.set_ylabel("z = (predicted - measured) / sigma (clipped at +-30)")
+    ax.set_title("the paper's numbers under the models (grey: |z| <= 1.5)", fontsize=10)
+    ax.legend(fontsize=8)
+    idf = res.identifiability or {}
+    sv = idf.get("singular_values", [])
+    ax2.semilogy(np.arange(1, len(sv) + 1), sv, "o-")
+    ax2.axhline(1.0, color="r", lw=0.8, ls="--")
+    ax2.set_xlabel("direction")
+    ax2.set_ylabel("singular value (z per range)")
+    ax2.set_title(f"sensitivity at {idf.get('at', '')}: rank {idf.get('rank', '')}", fontsize=10)
+    fig.tight_layout()
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=110)
+    plt.close(fig)
+    return buf.getvalue()
+
+
+def _markdown(res) -> str:
+    from .summary import EXPLAINS_RMS, SUMMARY_METRIC
+    ext = ("extended" if res.extended_cause == "none" else
+           f"extended ({res.extended_cause.replace('+', ' + ')})")
+    head = res.headline()
+    L = ["# Diagnosis of a summary of measured numbers", "",
+         f"Source: {res.meta.get('source', '')}", "",
+         f"Controller structure of the numbers: `{res.meta.get('controller', 'config')}`"
+         + (" (the paper's decentralized PID with two notch grades at one fc1, "
+            "`codegen.config.paper_design` of the design config; not the config's own "
+            "controller)" if res.meta.get("controller") == "paper" else ""), "",
+         f"**{head[0].upper()}{head[1:]}.**", "",
+         f"- error of the design model on the board = {res.error_nominal:.4g}; of the "
+         f"{ext} model = {res.error_extended:.4g} (a model reproduces the numbers at rms z <= "
+         f"{EXPLAINS_RMS:g})",
+         f"- error of the same rotor under an ideal continuous controller = "
+         f"{res.errors['continuous']:.4g}",
+         f"- metric: {SUMMARY_METRIC}",
+         f"- {res.predictions_made} model predictions in {res.fit_time_s:.0f} s", "",
+         "Predictions in the unit of the measured number; `-`: the model cannot produce it (see "
+         "the notes); `<` / `>`: a band edge at the limit of the fc1 scan.", "",
+         f"| quantity | measured | sigma | board (design model) | ideal continuous | {ext} | note |",
+         "|---|---|---|---|---|---|---|"]
+    for i, q in enumerate(res.quantities):
+        L.append(f"| {q.name} | {q.value:g} {q.unit} | {q.sigma:g} | {res.cell('board', i)} | "
+                 f"{res.cell('continuous', i)} | {res.cell('extended', i)} | {q.note} |")
+    L += ["", "## The ENV without notch: limit cycles (harmonic balance, codegen.nonlinear)", "",
+          "| model | linear pole (Hz, zeta) | limit cycle (Hz) | amplitude at the sensor (um) | "
+          "current limit's gain | amplifier gain | contact gain | rigid body about the cycle |",
+          "|---|---|---|---|---|---|---|---|"]
+    for name, lc in res.limit_cycles.items():
+        if lc is None:
+            continue
+        amp = lc.gains.get("amplifier", 1.0)
+        L.append(f"| {name} | {lc.linear_freq_hz:.1f}, {lc.linear_damping_ratio:+.4f} | "
+                 f"{lc.freq_hz:.1f} | {lc.amplitude_m * 1e6:.2f} | "
+                 f"{lc.gains.get('current', math.nan):.3f} | {abs(amp):.3f} at "
+                 f"{math.degrees(np.angle(amp)):+.1f} deg | {lc.gains.get('contact', 0):.3f} | "
+                 f"{'held' if lc.rigid_stable else 'drifts into the touchdown bearings'} |"
+                 if lc.bounded else f"| {name} | {lc.linear_freq_hz:.1f}, "
+                 f"{lc.linear_damping_ratio:+.4f} | - (ENV stable) | - | - | - | - | - |")
+    L += ["", "## Fitted models (best first, by BIC = chi2 + k ln n)", "",
+          "| model | parameters | rms z | chi2 | on a range's edge |", "|---|---|---|---|---|"]
+    units = {f["name"]: f["unit"] for f in res.family}
+    for m in res.models:
+        pp = ", ".join(f"{k} = {_fmt(v, units.get(k, ''))}" for k, v in m["parameters"].items())
+        L.append(f"| {m['cause']} | {pp} | {m['error']:.3g} | {m['chi2']:.4g} | "
+                 f"{', '.join(m['at_bound']) or '-'} |")
+    L += ["", "## The family: what may be fitted, in which range, and why", "",
+          "| parameter | value | group | design model | range | why |", "|---|---|---|---|---|---|"]
+    for f in res.family:
+        L.append(f"| {f['label']} | {f['name']} | {f['group']} | {_fmt(f['design'], f['unit'])} "
+                 f"| {_fmt(f['lo'], f['unit'])} .. {_fmt(f['hi'], f['unit'])}"
+                 f"{' (log)' if f['log'] else ''} | {f['why']} |")
+    idf = res.identifiability or {}
+    if idf:
+        L += ["", f"## Identifiability at {idf.get('at')}", "",
+              f"Rank {idf['rank']} of {len(idf['parameters'])} (singular values of the "
+              f"sensitivity dz/du, u each parameter's range mapped to 0..1: "
+              + ", ".join(f"{s:.3g}" for s in idf["singular_values"]) + "). One-sigma from "
+              "(J^T J)^-1 with the model taken as right; `sigma/range` > 1: not determined by "
+              "the numbers.", "",
+              "| parameter | value | one sigma | sigma/range | determined |", "|---|---|---|---|---|"]
+        for p in idf["parameters"]:
+            u = units.get(p["name"], "")
+            sig = p["sigma"]
+            L.append(f"| {p['label']} | {_fmt(p['value'], u)} | "
+                     f"{'-' if not math.isfinite(sig) else _fmt(sig, u)} | "
+                     f"{p['sigma_of_range']:.3g} | {'yes' if p['determined'] else 'no'} |")
+        if idf.get("ties"):
+            L += ["", "Ties (the numbers see both alike, |cosine| >= 0.95): "
+                  + "; ".join(f"{t['a']} / {t['b']} ({t['cosine']:+.3f})" for t in idf["ties"])]
+        if idf.get("correlated"):
+            L += ["", "Correlated pairs (|correlation| >= 0.9, the ranges as prior): "
+                  + "; ".join(f"{t['a']} / {t['b']} ({t['correlation']:+.2f})"
+                              for t in idf["correlated"])]
+        if idf.get("q_k_cosine") is not None and math.isfinite(idf["q_k_cosine"]):
+            L += ["", f"eq. 7's Q and k taken apart: cosine {idf['q_k_cosine']:.6f} (one "
+                  f"parameter to any number: Q/(1-k))."]
+    L += ["", "![z-scores and singular values](summary_z.png)", "", "## Notes", ""]
+    L += [f"- {n}" for n in res.notes] + [""]
+    return "\n".join(L)
+
+
+def write_summary_report(res, out_dir: str | Path) -> Path:
+    """The summary form's report (module doc)."""
+    from .diagnose_report import _clean
+    out = Path(out_dir)
+    with atomic_dir(out) as tmp:
+        (tmp / "diagnosis.md").write_text(_markdown(res), encoding="utf-8")
+        (tmp / "summary_z.png").write_bytes(_figure(res))
+        head = (f"extended config written by amb-codesign diagnose (summary form)\ncause: {res.cause}"
+                + "".join(f"\n{k} = {v:.6g}" for k, v in res.parameters.items()))
+        (tmp / "extended.toml").write_text(to_toml(res.extended, header=head), encoding="utf-8")
+        (tmp / "diagnosis.json").write_text(json.dumps(_clean(res.to_json()), indent=1) + "\n",
+                                            encoding="utf-8")
+    return out
