@@ -23,6 +23,7 @@ feedback raises ``ValueError`` (:func:`codegen.analysis.loop_modes` handles thos
 """
 from __future__ import annotations
 
+from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
 
@@ -103,20 +104,25 @@ class SplitLoops:
     def __init__(self, cfg: Config, plant_fn: Callable | None = None, gain: float = 1.0):
         self.cfg = cfg
         self.dt_s = 1.0 / cfg.controller.fs_hz
-        self.dd = discretize(design_controller(cfg))
+        self._dd = None
         self.gain = float(gain)
-        self._plant_fn = plant_fn or (lambda v: _default_plant(cfg, v))
+        self._plant_fn = plant_fn
         self._plants: dict[float, tuple[LoopPart, LoopPart]] = {}
-        self._chans: dict[tuple, _Channel] = {}
+
+    @property
+    def dd(self):
+        """The config's discrete design (:func:`codegen.discretize.discretize`), built once."""
+        if self._dd is None:
+            self._dd = discretize(design_controller(self.cfg))
+        return self._dd
 
     def variant(self, plant_fn: Callable | None = None, gain: float = 1.0) -> "SplitLoops":
-        """The same controller (its discretization and channel cache shared) on another plant
-        and with another output gain (see the class doc)."""
+        """The same controller on another plant and with another output gain (see the class
+        doc)."""
         new = object.__new__(SplitLoops)
         new.__dict__.update(self.__dict__)
         new.gain = float(gain)
-        cfg = self.cfg
-        new._plant_fn = plant_fn or (lambda v: _default_plant(cfg, v))
+        new._plant_fn = plant_fn
         new._plants = {}
         return new
 
@@ -125,31 +131,46 @@ class SplitLoops:
         """``(translation, tilt)`` at ``speed_rpm``."""
         key = float(speed_rpm)
         if key not in self._plants:
-            P, Cb = self._plant_fn(key)
-            self._plants[key] = split_plant(self.cfg, P, key, Cb)
+            if self._plant_fn is None:
+                c = self.cfg
+                self._plants[key] = _cached(_PLANTS, (c.rotor, c.bearing, c.effects,
+                                                      c.controller.fs_hz,
+                                                      c.controller.compute_delay_samples, key),
+                                            lambda: _split_default(c, key))
+            else:
+                P, Cb = self._plant_fn(key)
+                self._plants[key] = split_plant(self.cfg, P, key, Cb)
         return self._plants[key]
 
     def channel(self, fc1_hz: float | None, speed_rpm: float = 0.0) -> _Channel:
         """One channel's discrete controller at ``speed_rpm``: the band's notch entry, or the
-        notch at ``fc1_hz`` if given (as :func:`codegen.analysis.closed_loop`)."""
-        dd, cfg = self.dd, self.cfg
-        band = dd.band(float(speed_rpm)) if dd.schedule else None
-        if band is not None and any(r != 0.0 for r in dd.cross_ratios(float(speed_rpm), band)):
+        notch at ``fc1_hz`` if given (as :func:`codegen.analysis.closed_loop`). Cached in the
+        process by what the channel depends on (the PID's design and board keys, the notch's
+        shape and centre)."""
+        cfg = self.cfg
+        sc, n = cfg.schedule, cfg.notch
+        speed = float(speed_rpm)
+        band = sc.band_of(min(speed, sc.top_rpm))
+        if speed > 0.0 and (sc.cross_fraction[band] != 0.0 or sc.cross_stiffness_per_s[band] != 0.0):
             raise ValueError(f"{speed_rpm:g} rpm: the band has cross feedback; the split loops "
                              f"hold decentralized controllers only (use codegen.analysis)")
-        key = (None if fc1_hz is None else float(fc1_hz),
-               None if fc1_hz is not None or band is None else band.notch_index)
-        if key not in self._chans:
-            if fc1_hz is not None:
-                analysis._check_fc1(cfg, float(fc1_hz))
-                notch = (notch_sections(dd.design.channels[0].notch.with_fc1(float(fc1_hz)),
-                                        dd.fs_hz) if cfg.notch.grades > 0 else None)
-            else:
-                notch = dd.notch_table[band.notch_index].sections if band is not None else None
-            ss = discrete_channel_ss(dd.channels[0], self.dt_s, notch)
-            grp = np.array([GROUPS.index(analysis.channel_state_group(n)) for n in ss.states])
-            self._chans[key] = _Channel(ss.A, ss.B, ss.C, ss.D, grp)
-        return self._chans[key]
+        if fc1_hz is not None:
+            analysis._check_fc1(cfg, float(fc1_hz))
+        f = None if n.grades == 0 else float(fc1_hz if fc1_hz is not None
+                                             else n.fc1_hz + sc.fc1_offset_hz[band])
+        b = cfg.bearing
+        key = (b.stiffness_N_per_m, b.damping_ratio, b.kx_N_per_m, b.ki_N_per_A,
+               cfg.rotor.mass_kg, cfg.controller, n.q_factor, n.feedback_k, n.omega2_ratio,
+               n.grades, f)
+        return _cached(_CHANNELS, key, lambda: self._build_channel(f))
+
+    def _build_channel(self, fc1_hz: float | None) -> _Channel:
+        dd = self.dd
+        notch = (None if fc1_hz is None else
+                 notch_sections(dd.design.channels[0].notch.with_fc1(fc1_hz), dd.fs_hz))
+        ss = discrete_channel_ss(dd.channels[0], self.dt_s, notch)
+        grp = np.array([GROUPS.index(analysis.channel_state_group(n)) for n in ss.states])
+        return _Channel(ss.A, ss.B, ss.C, ss.D, grp)
 
     # ---- loops
     def _matrix(self, part: LoopPart, ch: _Channel) -> np.ndarray:
@@ -201,3 +222,26 @@ def bearing_map(cfg: Config, speed_rpm: float, n_states: int) -> np.ndarray:
 def _default_plant(cfg: Config, speed_rpm: float) -> tuple[StateSpace, np.ndarray]:
     P = sampled_plant(cfg, speed_rpm)
     return P, bearing_map(cfg, speed_rpm, P.n_states)
+
+
+def _split_default(cfg: Config, speed_rpm: float) -> tuple[LoopPart, LoopPart]:
+    P, Cb = _default_plant(cfg, speed_rpm)
+    return split_plant(cfg, P, speed_rpm, Cb)
+
+
+# Process-wide caches of the parts (a fit builds many loops that share a plant or a channel):
+# keyed by exactly what each depends on, least recently used dropped beyond the limit.
+_PLANTS: OrderedDict = OrderedDict()
+_CHANNELS: OrderedDict = OrderedDict()
+_LIMITS = {id(_PLANTS): 256, id(_CHANNELS): 8192}
+
+
+def _cached(store: OrderedDict, key, build):
+    if key in store:
+        store.move_to_end(key)
+        return store[key]
+    v = build()
+    store[key] = v
+    if len(store) > _LIMITS[id(store)]:
+        store.popitem(last=False)
+    return v

@@ -102,8 +102,8 @@ TOUCHDOWN_STIFFNESS_N_PER_M = 5e7     # contact stiffness of a steel backup bear
 TOUCHDOWN_DAMPING_NS_PER_M = 2e3      # contact damping while in contact, N s/m
 
 _MAX_ITER = 60          # fixed-point iterations of the gains at one amplitude
-_GAIN_TOL = 1e-9        # ... until no gain moves more than this
-_SCAN_FACTOR = 1.5      # geometric step of the amplitude scan
+_GAIN_TOL = 1e-8        # ... until no gain moves more than this
+_SCAN_FACTOR = 2.0      # geometric step of the amplitude scan
 _SCAN_DECADES = 4.0     # how far above the first threshold the scan looks for the balance
 
 
@@ -486,7 +486,7 @@ def limit_cycle(cfg: Config, sat: Saturations, speed_rpm: float = 0.0) -> LimitC
     if found is None:
         return none
     state["g"] = cache[found[0]][0]
-    Xs = brentq(zeta_at, found[0], found[1], xtol=1e-9 * found[1], rtol=1e-10)
+    Xs = brentq(zeta_at, found[0], found[1], xtol=1e-8 * found[1], rtol=1e-8)
     zeta_at(Xs)
     g, s, u_m, b_m = cache[Xs]
     w = abs(s.imag)

@@ -13,7 +13,7 @@ DAC's range, the touchdown bearings). What is fitted (:mod:`hil.ident.summary_fi
    nonlinearities, the physical causes), each inside its plausible range;
 2. a forward step from the best single: that one and each other parameter, refined jointly;
 3. the board: all the board's unknowns and levels together (the paper's board is unknown; the
-   rotor kept), from a few starts;
+   rotor kept), screened from several starts (:func:`_board_starts`) and the best two refined;
 4. a forward step on the board: each physical cause added to it, the best refined jointly.
 
 The best model by BIC (``chi2 + k ln n``) is the extended model. The cause: that model's
@@ -21,7 +21,10 @@ label (a parameter of the family, ``a+b`` for a pair, ``board`` or ``board+<caus
 reproduces the numbers (rms z <= :data:`EXPLAINS_RMS`) and improves on the design model
 significantly, ``none`` when the design model does already, else ``unexplained`` with the best
 model found. At the extended model, :func:`hil.ident.summary_fit.identifiability` says which
-parameters the numbers determine.
+parameters the numbers determine. When no model reproduces the numbers, the group of the number
+the best model misses most (the quantities of its kind, e.g. both edges of a band) is fitted
+alone with the board's unknowns and levels: if even that leaves it beyond its sigma, no board of
+the family reaches it (the ``reach`` of the JSON).
 
 Fits run in ``jobs`` worker processes (default: 2, the cores this project's machines have;
 ``AMB_JOBS`` overrides), each on one BLAS thread.
@@ -76,6 +79,7 @@ class SummaryDiagnosis:
     limit_cycles: dict[str, Any] = field(default_factory=dict)   # model -> LimitCycle
     family: list[dict[str, Any]] = field(default_factory=list)   # the parameters and ranges
     predictions_made: int = 0
+    reach: dict[str, Any] | None = None          # the worst number fitted alone (no explanation)
 
     def discrepancies(self, model: str = "board") -> list[tuple[str, float, float, float]]:
         """(name, measured, predicted, z) sorted by |z|, largest first."""
@@ -106,6 +110,7 @@ class SummaryDiagnosis:
                                       for n, v, p, z in self.discrepancies()[:3]],
             "models": self.models,
             "identifiability": self.identifiability,
+            "reach": self.reach,
             "limit_cycles": lcs,
             "family": self.family,
             "notes": self.notes, "fit_time_s": self.fit_time_s,
@@ -198,22 +203,45 @@ def _init_worker(path, cfg: Config) -> None:
     _WORK.update(fitter=Fitter(ModelPoint.of(design), qs), params=family(design))
 
 
-def _run_job(job: tuple) -> tuple[Fit, int]:
-    """One fit in a worker: ``("one", label)``, ``("lm", label, labels, starts, base_labels,
-    base_u, max_nfev)``."""
+def _run_job(job: tuple) -> tuple[dict, int]:
+    """One fit in a worker: ``("one", label, base_labels, base_u)`` (one parameter on a base
+    model: the family's ``base_labels`` at ``base_u``), ``("grid", ...)`` the same on a coarse
+    grid alone (a forward step's screen), or ``("lm", label, labels, starts, max_nfev)``; returns the fit as plain data (:func:`_fit_data`) and the predictions made."""
     fitter: Fitter = _WORK["fitter"]
     params = {p.label: p for p in _WORK["params"]}
     n0 = fitter.predictions
-    kind = job[0]
-    if kind == "one":
+    if job[0] == "eval":                       # ("eval", label, labels, points): chi2 at each
+        _, label, labels, points = job
+        ps = [params[k] for k in labels]
+        return {"chi2": [float(np.sum(fitter.z(ps, u) ** 2)) for u in points]}, \
+            fitter.predictions - n0
+    if job[0] in ("one", "grid"):
         _, label, base_labels, base_u = job
         base = fitter.model_at([params[k] for k in base_labels], base_u) if base_labels else None
         fit = fitter.fit_one(params[label], base,
-                             label=(f"{'+'.join(base_labels)}+{label}" if base_labels else None))
+                             label=(f"{'+'.join(base_labels)}+{label}" if base_labels else None),
+                             **({"grid": 5, "refine": 0} if job[0] == "grid" else {}))
+        data = _fit_data(fit, base_labels, base_u)
     else:
-        _, label, labels, starts, max_nfev = job
-        fit = fitter.fit_lm(label, [params[k] for k in labels], starts, max_nfev=max_nfev)
-    return fit, fitter.predictions - n0
+        _, label, labels, starts, max_nfev, *only = job
+        fit = fitter.fit_lm(label, [params[k] for k in labels], starts, max_nfev=max_nfev,
+                            only=only[0] if only else None)
+        data = _fit_data(fit, (), ())
+    return data, fitter.predictions - n0
+
+
+def _fit_data(fit: Fit, base_labels, base_u) -> dict:
+    return {"label": fit.label, "labels": tuple(p.label for p in fit.params),
+            "u": tuple(float(x) for x in fit.u), "base_labels": tuple(base_labels),
+            "base_u": tuple(base_u), "pred": list(fit.pred), "evals": fit.evaluations}
+
+
+def _fit_from(fitter: Fitter, by: dict[str, Param], d: dict) -> Fit:
+    """A :class:`Fit` back from :func:`_fit_data` (a worker's), without predicting again."""
+    base = (fitter.model_at([by[k] for k in d["base_labels"]], d["base_u"])
+            if d["base_labels"] else None)
+    params = [by[k] for k in d["labels"]]
+    return fitter.make(d["label"], params, d["u"], base, d["evals"], pred=d["pred"])
 
 
 class _Pool:
@@ -229,20 +257,43 @@ class _Pool:
             self.ex = ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker,
                                           initargs=(path, cfg))
         else:
-            _WORK.update(fitter=fitter, params=family(_design_of(fitter)))
+            _WORK.update(fitter=fitter, params=family(fitter.base.cfg))
+
+    def evaluate(self, labels: tuple[str, ...], points: list, progress: Progress,
+                 what: str) -> list[float]:
+        """chi2 at each of ``points`` (u of the family's ``labels``), split over the workers."""
+        k = max(1, self.jobs)
+        chunks = [points[i::k] for i in range(k)]
+        jobs = [("eval", f"{what} {i + 1}/{k}", labels, c) for i, c in enumerate(chunks) if c]
+        if self.ex is None:
+            res = [_run_job(j)[0] for j in jobs]
+        else:
+            res = []
+            for f in [self.ex.submit(_run_job, j) for j in jobs]:
+                d, n = f.result()
+                self.predictions += n
+                res.append(d)
+        out = [0.0] * len(points)
+        for i, d in enumerate(res):
+            for j, c in enumerate(d["chi2"]):
+                out[i + j * k] = c
+        progress.update(f"summary: {what}: {len(points)} points", force=True)
+        return out
 
     def run(self, jobs: list[tuple], progress: Progress, what: str) -> list[Fit]:
         out: list[Fit | None] = [None] * len(jobs)
+        by = {p.label: p for p in _WORK.get("params") or family(self.fitter.base.cfg)}
         if self.ex is None:
             for i, j in enumerate(jobs):
                 progress.update(f"summary: {what} {j[1]}", i + 1, len(jobs), force=True)
-                out[i], n = _run_job(j)
-                self.predictions += 0                  # counted by the shared fitter
+                d, _ = _run_job(j)                     # counted by the shared fitter
+                out[i] = _fit_from(self.fitter, by, d)
         else:
             futs = {self.ex.submit(_run_job, j): i for i, j in enumerate(jobs)}
             for k, f in enumerate(as_completed(futs)):
                 i = futs[f]
-                out[i], n = f.result()
+                d, n = f.result()
+                out[i] = _fit_from(self.fitter, by, d)
                 self.predictions += n
                 progress.update(f"summary: {what} {jobs[i][1]}", k + 1, len(jobs), force=True)
         return out
@@ -250,10 +301,6 @@ class _Pool:
     def close(self) -> None:
         if self.ex is not None:
             self.ex.shutdown()
-
-
-def _design_of(fitter: Fitter) -> Config:
-    return fitter.base.cfg
 
 
 # --------------------------------------------------------------------------- the flow
@@ -282,36 +329,53 @@ def _diagnose_summary(path, cfg: Config, progress: Progress, jobs: int) -> Summa
         singles.sort(key=lambda f: f.score)
         # 2. forward step from the best single
         best1 = singles[0]
-        pair_jobs = [("one", p.label, (best1.label,), tuple(best1.u)) for p in params
+        pair_jobs = [("grid", p.label, (best1.label,), tuple(best1.u)) for p in params
                      if p.label != best1.label]
         steps = pool.run(pair_jobs, progress, f"forward step {best1.label} +")
         step = min(steps, key=lambda f: f.score)
         a, b = best1.params[0], step.params[-1]
         pair = pool.run([("lm", f"{a.label}+{b.label}", (a.label, b.label),
-                          ((best1.u[0], step.u[-1]),), 30)], progress, "refining")[0]
+                          ((best1.u[0], step.u[-1]),), 12)], progress, "refining")[0]
         # 3. the board: its unknowns and levels together
         board_params = [p for p in params if p.group in ("board", "level")]
-        starts = _board_starts(base, board_params, singles)
-        board = pool.run([("lm", "board", tuple(p.label for p in board_params), (s,), 25)
-                          for s in starts], progress, "the board from start")
-        board = min(board, key=lambda f: f.chi2)
+        b_labels = tuple(p.label for p in board_params)
+        starts = _board_starts(base, board_params, singles, pair)
+        cover = [_halton(i, len(b_labels)) for i in range(1, HALTON_POINTS + 1)]
+        chi = pool.evaluate(b_labels, cover, progress, "the board: covering the ranges")
+        starts += [cover[i] for i in np.argsort(chi)[:HALTON_STARTS]]
+        screen = pool.run([("lm", "board", b_labels, (s,), BOARD_SCREEN_NFEV) for s in starts],
+                          progress, "the board: screening start")
+        screen.sort(key=lambda f: f.chi2)
+        board = min(pool.run([("lm", "board", b_labels, (tuple(f.u),), BOARD_REFINE_NFEV)
+                              for f in screen[:2]], progress, "the board: refining"),
+                    key=lambda f: f.chi2)
         # 4. forward step on the board: each physical cause added
         causes = [p for p in params if p.group == "cause"]
-        b_labels = tuple(p.label for p in board_params)
-        on_board = pool.run([("one", c.label, b_labels, tuple(board.u)) for c in causes],
+        on_board = pool.run([("grid", c.label, b_labels, tuple(board.u)) for c in causes],
                             progress, "on the board:")
         ob = min(on_board, key=lambda f: f.score) if on_board else None
         board_plus = None
         if ob is not None and ob.chi2 < board.chi2 - LR_5PCT:
             c = ob.params[-1]
             board_plus = pool.run([("lm", f"board+{c.label}", b_labels + (c.label,),
-                                    (tuple(board.u) + (ob.u[-1],),), 20)],
+                                    (tuple(board.u) + (ob.u[-1],),), 10)],
                                   progress, "refining")[0]
+        fits = singles + [pair, board] + ([board_plus] if board_plus is not None else [])
+        fits.sort(key=lambda f: f.score)
+        best = fits[0]
+        # 5. the number the best model misses most: can any board reach it alone?
+        reach = None
+        if best.error > EXPLAINS_RMS:
+            k = int(np.argmax(np.abs(best.z)))
+            group = tuple(q.name for q in qs if q.what == qs[k].what)
+            u_design = tuple(p.to_u(min(max(p.get(base), p.lo), p.hi)) for p in board_params)
+            runs = pool.run([("lm", "reach", b_labels, (s,), 10, group)
+                             for s in (tuple(board.u), u_design)], progress,
+                            f"{' and '.join(group)} alone, board from start")
+            rf = min(runs, key=lambda f: float(np.sum(f.z[[q.name in group for q in qs]] ** 2)))
+            reach = (group, rf)
     finally:
         pool.close()
-    fits = singles + [pair, board] + ([board_plus] if board_plus is not None else [])
-    fits.sort(key=lambda f: f.score)
-    best = fits[0]
     notes: list[str] = []
     # the verdict
     lr = chi2_nom - best.chi2
@@ -329,6 +393,19 @@ def _diagnose_summary(path, cfg: Config, progress: Progress, jobs: int) -> Summa
     ident = identifiability(fitter, best, params)
     qk = _q_k_tie(fitter, best.model)
     notes += _notes(qs, best, ident, qk, preds, scans, errs)
+    reach_json = None
+    if reach is not None:
+        group, rf = reach
+        zs = {q.name: float(z) for q, z in zip(qs, rf.z) if q.name in group}
+        reach_json = {"group": list(group), "fit": rf.to_json(), "z": zs,
+                      "reached": bool(all(abs(z) <= EXPLAINS_RMS for z in zs.values()))}
+        notes.insert(1, f"{' and '.join(group)} fitted alone with the board's unknowns and "
+                        f"levels: " + ", ".join(f"{n} {z:+.2g} sigma" for n, z in zs.items())
+                     + (" (reached: the other numbers pull it away)" if reach_json["reached"]
+                        else "; no board of the family reaches "
+                             + ("them" if len(group) > 1 else "it")
+                             + (f" (on its edges: {', '.join(rf.at_bound)})"
+                                if rf.at_bound else "")))
     limit = {m: [bool(scans[m].get(q.name) is not None and math.isfinite(v)
                       and scans[m][q.name].at_limit(v)) for q, v in zip(qs, vals)]
              for m, vals in preds.items()}
@@ -342,7 +419,7 @@ def _diagnose_summary(path, cfg: Config, progress: Progress, jobs: int) -> Summa
         [f.to_json() for f in fits], {**ident.to_json(), "q_k_cosine": qk,
                                       "at": best.label},
         ext, base, lcs, [_param_json(p, base) for p in params],
-        fitter.predictions + pool.predictions)
+        fitter.predictions + pool.predictions, reach_json)
     if cause == "unexplained":
         res.extended_model, res.extended = best.model, best.model.cfg
         res.error_extended = best.error
@@ -357,19 +434,43 @@ def _param_json(p: Param, base: ModelPoint) -> dict[str, Any]:
             "hi": p.hi, "log": p.log, "design": v if math.isfinite(v) else None, "why": p.why}
 
 
-def _board_starts(base: ModelPoint, board_params: list[Param], singles: list[Fit]) -> list:
-    """Starts of the board fit: the design board (clipped into the ranges), the design board
-    with each of the two best single board parameters at their fitted values, and the centre
-    of every range."""
-    u0 = [p.to_u(min(max(p.get(base), p.lo), p.hi)) for p in board_params]
-    starts = [tuple(u0)]
+BOARD_SCREEN_NFEV = 8    # each start of the board fit descends this far (a screen) ...
+BOARD_REFINE_NFEV = 16   # ... and the best two of them this much further
+HALTON_POINTS = 64       # a Halton cover of the board's ranges, evaluated ...
+HALTON_STARTS = 3        # ... and its best points: starts besides the informed ones
+
+
+def _halton(i: int, dim: int) -> tuple[float, ...]:
+    """Point ``i`` (1-based) of the Halton sequence in [0, 1)^dim (bases: the first primes)."""
+    primes = (2, 3, 5, 7, 11, 13, 17, 19, 23, 29, 31, 37, 41, 43, 47, 53)
+    out = []
+    for b in primes[:dim]:
+        f, r, k = 1.0, 0.0, i
+        while k > 0:
+            f /= b
+            r += f * (k % b)
+            k //= b
+        out.append(r)
+    return tuple(out)
+
+
+def _board_starts(base: ModelPoint, board_params: list[Param], singles: list[Fit],
+                  pair: Fit) -> list:
+    """Starts of the board fit (its landscape has several basins: a narrow notch with a slow
+    amplifier on a fast DSP, a slower DSP with more latency, ...): the design board; every
+    board parameter at its own single fit's value (each alone pulls its number in); the design
+    board with the forward step's pair applied where its parameters are the board's (a
+    nonlinearity's level has a gradient only where it acts). The caller adds the best
+    :data:`HALTON_STARTS` of a Halton cover of the ranges (:data:`HALTON_POINTS` points)."""
     labels = [p.label for p in board_params]
-    for f in [f for f in singles if f.params[0].label in labels][:2]:
-        s = list(u0)
-        s[labels.index(f.params[0].label)] = float(f.u[0])
-        starts.append(tuple(s))
-    starts.append(tuple(0.5 for _ in board_params))
-    return starts
+    one = {f.params[0].label: float(f.u[0]) for f in singles}
+    u_design = [p.to_u(min(max(p.get(base), p.lo), p.hi)) for p in board_params]
+    composite = tuple(one.get(k, u) for k, u in zip(labels, u_design))
+    second = list(u_design)
+    for p, x in zip(pair.params, pair.u):
+        if p.label in labels:
+            second[labels.index(p.label)] = float(x)
+    return [tuple(u_design), composite, tuple(second)]
 
 
 def _q_k_tie(fitter: Fitter, model: ModelPoint) -> float:

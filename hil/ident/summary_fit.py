@@ -36,9 +36,9 @@ the eq. 7 notch, but none of these values):
 
 Levels of the nonlinearities (``group = "level"``; they shape only the un-notched limit cycle):
 
-* ``current_limit``, the command's limit 0.5 .. 10 A (log; 100 .. 2000 N per bearing at the
-  config's ki): a bearing must lift the rotor's 65 N per bearing with margin, and bearings of
-  this size saturate magnetically at about 2000 N.
+* ``force_limit``, the command's limit as the force it gives, ki times the current limit,
+  100 .. 2000 N per bearing (log): a bearing must lift the rotor's 65 N per bearing with
+  margin, and bearings of this size saturate magnetically at about 2000 N.
 * ``voltage_limit``, the coil current's slew ``V / L`` 500 .. 1e5 A/s (log): a 28 V or 100 V
   supply (the spacecraft buses) on coils of 10 .. 50 mH gives 560 .. 10000 A/s; 1e5 A/s is no
   limit at 1.1 kHz for this loop.
@@ -54,8 +54,9 @@ physics allows; causes the candidates do not offer are skipped):
 * ``speed_softening`` 0 .. 0.3: a shrink fit losing up to 30 % of its stiffness at rated speed;
 * ``negative_stiffness`` kx 0.25 .. 3 x: the paper gives no bearing data; the config's kx is
   this project's assumption;
-* ``current_gain`` ki 0.3 .. 3 x (log): not given by the paper either (the loop's force gain is
-  ki times the PID's, designed for K and xi: ki moves only the levels in newtons);
+* not ``current_gain``: the design is made for the bearing's K and xi with its own ki, so the
+  loop's force gain ``ki K(s)`` does not depend on ki, and with the force limit as the level
+  no number does (the rig's diagnosis, which keeps the recorded controller, has it);
 * ``sensor_filter`` 1.5 .. 20 kHz (log): a second-order low-pass in the sensor electronics;
 * ``eddy_current`` 0.3 .. 20 kHz (log): the half-order lag of a solid or coarsely laminated
   bearing.
@@ -191,11 +192,12 @@ def _board(cfg: Config) -> list[Param]:
               "bandwidth needs about 1 kHz at least",
               lambda mp: mp.cfg.bearing.amplifier_bandwidth_hz,
               lambda mp, v: _cfg(mp, bearing={"amplifier_bandwidth_hz": v})),
-        Param("current_limit", "current_limit_A", "level", "A", 0.5, 10.0, True,
-              f"{0.5 * cfg.bearing.ki_N_per_A:g} .. {10 * cfg.bearing.ki_N_per_A:g} N per "
-              f"bearing: lift 65 N with margin, below magnetic saturation",
-              lambda mp: mp.saturations.current_limit_A,
-              lambda mp, v: _sat(mp, current_limit_A=v)),
+        Param("force_limit", "force_limit_N", "level", "N", 100.0, 2000.0, True,
+              "the command's limit as the bearing force it gives (ki times the current limit): "
+              "lift the rotor's 65 N per bearing with margin, below magnetic saturation "
+              "(about 2000 N for bearings of this size)",
+              lambda mp: mp.saturations.current_limit_A * mp.cfg.bearing.ki_N_per_A,
+              lambda mp, v: _sat(mp, current_limit_A=v / mp.cfg.bearing.ki_N_per_A)),
         Param("voltage_limit", "slew_limit_A_per_s", "level", "A/s", 500.0, 1e5, True,
               "V/L of a 28 V or 100 V supply on 10 .. 50 mH coils: 560 .. 10000 A/s; 1e5 is no "
               "limit here",
@@ -214,8 +216,6 @@ _CAUSE_RANGES = {
                         "a shrink fit losing up to 30 % of its stiffness at rated speed"),
     "negative_stiffness": (0.25, 3.0, True, False,
                            "no bearing data in the paper; the config's kx is an assumption"),
-    "current_gain": (0.3, 3.0, True, True,
-                     "not in the paper; it moves only the levels in newtons"),
     "sensor_filter": (1500.0, 20000.0, False, True,
                       "a second-order low-pass of sensor electronics"),
     "eddy_current": (300.0, 20000.0, False, True,
@@ -322,10 +322,11 @@ class Fitter:
         return z_scores(self.predict(params, u, base), self.qs)
 
     def make(self, label: str, params, u, base: ModelPoint | None = None,
-             evaluations: int = 0) -> Fit:
+             evaluations: int = 0, pred: list[float] | None = None) -> Fit:
+        """The :class:`Fit` of ``params`` at ``u`` (``pred``: its predictions if known)."""
         u = np.clip(np.asarray(u, float), 0.0, 1.0)
         mp = self.model_at(params, u, base)
-        pred = self.predict(params, u, base)
+        pred = self.predict(params, u, base) if pred is None else list(pred)
         vals = {p.name: p.from_u(x) for p, x in zip(params, u)}
         at = tuple(p.label for p, x in zip(params, u) if min(x, 1.0 - x) < 1e-3)
         return Fit(label, tuple(params), u, mp, pred, z_scores(pred, self.qs), vals, at,
@@ -333,29 +334,36 @@ class Fitter:
 
     # ---- fits
     def fit_one(self, p: Param, base: ModelPoint | None = None, label: str | None = None,
-                grid: int = 9) -> Fit:
-        """One parameter: a grid over its range, then a bounded Brent refinement."""
+                grid: int = 7, refine: int = 8) -> Fit:
+        """One parameter: a ``grid``-point grid over its range, then (``refine`` > 0) a bounded
+        Brent refinement of at most ``refine`` steps between the best point's neighbours."""
         n0 = self.predictions
         us = np.linspace(0.0, 1.0, grid)
         costs = [float(np.sum(self.z([p], [x], base) ** 2)) for x in us]
         k = int(np.argmin(costs))
-        a, b = us[max(k - 1, 0)], us[min(k + 1, grid - 1)]
-        r = optimize.minimize_scalar(lambda x: float(np.sum(self.z([p], [x], base) ** 2)),
-                                     bounds=(a, b), method="bounded",
-                                     options={"xatol": 1e-4, "maxiter": 16})
-        x = r.x if r.fun <= costs[k] else us[k]
+        x = us[k]
+        if refine > 0:
+            a, b = us[max(k - 1, 0)], us[min(k + 1, grid - 1)]
+            r = optimize.minimize_scalar(lambda v: float(np.sum(self.z([p], [v], base) ** 2)),
+                                         bounds=(a, b), method="bounded",
+                                         options={"xatol": 1e-3, "maxiter": refine})
+            if r.fun <= costs[k]:
+                x = r.x
         return self.make(label or p.label, [p], [x], base, self.predictions - n0)
 
     def fit_lm(self, label: str, params, starts, base: ModelPoint | None = None,
-               max_nfev: int = 40) -> Fit:
-        """Several parameters: trust-region least squares from each start, the best kept."""
+               max_nfev: int = 40, only: tuple[str, ...] | None = None) -> Fit:
+        """Several parameters: trust-region least squares from each start, the best kept;
+        ``only``: fit these quantities (names) alone (the fit's z still covers them all)."""
         n0 = self.predictions
+        sel = (np.array([q.name in only for q in self.qs]) if only
+               else np.ones(len(self.qs), bool))
         best = None
         for u0 in starts:
             u0 = np.clip(np.asarray(u0, float), 1e-6, 1.0 - 1e-6)
-            r = optimize.least_squares(lambda u: self.z(params, u, base), u0, bounds=(0.0, 1.0),
-                                       method="trf", diff_step=2e-3, x_scale=0.1,
-                                       max_nfev=max_nfev, xtol=1e-6, ftol=1e-6)
+            r = optimize.least_squares(lambda u: self.z(params, u, base)[sel], u0,
+                                       bounds=(0.0, 1.0), method="trf", diff_step=2e-3,
+                                       x_scale=0.1, max_nfev=max_nfev, xtol=1e-6, ftol=1e-6)
             chi2 = float(np.sum(r.fun ** 2))
             if best is None or chi2 < best[0]:
                 best = (chi2, r.x)

@@ -221,11 +221,15 @@ def _scan(cfg: Config, g: Callable[[float], float], share: float | None, stride:
     k = int(np.argmax(z))
     zmax = float(z[k])
     lo, hi = f[max(k - 1, 0)], f[min(k + 1, len(f) - 1)]
-    if hi > lo:
+    fo, zo = f, z
+    if hi > lo and share is not None:
         r = minimize_scalar(lambda x: -g(x), bounds=(lo, hi), method="bounded",
                             options={"xatol": EDGE_TOL_HZ})
-        zmax = max(zmax, -float(r.fun))
-    opt = _refine(g, f, z, OPTIMUM_SHARE * zmax) if share is not None else (math.nan,) * 2
+        if -float(r.fun) > zmax:               # the refined best joins the scan's points
+            zmax = -float(r.fun)
+            j = int(np.searchsorted(f, r.x))
+            fo, zo = np.insert(f, j, r.x), np.insert(z, j, zmax)
+    opt = _refine(g, fo, zo, OPTIMUM_SHARE * zmax) if share is not None else (math.nan,) * 2
     return Fc1Scan(f, z, lim, edges, opt, zmax)
 
 

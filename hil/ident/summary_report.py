@@ -159,6 +159,21 @@ def _markdown(res) -> str:
         if idf.get("q_k_cosine") is not None and math.isfinite(idf["q_k_cosine"]):
             L += ["", f"eq. 7's Q and k taken apart: cosine {idf['q_k_cosine']:.6f} (one "
                   f"parameter to any number: Q/(1-k))."]
+    if res.reach:
+        r = res.reach
+        fit = r["fit"]
+        pp = ", ".join(f"{k} = {_fmt(v, units.get(k, ''))}" for k, v in fit["parameters"].items())
+        L += ["", f"## What no model of the family reaches: {' and '.join(r['group'])}", "",
+              f"The board's unknowns and levels fitted to {' and '.join(r['group'])} alone "
+              f"(every other number ignored), from the best model's board and the design's: "
+              + ", ".join(f"{n} at {z:+.2f} sigma" for n, z in r["z"].items())
+              + (" - reached alone, so it is the other numbers that keep the best model away."
+                 if r["reached"] else
+                 " - not reached even alone: no board of the family puts "
+                 + ("them" if len(r["group"]) > 1 else "it") + " within its sigma.")
+              + f" That fit: {pp}"
+              + (f"; on the edge of its range: {', '.join(fit['at_bound'])}"
+                 if fit["at_bound"] else "") + "."]
     L += ["", "![z-scores and singular values](summary_z.png)", "", "## Notes", ""]
     L += [f"- {n}" for n in res.notes] + [""]
     return "\n".join(L)
