@@ -13,7 +13,10 @@ DAC's range, the touchdown bearings). What is fitted (:mod:`hil.ident.summary_fi
    nonlinearities, the physical causes), each inside its plausible range;
 2. a forward step from the best single: that one and each other parameter, refined jointly;
 3. the board: all the board's unknowns and levels together (the paper's board is unknown; the
-   rotor kept), screened from several starts (:func:`_board_starts`) and the best two refined;
+   rotor kept), from the design board and from the best of several other starts
+   (:func:`_board_starts`); then each level of the nonlinearities on a grid (a level acts,
+   and has a gradient, only where its nonlinearity does) and the board refitted from the
+   best;
 4. a forward step on the board: each physical cause added to it, the best refined jointly.
 
 The best model by BIC (``chi2 + k ln n``) is the extended model. The cause: that model's
@@ -339,16 +342,27 @@ def _diagnose_summary(path, cfg: Config, progress: Progress, jobs: int) -> Summa
         # 3. the board: its unknowns and levels together
         board_params = [p for p in params if p.group in ("board", "level")]
         b_labels = tuple(p.label for p in board_params)
-        starts = _board_starts(base, board_params, singles, pair)
+        informed = _board_starts(base, board_params, singles, pair)
         cover = [_halton(i, len(b_labels)) for i in range(1, HALTON_POINTS + 1)]
-        chi = pool.evaluate(b_labels, cover, progress, "the board: covering the ranges")
-        starts += [cover[i] for i in np.argsort(chi)[:HALTON_STARTS]]
-        screen = pool.run([("lm", "board", b_labels, (s,), BOARD_SCREEN_NFEV) for s in starts],
-                          progress, "the board: screening start")
-        screen.sort(key=lambda f: f.chi2)
-        board = min(pool.run([("lm", "board", b_labels, (tuple(f.u),), BOARD_REFINE_NFEV)
-                              for f in screen[:2]], progress, "the board: refining"),
-                    key=lambda f: f.chi2)
+        others = informed[1:] + cover
+        chi = pool.evaluate(b_labels, others, progress, "the board: starts")
+        starts = [informed[0], others[int(np.argmin(chi))]]
+        board = min(pool.run([("lm", "board", b_labels, (s,), BOARD_NFEV) for s in starts],
+                             progress, "the board from start"), key=lambda f: f.chi2)
+        # a level acts only where its nonlinearity does (no gradient elsewhere): each level
+        # on its own grid with the rest of the board fitted; the board refitted from the best
+        levels = [i for i, p in enumerate(board_params) if p.group == "level"]
+        rest = [i for i in range(len(b_labels)) if i not in levels]
+        lv = pool.run([("grid", b_labels[i], tuple(b_labels[j] for j in rest),
+                        tuple(board.u[j] for j in rest)) for i in levels], progress,
+                      "the board's levels:")
+        lb = min(lv, key=lambda f: f.chi2) if lv else None
+        if lb is not None and lb.chi2 < board.chi2 - LR_5PCT:
+            u = list(board.u)
+            u[b_labels.index(lb.params[-1].label)] = float(lb.u[-1])
+            board = min([board] + pool.run([("lm", "board", b_labels, (tuple(u),), 12)],
+                                           progress, "refining the board"),
+                        key=lambda f: f.chi2)
         # 4. forward step on the board: each physical cause added
         causes = [p for p in params if p.group == "cause"]
         on_board = pool.run([("grid", c.label, b_labels, tuple(board.u)) for c in causes],
@@ -399,8 +413,15 @@ def _diagnose_summary(path, cfg: Config, progress: Progress, jobs: int) -> Summa
         zs = {q.name: float(z) for q, z in zip(qs, rf.z) if q.name in group}
         reach_json = {"group": list(group), "fit": rf.to_json(), "z": zs,
                       "reached": bool(all(abs(z) <= EXPLAINS_RMS for z in zs.values()))}
+        edges = {q.get("edge"): (q, p) for q, p in zip(qs, rf.pred) if q.name in group}
+        if set(edges) == {"lo", "hi"} and all(math.isfinite(p) for _, p in edges.values()):
+            (ql, pl), (qh, ph) = edges["lo"], edges["hi"]
+            reach_json["width"] = {"measured": qh.value - ql.value, "predicted": ph - pl}
         notes.insert(1, f"{' and '.join(group)} fitted alone with the board's unknowns and "
                         f"levels: " + ", ".join(f"{n} {z:+.2g} sigma" for n, z in zs.items())
+                     + (f" (the band {reach_json['width']['predicted']:.0f} Hz wide, measured "
+                        f"{reach_json['width']['measured']:.0f} Hz)" if "width" in reach_json
+                        else "")
                      + (" (reached: the other numbers pull it away)" if reach_json["reached"]
                         else "; no board of the family reaches "
                              + ("them" if len(group) > 1 else "it")
@@ -434,10 +455,8 @@ def _param_json(p: Param, base: ModelPoint) -> dict[str, Any]:
             "hi": p.hi, "log": p.log, "design": v if math.isfinite(v) else None, "why": p.why}
 
 
-BOARD_SCREEN_NFEV = 8    # each start of the board fit descends this far (a screen) ...
-BOARD_REFINE_NFEV = 16   # ... and the best two of them this much further
-HALTON_POINTS = 64       # a Halton cover of the board's ranges, evaluated ...
-HALTON_STARTS = 3        # ... and its best points: starts besides the informed ones
+BOARD_NFEV = 30          # the board fit's descent from each of its two starts (evaluations)
+HALTON_POINTS = 48       # a Halton cover of the board's ranges, evaluated for the second start
 
 
 def _halton(i: int, dim: int) -> tuple[float, ...]:
@@ -456,12 +475,13 @@ def _halton(i: int, dim: int) -> tuple[float, ...]:
 
 def _board_starts(base: ModelPoint, board_params: list[Param], singles: list[Fit],
                   pair: Fit) -> list:
-    """Starts of the board fit (its landscape has several basins: a narrow notch with a slow
-    amplifier on a fast DSP, a slower DSP with more latency, ...): the design board; every
-    board parameter at its own single fit's value (each alone pulls its number in); the design
-    board with the forward step's pair applied where its parameters are the board's (a
-    nonlinearity's level has a gradient only where it acts). The caller adds the best
-    :data:`HALTON_STARTS` of a Halton cover of the ranges (:data:`HALTON_POINTS` points)."""
+    """Informed starts of the board fit (its landscape has several basins: a narrow notch with
+    a slow amplifier on a fast DSP, a slower DSP with more latency and a voltage limit, ...):
+    the design board (always a start); every board parameter at its own single fit's value
+    (each alone pulls its number in); the design board with the forward step's pair applied
+    where its parameters are the board's (a nonlinearity's level has a gradient only where it
+    acts). The second start is the best of these and of a Halton cover of the ranges
+    (:data:`HALTON_POINTS` points) by chi2."""
     labels = [p.label for p in board_params]
     one = {f.params[0].label: float(f.u[0]) for f in singles}
     u_design = [p.to_u(min(max(p.get(base), p.lo), p.hi)) for p in board_params]

@@ -75,7 +75,9 @@ At a model, the sensitivity matrix ``J = dz/du`` (central differences, one-sided
 its singular values (a direction of parameters is *determined* if moving it across its whole
 range moves the numbers by more than one sigma, ``s >= 1``: the rank), the one-sigma
 uncertainty of every parameter from ``(J^T J)^-1`` (the model taken as right; in units of the
-range, so ``> 1`` = not determined), the posterior correlations with the ranges as a prior
+range: a parameter is determined when that is below ``1/sqrt(12)``, the spread of a uniform
+distribution over its range, i.e. when the numbers say more about it than its range does; a
+parameter on a bound has a one-sided derivative), the posterior correlations with the ranges as a prior
 (``(J^T J + 12 I)^-1``, a uniform range's variance 1/12 in ``u``), and the column cosines: two
 parameters the numbers see alike (``|cos| >= 0.95``) are a tie.
 """
@@ -97,9 +99,10 @@ from .candidates import candidates
 from .summary_model import ModelPoint, SummaryModel, z_scores
 
 __all__ = ["Param", "family", "Fitter", "Fit", "Identifiability", "identifiability",
-           "DETERMINED_SINGULAR", "TIE_COSINE", "q_and_k"]
+           "DETERMINED_SINGULAR", "DETERMINED_SIGMA", "TIE_COSINE", "q_and_k"]
 
 DETERMINED_SINGULAR = 1.0     # a direction moving the numbers by less than 1 sigma is free
+DETERMINED_SIGMA = 12 ** -0.5  # a parameter the numbers pin closer than its range's own spread
 TIE_COSINE = 0.95             # two sensitivity columns this parallel: a tie
 PRIOR_PRECISION = 12.0        # 1 / variance of a uniform [0, 1]: the range as a prior
 
@@ -402,7 +405,8 @@ class Identifiability:
 
     @property
     def determined(self) -> list[str]:
-        return [lab for lab, s in zip(self.labels, self.sigma_u) if s < 1.0]
+        """The parameters whose one-sigma is below :data:`DETERMINED_SIGMA` of their range."""
+        return [lab for lab, s in zip(self.labels, self.sigma_u) if s < DETERMINED_SIGMA]
 
     def ties(self, limit: float = TIE_COSINE) -> list[tuple[str, str, float]]:
         out = []
@@ -425,7 +429,7 @@ class Identifiability:
     def to_json(self) -> dict:
         return {
             "parameters": [{"label": lab, "name": n, "value": v, "sigma": s,
-                            "sigma_of_range": su, "determined": bool(su < 1.0)}
+                            "sigma_of_range": su, "determined": bool(su < DETERMINED_SIGMA)}
                            for lab, n, v, s, su in zip(self.labels, self.names, self.values,
                                                        self.sigma, self.sigma_u)],
             "singular_values": [float(s) for s in self.singular], "rank": self.rank,

@@ -36,7 +36,7 @@ def _fmt(v, unit: str = "") -> str:
         return "-"
     a = abs(v)
     if unit == "s":
-        return f"{v * 1e6:.4g} us"
+        return f"{v * 1e6:.4g} us" if abs(v) >= 1e-9 else "0 us"
     if a != 0 and (a >= 1e5 or a < 1e-2):
         return f"{v:.4g}"
     return f"{v:.4g}"
@@ -51,7 +51,7 @@ def _figure(res) -> bytes:
                        and m["cause"] != "board"), None)
     else:
         single = None
-    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(11, 4.2), gridspec_kw={"width_ratios": [3, 1]})
+    fig, (ax, ax2) = plt.subplots(1, 2, figsize=(12, 4.8), gridspec_kw={"width_ratios": [3, 1]})
     x = np.arange(len(qs))
     zs = [("design model", z_scores(res.predictions["board"], qs))]
     if single is not None and single.get("z") is not None:
@@ -63,8 +63,9 @@ def _figure(res) -> bytes:
     ax.axhspan(-1.5, 1.5, color="0.9", zorder=0)
     ax.axhline(0, color="k", lw=0.8)
     ax.set_xticks(x, names, rotation=35, ha="right", fontsize=8)
-    ax.set_ylabel("z = (predicted - measured) / sigma (clipped at +-30)")
-    ax.set_title("the paper's numbers under the models (grey: |z| <= 1.5)", fontsize=10)
+    ax.set_ylabel("z (clipped at +-30)")
+    ax.set_title("z = (predicted - measured) / sigma of every number (grey: |z| <= 1.5)",
+                 fontsize=10)
     ax.legend(fontsize=8)
     idf = res.identifiability or {}
     sv = idf.get("singular_values", [])
@@ -72,7 +73,7 @@ def _figure(res) -> bytes:
     ax2.axhline(1.0, color="r", lw=0.8, ls="--")
     ax2.set_xlabel("direction")
     ax2.set_ylabel("singular value (z per range)")
-    ax2.set_title(f"sensitivity at {idf.get('at', '')}: rank {idf.get('rank', '')}", fontsize=10)
+    ax2.set_title(f"sensitivity: rank {idf.get('rank', '')}", fontsize=10)
     fig.tight_layout()
     buf = io.BytesIO()
     fig.savefig(buf, format="png", dpi=110)
@@ -140,8 +141,9 @@ def _markdown(res) -> str:
               f"Rank {idf['rank']} of {len(idf['parameters'])} (singular values of the "
               f"sensitivity dz/du, u each parameter's range mapped to 0..1: "
               + ", ".join(f"{s:.3g}" for s in idf["singular_values"]) + "). One-sigma from "
-              "(J^T J)^-1 with the model taken as right; `sigma/range` > 1: not determined by "
-              "the numbers.", "",
+              "(J^T J)^-1 with the model taken as right (one-sided at a bound); determined: "
+              "`sigma/range` below 1/sqrt(12) = 0.29, the spread of a uniform distribution over "
+              "the range.", "",
               "| parameter | value | one sigma | sigma/range | determined |", "|---|---|---|---|---|"]
         for p in idf["parameters"]:
             u = units.get(p["name"], "")
@@ -171,6 +173,8 @@ def _markdown(res) -> str:
                  if r["reached"] else
                  " - not reached even alone: no board of the family puts "
                  + ("them" if len(r["group"]) > 1 else "it") + " within its sigma.")
+              + (f" The band it gives is {r['width']['predicted']:.1f} Hz wide, the measured one "
+                 f"{r['width']['measured']:.0f} Hz." if "width" in r else "")
               + f" That fit: {pp}"
               + (f"; on the edge of its range: {', '.join(fit['at_bound'])}"
                  if fit["at_bound"] else "") + "."]
