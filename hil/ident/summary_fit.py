@@ -105,6 +105,7 @@ DETERMINED_SINGULAR = 1.0     # a direction moving the numbers by less than 1 si
 DETERMINED_SIGMA = 12 ** -0.5  # a parameter the numbers pin closer than its range's own spread
 TIE_COSINE = 0.95             # two sensitivity columns this parallel: a tie
 PRIOR_PRECISION = 12.0        # 1 / variance of a uniform [0, 1]: the range as a prior
+DIFF_STEP = 2e-3              # the least-squares fits' finite-difference step, in u
 
 
 @dataclass(frozen=True)
@@ -365,7 +366,7 @@ class Fitter:
         for u0 in starts:
             u0 = np.clip(np.asarray(u0, float), 1e-6, 1.0 - 1e-6)
             r = optimize.least_squares(lambda u: self.z(params, u, base)[sel], u0,
-                                       bounds=(0.0, 1.0), method="trf", diff_step=2e-3,
+                                       bounds=(0.0, 1.0), method="trf", diff_step=DIFF_STEP,
                                        x_scale=0.1, max_nfev=max_nfev, xtol=1e-6, ftol=1e-6)
             chi2 = float(np.sum(r.fun ** 2))
             if best is None or chi2 < best[0]:
