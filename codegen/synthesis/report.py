@@ -149,7 +149,7 @@ def _summary_rows(a: Assessment) -> list[str]:
 
 
 def render_report(out_dir: Path, paper: Assessment, synth: Assessment, result=None,
-                  board=None) -> Path:
+                  board=None, variants=None) -> Path:
     """Write the figures and ``report.md`` into ``out_dir`` (an existing directory)."""
     out = Path(out_dir)
     both = [paper, synth]
@@ -172,6 +172,11 @@ def render_report(out_dir: Path, paper: Assessment, synth: Assessment, result=No
         P("| quantity | value | goal |\n|---|---|---|")
         L.extend(_summary_rows(a))
         P("")
+    P(f"**Control gain** of {synth.label} over {paper.label}, on this model: nominal peak "
+      f"{paper.peak_nominal:.2f} -> {synth.peak_nominal:.2f} (x{paper.peak_nominal / synth.peak_nominal:.2f}), "
+      f"worst peak over the uncertainty set {paper.peak_uncertain:.2f} -> "
+      f"{synth.peak_uncertain:.2f}, least damping {paper.zeta_worst:+.4f} -> "
+      f"{synth.zeta_worst:+.4f}.\n")
     if result is not None:
         P(f"Synthesis: score min(m_S, m_zeta) = {result.margins.score:+.3f} (sensitivity "
           f"margin m_S = {result.margins.m_peak:+.3f}, damping margin m_zeta = "
@@ -214,6 +219,15 @@ def render_report(out_dir: Path, paper: Assessment, synth: Assessment, result=No
             P(f"| {m.speed_rpm:.0f} | {m.channel} | {m.peak:.2f} | {m.disk_margin:.3f} | "
               f"{m.disk_gain_margin[0]:.2f} - {dg_hi} | {m.disk_phase_margin_deg:.1f} | "
               f"{m.gain_margin[0]:.2f}, {gm_hi} | {m.phase_margin_deg:.1f} |")
+        P("")
+    if variants:
+        P("## What each part of the structure buys (the design with one part removed)\n")
+        P("Same grid, same goal, not re-optimized (codegen.synthesis.variants).\n")
+        P("| variant | nominal peak | worst peak | least damping | score |")
+        P("|---|---|---|---|---|")
+        for v in variants:
+            P(f"| {v.name} | {v.peak_nominal:.2f} | {v.peak_uncertain:.2f} | "
+              f"{v.zeta_min:+.4f} | {v.score:+.3f} |")
         P("")
     if board is not None:
         P("## What the board must deliver (the synthesized design re-discretized)\n")
