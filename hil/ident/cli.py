@@ -30,8 +30,9 @@ Input, one of:
                    with stationary broadband excitation (random noise or a random-phase
                    multisine on every line), e.g. by `amb-codesign rig`;
                    or a summary of measured numbers (a TOML with kind = "summary"), compared
-                   with the paper's own controller structure (a decentralized PID, one notch)
-                   on the config's rotor and board: the paper's board ran it.
+                   with the paper's own controller structure (a decentralized PID, the eq. 7
+                   notch) on the config's rotor and board: the paper's board ran it (a
+                   summary with controller = "config" is compared with the config's own).
   --paper          the paper's measured numbers (f_p1, the stable and the optimum fc1 band, the
                    residual ENV at 0 and 10000 rpm and its amplitude rise), shipped with the
                    package: no file needed. Takes a few minutes.
@@ -91,9 +92,9 @@ def _diagnose(args) -> int:
         from hil.ident.diagnose import diagnose_summary
         from hil.ident.diagnose_report import write_summary_report
         # a summary holds numbers measured on the paper's board, which ran the paper's own
-        # controller structure: compare them with that structure on the config's rotor
-        from codegen.config import paper_design
-        res = diagnose_summary(source, paper_design(cfg), progress)
+        # controller structure: compared with that structure on the config's rotor
+        # (summary_design: the summary's `controller`, "paper" unless it says "config")
+        res = diagnose_summary(source, cfg, progress)
         if args.out:
             write_summary_report(res, args.out)
         progress.done(f"done: cause {res.cause}" + (f", report in {args.out}" if args.out else ""))

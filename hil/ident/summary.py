@@ -102,7 +102,7 @@ class SummaryDiagnosis:
             "metric": SUMMARY_METRIC,
             "candidates": self.candidates,
             "kind": "summary",
-            "controller": self.meta.get("controller", "config"),
+            "controller": self.meta.get("controller", "paper"),
             "quantities": [{"name": q.name, "what": q.what, "measured": q.value, "sigma": q.sigma,
                             "unit": q.unit,
                             **{f"predicted_{m}": self.predictions[m][i] for m in self.predictions},
@@ -213,11 +213,10 @@ def _run_job(job: tuple) -> tuple[dict, int]:
     fitter: Fitter = _WORK["fitter"]
     params = {p.label: p for p in _WORK["params"]}
     n0 = fitter.predictions
-    if job[0] == "eval":                       # ("eval", label, labels, points): chi2 at each
+    if job[0] == "eval":                       # ("eval", label, labels, points): predictions
         _, label, labels, points = job
         ps = [params[k] for k in labels]
-        return {"chi2": [float(np.sum(fitter.z(ps, u) ** 2)) for u in points]}, \
-            fitter.predictions - n0
+        return {"pred": [list(fitter.predict(ps, u)) for u in points]}, fitter.predictions - n0
     if job[0] in ("one", "grid"):
         _, label, base_labels, base_u = job
         base = fitter.model_at([params[k] for k in base_labels], base_u) if base_labels else None
@@ -263,8 +262,9 @@ class _Pool:
             _WORK.update(fitter=fitter, params=family(fitter.base.cfg))
 
     def evaluate(self, labels: tuple[str, ...], points: list, progress: Progress,
-                 what: str) -> list[float]:
-        """chi2 at each of ``points`` (u of the family's ``labels``), split over the workers."""
+                 what: str) -> list[list[float]]:
+        """The predictions at each of ``points`` (u of the family's ``labels``), split over the
+        workers."""
         k = max(1, self.jobs)
         chunks = [points[i::k] for i in range(k)]
         jobs = [("eval", f"{what} {i + 1}/{k}", labels, c) for i, c in enumerate(chunks) if c]
@@ -276,9 +276,9 @@ class _Pool:
                 d, n = f.result()
                 self.predictions += n
                 res.append(d)
-        out = [0.0] * len(points)
+        out: list[list[float]] = [[]] * len(points)
         for i, d in enumerate(res):
-            for j, c in enumerate(d["chi2"]):
+            for j, c in enumerate(d["pred"]):
                 out[i + j * k] = c
         progress.update(f"summary: {what}: {len(points)} points", force=True)
         return out
@@ -345,8 +345,9 @@ def _diagnose_summary(path, cfg: Config, progress: Progress, jobs: int) -> Summa
         informed = _board_starts(base, board_params, singles, pair)
         cover = [_halton(i, len(b_labels)) for i in range(1, HALTON_POINTS + 1)]
         others = informed[1:] + cover
-        chi = pool.evaluate(b_labels, others, progress, "the board: starts")
-        starts = [informed[0], others[int(np.argmin(chi))]]
+        cover_pred = pool.evaluate(b_labels, others, progress, "the board: starts")
+        chi = [float(np.sum(z_scores(p, qs) ** 2)) for p in cover_pred]
+        starts = [informed[0]] + [others[i] for i in np.argsort(chi)[:BOARD_STARTS - 1]]
         board = min(pool.run([("lm", "board", b_labels, (s,), BOARD_NFEV) for s in starts],
                              progress, "the board from start"), key=lambda f: f.chi2)
         # a level acts only where its nonlinearity does (no gradient elsewhere): each level
@@ -383,11 +384,17 @@ def _diagnose_summary(path, cfg: Config, progress: Progress, jobs: int) -> Summa
             k = int(np.argmax(np.abs(best.z)))
             group = tuple(q.name for q in qs if q.what == qs[k].what)
             u_design = tuple(p.to_u(min(max(p.get(base), p.lo), p.hi)) for p in board_params)
-            runs = pool.run([("lm", "reach", b_labels, (s,), 10, group)
-                             for s in (tuple(board.u), u_design)], progress,
+            sel = np.array([q.name in group for q in qs])
+            near = np.argsort([float(np.sum(z_scores(p, qs)[sel] ** 2)) for p in cover_pred])
+            reach_starts = [tuple(board.u), u_design] + [others[i] for i in
+                                                         near[:REACH_STARTS - 2]]
+            runs = pool.run([("lm", "reach", b_labels, (s,), REACH_NFEV, group)
+                             for s in reach_starts], progress,
                             f"{' and '.join(group)} alone, board from start")
             rf = min(runs, key=lambda f: float(np.sum(f.z[[q.name in group for q in qs]] ** 2)))
-            reach = (group, rf)
+            seen = cover_pred + [f.pred for f in singles + steps + [pair, board] + lv + on_board
+                                 + runs]
+            reach = (group, rf, seen)
     finally:
         pool.close()
     notes: list[str] = []
@@ -409,19 +416,22 @@ def _diagnose_summary(path, cfg: Config, progress: Progress, jobs: int) -> Summa
     notes += _notes(qs, best, ident, qk, preds, scans, errs)
     reach_json = None
     if reach is not None:
-        group, rf = reach
+        group, rf, seen = reach
         zs = {q.name: float(z) for q, z in zip(qs, rf.z) if q.name in group}
         reach_json = {"group": list(group), "fit": rf.to_json(), "z": zs,
                       "reached": bool(all(abs(z) <= EXPLAINS_RMS for z in zs.values()))}
-        edges = {q.get("edge"): (q, p) for q, p in zip(qs, rf.pred) if q.name in group}
-        if set(edges) == {"lo", "hi"} and all(math.isfinite(p) for _, p in edges.values()):
-            (ql, pl), (qh, ph) = edges["lo"], edges["hi"]
-            reach_json["width"] = {"measured": qh.value - ql.value, "predicted": ph - pl}
+        width = _band_width(qs, group, rf.pred, seen)
+        if width is not None:
+            reach_json["width"] = width
         notes.insert(1, f"{' and '.join(group)} fitted alone with the board's unknowns and "
                         f"levels: " + ", ".join(f"{n} {z:+.2g} sigma" for n, z in zs.items())
-                     + (f" (the band {reach_json['width']['predicted']:.0f} Hz wide, measured "
-                        f"{reach_json['width']['measured']:.0f} Hz)" if "width" in reach_json
-                        else "")
+                     + (f" (the band {_hz(width['predicted'])} Hz wide, measured "
+                        f"{width['measured']:.0f} +- {width['sigma']:.0f} Hz; of the "
+                        f"{width['models']} models predicted in this diagnosis the widest "
+                        f"band centred within {width['near_hz']:.0f} Hz of "
+                        f"{width['centre_hz']:.0f} Hz is {_hz(width['widest_near'])} Hz wide "
+                        f"({width['models_near']} such models), the widest anywhere "
+                        f"{_hz(width['widest'])} Hz)" if width is not None else "")
                      + (" (reached: the other numbers pull it away)" if reach_json["reached"]
                         else "; no board of the family reaches "
                              + ("them" if len(group) > 1 else "it")
@@ -449,14 +459,48 @@ def _diagnose_summary(path, cfg: Config, progress: Progress, jobs: int) -> Summa
     return res
 
 
+def _hz(v: float | None) -> str:
+    return "-" if v is None else f"{v:.0f}"
+
+
+def _band_width(qs: list[Quantity], group: tuple[str, ...], pred: list[float],
+                seen: list[list[float]]) -> dict[str, Any] | None:
+    """For a group that is a band's two edges: its measured width and sigma, the width
+    ``pred`` gives, and over every model in ``seen`` (predictions, one list per model; those
+    without the band skipped) the widest band anywhere and the widest band centred where the
+    measured one is (within :data:`NEAR_SIGMAS` sigma of its centre): whether a model of the
+    family has a band that wide at all, and there. None for another group."""
+    ix = {q.get("edge"): i for i, q in enumerate(qs) if q.name in group}
+    if set(ix) != {"lo", "hi"} or len(ix) != len(group):
+        return None
+    lo, hi = qs[ix["lo"]], qs[ix["hi"]]
+    centre, sc = 0.5 * (lo.value + hi.value), 0.5 * math.hypot(lo.sigma, hi.sigma)
+    bands = [(p[ix["lo"]], p[ix["hi"]]) for p in seen
+             if math.isfinite(p[ix["lo"]]) and math.isfinite(p[ix["hi"]])]
+    near = [b - a for a, b in bands if abs(0.5 * (a + b) - centre) <= NEAR_SIGMAS * sc]
+    w = pred[ix["hi"]] - pred[ix["lo"]]
+    return {"measured": hi.value - lo.value, "sigma": math.hypot(lo.sigma, hi.sigma),
+            "predicted": w if math.isfinite(w) else None,
+            "widest": max(b - a for a, b in bands) if bands else None, "models": len(bands),
+            "centre_hz": centre, "near_hz": NEAR_SIGMAS * sc, "models_near": len(near),
+            "widest_near": max(near) if near else None}
+
+
+NEAR_SIGMAS = 3.0        # a band "where the measured one is": its centre within 3 sigma
+
+
 def _param_json(p: Param, base: ModelPoint) -> dict[str, Any]:
     v = p.get(base)
     return {"label": p.label, "name": p.name, "group": p.group, "unit": p.unit, "lo": p.lo,
             "hi": p.hi, "log": p.log, "design": v if math.isfinite(v) else None, "why": p.why}
 
 
-BOARD_NFEV = 30          # the board fit's descent from each of its two starts (evaluations)
-HALTON_POINTS = 48       # a Halton cover of the board's ranges, evaluated for the second start
+BOARD_NFEV = 30          # the board fit's descent from each of its starts (evaluations)
+BOARD_STARTS = 4         # the design board and the best of the other starts by chi2
+HALTON_POINTS = 48       # a Halton cover of the board's ranges, evaluated for the other starts
+REACH_STARTS = 4         # the worst group alone: the best model's board, the design's, and the
+                         # cover's points nearest to that group
+REACH_NFEV = 12
 
 
 def _halton(i: int, dim: int) -> tuple[float, ...]:

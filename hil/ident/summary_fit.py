@@ -164,6 +164,14 @@ def _sat(mp: ModelPoint, **kw) -> ModelPoint:
     return replace(mp, saturations=replace(mp.saturations, **kw))
 
 
+def _keyed(label: str, section: str, key: str, unit: str, lo: float, hi: float, log: bool,
+           why: str) -> Param:
+    """A board parameter that is one config key, ``section.key``, as it is."""
+    return Param(label, key, "board", unit, lo, hi, log, why,
+                 lambda mp: getattr(getattr(mp.cfg, section), key),
+                 lambda mp, v: _cfg(mp, **{section: {key: v}}))
+
+
 def _board(cfg: Config) -> list[Param]:
     return [
         Param("notch_q", "pole_q", "board", "", 0.25, 10.0, True,
@@ -171,31 +179,25 @@ def _board(cfg: Config) -> list[Param]:
               "bootstrap (k < 0.95) raises the pole quality to about 10",
               lambda mp: mp.cfg.notch.q_factor / (1.0 - mp.cfg.notch.feedback_k),
               lambda mp, v: _cfg(mp, notch=dict(zip(("q_factor", "feedback_k"), q_and_k(v))))),
-        Param("notch_omega2", "omega2_ratio", "board", "", 1.0, 1.2, False,
-              "eq. 7's omega2 'a bit larger than omega1': the notch's DC gain no lower than "
-              "-3.2 dB",
-              lambda mp: mp.cfg.notch.omega2_ratio,
-              lambda mp, v: _cfg(mp, notch={"omega2_ratio": v})),
+        _keyed("notch_omega2", "notch", "omega2_ratio", "", 1.0, 1.2, False,
+               "eq. 7's omega2 'a bit larger than omega1': the notch's DC gain no lower than "
+               "-3.2 dB"),
         Param("sample_rate", "fs_hz", "board", "Hz", 3200.0, 20000.0, True,
               "DSPs of the paper's time ran AMB loops at a few kHz to 20 kHz; below 3.2 kHz the "
               "notch table is not realizable",
               lambda mp: mp.cfg.controller.fs_hz, _set_fs),
-        Param("delay", "delay_s", "board", "s", 0.0, 250e-6, False,
-              "ADC conversion, anti-alias and sensor filters, a PWM amplifier: tens to a couple "
-              "of hundred microseconds beyond the compute sample",
-              lambda mp: mp.cfg.effects.delay_s,
-              lambda mp, v: _cfg(mp, effects={"delay_s": v})),
+        _keyed("delay", "effects", "delay_s", "s", 0.0, 250e-6, False,
+               "ADC conversion, anti-alias and sensor filters, a PWM amplifier: tens to a "
+               "couple of hundred microseconds beyond the compute sample"),
         Param("derivative_filter", "derivative_filter_hz", "board", "Hz", 1000.0, 10000.0, True,
               "the paper's 4 kHz system bandwidth; below 1 kHz the PD loses the rigid modes' "
               "phase lead (and below 0.45 fs)",
               lambda mp: mp.cfg.controller.derivative_filter_hz,
               lambda mp, v: _cfg(mp, controller={
                   "derivative_filter_hz": min(v, 0.45 * mp.cfg.controller.fs_hz)})),
-        Param("amplifier_bandwidth", "amplifier_bandwidth_hz", "board", "Hz", 1000.0, 10000.0,
-              True, "PWM current amplifiers on AMB coils reach 1 to 5 kHz; a 4 kHz system "
-              "bandwidth needs about 1 kHz at least",
-              lambda mp: mp.cfg.bearing.amplifier_bandwidth_hz,
-              lambda mp, v: _cfg(mp, bearing={"amplifier_bandwidth_hz": v})),
+        _keyed("amplifier_bandwidth", "bearing", "amplifier_bandwidth_hz", "Hz", 1000.0, 10000.0,
+               True, "PWM current amplifiers on AMB coils reach 1 to 5 kHz; a 4 kHz system "
+               "bandwidth needs about 1 kHz at least"),
         Param("force_limit", "force_limit_N", "level", "N", 100.0, 2000.0, True,
               "the command's limit as the bearing force it gives (ki times the current limit): "
               "lift the rotor's 65 N per bearing with margin, below magnetic saturation "
@@ -302,6 +304,7 @@ class Fitter:
         self.progress = progress or Progress("diagnose", enabled=False)
         self.predictions = 0
         self._cache: dict[tuple, list[float]] = {}
+        self._subs: dict[tuple, "Fitter"] = {}
 
     # ---- models
     def model_at(self, params, u, base: ModelPoint | None = None) -> ModelPoint:
@@ -358,20 +361,29 @@ class Fitter:
     def fit_lm(self, label: str, params, starts, base: ModelPoint | None = None,
                max_nfev: int = 40, only: tuple[str, ...] | None = None) -> Fit:
         """Several parameters: trust-region least squares from each start, the best kept;
-        ``only``: fit these quantities (names) alone (the fit's z still covers them all)."""
+        ``only``: fit these quantities (names) alone, predicting only them (the fit's z still
+        covers them all, from one prediction of all at the result)."""
         n0 = self.predictions
-        sel = (np.array([q.name in only for q in self.qs]) if only
-               else np.ones(len(self.qs), bool))
+        sub = self if not only else self._subset(tuple(only))
+        m0 = sub.predictions
         best = None
         for u0 in starts:
             u0 = np.clip(np.asarray(u0, float), 1e-6, 1.0 - 1e-6)
-            r = optimize.least_squares(lambda u: self.z(params, u, base)[sel], u0,
+            r = optimize.least_squares(lambda u: sub.z(params, u, base), u0,
                                        bounds=(0.0, 1.0), method="trf", diff_step=DIFF_STEP,
                                        x_scale=0.1, max_nfev=max_nfev, xtol=1e-6, ftol=1e-6)
             chi2 = float(np.sum(r.fun ** 2))
             if best is None or chi2 < best[0]:
                 best = (chi2, r.x)
+        if sub is not self:                    # the partial predictions count as predictions
+            self.predictions += sub.predictions - m0
         return self.make(label, params, best[1], base, self.predictions - n0)
+
+    def _subset(self, names: tuple[str, ...]) -> "Fitter":
+        """A fitter of the same base on the quantities ``names`` only (cached)."""
+        if names not in self._subs:
+            self._subs[names] = Fitter(self.base, [q for q in self.qs if q.name in names])
+        return self._subs[names]
 
     def jacobian(self, params, u, h: float = 2e-3, base: ModelPoint | None = None
                  ) -> np.ndarray:

@@ -9,8 +9,10 @@ loops of :mod:`codegen.envloop`) or under the ideal continuous controller
 A model is a :class:`ModelPoint`: a config (rotor, board, controller) and the levels of the
 loop's nonlinearities (:class:`codegen.nonlinear.Saturations`), which only the limit cycle
 sees. A summary says which controller structure its numbers were measured with
-(``controller``): ``"paper"`` (the paper's decentralized PID with two notch grades at one fc1,
-:func:`codegen.config.paper_design` of the design config) or ``"config"`` (the config's own).
+(``controller``): ``"paper"``, the default (the paper's decentralized PID with two notch grades
+at one fc1, :func:`codegen.config.paper_design` of the design config: the paper's board ran it,
+never the config's synthesized controller), or ``"config"`` (the config's own controller, for
+numbers measured with it).
 
 A quantity is a :class:`codegen.paper.Quantity`, the type of the paper's numbers
 (:data:`codegen.paper.MEASURED`, read from :data:`codegen.paper.MEASUREMENTS_PATH`)."""
@@ -47,14 +49,14 @@ def read_summary(path) -> tuple[list[Quantity], dict[str, Any]]:
     its conditions normalized (``speed_rpm`` default 0, ``grades`` default 2, ``fc1_hz`` None
     for the config's, ``edge``, ``speeds``; a limit cycle's amplitude gets the file's
     ``zero_db_m_pp``; other keys such as ``amplitude_db`` kept as they are), and the file's
-    other keys (``controller`` defaults to ``"config"``). Every defect is one
+    other keys (``controller`` defaults to ``"paper"``). Every defect is one
     :class:`codegen.errors.InputError` line naming the file, the quantity and the key."""
     p = resolve_toml(path)
     data = _load_toml(p)
     qs = data.get("quantity")
     if not isinstance(qs, list) or not qs:
         raise InputError(f"{p}: a summary needs [[quantity]] tables (name, what, value, sigma)")
-    ctrl = data.get("controller", "config")
+    ctrl = data.get("controller", "paper")
     if ctrl not in CONTROLLERS:
         raise InputError(f"{p}: controller = {ctrl!r}: allowed {', '.join(map(repr, CONTROLLERS))}"
                          f" (the controller structure the numbers were measured with)")
@@ -111,10 +113,10 @@ def _number(where: str, v: Any, lo: float = -math.inf, lo_open: bool = False) ->
 
 
 def summary_design(cfg: Config, meta: dict[str, Any]) -> Config:
-    """The design config the summary's numbers are to be compared on: the config itself, or
-    with ``controller = "paper"`` its :func:`codegen.config.paper_design` (the paper's
-    structure on the config's rotor and board)."""
-    return paper_design(cfg) if meta.get("controller", "config") == "paper" else cfg
+    """The design config the summary's numbers are to be compared on: with ``controller =
+    "paper"`` (the default) :func:`codegen.config.paper_design` of the config (the paper's
+    structure on the config's rotor and board), with ``"config"`` the config itself."""
+    return paper_design(cfg) if meta.get("controller", "paper") == "paper" else cfg
 
 
 @dataclass(frozen=True)

@@ -173,8 +173,17 @@ def _markdown(res) -> str:
                  if r["reached"] else
                  " - not reached even alone: no board of the family puts "
                  + ("them" if len(r["group"]) > 1 else "it") + " within its sigma.")
-              + (f" The band it gives is {r['width']['predicted']:.1f} Hz wide, the measured one "
-                 f"{r['width']['measured']:.0f} Hz." if "width" in r else "")
+              + (f" The band it gives is {_fmt(r['width']['predicted'])} Hz wide, the measured one "
+                 f"{r['width']['measured']:.0f} +- {r['width']['sigma']:.0f} Hz. Of the "
+                 f"{r['width']['models']} models this diagnosis predicted (the cover of the "
+                 f"board's ranges and every fit), {r['width']['models_near']} have the band "
+                 f"centred within {r['width']['near_hz']:.0f} Hz of the measured centre "
+                 f"({r['width']['centre_hz']:.0f} Hz); the widest of them is "
+                 f"{_fmt(r['width']['widest_near'])} Hz wide"
+                 + (f"; wider bands lie only away from it (the widest, "
+                    f"{_fmt(r['width']['widest'])} Hz)" if (r['width']['widest'] or 0) >
+                    (r['width']['widest_near'] or 0) else "") + "."
+                 if r.get("width") else "")
               + f" That fit: {pp}"
               + (f"; on the edge of its range: {', '.join(fit['at_bound'])}"
                  if fit["at_bound"] else "") + "."]
