@@ -100,14 +100,20 @@ def test_env_local_fit_recovers_a_known_pole():
     assert abs(zm - m.damping_ratio) < 0.1 * m.damping_ratio
 
 
+@pytest.mark.slow
 def test_summary_form_recovers_kk(tmp_path):
     """A summary generated from a model with kk changed: env_stiffness is named and recovered
-    (the paper's structure: the summary's numbers are of a board with one notch at fc1)."""
+    (the paper's structure: the summary's numbers are of a board with one notch at fc1). The
+    un-notched ENV's number is the model's limit cycle with the board's nonlinearities
+    (codegen.nonlinear), as the summary form computes it, not the linear pole."""
     from codegen import analysis
     from codegen.config import paper_design
+    from codegen.nonlinear import board_saturations, limit_cycle
     cfg = paper_design(DESIGN)
     true = cfg.replace(rotor={"kk_Nm_per_rad": 0.92 * cfg.rotor.kk_Nm_per_rad})
-    f0 = analysis.env_pole(true.replace(notch={"grades": 0}), 0.0).freq_hz
+    lc = limit_cycle(true, board_saturations(true))
+    assert lc.bounded
+    f0 = lc.freq_hz
     f_flag0 = analysis.flag_branch(true, 0.0).freq_hz
     f_flag6 = analysis.flag_branch(true, 6000.0).freq_hz
     text = f'''kind = "summary"
@@ -141,7 +147,10 @@ sigma = 2.0
     assert res.error_extended < 0.5 < res.error_nominal
     js = res.to_json()
     assert js["kind"] == "summary" and len(js["quantities"]) == 3
-    assert math.isfinite(js["quantities"][0]["predicted_continuous"])
+    # the ideal continuous controller keeps the un-notched ENV stable (no oscillation to
+    # compare), and predicts the flag branch
+    assert math.isnan(js["quantities"][0]["predicted_continuous"])
+    assert math.isfinite(js["quantities"][1]["predicted_continuous"])
 
 
 def test_summary_schema_errors(tmp_path, capsys):
