@@ -39,6 +39,36 @@ JSON_KEYS = {
     "fit_time_s": "time the fit took, s",
 }
 
+# The summary form's own keys (hil.ident.summary.SummaryDiagnosis.to_json).
+SUMMARY_JSON_KEYS = {
+    "kind": "`\"summary\"`",
+    "controller": "the controller structure the numbers were compared with: `paper` (the "
+                  "default: the paper's decentralized PID and eq. 7 notch on the config's "
+                  "rotor and board) or `config`",
+    "quantities": "every measured number: `name`, `what`, `measured`, `sigma`, `unit`, "
+                  "`predicted_board` (the design model), `predicted_continuous` (an ideal "
+                  "continuous controller), `predicted_extended`, `at_scan_limit`",
+    "model_errors": "the error of each of those models, in `metric`",
+    "largest_discrepancies": "the three numbers the design model misses most (z)",
+    "models": "every fitted model, best first (BIC): `cause` (a parameter of the family, "
+              "`a+b`, `board` or `board+<cause>`), `parameters`, `error`, `chi2`, `score`, "
+              "`at_bound` (parameters on the edge of their range), `z`, `predicted`",
+    "family": "the parameters that may be fitted: `label`, `name`, `group` (`board`: the "
+              "board's unknowns; `level`: the nonlinearities' levels; `cause`), `unit`, `lo`, "
+              "`hi` (the plausible range), `log`, `design`, `why` (the range defended)",
+    "identifiability": "at the best model: `rank` and `singular_values` of the range-scaled "
+                       "sensitivity, per parameter `value`, `sigma` (one sigma, SI), "
+                       "`sigma_of_range`, `determined`; `ties` (cosine), `correlated` pairs, "
+                       "`q_k_cosine`",
+    "reach": "(when no model reproduces the numbers) the group of the worst number fitted "
+             "alone with the board: `group`, `z`, `reached`, `fit`; for a band `width` "
+             "(measured, sigma, predicted, the widest band of every model predicted near the "
+             "measured centre and anywhere)",
+    "limit_cycles": "the un-notched ENV's limit cycle of the design and the extended model "
+                    "(harmonic balance: frequency, amplitude, describing-function gains)",
+    "predictions": "model predictions made",
+}
+
 
 def formats() -> str:
     """Markdown: the measurement set and the diagnosis JSON."""
@@ -76,9 +106,13 @@ def formats() -> str:
            "| key | meaning |", "|---|---|"]
     out += [f"| `{k}` | {v} |" for k, v in JSON_KEYS.items()]
     out += ["", f"`metric` for a measurement set: {METRIC}.", "",
-            f"For a summary set the object has `kind = \"summary\"`, `quantities`, "
-            f"`model_errors`, `largest_discrepancies` and `notes` as well; its metric: "
-            f"{SUMMARY_METRIC}.", "",
+            f"For a summary set the object has `cause`, `parameters`, `error_nominal`, "
+            f"`error_extended`, `gain`, `metric`, `candidates` (the single parameters' fits), "
+            f"`best_candidate` (the best model found, when `unexplained`), `combination`, "
+            f"`notes` and `fit_time_s` as above, and these; its metric: {SUMMARY_METRIC}.", "",
+            "| key | meaning |", "|---|---|"]
+    out += [f"| `{k}` | {v} |" for k, v in SUMMARY_JSON_KEYS.items()]
+    out += ["",
             "The causes and the parameters each reports (its config keys):", "",
             "| cause | parameters |", "|---|---|"]
     out += [f"| `{c.cause}` | {', '.join(f'`{n}`' for n in c.names)} |" for c in cand]

@@ -13,10 +13,10 @@ DAC's range, the touchdown bearings). What is fitted (:mod:`hil.ident.summary_fi
    nonlinearities, the physical causes), each inside its plausible range;
 2. a forward step from the best single: that one and each other parameter, refined jointly;
 3. the board: all the board's unknowns and levels together (the paper's board is unknown; the
-   rotor kept), from the design board and from the best of several other starts
-   (:func:`_board_starts`); then each level of the nonlinearities on a grid (a level acts,
-   and has a gradient, only where its nonlinearity does) and the board refitted from the
-   best;
+   rotor kept), from the design board and from the best (by chi2) of several other starts
+   (:func:`_board_starts` and a Halton cover of the ranges), :data:`BOARD_STARTS` in all; then
+   each level of the nonlinearities on a grid (a level acts, and has a gradient, only where
+   its nonlinearity does) and the board refitted from the best;
 4. a forward step on the board: each physical cause added to it, the best refined jointly.
 
 The best model by BIC (``chi2 + k ln n``) is the extended model. The cause: that model's
@@ -26,8 +26,12 @@ significantly, ``none`` when the design model does already, else ``unexplained``
 model found. At the extended model, :func:`hil.ident.summary_fit.identifiability` says which
 parameters the numbers determine. When no model reproduces the numbers, the group of the number
 the best model misses most (the quantities of its kind, e.g. both edges of a band) is fitted
-alone with the board's unknowns and levels: if even that leaves it beyond its sigma, no board of
-the family reaches it (the ``reach`` of the JSON).
+alone with the board's unknowns and levels, from :data:`REACH_STARTS` starts (the best model's
+board, the design's, the cover's points nearest to that group): if even that leaves it beyond
+its sigma, no board the fit finds reaches it (the ``reach`` of the JSON). For a band the
+``reach`` also says how wide the bands of every model predicted in the diagnosis are, the
+widest centred where the measured one is and the widest anywhere (:func:`_band_width`): the
+computation that shows whether the family has such a band at all.
 
 Fits run in ``jobs`` worker processes (default: 2, the cores this project's machines have;
 ``AMB_JOBS`` overrides), each on one BLAS thread.
