@@ -1,13 +1,18 @@
 """The paper's measured numbers (codegen.paper, codegen/data/paper_measurements.toml) through
 `diagnose --paper`: every measured number predicted by both models, the discrepancies ranked, and
-today's verdict pinned: `unexplained`, the design model's error and the best single candidate
-(an extra loop delay) with its error. Issue 12 changes the model and updates the pin.
+the verdict pinned: `unexplained`; the design model (the paper's structure on the default
+board, f_p1 its un-notched limit cycle) at 26.54; the best model found, the board's unknowns
+fitted with the disk's polar inertia, at 3.01; the number no model reaches, the Fig. 13
+optimum band, and why (no model of the diagnosis has a band that wide where the measured one
+is).
 
-Tolerances, measured from the code: the design model's error is deterministic (band edges
-interpolated on the table grid; rel 1e-4 is far above any platform's rounding); the candidate's
-fit stops within its ``xatol`` of 0.5 us, and within +-0.5 us of the optimum its error moves by
-up to 0.087 (the optimum band's edge steps by the 5 Hz table step near 167.0 us: 5.436 at
-167.2 us, 5.524 at 166.7 us): delay within 1 us, error within 0.1."""
+Tolerances, measured from the code: the design model is deterministic (band edges bisected to
+1e-4 Hz, the limit cycle by Brent's method to 1e-8 relative): its error and limit cycle to rel
+1e-4. The fits end where the least squares stops: with its finite-difference step halved or
+doubled (DIFF_STEP 1e-3 / 4e-3 for 2e-3) the best model's error is 3.0087 / 3.0236 for 3.0062,
+its J2z 0.10095 / 0.09933 for 0.10162 kgm^2, the optimum alone +2.47 / +2.43 and -2.84 / -2.88
+sigma for +2.47 and -2.85; the same in one process as in two (AMB_JOBS). Tolerances: the error
+0.1, J2z 0.004, the optimum alone 0.3 sigma."""
 import json
 import math
 
@@ -17,8 +22,9 @@ from codegen.cli import main
 from codegen.paper import MEASURED, MEASUREMENTS_PATH
 from hil.ident.summary_model import read_summary
 
-PIN = {"cause": "unexplained", "error_nominal": 29.21, "best_candidate": "delay",
-       "delay_s": 167.2e-6, "error_extended": 5.436}
+PIN = {"cause": "unexplained", "error_nominal": 26.5445, "best_candidate": "board+disk_polar_inertia",
+       "error_extended": 3.006, "J2z_kgm2": 0.10162, "lc_board_hz": 1186.85, "lc_board_db": 21.5,
+       "reach_z": {"optimum_band_lo": 2.47, "optimum_band_hi": -2.85}}
 
 
 def test_the_summary_reader_gives_the_papers_numbers():
@@ -119,12 +125,42 @@ def test_paper_summary_through_diagnose(capsys, tmp_path):
     assert js["largest_discrepancies"][0]["name"] == "stable_band_lo"
     assert js["model_errors"]["board"] == pytest.approx(js["error_nominal"])
     assert js["gain"] == pytest.approx(js["error_nominal"] / js["error_extended"])
-    # today's verdict, pinned
+    # the verdict, pinned
     assert js["cause"] == PIN["cause"]
     assert js["error_nominal"] == pytest.approx(PIN["error_nominal"], rel=1e-4)
     assert js["best_candidate"] == PIN["best_candidate"]
-    assert js["parameters"]["delay_s"] == pytest.approx(PIN["delay_s"], abs=1e-6)
     assert js["error_extended"] == pytest.approx(PIN["error_extended"], abs=0.1)
+    assert js["parameters"]["J2z_kgm2"] == pytest.approx(PIN["J2z_kgm2"], abs=0.004)
+    best = js["models"][0]
+    assert best["cause"] == js["best_candidate"] and best["error"] == js["error_extended"]
+    # the board it found sits on the edges of the plausible ranges: a narrow notch, the
+    # fastest DSP without extra latency, the slowest amplifier, the smallest force limit
+    assert {"notch_q", "sample_rate", "delay", "amplifier_bandwidth",
+            "force_limit"} <= set(best["at_bound"])
+    # the un-notched ENV: a limit cycle (design board: 1186.9 Hz, +21.5 dB of 35 um p-p)
+    lc = js["limit_cycles"]["board"]
+    assert lc["bounded"] and lc["freq_hz"] == pytest.approx(PIN["lc_board_hz"], rel=1e-4)
+    assert got["f_p1"]["predicted_board"] == lc["freq_hz"]
+    assert got["f_p1_amplitude"]["predicted_board"] == pytest.approx(PIN["lc_board_db"], abs=0.05)
+    # what cannot be reached: the optimum band, alone, and why
+    r = js["reach"]
+    assert r["group"] == ["optimum_band_lo", "optimum_band_hi"] and not r["reached"]
+    for k, v in PIN["reach_z"].items():
+        assert r["z"][k] == pytest.approx(v, abs=0.3)
+    w = r["width"]
+    assert w["measured"] == 60.0 and w["models_near"] > 0
+    assert w["widest_near"] < w["measured"] - 2 * w["sigma"] < w["widest"]
+    # identifiability at the best model: eq. 7's Q and k one parameter, fs and delay a tie
+    idf = js["identifiability"]
+    assert idf["at"] == js["best_candidate"] and idf["q_k_cosine"] > 0.9999
+    assert any({t["a"], t["b"]} == {"sample_rate", "delay"} and abs(t["cosine"]) > 0.99
+               for t in idf["ties"])
+    assert all(math.isfinite(p["sigma"]) for p in idf["parameters"] if p["determined"])
+    assert len(js["board_starts"]) == 3
+    # every key documented (docs/formats.md)
+    from hil.ident.docs import JSON_KEYS, SUMMARY_JSON_KEYS
+    assert set(js) <= set(JSON_KEYS) | set(SUMMARY_JSON_KEYS)
     md = (tmp_path / "rep" / "diagnosis.md").read_text()
-    assert "the best model found, delay" in md
+    assert "the best model found, board+disk_polar_inertia" in md
+    assert "What no model found reaches: optimum_band_lo and optimum_band_hi" in md
     assert (tmp_path / "rep" / "extended.toml").exists()

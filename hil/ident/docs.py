@@ -64,6 +64,8 @@ SUMMARY_JSON_KEYS = {
              "alone with the board: `group`, `z`, `reached`, `fit`; for a band `width` "
              "(measured, sigma, predicted, the widest band of every model predicted near the "
              "measured centre and anywhere)",
+    "board_starts": "the board fit's starts: `start` (which), `error_start`, `error` (at its "
+                    "end)",
     "limit_cycles": "the un-notched ENV's limit cycle of the design and the extended model "
                     "(harmonic balance: frequency, amplitude, describing-function gains)",
     "predictions": "model predictions made",

@@ -27,7 +27,7 @@ model found. At the extended model, :func:`hil.ident.summary_fit.identifiability
 parameters the numbers determine. When no model reproduces the numbers, the group of the number
 the best model misses most (the quantities of its kind, e.g. both edges of a band) is fitted
 alone with the board's unknowns and levels, from :data:`REACH_STARTS` starts (the best model's
-board, the design's, the cover's points nearest to that group): if even that leaves it beyond
+board, the design's, the cover's point nearest to that group): if even that leaves it beyond
 its sigma, no board the fit finds reaches it (the ``reach`` of the JSON). For a band the
 ``reach`` also says how wide the bands of every model predicted in the diagnosis are, the
 widest centred where the measured one is and the widest anywhere (:func:`_band_width`): the
@@ -87,6 +87,7 @@ class SummaryDiagnosis:
     family: list[dict[str, Any]] = field(default_factory=list)   # the parameters and ranges
     predictions_made: int = 0
     reach: dict[str, Any] | None = None          # the worst number fitted alone (no explanation)
+    board_starts: list[dict[str, Any]] = field(default_factory=list)   # the board fit's starts
 
     def discrepancies(self, model: str = "board") -> list[tuple[str, float, float, float]]:
         """(name, measured, predicted, z) sorted by |z|, largest first."""
@@ -118,6 +119,7 @@ class SummaryDiagnosis:
             "models": self.models,
             "identifiability": self.identifiability,
             "reach": self.reach,
+            "board_starts": self.board_starts,
             "limit_cycles": lcs,
             "family": self.family,
             "notes": self.notes, "fit_time_s": self.fit_time_s,
@@ -351,9 +353,17 @@ def _diagnose_summary(path, cfg: Config, progress: Progress, jobs: int) -> Summa
         others = informed[1:] + cover
         cover_pred = pool.evaluate(b_labels, others, progress, "the board: starts")
         chi = [float(np.sum(z_scores(p, qs) ** 2)) for p in cover_pred]
-        starts = [informed[0]] + [others[i] for i in np.argsort(chi)[:BOARD_STARTS - 1]]
-        board = min(pool.run([("lm", "board", b_labels, (s,), BOARD_NFEV) for s in starts],
-                             progress, "the board from start"), key=lambda f: f.chi2)
+        names = ([STARTS_NAMES[k] for k in range(1, len(informed))]
+                 + [f"Halton point {i}" for i in range(1, len(cover) + 1)])    # of others
+        picked = [int(i) for i in np.argsort(chi)[:BOARD_STARTS - 1]]
+        starts = [informed[0]] + [others[i] for i in picked]
+        runs = pool.run([("lm", "board", b_labels, (s,), BOARD_NFEV) for s in starts],
+                        progress, "the board from start")
+        board_starts = [{"start": n, "error_start": float(math.sqrt(c / len(qs))),
+                         "error": f.error}
+                        for n, c, f in zip([STARTS_NAMES[0]] + [names[i] for i in picked],
+                                           [chi2_nom] + [chi[i] for i in picked], runs)]
+        board = min(runs, key=lambda f: f.chi2)
         # a level acts only where its nonlinearity does (no gradient elsewhere): each level
         # on its own grid with the rest of the board fitted; the board refitted from the best
         levels = [i for i, p in enumerate(board_params) if p.group == "level"]
@@ -437,7 +447,7 @@ def _diagnose_summary(path, cfg: Config, progress: Progress, jobs: int) -> Summa
                         f"({width['models_near']} such models), the widest anywhere "
                         f"{_hz(width['widest'])} Hz)" if width is not None else "")
                      + (" (reached: the other numbers pull it away)" if reach_json["reached"]
-                        else "; no board of the family reaches "
+                        else "; no board the fit found reaches "
                              + ("them" if len(group) > 1 else "it")
                              + (f" (on its edges: {', '.join(rf.at_bound)})"
                                 if rf.at_bound else "")))
@@ -455,6 +465,7 @@ def _diagnose_summary(path, cfg: Config, progress: Progress, jobs: int) -> Summa
                                       "at": best.label},
         ext, base, lcs, [_param_json(p, base) for p in params],
         fitter.predictions + pool.predictions, reach_json)
+    res.board_starts = board_starts
     if cause == "unexplained":
         res.extended_model, res.extended = best.model, best.model.cfg
         res.error_extended = best.error
@@ -499,11 +510,13 @@ def _param_json(p: Param, base: ModelPoint) -> dict[str, Any]:
             "hi": p.hi, "log": p.log, "design": v if math.isfinite(v) else None, "why": p.why}
 
 
+STARTS_NAMES = ("the design board", "each parameter at its single fit",
+                "the design board with the pair")     # the informed starts (_board_starts)
 BOARD_NFEV = 30          # the board fit's descent from each of its starts (evaluations)
-BOARD_STARTS = 4         # the design board and the best of the other starts by chi2
+BOARD_STARTS = 3         # the design board and the best two of the other starts by chi2
 HALTON_POINTS = 48       # a Halton cover of the board's ranges, evaluated for the other starts
-REACH_STARTS = 4         # the worst group alone: the best model's board, the design's, and the
-                         # cover's points nearest to that group
+REACH_STARTS = 3         # the worst group alone: the best model's board, the design's, and the
+                         # cover's point nearest to that group
 REACH_NFEV = 12
 
 

@@ -129,6 +129,11 @@ def _markdown(res) -> str:
         pp = ", ".join(f"{k} = {_fmt(v, units.get(k, ''))}" for k, v in m["parameters"].items())
         L.append(f"| {m['cause']} | {pp} | {m['error']:.3g} | {m['chi2']:.4g} | "
                  f"{', '.join(m['at_bound']) or '-'} |")
+    if res.board_starts:
+        L += ["", f"The board fit (its unknowns and levels together) from {len(res.board_starts)} "
+              "starts, rms z at the start -> at its end: " + "; ".join(
+                  f"{b['start']} {b['error_start']:.3g} -> {b['error']:.3g}"
+                  for b in res.board_starts) + "."]
     L += ["", "## The family: what may be fitted, in which range, and why", "",
           "| parameter | value | group | design model | range | why |", "|---|---|---|---|---|---|"]
     for f in res.family:
@@ -165,13 +170,14 @@ def _markdown(res) -> str:
         r = res.reach
         fit = r["fit"]
         pp = ", ".join(f"{k} = {_fmt(v, units.get(k, ''))}" for k, v in fit["parameters"].items())
-        L += ["", f"## What no model of the family reaches: {' and '.join(r['group'])}", "",
+        L += ["", f"## What no model found reaches: {' and '.join(r['group'])}", "",
               f"The board's unknowns and levels fitted to {' and '.join(r['group'])} alone "
-              f"(every other number ignored), from the best model's board and the design's: "
+              f"(every other number ignored), from the best model's board, the design's and "
+              f"the cover's point nearest to it: "
               + ", ".join(f"{n} at {z:+.2f} sigma" for n, z in r["z"].items())
               + (" - reached alone, so it is the other numbers that keep the best model away."
                  if r["reached"] else
-                 " - not reached even alone: no board of the family puts "
+                 " - not reached even alone: no board the fit found (from its starts) puts "
                  + ("them" if len(r["group"]) > 1 else "it") + " within its sigma.")
               + (f" The band it gives is {_fmt(r['width']['predicted'])} Hz wide, the measured one "
                  f"{r['width']['measured']:.0f} +- {r['width']['sigma']:.0f} Hz. Of the "
