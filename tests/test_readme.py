@@ -11,6 +11,7 @@
 """
 from __future__ import annotations
 
+import functools
 import math
 import os
 import re
@@ -119,7 +120,128 @@ def _board_requirements():
     return f"{b.min_fs_hz:.0f}", f"{1e6 * b.max_extra_delay_s:.1f}"
 
 
-# (name, README regex, computing function(tmp_path_factory) or function())
+@functools.lru_cache(maxsize=1)
+def _paper_summary() -> dict:
+    """`diagnose --paper`'s JSON (the summary form on the built-in config), computed once."""
+    from codegen.paper import MEASUREMENTS_PATH
+    from hil.ident.summary import diagnose_summary
+    return diagnose_summary(MEASUREMENTS_PATH, default_config()).to_json()
+
+
+# the README table of the paper's summary: label, its quantities (one, or a band's two edges),
+# the format of a prediction
+PAPER_ROWS = [("f_p1: the un-notched ENV's limit cycle (Hz)", ("f_p1",), ".1f"),
+              ("its amplitude (dB, 0 dB = 35 um p-p)", ("f_p1_amplitude",), "+.1f"),
+              ("stable band, one grade (Hz)", ("stable_band_lo", "stable_band_hi"), ".0f"),
+              ("Fig. 13 optimum, two grades (Hz)", ("optimum_band_lo", "optimum_band_hi"), ".0f"),
+              ("residual ENV at 0 rpm (Hz)", ("residual_env_0rpm",), ".1f"),
+              ("residual ENV at 10000 rpm (Hz)", ("residual_env_10000rpm",), ".1f"),
+              ("amplitude rise 0 -> 10000 rpm (dB)", ("amplitude_rise_0_to_10000rpm",), "+.1f")]
+
+
+def _paper_cell(qs: list[dict], model: str, fmt: str) -> str:
+    """A model's prediction of one number or a band: ``-`` where it has none, a band both of
+    whose edges are the fc1 scan's limits as wider than the scan."""
+    vals = [q[f"predicted_{model}"] for q in qs]
+    if any(not math.isfinite(v) for v in vals):
+        return "-"
+    if len(qs) == 2 and all(model in q["at_scan_limit"] for q in qs):
+        return f"wider than the {vals[0]:.0f}-{vals[1]:.0f} scan"
+    assert not any(model in q["at_scan_limit"] for q in qs), "an edge at the scan's limit"
+    return "-".join(format(v, fmt) for v in vals)
+
+
+def _paper_table(_):
+    js = _paper_summary()
+    by = {q["name"]: q for q in js["quantities"]}
+    rows = []
+    for label, names, fmt in PAPER_ROWS:
+        qs = [by[n] for n in names]
+        meas = "-".join(format(q["measured"], "+g" if "+" in fmt else "g") for q in qs)
+        rows.append(f"| {label} | {meas} | " + " | ".join(
+            _paper_cell(qs, m, fmt) for m in ("board", "continuous", "extended")) + " |")
+    e = js["model_errors"]
+    rows.append(f"| **error (RMS z)** | | **{e['board']:.1f}** | **{e['continuous']:.1f}** | "
+                f"**{e['extended']:.2f}** |")
+    return ("\n".join(rows) + "\n",)
+
+
+def _paper_verdict(_):
+    js = _paper_summary()
+    p = js["parameters"]
+    best = js["models"][0]
+    lc = js["limit_cycles"]["extended"]
+    group = js["reach"]["group"]
+    by = {q["name"]: q for q in js["quantities"]}
+    z = dict(zip(by, best["z"]))
+    return (js["best_candidate"], f"{js['error_extended']:.2f}", f"{js['gain']:.1f}",
+            f"{js['error_nominal']:.1f}",
+            f"{(p['J2z_kgm2'] / default_config().rotor.J2z_kgm2 - 1) * 100:.0f}",
+            f"{p['J2z_kgm2']:.4f}", f"{p['pole_q']:.3g}", f"{p['omega2_ratio']:.2f}",
+            f"{p['fs_hz'] / 1e3:.3g}", f"{p['delay_s'] * 1e6:.0f}",
+            f"{p['derivative_filter_hz']:.0f}", f"{p['amplifier_bandwidth_hz']:.0f}",
+            f"{p['slew_limit_A_per_s']:.0f}", f"{p['force_limit_N']:.0f}",
+            ", ".join(f"`{b}`" for b in best["at_bound"]), f"{lc['amplitude_m'] * 1e6:.1f}",
+            f"{lc['amplifier_gain_abs']:.2f} at {lc['amplifier_gain_deg']:+.0f} deg",
+            f"{max(abs(v) for k, v in z.items() if k not in group):.1f}",
+            f"{by['optimum_band_lo']['predicted_extended']:.0f}",
+            f"{by['optimum_band_hi']['predicted_extended']:.0f}",
+            f"{z['optimum_band_hi']:+.1f}")
+
+
+def _paper_identifiability(_):
+    idf = _paper_summary()["identifiability"]
+    det = ", ".join(f"{q['name']} = {q['value']:.4g} +- {q['sigma']:.2g}"
+                    for q in idf["parameters"] if q["determined"])
+    ties = ", ".join(f"`{t['a']}` / `{t['b']}` ({t['cosine']:+.3f})" for t in idf["ties"][:3])
+    return str(idf["rank"]), det, ties, f"{idf['q_k_cosine']:.6f}"
+
+
+def _paper_reach(_):
+    r = _paper_summary()["reach"]
+    w = r["width"]
+    return (f"{r['z']['optimum_band_lo']:+.1f}", f"{r['z']['optimum_band_hi']:+.1f}",
+            f"{w['predicted']:.0f}", f"{w['measured']:.0f}", f"{w['sigma']:.0f}",
+            str(w["models"]), str(w["models_near"]), f"{w['near_hz']:.0f}",
+            f"{w['centre_hz']:.0f}", f"{w['widest_near']:.0f}", f"{w['widest']:.0f}")
+
+
+def _phrase(template: str) -> str:
+    """A README phrase as a regex: ``{}`` a quoted figure (a group, on one line), a space any
+    white space (the README's line breaks), everything else literal."""
+    return "(.+?)".join(r"\s+".join(re.escape(w) for w in part.split(" "))
+                        for part in template.split("{}"))
+
+
+PAPER_TABLE_HEAD = (r"\| quantity \| measured \| design model \(paper's structure, 10 kHz board\) "
+                    r"\| ideal continuous controller \| best model found \|\n"
+                    r"\|---\|---\|---\|---\|---\|\n((?:\|.*\|\n)+)\n")
+PAPER_VERDICT = _phrase(
+    "The best found, `{}` (RMS z **{}**, gain {} over the design model's {}), fits the board's "
+    "unknowns and levels with a disk polar inertia {} % above Table 2's (J2z = {} kgm^2): a "
+    "notch of pole quality Q/(1-k) = {} and omega2/omega1 = {}, a {} kHz DSP with {} us of "
+    "latency beyond its compute sample, a {} Hz derivative roll-off, a {} Hz amplifier whose "
+    "coil current slews at most {} A/s, a {} N force limit. {} sit on the edges of their "
+    "ranges: the fit wants a board beyond them. Its un-notched ENV is a limit cycle of {} um at "
+    "the sensor, bounded by the amplifier's voltage (its gain there {}), without touching down "
+    "at the ENV's frequency, while the rigid body about the cycle drifts into the touchdown "
+    "bearings: the paper's Fig. 2 (\"the low frequency section is excited by the high one, which "
+    "causes rotor to impact touchdown bearing\"). Every number but the Fig. 13 optimum lies "
+    "within {} sigma; the optimum comes out at {}-{} Hz, its upper edge at {} sigma.")
+PAPER_IDENTIFIABILITY = _phrase(
+    "At that model the nine numbers determine {} of the 13 parameters' directions (singular "
+    "values of the range-scaled sensitivity above 1); one sigma where determined (of the whole "
+    "family; what the model does not fit at its design value): {}. Ties (the "
+    "numbers see them alike): {}; eq. 7's Q and k enter only as Q/(1-k) (cosine {}).")
+PAPER_REACH = _phrase(
+    "bring its edges no closer than {} and {} sigma, a band {} Hz wide for the measured {} +- {} "
+    "Hz. Of the {} models the diagnosis predicted, {} have an optimum centred within {} Hz of the "
+    "measured {} Hz; the widest of them is {} Hz wide. Wider optima (up to {} Hz) lie far from "
+    "the ENV.")
+
+
+# (name, README regex, computing function(tmp_path_factory) or function()); rows marked slow
+# compute `diagnose --paper` (minutes), once for all of them
 FIGURES = [
     ("synthesis table",
      r"\| nominal sensitivity peak \| ([\d.]+) \(the backward precession.*?\| \*\*([\d.]+)\*\* \|\n"
@@ -154,10 +276,20 @@ FIGURES = [
     ("quantization findings",
      r"Null shift below ([\d.e-]+) Hz on all (\d+) entries, null depth better than (-\d+) dB",
      lambda t: _quantization()),
+    pytest.param("paper summary table", PAPER_TABLE_HEAD, _paper_table, marks=pytest.mark.slow),
+    pytest.param("paper summary verdict", PAPER_VERDICT, _paper_verdict, marks=pytest.mark.slow),
+    pytest.param("paper summary identifiability", PAPER_IDENTIFIABILITY, _paper_identifiability,
+                 marks=pytest.mark.slow),
+    pytest.param("paper summary reach", PAPER_REACH, _paper_reach, marks=pytest.mark.slow),
 ]
 
 
-@pytest.mark.parametrize("name,pattern,compute", FIGURES, ids=[f[0] for f in FIGURES])
+def _figure(row):
+    """(name, pattern, compute) of a FIGURES row, plain or a pytest.param."""
+    return tuple(row.values) if hasattr(row, "values") else row
+
+
+@pytest.mark.parametrize("name,pattern,compute", FIGURES, ids=[_figure(f)[0] for f in FIGURES])
 def test_readme_figure_is_what_the_code_computes(name, pattern, compute, tmp_path_factory):
     hits = list(re.finditer(pattern, README))
     assert len(hits) == 1, f"{name}: the README phrase /{pattern}/ matches {len(hits)} times"
@@ -166,7 +298,7 @@ def test_readme_figure_is_what_the_code_computes(name, pattern, compute, tmp_pat
 
 def test_the_figure_check_can_fail():
     """A stale number in the phrase is caught: the regex still matches, the value differs."""
-    _, pattern, compute = next(f for f in FIGURES if f[0] == "free-free ENV")
+    _, pattern, compute = next(_figure(f) for f in FIGURES if _figure(f)[0] == "free-free ENV")
     stale = re.sub(r"\*\*[\d.]+ Hz\*\*", "**1130.0 Hz**", README)
     assert re.search(pattern, stale).groups() != compute(None)
 
