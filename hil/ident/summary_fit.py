@@ -421,23 +421,20 @@ class Identifiability:
         """The parameters whose one-sigma is below :data:`DETERMINED_SIGMA` of their range."""
         return [lab for lab, s in zip(self.labels, self.sigma_u) if s < DETERMINED_SIGMA]
 
-    def ties(self, limit: float = TIE_COSINE) -> list[tuple[str, str, float]]:
-        out = []
+    def _pairs(self, m: np.ndarray, limit: float) -> list[tuple[str, str, float]]:
+        """The pairs ``(a, b, m[a, b])`` with ``|m[a, b]| >= limit``, largest first."""
         n = len(self.labels)
-        for i in range(n):
-            for j in range(i + 1, n):
-                if abs(self.cosines[i, j]) >= limit:
-                    out.append((self.labels[i], self.labels[j], float(self.cosines[i, j])))
+        out = [(self.labels[i], self.labels[j], float(m[i, j]))
+               for i in range(n) for j in range(i + 1, n) if abs(m[i, j]) >= limit]
         return sorted(out, key=lambda t: -abs(t[2]))
 
+    def ties(self, limit: float = TIE_COSINE) -> list[tuple[str, str, float]]:
+        """Pairs the numbers see alike: sensitivity columns with ``|cosine| >= limit``."""
+        return self._pairs(self.cosines, limit)
+
     def correlated(self, limit: float = 0.9) -> list[tuple[str, str, float]]:
-        out = []
-        n = len(self.labels)
-        for i in range(n):
-            for j in range(i + 1, n):
-                if abs(self.correlation[i, j]) >= limit:
-                    out.append((self.labels[i], self.labels[j], float(self.correlation[i, j])))
-        return sorted(out, key=lambda t: -abs(t[2]))
+        """Pairs whose posterior correlation (the ranges as prior) is ``|r| >= limit``."""
+        return self._pairs(self.correlation, limit)
 
     def to_json(self) -> dict:
         return {
