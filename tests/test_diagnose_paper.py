@@ -159,7 +159,7 @@ def test_paper_summary_through_diagnose(capsys, tmp_path):
     assert len(js["board_starts"]) == 3
     # every key documented (docs/formats.md)
     from hil.ident.docs import JSON_KEYS, SUMMARY_JSON_KEYS
-    assert set(js) <= set(JSON_KEYS) | set(SUMMARY_JSON_KEYS)
+    assert set(js) <= set(JSON_KEYS) | set(SUMMARY_JSON_KEYS), set(js) - set(JSON_KEYS)
     md = (tmp_path / "rep" / "diagnosis.md").read_text()
     assert "the best model found, board+disk_polar_inertia" in md
     assert "What no model found reaches: optimum_band_lo and optimum_band_hi" in md

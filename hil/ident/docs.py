@@ -69,6 +69,9 @@ SUMMARY_JSON_KEYS = {
     "limit_cycles": "the un-notched ENV's limit cycle of the design and the extended model "
                     "(harmonic balance: frequency, amplitude, describing-function gains)",
     "predictions": "model predictions made",
+    "notes": "what the numbers say beyond the verdict, one sentence each (the numbers the best "
+             "model leaves, its parameters on an edge, the identifiability, what no model "
+             "produces)",
 }
 
 
@@ -110,8 +113,8 @@ def formats() -> str:
     out += ["", f"`metric` for a measurement set: {METRIC}.", "",
             f"For a summary set the object has `cause`, `parameters`, `error_nominal`, "
             f"`error_extended`, `gain`, `metric`, `candidates` (the single parameters' fits), "
-            f"`best_candidate` (the best model found, when `unexplained`), `combination`, "
-            f"`notes` and `fit_time_s` as above, and these; its metric: {SUMMARY_METRIC}.", "",
+            f"`best_candidate` (the best model found, when `unexplained`), `combination` "
+            f"and `fit_time_s` as above, and these; its metric: {SUMMARY_METRIC}.", "",
             "| key | meaning |", "|---|---|"]
     out += [f"| `{k}` | {v} |" for k, v in SUMMARY_JSON_KEYS.items()]
     out += ["",
