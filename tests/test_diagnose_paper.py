@@ -1,14 +1,20 @@
 """The paper's measured numbers (codegen.paper, codegen/data/paper_measurements.toml) through
 `diagnose --paper`: every measured number predicted by both models, the discrepancies ranked, and
-today's verdict pinned: `unexplained`, the design model's error and the best single candidate
-(an extra loop delay) with its error. Issue 12 changes the model and updates the pin.
+the verdict pinned: `unexplained`; the design model (the paper's structure on the default
+board, f_p1 its un-notched limit cycle) at 26.54; the best model found, the board's unknowns
+fitted with the disk's polar inertia, at 3.01; the number no model reaches, the Fig. 13
+optimum band, and why (no model of the diagnosis has a band that wide where the measured one
+is).
 
-Tolerances, measured from the code: the design model's error is deterministic (band edges
-interpolated on the table grid; rel 1e-4 is far above any platform's rounding); the candidate's
-fit stops within its ``xatol`` of 0.5 us, and within +-0.5 us of the optimum its error moves by
-up to 0.087 (the optimum band's edge steps by the 5 Hz table step near 167.0 us: 5.436 at
-167.2 us, 5.524 at 166.7 us): delay within 1 us, error within 0.1."""
+Tolerances, measured from the code: the design model is deterministic (band edges bisected to
+1e-4 Hz, the limit cycle by Brent's method to 1e-8 relative): its error and limit cycle to rel
+1e-4. The fits end where the least squares stops: with its finite-difference step halved or
+doubled (DIFF_STEP 1e-3 / 4e-3 for 2e-3) the best model's error is 3.0087 / 3.0236 for 3.0062,
+its J2z 0.10095 / 0.09933 for 0.10162 kgm^2, the optimum alone +2.47 / +2.43 and -2.84 / -2.88
+sigma for +2.47 and -2.85; the same in one process as in two (AMB_JOBS). Tolerances: the error
+0.1, J2z 0.004, the optimum alone 0.3 sigma."""
 import json
+import math
 
 import pytest
 
@@ -16,8 +22,9 @@ from codegen.cli import main
 from codegen.paper import MEASURED, MEASUREMENTS_PATH
 from hil.ident.summary_model import read_summary
 
-PIN = {"cause": "unexplained", "error_nominal": 29.21, "best_candidate": "delay",
-       "delay_s": 167.2e-6, "error_extended": 5.436}
+PIN = {"cause": "unexplained", "error_nominal": 26.5445, "best_candidate": "board+disk_polar_inertia",
+       "error_extended": 3.006, "J2z_kgm2": 0.10162, "lc_board_hz": 1186.85, "lc_board_db": 21.5,
+       "reach_z": {"optimum_band_lo": 2.47, "optimum_band_hi": -2.85}}
 
 
 def test_the_summary_reader_gives_the_papers_numbers():
@@ -31,6 +38,76 @@ def test_the_summary_reader_gives_the_papers_numbers():
         assert (q.what, q.value, q.sigma, q.unit) == (m.what, m.value, m.sigma, m.unit)
         for key, v in m.params.items():
             assert q.get(key) == (tuple(v) if isinstance(v, list) else v), (q.name, key)
+
+
+def test_a_summary_is_compared_with_the_papers_structure(tmp_path):
+    """The paper's board ran the paper's structure: a summary is compared with
+    paper_design(cfg), never with the config's own (synthesized) controller, unless it says
+    controller = "config"."""
+    from codegen.config import default_config, paper_design
+    from hil.ident.summary_model import summary_design
+    cfg = default_config()
+    q = '[[quantity]]\nname = "a"\nwhat = "flag_frequency"\nvalue = 1\nsigma = 1\n'
+    for head, want in (("", paper_design(cfg)), ('controller = "paper"\n', paper_design(cfg)),
+                       ('controller = "config"\n', cfg)):
+        (tmp_path / "s.toml").write_text(f'kind = "summary"\n{head}{q}')
+        _, meta = read_summary(tmp_path / "s.toml")
+        assert summary_design(cfg, meta) == want, head
+    assert paper_design(cfg) != cfg                # the default is the synthesized design
+    _, meta = read_summary(MEASUREMENTS_PATH)
+    assert meta["controller"] == "paper"
+
+
+def _q(name, what, value, sigma, **params):
+    from codegen.paper import Quantity
+    return Quantity(name, what, value, sigma, "Hz", "", params)
+
+
+def test_band_width_near_the_measured_centre():
+    """_band_width: the measured width and its sigma, the width of the fit, the widest band of
+    every model seen and the widest centred within NEAR_SIGMAS sigma of the measured centre
+    (models without the band skipped); None for a group that is not a band's two edges."""
+    from hil.ident.summary import NEAR_SIGMAS, _band_width
+    qs = [_q("f", "flag_frequency", 1100.0, 3.0),
+          _q("lo", "optimum_fc1_band", 1060.0, 10.0, edge="lo"),
+          _q("hi", "optimum_fc1_band", 1120.0, 10.0, edge="hi")]
+    sc = 0.5 * math.hypot(10.0, 10.0)              # the centre's sigma
+    seen = [[0.0, 1080.0, 1090.0],                 # 10 Hz at the centre
+            [0.0, 1090.0 - NEAR_SIGMAS * sc - 30.0, 1090.0 - NEAR_SIGMAS * sc],
+            [0.0, 1300.0, 1500.0],                 # 200 Hz far away
+            [0.0, math.nan, 1120.0]]               # no band
+    w = _band_width(qs, ("lo", "hi"), [0.0, 1050.0, 1057.0], seen)
+    assert w["measured"] == 60.0 and w["sigma"] == pytest.approx(math.hypot(10.0, 10.0))
+    assert w["predicted"] == pytest.approx(7.0)
+    assert w["models"] == 3 and w["widest"] == pytest.approx(200.0)
+    # the second band (30 Hz) is centred 15 Hz beyond the edge of "near"
+    assert w["models_near"] == 1 and w["widest_near"] == pytest.approx(10.0)
+    seen[1] = [0.0, seen[1][1] + 15.001, seen[1][2] + 15.001]   # now centred just inside
+    w = _band_width(qs, ("lo", "hi"), [0.0, 1050.0, 1057.0], seen)
+    assert w["models_near"] == 2 and w["widest_near"] == pytest.approx(30.0)
+    assert _band_width(qs, ("f",), [0.0, 0.0, 0.0], seen) is None
+
+
+def test_a_fit_of_some_numbers_predicts_only_them():
+    """Fitter.fit_lm(only=...): the least squares sees only those numbers (a fitter of them
+    alone), the fit's z covers every number (one prediction of all at the result), and the
+    partial predictions are counted."""
+    from hil.ident.summary_fit import Fitter, family
+    from hil.ident.summary_model import ModelPoint, summary_design
+    from codegen.config import default_config
+    qs, meta = read_summary(MEASUREMENTS_PATH)
+    design = summary_design(default_config(), meta)
+    delay = next(p for p in family(design) if p.label == "delay")
+    fitter = Fitter(ModelPoint.of(design), qs)
+    only = ("residual_env_0rpm",)
+    fit = fitter.fit_lm("delay", [delay], [(0.3,)], max_nfev=6, only=only)
+    sub = fitter._subset(only)
+    assert [q.name for q in sub.qs] == list(only) and sub.predictions > 1
+    assert fitter.predictions == sub.predictions + 1
+    assert len(fit.z) == len(qs) and all(math.isfinite(p) for p in fit.pred)
+    k = [q.name for q in qs].index(only[0])
+    assert fit.pred[k] == pytest.approx(sub.predict([delay], fit.u)[0], abs=1e-9)
+    assert abs(fit.z[k]) < abs(fitter.z([delay], [0.3])[k])    # the fit improved its number
 
 
 @pytest.mark.slow
@@ -48,12 +125,42 @@ def test_paper_summary_through_diagnose(capsys, tmp_path):
     assert js["largest_discrepancies"][0]["name"] == "stable_band_lo"
     assert js["model_errors"]["board"] == pytest.approx(js["error_nominal"])
     assert js["gain"] == pytest.approx(js["error_nominal"] / js["error_extended"])
-    # today's verdict, pinned
+    # the verdict, pinned
     assert js["cause"] == PIN["cause"]
     assert js["error_nominal"] == pytest.approx(PIN["error_nominal"], rel=1e-4)
     assert js["best_candidate"] == PIN["best_candidate"]
-    assert js["parameters"]["delay_s"] == pytest.approx(PIN["delay_s"], abs=1e-6)
     assert js["error_extended"] == pytest.approx(PIN["error_extended"], abs=0.1)
+    assert js["parameters"]["J2z_kgm2"] == pytest.approx(PIN["J2z_kgm2"], abs=0.004)
+    best = js["models"][0]
+    assert best["cause"] == js["best_candidate"] and best["error"] == js["error_extended"]
+    # the board it found sits on the edges of the plausible ranges: a narrow notch, the
+    # fastest DSP without extra latency, the slowest amplifier, the smallest force limit
+    assert {"notch_q", "sample_rate", "delay", "amplifier_bandwidth",
+            "force_limit"} <= set(best["at_bound"])
+    # the un-notched ENV: a limit cycle (design board: 1186.9 Hz, +21.5 dB of 35 um p-p)
+    lc = js["limit_cycles"]["board"]
+    assert lc["bounded"] and lc["freq_hz"] == pytest.approx(PIN["lc_board_hz"], rel=1e-4)
+    assert got["f_p1"]["predicted_board"] == lc["freq_hz"]
+    assert got["f_p1_amplitude"]["predicted_board"] == pytest.approx(PIN["lc_board_db"], abs=0.05)
+    # what cannot be reached: the optimum band, alone, and why
+    r = js["reach"]
+    assert r["group"] == ["optimum_band_lo", "optimum_band_hi"] and not r["reached"]
+    for k, v in PIN["reach_z"].items():
+        assert r["z"][k] == pytest.approx(v, abs=0.3)
+    w = r["width"]
+    assert w["measured"] == 60.0 and w["models_near"] > 0
+    assert w["widest_near"] < w["measured"] - 2 * w["sigma"] < w["widest"]
+    # identifiability at the best model: eq. 7's Q and k one parameter, fs and delay a tie
+    idf = js["identifiability"]
+    assert idf["at"] == js["best_candidate"] and idf["q_k_cosine"] > 0.9999
+    assert any({t["a"], t["b"]} == {"sample_rate", "delay"} and abs(t["cosine"]) > 0.99
+               for t in idf["ties"])
+    assert all(math.isfinite(p["sigma"]) for p in idf["parameters"] if p["determined"])
+    assert len(js["board_starts"]) == 3
+    # every key documented (docs/formats.md)
+    from hil.ident.docs import JSON_KEYS, SUMMARY_JSON_KEYS
+    assert set(js) <= set(JSON_KEYS) | set(SUMMARY_JSON_KEYS), set(js) - set(JSON_KEYS)
     md = (tmp_path / "rep" / "diagnosis.md").read_text()
-    assert "the best model found, delay" in md
+    assert "the best model found, board+disk_polar_inertia" in md
+    assert "What no model found reaches: optimum_band_lo and optimum_band_hi" in md
     assert (tmp_path / "rep" / "extended.toml").exists()
