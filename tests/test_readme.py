@@ -194,7 +194,8 @@ def _paper_identifiability(_):
     det = ", ".join(f"{q['name']} = {q['value']:.4g} +- {q['sigma']:.2g}"
                     for q in idf["parameters"] if q["determined"])
     ties = ", ".join(f"`{t['a']}` / `{t['b']}` ({t['cosine']:+.3f})" for t in idf["ties"][:3])
-    return str(idf["rank"]), det, ties, f"{idf['q_k_cosine']:.6f}"
+    return (str(idf["rank"]), str(len(idf["parameters"])), det, ties,
+            f"{idf['q_k_cosine']:.6f}")
 
 
 def _paper_reach(_):
@@ -229,10 +230,11 @@ PAPER_VERDICT = _phrase(
     "causes rotor to impact touchdown bearing\"). Every number but the Fig. 13 optimum lies "
     "within {} sigma; the optimum comes out at {}-{} Hz, its upper edge at {} sigma.")
 PAPER_IDENTIFIABILITY = _phrase(
-    "At that model the nine numbers determine {} of the 13 parameters' directions (singular "
+    "At that model the nine numbers determine {} of the {} parameters' directions (singular "
     "values of the range-scaled sensitivity above 1); one sigma where determined (of the whole "
-    "family; what the model does not fit at its design value): {}. Ties (the "
-    "numbers see them alike): {}; eq. 7's Q and k enter only as Q/(1-k) (cosine {}).")
+    "family; what the model does not fit at its design value): {}. With every parameter of the "
+    "family free") + r"[\s\S]+?" + _phrase(   # (prose between: why so few are pinned alone)
+    " Ties (the numbers see them alike): {}; eq. 7's Q and k enter only as Q/(1-k) (cosine {}).")
 PAPER_REACH = _phrase(
     "bring its edges no closer than {} and {} sigma, a band {} Hz wide for the measured {} +- {} "
     "Hz. Of the {} models the diagnosis predicted, {} have an optimum centred within {} Hz of the "
