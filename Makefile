@@ -5,9 +5,10 @@ BIN     := $(VENV)/bin
 STAMP   := $(VENV)/.installed
 CONFIG  ?=
 CFG_ARG := $(if $(CONFIG),--config $(CONFIG),)
-# pytest-xdist workers (auto: one per core)
+# pytest-xdist workers (auto: one per core); loadgroup keeps an xdist_group on one worker (the
+# paper summary's test and the README's figures of it share one `diagnose --paper` run)
 JOBS    ?= auto
-PYTEST  := $(BIN)/python -m pytest -q -n $(JOBS)
+PYTEST  := $(BIN)/python -m pytest -q -n $(JOBS) --dist loadgroup
 
 .PHONY: all venv firmware test test-fast analyze sil bench cross check docs clean
 

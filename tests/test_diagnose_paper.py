@@ -13,12 +13,11 @@ doubled (DIFF_STEP 1e-3 / 4e-3 for 2e-3) the best model's error is 3.0087 / 3.02
 its J2z 0.10095 / 0.09933 for 0.10162 kgm^2, the optimum alone +2.47 / +2.43 and -2.84 / -2.88
 sigma for +2.47 and -2.85; the same in one process as in two (AMB_JOBS). Tolerances: the error
 0.1, J2z 0.004, the optimum alone 0.3 sigma."""
-import json
 import math
 
 import pytest
 
-from codegen.cli import main
+from paper_run import paper_diagnose
 from codegen.paper import MEASURED, MEASUREMENTS_PATH
 from hil.ident.summary_model import read_summary
 
@@ -111,9 +110,9 @@ def test_a_fit_of_some_numbers_predicts_only_them():
 
 
 @pytest.mark.slow
-def test_paper_summary_through_diagnose(capsys, tmp_path):
-    assert main(["diagnose", "--paper", "--json", "--out", str(tmp_path / "rep")]) == 0
-    js = json.loads(capsys.readouterr().out)
+@pytest.mark.xdist_group("paper")
+def test_paper_summary_through_diagnose():
+    js, rep = paper_diagnose()          # `diagnose --paper --json --out DIR`, once per process
     assert js["kind"] == "summary"
     got = {q["name"]: q for q in js["quantities"]}
     assert list(got) == list(MEASURED)
@@ -160,7 +159,7 @@ def test_paper_summary_through_diagnose(capsys, tmp_path):
     # every key documented (docs/formats.md)
     from hil.ident.docs import JSON_KEYS, SUMMARY_JSON_KEYS
     assert set(js) <= set(JSON_KEYS) | set(SUMMARY_JSON_KEYS), set(js) - set(JSON_KEYS)
-    md = (tmp_path / "rep" / "diagnosis.md").read_text()
+    md = (rep / "diagnosis.md").read_text()
     assert "the best model found, board+disk_polar_inertia" in md
     assert "What no model found reaches: optimum_band_lo and optimum_band_hi" in md
-    assert (tmp_path / "rep" / "extended.toml").exists()
+    assert (rep / "extended.toml").exists()

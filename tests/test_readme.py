@@ -120,12 +120,11 @@ def _board_requirements():
     return f"{b.min_fs_hz:.0f}", f"{1e6 * b.max_extra_delay_s:.1f}"
 
 
-@functools.lru_cache(maxsize=1)
 def _paper_summary() -> dict:
-    """`diagnose --paper`'s JSON (the summary form on the built-in config), computed once."""
-    from codegen.paper import MEASUREMENTS_PATH
-    from hil.ident.summary import diagnose_summary
-    return diagnose_summary(MEASUREMENTS_PATH, default_config()).to_json()
+    """`diagnose --paper`'s JSON (the summary form on the built-in config), the run the paper
+    summary's test reads too (tests/paper_run.py: once per process)."""
+    from paper_run import paper_diagnose
+    return paper_diagnose()[0]
 
 
 # the README table of the paper's summary: label, its quantities (one, or a band's two edges),
@@ -143,7 +142,7 @@ def _paper_cell(qs: list[dict], model: str, fmt: str) -> str:
     """A model's prediction of one number or a band: ``-`` where it has none, a band both of
     whose edges are the fc1 scan's limits as wider than the scan."""
     vals = [q[f"predicted_{model}"] for q in qs]
-    if any(not math.isfinite(v) for v in vals):
+    if any(v is None or not math.isfinite(v) for v in vals):      # JSON null: none
         return "-"
     if len(qs) == 2 and all(model in q["at_scan_limit"] for q in qs):
         return f"wider than the {vals[0]:.0f}-{vals[1]:.0f} scan"
@@ -242,6 +241,10 @@ PAPER_REACH = _phrase(
     "the ENV.")
 
 
+#: the rows computing `diagnose --paper`: slow, and on the worker that runs the paper summary's
+#: test (the same run, tests/paper_run.py)
+PAPER_MARKS = (pytest.mark.slow, pytest.mark.xdist_group("paper"))
+
 # (name, README regex, computing function(tmp_path_factory) or function()); rows marked slow
 # compute `diagnose --paper` (minutes), once for all of them
 FIGURES = [
@@ -278,11 +281,11 @@ FIGURES = [
     ("quantization findings",
      r"Null shift below ([\d.e-]+) Hz on all (\d+) entries, null depth better than (-\d+) dB",
      lambda t: _quantization()),
-    pytest.param("paper summary table", PAPER_TABLE_HEAD, _paper_table, marks=pytest.mark.slow),
-    pytest.param("paper summary verdict", PAPER_VERDICT, _paper_verdict, marks=pytest.mark.slow),
+    pytest.param("paper summary table", PAPER_TABLE_HEAD, _paper_table, marks=PAPER_MARKS),
+    pytest.param("paper summary verdict", PAPER_VERDICT, _paper_verdict, marks=PAPER_MARKS),
     pytest.param("paper summary identifiability", PAPER_IDENTIFIABILITY, _paper_identifiability,
-                 marks=pytest.mark.slow),
-    pytest.param("paper summary reach", PAPER_REACH, _paper_reach, marks=pytest.mark.slow),
+                 marks=PAPER_MARKS),
+    pytest.param("paper summary reach", PAPER_REACH, _paper_reach, marks=PAPER_MARKS),
 ]
 
 
