@@ -37,7 +37,7 @@ from .discretize import discrete_channel_ss, discretize, notch_sections
 from .lti import StateSpace
 from .model import rotor_model, sampled_plant, symmetric_split
 
-__all__ = ["SplitLoops", "LoopPart", "split_plant", "bearing_map"]
+__all__ = ["SplitLoops", "FlagScan", "LoopPart", "split_plant", "bearing_map", "real_eig_modes"]
 
 _TILT_NAMES = ("beta_rad", "beta_disk_rad", "betadot_rad_per_s", "betadot_disk_rad_per_s")
 
@@ -116,6 +116,13 @@ class SplitLoops:
             self._dd = discretize(design_controller(self.cfg))
         return self._dd
 
+    def with_gain(self, gain: float) -> "SplitLoops":
+        """The same loops with another output gain, sharing this one's plants (built once)."""
+        new = object.__new__(SplitLoops)
+        new.__dict__.update(self.__dict__)
+        new.gain = float(gain)
+        return new
+
     def variant(self, plant_fn: Callable | None = None, gain: float = 1.0) -> "SplitLoops":
         """The same controller on another plant and with another output gain (see the class
         doc)."""
@@ -185,16 +192,18 @@ class SplitLoops:
         return M
 
     def part_modes(self, which: str, speed_rpm: float, fc1_hz: float | None = None,
-                   right: bool = False):
+                   right: bool = False, real: bool = False):
         """``(s, share, vr)`` of one part's loop (``which``: ``"tilt"`` or ``"translation"``):
-        as :func:`codegen.analysis.eig_modes`, the state ``[plant part; channel]``."""
+        as :func:`codegen.analysis.eig_modes`, the state ``[plant part; channel]``. ``real``:
+        a loop matrix without imaginary part (the tilt at standstill) is decomposed as a real
+        matrix (:func:`real_eig_modes`: the same modes to rounding, faster)."""
         trans, tilt = self.plant(speed_rpm)
         part = tilt if which == "tilt" else trans
         ch = self.channel(fc1_hz, speed_rpm)
         r = self.cfg.rotor
-        return analysis.eig_modes(self._matrix(part, ch), np.concatenate([part.groups,
-                                                                           ch.groups]),
-                                  part.tilt, self.dt_s, r.J1e_kgm2, r.J2e_kgm2, True, right)
+        modes = real_eig_modes if real else analysis.eig_modes
+        return modes(self._matrix(part, ch), np.concatenate([part.groups, ch.groups]),
+                     part.tilt, self.dt_s, r.J1e_kgm2, r.J2e_kgm2, True, right)
 
     def modes(self, speed_rpm: float, fc1_hz: float | None = None) -> LoopModes:
         """Every whirl mode of the loop (both parts), as :func:`codegen.analysis.loop_modes`."""
@@ -207,6 +216,215 @@ class SplitLoops:
         """The flag branch's damping ratio (the least damped mode of the ENV family)."""
         lm = self.modes(speed_rpm, fc1_hz)
         return lm.mode(lm.flag_index()).damping_ratio
+
+    def flag_scan(self, speed_rpm: float) -> "FlagScan":
+        """:meth:`flag_damping` at ``speed_rpm`` as a function of the notch centre alone, for
+        fc1 scans (:class:`FlagScan`)."""
+        return FlagScan(self, speed_rpm)
+
+
+class FlagScan:
+    """The flag branch's damping ratio at one speed over notch centres: ``scan(fc1_hz)`` is
+    ``loops.flag_damping(speed_rpm, fc1_hz)``, computed for a scan.
+
+    What does not depend on the notch is built once: the plant's parts, the PID's state space,
+    the loop matrix's plant block products, the modal transform. Per centre only the notch is:
+    its sections (:func:`codegen.discretize.notch_sections`), their state space (the
+    controllable canonical form ``scipy.signal.tf2ss`` gives a biquad) and the loop matrix's
+    controller rows and columns, each element the same product as in
+    :meth:`SplitLoops.channel` and :meth:`SplitLoops.part_modes`; the eigenvalues and the
+    participations (only the ENV's and the notch's, which choose the family) by LAPACK's
+    ``geev`` as ``scipy.linalg.eig`` calls it. A part's loop matrix that is real (the tilt at
+    standstill: no gyroscopic coupling) is decomposed as a real matrix, which gives the same
+    modes to rounding in a third of the time. tests/test_envloop.py compares the scan with
+    :meth:`SplitLoops.flag_damping`."""
+
+    def __init__(self, loops: SplitLoops, speed_rpm: float, real: bool = True):
+        cfg = loops.cfg
+        self.speed = float(speed_rpm)
+        self.cfg = cfg
+        loops.channel(None, self.speed)            # refuses a band with cross feedback
+        dd = loops.dd
+        self.fs_hz = dd.fs_hz
+        self.dt_s = loops.dt_s
+        self.notch = dd.design.channels[0].notch
+        self.grades = cfg.notch.grades
+        pid = discrete_channel_ss(dd.channels[0], loops.dt_s, ())
+        self.pid = (pid.A, pid.B, pid.C, pid.D)
+        probe = loops._build_channel(None if self.grades == 0 else
+                                     float(cfg.notch.fc1_hz))
+        self.ch_groups = probe.groups
+        self.g = loops.gain
+        r = cfg.rotor
+        self.parts = []
+        for part in loops.plant(self.speed)[::-1]:          # tilt first, as modes() does
+            A, B, C = part.A, part.B, part.C
+            if not np.iscomplexobj(A) or (real and not (A.imag.any() or B.imag.any()
+                                                         or C.imag.any())):
+                A, B, C = (np.ascontiguousarray(x.real) for x in (A, B, C))
+            n = A.shape[0]
+            groups = np.concatenate([part.groups, self.ch_groups])
+            T, Ti = analysis._tilt_transform(n + len(self.ch_groups), part.tilt, r.J1e_kgm2,
+                                             r.J2e_kgm2)
+            self.parts.append(dict(A=A, B=B, C=C, BC=B @ C, gB=-self.g * B, n=n, T=T, Ti=Ti,
+                                   env=groups == GROUPS.index("env"),
+                                   notch=groups == GROUPS.index("notch"),
+                                   dtype=A.dtype))
+        self._fixed = None if self.grades else self._damping(None)
+
+    def channel(self, fc1_hz: float | None) -> tuple[np.ndarray, ...]:
+        """``(A, B, C, D)`` of one channel's controller with the notch at ``fc1_hz`` (the
+        matrices of :meth:`SplitLoops.channel`; ``fc1_hz`` ignored without notch)."""
+        Ap, Bp, Cp, Dp = self.pid
+        if self.grades == 0:
+            return Ap, Bp, Cp, Dp
+        secs = notch_sections(self.notch.with_fc1(fc1_hz), self.fs_hz)
+        An, Bn, Cn, Dn = _biquad_ss(secs[0].b, secs[0].a)
+        for bq in secs[1:]:                                  # lti.series(casc, section)
+            A2, B2, C2, D2 = _biquad_ss(bq.b, bq.a)
+            An, Bn, Cn, Dn = _series(An, Bn, Cn, Dn, A2, B2, C2, D2)
+        return _series(An, Bn, Cn, Dn, Ap, Bp, Cp, Dp)
+
+    def __call__(self, fc1_hz: float) -> float:
+        if self._fixed is not None:
+            return self._fixed
+        analysis._check_fc1(self.cfg, float(fc1_hz))
+        return self._damping(float(fc1_hz))
+
+    def _damping(self, fc1_hz: float | None) -> float:
+        Ac, Bc, Cc, Dc = self.channel(fc1_hz)
+        d = Dc[0, 0]
+        best = None
+        for p in self.parts:
+            n = p["n"]
+            M = np.empty((n + Ac.shape[0],) * 2, p["dtype"])
+            M[:n, :n] = p["A"] - self.g * d * p["BC"]
+            M[:n, n:] = p["gB"] @ Cc
+            M[n:, :n] = Bc @ p["C"]
+            M[n:, n:] = Ac
+            ev, q = _eig_participation(p["T"] @ M @ p["Ti"])
+            q /= np.maximum(q.sum(axis=0, keepdims=True), 1e-300)
+            sh = q[p["env"]].sum(axis=0) + q[p["notch"]].sum(axis=0)
+            s = analysis._to_s(ev, self.dt_s)
+            fam = (sh >= analysis._ENV_FAMILY_SHARE) & (np.abs(s.imag) > 1.0)
+            if fam.any():
+                z = float(np.min(analysis._zeta(s[fam])))
+                best = z if best is None else min(best, z)
+        if best is None:
+            raise RuntimeError("no ENV-dominated mode found in the closed loop")
+        return best
+
+
+def real_eig_modes(M: np.ndarray, groups: np.ndarray, tilt, dt_s: float | None, J1: float,
+                   J2: float, vectors: bool = True, right: bool = False):
+    """:func:`codegen.analysis.eig_modes`, with a loop matrix whose imaginary part is zero
+    (a complex whirl matrix without gyroscopic coupling) decomposed as the real matrix it is:
+    the same eigenvalues, participations and eigenvectors to rounding (the real ``geev`` pairs
+    its eigenvalues exactly; tests/test_envloop.py)."""
+    if not vectors:
+        return analysis.eig_modes(M, groups, tilt, dt_s, J1, J2, False, right)
+    if np.iscomplexobj(M) and not M.imag.any():
+        M = np.ascontiguousarray(M.real)
+    n = M.shape[0]
+    T, Ti = analysis._tilt_transform(n, tilt, J1, J2)
+    ev, vl, vr = _eig_lr(T @ M @ Ti)
+    p = np.abs(np.conj(vl) * vr)                        # (state, mode)
+    p /= np.maximum(p.sum(axis=0, keepdims=True), 1e-300)
+    share = np.zeros((n, len(GROUPS)))
+    for g in range(len(GROUPS)):
+        mask = groups == g
+        if mask.any():
+            share[:, g] = p[mask].sum(axis=0)
+    return analysis._to_s(ev, dt_s), share, (Ti @ vr if right else None)
+
+
+def _biquad_ss(b, a) -> tuple[np.ndarray, ...]:
+    """``scipy.signal.tf2ss(b, a)`` of a biquad with ``a[0] = 1`` (the controllable canonical
+    form), element for element; anything else through ``tf2ss`` itself."""
+    b0, b1, b2 = (float(v) for v in b)
+    a0, a1, a2 = (float(v) for v in a)
+    if a0 != 1.0 or abs(b0) <= 1e-14:
+        from scipy import signal
+        return signal.tf2ss(np.asarray(b, float), np.asarray(a, float))
+    return (np.array([[-a1, -a2], [1.0, 0.0]]), np.array([[1.0], [0.0]]),
+            np.array([[b1 - b0 * a1, b2 - b0 * a2]]), np.array([[b0]]))
+
+
+def _series(A1, B1, C1, D1, A2, B2, C2, D2) -> tuple[np.ndarray, ...]:
+    """:func:`codegen.lti.series` on bare matrices: the second after the first."""
+    n1, n2 = A1.shape[0], A2.shape[0]
+    A = np.zeros((n1 + n2, n1 + n2))
+    A[:n1, :n1] = A1
+    A[n1:, :n1] = B2 @ C1
+    A[n1:, n1:] = A2
+    return A, np.vstack([B1, B2 @ D1]), np.hstack([D2 @ C1, C2]), D2 @ D1
+
+
+_GEEV: dict = {}
+
+
+def _eig_lr(M: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``scipy.linalg.eig(M, left=True, right=True)`` (eigenvalues, left and right eigenvectors
+    as columns) by the same LAPACK call, without the wrapper's checks: ``M`` finite and square,
+    overwritten."""
+    n = M.shape[0]
+    key = (M.dtype.char, n)
+    if key not in _GEEV:
+        from scipy.linalg import get_lapack_funcs
+        geev, geev_lwork = get_lapack_funcs(("geev", "geev_lwork"), (M,))
+        work, info = geev_lwork(n, compute_vl=1, compute_vr=1)[-2:]
+        if info != 0:
+            raise RuntimeError(f"geev workspace query failed (info {info})")
+        _GEEV[key] = (geev, int(work.real))
+    geev, lwork = _GEEV[key]
+    if geev.typecode in "cz":
+        w, vl, vr, info = geev(M, lwork=lwork, compute_vl=1, compute_vr=1, overwrite_a=1)
+    else:
+        wr, wi, vl, vr, info = geev(M, lwork=lwork, compute_vl=1, compute_vr=1,
+                                    overwrite_a=1)
+        w = wr + 1j * wi
+        if not np.all(w.imag == 0.0):
+            vl, vr = _complex_vectors(w, vl), _complex_vectors(w, vr)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"eig algorithm (geev) did not converge (info {info})")
+    return w, vl, vr
+
+
+def _eig_participation(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The eigenvalues of ``M`` and ``|conj(vl) * vr|`` (state, mode): the participations of
+    :func:`codegen.analysis.eig_modes` before their normalization. For a real ``M`` from the
+    real ``geev``'s packed pairs directly: ``|conj(a) b| = |a| |b|``."""
+    if np.iscomplexobj(M):
+        w, vl, vr = _eig_lr(M)
+        return w, np.abs(np.conj(vl) * vr)
+    n = M.shape[0]
+    key = (M.dtype.char, n)
+    if key not in _GEEV:
+        _eig_lr(M.copy())
+    geev, lwork = _GEEV[key]
+    wr, wi, vl, vr, info = geev(M, lwork=lwork, compute_vl=1, compute_vr=1, overwrite_a=1)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"eig algorithm (geev) did not converge (info {info})")
+    w = wr + 1j * wi
+    al, ar = np.abs(vl), np.abs(vr)
+    m = wi > 0
+    m[:-1] |= wi[1:] < 0
+    i = np.flatnonzero(m)
+    if i.size:
+        al[:, i] = al[:, i + 1] = np.hypot(vl[:, i], vl[:, i + 1])
+        ar[:, i] = ar[:, i + 1] = np.hypot(vr[:, i], vr[:, i + 1])
+    return w, al * ar
+
+
+def _complex_vectors(w: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Complex eigenvectors from the real ``geev``'s packed pairs (as ``scipy.linalg.eig``)."""
+    out = np.array(v, dtype=complex)
+    m = w.imag > 0
+    m[:-1] |= w.imag[1:] < 0
+    for i in np.flatnonzero(m):
+        out.imag[:, i] = v[:, i + 1]
+        np.conj(out[:, i], out[:, i + 1])
+    return out
 
 
 def bearing_map(cfg: Config, speed_rpm: float, n_states: int) -> np.ndarray:

@@ -402,15 +402,12 @@ def symmetric_split(ss: StateSpace, cfg: Config, speed_rpm: float,
     ``outputs`` (4 x n_states, channel order, e.g. the displacement at the bearings) are split
     as ``C`` is, into ``ModalPlant.trans_outputs`` and ``tilt_outputs``."""
     n_rotor = 16 if cfg.effects.second_mode_hz > 0.0 else 12
-    T, (tx, ty, rx, ry), _, sources = _split_transform(ss.states, n_rotor)
-    Ti = np.linalg.inv(T)
-    Mu = np.array([[0.5, 0.5, 0, 0], [0, 0, 0.5, 0.5], [0.5, -0.5, 0, 0], [0, 0, 0.5, -0.5]])
-    Mu_inv = np.linalg.inv(Mu)
+    T, Ti, (tx, ty, rx, ry), sources = _split_layout(tuple(ss.states), n_rotor)
     A = T @ ss.A @ Ti
-    B = T @ ss.B @ Mu_inv
-    C = Mu @ ss.C @ Ti
-    D = Mu @ ss.D @ Mu_inv
-    blocks = [tx, ty, rx, ry]
+    B = T @ ss.B @ _MU_INV
+    C = _MU @ ss.C @ Ti
+    D = _MU @ ss.D @ _MU_INV
+    blocks = [tx, ty, rx, ry]          # contiguous: slices
     scale = max(np.abs(A).max(), 1e-300)
     # block structure: translation x/y equal and uncoupled, tilt [[P, -G], [G, P]], no t-r coupling
     off = 0.0
@@ -418,27 +415,55 @@ def symmetric_split(ss: StateSpace, cfg: Config, speed_rpm: float,
         for j, bj in enumerate(blocks):
             if {i, j} in ({0, 1}, {2, 3}) or i == j:
                 continue
-            off = max(off, np.abs(A[np.ix_(bi, bj)]).max(initial=0.0))
-    off = max(off, np.abs(A[np.ix_(tx, ty)]).max(initial=0.0),
-              np.abs(A[np.ix_(ty, tx)]).max(initial=0.0),
-              np.abs(A[np.ix_(tx, tx)] - A[np.ix_(ty, ty)]).max(initial=0.0),
-              np.abs(A[np.ix_(rx, rx)] - A[np.ix_(ry, ry)]).max(initial=0.0),
-              np.abs(A[np.ix_(rx, ry)] + A[np.ix_(ry, rx)]).max(initial=0.0))
+            off = max(off, np.abs(A[bi, bj]).max(initial=0.0))
+    off = max(off, np.abs(A[tx, ty]).max(initial=0.0),
+              np.abs(A[ty, tx]).max(initial=0.0),
+              np.abs(A[tx, tx] - A[ty, ty]).max(initial=0.0),
+              np.abs(A[rx, rx] - A[ry, ry]).max(initial=0.0),
+              np.abs(A[rx, ry] + A[ry, rx]).max(initial=0.0))
     if off > 1e-9 * scale:
         raise RuntimeError(f"plant at {speed_rpm:g} rpm is not symmetric (off-block {off:.3g} of "
                            f"{scale:.3g}): the modal split needs alike channels")
     bscale = max(np.abs(B).max(), 1e-300)
-    if max(np.abs(B[np.ix_(tx, [2])]).max(), np.abs(B[np.ix_(tx, [1, 3])]).max(),
-           np.abs(B[np.ix_(rx, [0, 1])]).max()) > 1e-9 * bscale:
+    if max(np.abs(B[tx, 2:3]).max(initial=0.0), np.abs(B[tx, 1:4:2]).max(initial=0.0),
+           np.abs(B[rx, 0:2]).max(initial=0.0)) > 1e-9 * bscale:
         raise RuntimeError(f"plant at {speed_rpm:g} rpm: inputs do not split into translation "
                            f"and tilt")
-    trans = (A[np.ix_(tx, tx)], B[np.ix_(tx, [0])], C[np.ix_([0], tx)], D[np.ix_([0], [0])])
-    P, G = A[np.ix_(rx, rx)], A[np.ix_(ry, rx)]
-    tilt = (P + 1j * G, (B[np.ix_(rx, [2])] + 1j * B[np.ix_(ry, [2])]).astype(complex),
-            C[np.ix_([2], rx)] + 1j * C[np.ix_([3], rx)], D[np.ix_([2], [2])] + 0j)
+    trans = (A[tx, tx].copy(), B[tx, 0:1].copy(), C[0:1, tx].copy(), D[0:1, 0:1].copy())
+    P, G = A[rx, rx], A[ry, rx]
+    tilt = (P + 1j * G, (B[rx, 2:3] + 1j * B[ry, 2:3]).astype(complex),
+            C[2:3, rx] + 1j * C[3:4, rx], D[2:3, 2:3] + 0j)
     extra_t = extra_r = None
     if outputs is not None:
-        Co = Mu @ np.asarray(outputs, float) @ Ti
-        extra_t, extra_r = Co[np.ix_([0], tx)], Co[np.ix_([2], rx)] + 1j * Co[np.ix_([3], rx)]
+        Co = _MU @ np.asarray(outputs, float) @ Ti
+        extra_t, extra_r = Co[0:1, tx].copy(), Co[2:3, rx] + 1j * Co[3:4, rx]
     return ModalPlant(trans, tilt, ss.dt_s, float(speed_rpm), tuple(sources[0]),
                       tuple(sources[2]), extra_t, extra_r)
+
+
+_MU = np.array([[0.5, 0.5, 0, 0], [0, 0, 0.5, 0.5], [0.5, -0.5, 0, 0], [0, 0, 0.5, -0.5]])
+_MU_INV = np.linalg.inv(_MU)
+_MU.setflags(write=False)
+_MU_INV.setflags(write=False)
+_LAYOUTS: dict = {}
+
+
+def _split_layout(states: tuple[str, ...], n_rotor: int):
+    """``(T, T^-1, the four blocks as slices, sources)`` of :func:`_split_transform`, kept per
+    state layout (read-only)."""
+    key = (states, n_rotor)
+    if key not in _LAYOUTS:
+        T, blocks, _, sources = _split_transform(states, n_rotor)
+        Ti = np.linalg.inv(T)
+        sl = []
+        for b in blocks:
+            lo = int(b[0]) if len(b) else 0
+            if len(b) and not np.array_equal(b, np.arange(lo, lo + len(b))):
+                raise RuntimeError("split blocks must be contiguous")
+            sl.append(slice(lo, lo + len(b)))
+        for a in (T, Ti):
+            a.setflags(write=False)
+        if len(_LAYOUTS) > 64:
+            _LAYOUTS.clear()
+        _LAYOUTS[key] = (T, Ti, tuple(sl), tuple(tuple(x) for x in sources))
+    return _LAYOUTS[key]

@@ -329,18 +329,19 @@ class _Balance:
         self._rot = rotor_model(self.cfg, self.speed)
         self._coils = [k for k, n in enumerate(self._cont.states) if n.startswith("i_coil_")]
         self._cb = bearing_map(self.cfg, self.speed, self._cont.n_states)
-        self._split: dict[tuple, tuple] = {}
+        self._split: dict[tuple, SplitLoops] = {}
+        self._cbd = None                                # the sampled plant's bearing map
 
     def _loops(self, g: _Gains) -> SplitLoops:
         """The split loops with the gains ``g`` (plants cached per amplifier and contact gain:
         the current limit's gain is the controller's)."""
         key = (g.amp_gain, g.amp_corner, g.contact)
         if key not in self._split:
-            self._split[key] = self._plant(g)
+            P = self._plant(g)
+            self._split[key] = self.loops.variant(lambda v: P)    # split once, on first use
             if len(self._split) > 64:
                 self._split.pop(next(iter(self._split)))
-        P = self._split[key]
-        return self.loops.variant(lambda v: P, g.current)
+        return self._split[key].with_gain(g.current)
 
     def _plant(self, g: _Gains):
         sat, cont = self.sat, self._cont
@@ -358,7 +359,9 @@ class _Balance:
             A[:nr] -= rot.B @ (k * self._cb + d * (self._cb @ cont.A))
         c = StateSpace(A, B, cont.C, cont.D, cont.states, cont.inputs, cont.outputs)
         P = sampled_plant(self.cfg, self.speed, cont=c)
-        return P, bearing_map(self.cfg, self.speed, P.n_states)
+        if self._cbd is None or self._cbd.shape[1] != P.n_states:
+            self._cbd = bearing_map(self.cfg, self.speed, P.n_states)
+        return P, self._cbd
 
     def env_mode(self, g: _Gains):
         """``(s, |command| and |bearing displacement| per m at the sensor)`` of the ENV mode of

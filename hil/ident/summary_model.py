@@ -246,11 +246,11 @@ def fc1_scan(cfg: Config, speed_rpm: float, sampled: bool, optimum: bool = True,
     of the table is stable the whole window is computed; ``stride`` > 1 scans every
     ``stride``-th entry of the table instead (its grid, coarser). The edges are bisected between
     the scan's points. The band is so found at the cost of its own width, for any rotor and table,
-    on the centres the board can realize. Sampled loops use :class:`codegen.envloop.SplitLoops`,
-    the continuous one :func:`codegen.analysis.flag_branch`."""
+    on the centres the board can realize. Sampled loops use the split loops' fc1 scan
+    (:meth:`codegen.envloop.SplitLoops.flag_scan`), the continuous one
+    :func:`codegen.analysis.flag_branch`."""
     if sampled:
-        sl = SplitLoops(cfg)
-        g = lambda f: sl.flag_damping(speed_rpm, f)  # noqa: E731
+        g = SplitLoops(cfg).flag_scan(speed_rpm)
     else:
         eng = analysis._SweepEngine(cfg, False)
         g = lambda f: analysis.flag_branch(cfg, speed_rpm, f, False, eng).damping_ratio  # noqa
@@ -303,8 +303,7 @@ class SummaryModel:
                                     and not math.isnan(bands[key].edges[0])):
                 c = cfg.replace(notch={"grades": grades})
                 if self.sampled:
-                    sl = split(grades)
-                    g = lambda f: sl.flag_damping(speed, f)  # noqa: E731
+                    g = split(grades).flag_scan(speed)
                 else:
                     eng = analysis._SweepEngine(c, False)
                     g = lambda f: analysis.flag_branch(c, speed, f, False,  # noqa: E731
