@@ -37,7 +37,7 @@ from .discretize import discrete_channel_ss, discretize, notch_sections
 from .lti import StateSpace
 from .model import rotor_model, sampled_plant, symmetric_split
 
-__all__ = ["SplitLoops", "FlagScan", "LoopPart", "split_plant", "bearing_map", "real_eig_modes"]
+__all__ = ["SplitLoops", "FlagScan", "LoopPart", "split_plant", "bearing_map"]
 
 _TILT_NAMES = ("beta_rad", "beta_disk_rad", "betadot_rad_per_s", "betadot_disk_rad_per_s")
 
@@ -192,18 +192,16 @@ class SplitLoops:
         return M
 
     def part_modes(self, which: str, speed_rpm: float, fc1_hz: float | None = None,
-                   right: bool = False, real: bool = False):
+                   right: bool = False):
         """``(s, share, vr)`` of one part's loop (``which``: ``"tilt"`` or ``"translation"``):
-        as :func:`codegen.analysis.eig_modes`, the state ``[plant part; channel]``. ``real``:
-        a loop matrix without imaginary part (the tilt at standstill) is decomposed as a real
-        matrix (:func:`real_eig_modes`: the same modes to rounding, faster)."""
+        as :func:`codegen.analysis.eig_modes`, the state ``[plant part; channel]``."""
         trans, tilt = self.plant(speed_rpm)
         part = tilt if which == "tilt" else trans
         ch = self.channel(fc1_hz, speed_rpm)
         r = self.cfg.rotor
-        modes = real_eig_modes if real else analysis.eig_modes
-        return modes(self._matrix(part, ch), np.concatenate([part.groups, ch.groups]),
-                     part.tilt, self.dt_s, r.J1e_kgm2, r.J2e_kgm2, True, right)
+        return analysis.eig_modes(self._matrix(part, ch), np.concatenate([part.groups,
+                                                                           ch.groups]),
+                                  part.tilt, self.dt_s, r.J1e_kgm2, r.J2e_kgm2, True, right)
 
     def modes(self, speed_rpm: float, fc1_hz: float | None = None) -> LoopModes:
         """Every whirl mode of the loop (both parts), as :func:`codegen.analysis.loop_modes`."""
@@ -234,12 +232,13 @@ class FlagScan:
     controller rows and columns, each element the same product as in
     :meth:`SplitLoops.channel` and :meth:`SplitLoops.part_modes`; the eigenvalues and the
     participations (only the ENV's and the notch's, which choose the family) by LAPACK's
-    ``geev`` as ``scipy.linalg.eig`` calls it. A part's loop matrix that is real (the tilt at
-    standstill: no gyroscopic coupling) is decomposed as a real matrix, which gives the same
-    modes to rounding in a third of the time. tests/test_envloop.py compares the scan with
-    :meth:`SplitLoops.flag_damping`."""
+    ``geev`` as ``scipy.linalg.eig`` calls it. The damping is bit for bit the one of
+    :meth:`SplitLoops.flag_damping` (tests/test_envloop.py): the fits that use it follow the
+    same path. (A real loop matrix, the tilt at standstill, stays complex as there: decomposed
+    as real its modes move by rounding, 5e-15, and the summary's fits, which are sensitive to
+    that, end elsewhere within their reproducibility.)"""
 
-    def __init__(self, loops: SplitLoops, speed_rpm: float, real: bool = True):
+    def __init__(self, loops: SplitLoops, speed_rpm: float):
         cfg = loops.cfg
         self.speed = float(speed_rpm)
         self.cfg = cfg
@@ -259,9 +258,6 @@ class FlagScan:
         self.parts = []
         for part in loops.plant(self.speed)[::-1]:          # tilt first, as modes() does
             A, B, C = part.A, part.B, part.C
-            if not np.iscomplexobj(A) or (real and not (A.imag.any() or B.imag.any()
-                                                         or C.imag.any())):
-                A, B, C = (np.ascontiguousarray(x.real) for x in (A, B, C))
             n = A.shape[0]
             groups = np.concatenate([part.groups, self.ch_groups])
             T, Ti = analysis._tilt_transform(n + len(self.ch_groups), part.tilt, r.J1e_kgm2,
@@ -286,10 +282,8 @@ class FlagScan:
         return _series(An, Bn, Cn, Dn, Ap, Bp, Cp, Dp)
 
     def __call__(self, fc1_hz: float) -> float:
-        if self._fixed is not None:
-            return self._fixed
         analysis._check_fc1(self.cfg, float(fc1_hz))
-        return self._damping(float(fc1_hz))
+        return self._fixed if self._fixed is not None else self._damping(float(fc1_hz))
 
     def _damping(self, fc1_hz: float | None) -> float:
         Ac, Bc, Cc, Dc = self.channel(fc1_hz)
@@ -313,29 +307,6 @@ class FlagScan:
         if best is None:
             raise RuntimeError("no ENV-dominated mode found in the closed loop")
         return best
-
-
-def real_eig_modes(M: np.ndarray, groups: np.ndarray, tilt, dt_s: float | None, J1: float,
-                   J2: float, vectors: bool = True, right: bool = False):
-    """:func:`codegen.analysis.eig_modes`, with a loop matrix whose imaginary part is zero
-    (a complex whirl matrix without gyroscopic coupling) decomposed as the real matrix it is:
-    the same eigenvalues, participations and eigenvectors to rounding (the real ``geev`` pairs
-    its eigenvalues exactly; tests/test_envloop.py)."""
-    if not vectors:
-        return analysis.eig_modes(M, groups, tilt, dt_s, J1, J2, False, right)
-    if np.iscomplexobj(M) and not M.imag.any():
-        M = np.ascontiguousarray(M.real)
-    n = M.shape[0]
-    T, Ti = analysis._tilt_transform(n, tilt, J1, J2)
-    ev, vl, vr = _eig_lr(T @ M @ Ti)
-    p = np.abs(np.conj(vl) * vr)                        # (state, mode)
-    p /= np.maximum(p.sum(axis=0, keepdims=True), 1e-300)
-    share = np.zeros((n, len(GROUPS)))
-    for g in range(len(GROUPS)):
-        mask = groups == g
-        if mask.any():
-            share[:, g] = p[mask].sum(axis=0)
-    return analysis._to_s(ev, dt_s), share, (Ti @ vr if right else None)
 
 
 def _biquad_ss(b, a) -> tuple[np.ndarray, ...]:

@@ -7,10 +7,11 @@ the negative real axis, where the derivative filter's poles sit); the tolerances
 that."""
 import numpy as np
 import pytest
+import scipy.linalg
 
 from codegen import analysis as an
 from codegen.config import default_config, paper_design
-from codegen.envloop import SplitLoops
+from codegen.envloop import FlagScan, SplitLoops
 
 PAPER = paper_design(default_config())
 CASES = [
@@ -53,3 +54,98 @@ def test_split_loops_refuse_cross_feedback():
     with pytest.raises(ValueError, match="cross feedback"):
         SplitLoops(cfg).modes(10000.0)
     assert SplitLoops(cfg).modes(0.0).s.size          # no cross feedback at standstill
+
+
+# --------------------------------------------------------------------------- the fc1 scan's path
+# FlagScan (the PID, the plant's blocks and the modal transform once per scan, the notch per
+# centre, LAPACK's geev called directly) against SplitLoops.flag_damping (the channel built by
+# discretize.discrete_channel_ss, scipy.linalg.eig through analysis.eig_modes): measured, the
+# same damping bit for bit, and so asserted (the summary's fits are sensitive to rounding).
+SCAN_CASES = CASES + [("high Q, 8 kHz", PAPER.replace(
+    notch={"q_factor": 0.5, "feedback_k": 0.9},
+    controller={"fs_hz": 8000.0, "derivative_filter_hz": 3000.0}))]
+FC1 = np.linspace(900.0, 1400.0, 41)
+
+
+@pytest.mark.parametrize("name,cfg", SCAN_CASES, ids=[c[0] for c in SCAN_CASES])
+def test_the_fc1_scan_gives_the_split_loops_flag_damping(name, cfg):
+    sl = SplitLoops(cfg)
+    for v in (0.0, 10000.0, 20000.0):
+        scan = sl.flag_scan(v)
+        assert [scan(f) for f in FC1] == [sl.flag_damping(v, f) for f in FC1], v
+        for f in (FC1[0], 1095.0):                   # its channel is SplitLoops.channel's
+            ch = sl.channel(f, v)
+            for a, b in zip((ch.A, ch.B, ch.C, ch.D), scan.channel(f)):
+                assert np.array_equal(a, b)
+
+
+def test_the_fc1_scan_refuses_what_the_split_loops_refuse():
+    for cfg in (PAPER, PAPER.replace(notch={"grades": 0})):
+        with pytest.raises(an.InputError, match="fc1_hz"):
+            SplitLoops(cfg).flag_scan(0.0)(0.5 * cfg.controller.fs_hz)
+    cfg = PAPER.replace(schedule={"cross_fraction": [0.2]})
+    with pytest.raises(ValueError, match="cross feedback"):
+        SplitLoops(cfg).flag_scan(10000.0)
+
+
+def test_geev_called_directly_is_scipy_eig():
+    """_eig_lr is scipy.linalg.eig's call bit for bit; _eig_participation's |conj(vl) vr| from
+    the real geev's packed pairs (|a| |b|, by hypot) agrees with the complex product to 4.4e-16
+    relative (measured over 200 loop and random matrices; asserted 5e-16)."""
+    from codegen.envloop import _eig_lr, _eig_participation
+    rng = np.random.default_rng(3)
+    sl = SplitLoops(PAPER)
+    mats = [rng.normal(size=(13, 13)), rng.normal(size=(9, 9)) + 1j * rng.normal(size=(9, 9)),
+            sl._matrix(sl.plant(0.0)[0], sl.channel(1095.0)),
+            sl._matrix(sl.plant(10000.0)[1], sl.channel(1095.0))]
+    for M in mats:
+        w, vl, vr = scipy.linalg.eig(M, left=True, right=True)
+        w2, vl2, vr2 = _eig_lr(M.copy())
+        assert np.array_equal(w, w2) and np.array_equal(vl, vl2) and np.array_equal(vr, vr2)
+        w3, p = _eig_participation(M.copy())
+        assert np.array_equal(w, w3)
+        ref = np.abs(np.conj(vl) * vr)
+        assert np.max(np.abs(p - ref) / np.maximum(ref, 1e-300)) <= 5e-16
+
+
+def test_biquad_state_space_is_tf2ss():
+    from scipy import signal
+
+    from codegen.discretize import notch_sections
+    from codegen.envloop import _biquad_ss
+    notch = SplitLoops(PAPER).dd.design.channels[0].notch
+    for f in (700.0, 1095.0, 1500.0):
+        bq = notch_sections(notch.with_fc1(f), PAPER.controller.fs_hz)[0]
+        for a, b in zip(signal.tf2ss(np.asarray(bq.b), np.asarray(bq.a)),
+                        _biquad_ss(bq.b, bq.a)):
+            assert np.array_equal(a, b)
+
+
+@pytest.mark.parametrize("name,cfg", CASES, ids=[c[0] for c in CASES])
+def test_the_symmetric_split_is_the_transform_it_states(name, cfg):
+    """model.symmetric_split (its layout cached, blocks sliced) against the transform written
+    out here: T from _split_transform, its inverse, each block picked by index lists; bit for
+    bit."""
+    from codegen.envloop import bearing_map
+    from codegen.model import _split_transform, sampled_plant, symmetric_split
+    n_rotor = 16 if cfg.effects.second_mode_hz > 0.0 else 12
+    Mu = np.array([[0.5, 0.5, 0, 0], [0, 0, 0.5, 0.5], [0.5, -0.5, 0, 0], [0, 0, 0.5, -0.5]])
+    for v in (0.0, 12000.0):
+        for _ in range(2):                                      # the layout cached
+            P = sampled_plant(cfg, v)
+            Cb = bearing_map(cfg, v, P.n_states)
+            m = symmetric_split(P, cfg, v, Cb)
+            T, (tx, ty, rx, ry), _, src = _split_transform(P.states, n_rotor)
+            Ti = np.linalg.inv(T)
+            A, B = T @ P.A @ Ti, T @ P.B @ np.linalg.inv(Mu)
+            C, Co = Mu @ P.C @ Ti, Mu @ Cb @ Ti
+            ix = np.ix_
+            assert np.array_equal(m.trans[0], A[ix(tx, tx)])
+            assert np.array_equal(m.trans[1], B[ix(tx, [0])])
+            assert np.array_equal(m.trans[2], C[ix([0], tx)])
+            assert np.array_equal(m.tilt[0], A[ix(rx, rx)] + 1j * A[ix(ry, rx)])
+            assert np.array_equal(m.tilt[1], B[ix(rx, [2])] + 1j * B[ix(ry, [2])])
+            assert np.array_equal(m.tilt[2], C[ix([2], rx)] + 1j * C[ix([3], rx)])
+            assert np.array_equal(m.trans_outputs, Co[ix([0], tx)])
+            assert np.array_equal(m.tilt_outputs, Co[ix([2], rx)] + 1j * Co[ix([3], rx)])
+            assert m.trans_sources == tuple(src[0]) and m.tilt_sources == tuple(src[2])
