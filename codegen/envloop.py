@@ -236,7 +236,8 @@ class FlagScan:
     :meth:`SplitLoops.flag_damping` (tests/test_envloop.py): the fits that use it follow the
     same path. (A real loop matrix, the tilt at standstill, stays complex as there: decomposed
     as real its modes move by rounding, 5e-15, and the summary's fits, which are sensitive to
-    that, end elsewhere within their reproducibility.)"""
+    that, end elsewhere within their reproducibility.) Each centre's damping is kept: a
+    bisection between two points of the scan's grid starts on their values."""
 
     def __init__(self, loops: SplitLoops, speed_rpm: float):
         cfg = loops.cfg
@@ -267,6 +268,7 @@ class FlagScan:
                                    notch=groups == GROUPS.index("notch"),
                                    dtype=A.dtype))
         self._fixed = None if self.grades else self._damping(None)
+        self._seen: dict[float, float] = {}
 
     def channel(self, fc1_hz: float | None) -> tuple[np.ndarray, ...]:
         """``(A, B, C, D)`` of one channel's controller with the notch at ``fc1_hz`` (the
@@ -282,8 +284,11 @@ class FlagScan:
         return _series(An, Bn, Cn, Dn, Ap, Bp, Cp, Dp)
 
     def __call__(self, fc1_hz: float) -> float:
-        analysis._check_fc1(self.cfg, float(fc1_hz))
-        return self._fixed if self._fixed is not None else self._damping(float(fc1_hz))
+        f = float(fc1_hz)
+        if f not in self._seen:            # a scan's bisections start on its grid's points
+            analysis._check_fc1(self.cfg, f)
+            self._seen[f] = self._fixed if self._fixed is not None else self._damping(f)
+        return self._seen[f]
 
     def _damping(self, fc1_hz: float | None) -> float:
         Ac, Bc, Cc, Dc = self.channel(fc1_hz)

@@ -48,6 +48,7 @@ from typing import Any
 import numpy as np
 
 from codegen.config import Config
+from codegen.nonlinear import amplifier_table
 from codegen.paper import Quantity
 from codegen.progress import Progress
 
@@ -252,6 +253,15 @@ def _fit_from(fitter: Fitter, by: dict[str, Param], d: dict) -> Fit:
     return fitter.make(d["label"], params, d["u"], base, d["evals"], pred=d["pred"])
 
 
+def _needs_amplifier_table(fitter: Fitter) -> bool:
+    """Whether the fits will balance a voltage-limited amplifier (a family parameter that sets
+    the slew limit, or a finite one on the base model): then
+    :func:`codegen.nonlinear.amplifier_table` (seconds of integration, cached per process) is
+    needed by every worker."""
+    return (math.isfinite(fitter.base.saturations.slew_limit_A_per_s)
+            or any(p.name == "slew_limit_A_per_s" for p in family(fitter.base.cfg)))
+
+
 class _Pool:
     """Runs fit jobs in worker processes (or here, with one job)."""
 
@@ -262,6 +272,8 @@ class _Pool:
         if jobs > 1:
             import multiprocessing as mp
             ctx = mp.get_context("fork") if "fork" in mp.get_all_start_methods() else None
+            if ctx is not None and _needs_amplifier_table(fitter):
+                amplifier_table()          # once here: the forked workers inherit it
             self.ex = ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker,
                                           initargs=(path, cfg))
         else:

@@ -19,7 +19,8 @@ A quantity is a :class:`codegen.paper.Quantity`, the type of the paper's numbers
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from collections import OrderedDict
+from dataclasses import dataclass, fields, replace
 from typing import Any, Callable
 
 import numpy as np
@@ -289,32 +290,52 @@ class SummaryModel:
         bands: dict[tuple, Fc1Scan] = {}
         loops: dict[int, SplitLoops] = {}
         cycles: dict[float, Any] = {}
+        graded: dict[int, Config] = {}
+        flags: dict[tuple, Any] = {}
+
+        def at(grades: int) -> Config:
+            """The model's config with ``grades`` notch grades (built once per call)."""
+            if grades not in graded:
+                graded[grades] = cfg.replace(notch={"grades": grades})
+            return graded[grades]
 
         def split(grades: int) -> SplitLoops | None:
             if not self.sampled:
                 return None
             if grades not in loops:
-                loops[grades] = SplitLoops(cfg.replace(notch={"grades": grades}))
+                loops[grades] = SplitLoops(at(grades))
             return loops[grades]
+
+        def new_scan(grades: int, speed: float, optimum: bool) -> Fc1Scan:
+            c = at(grades)
+            if self.sampled:
+                g = split(grades).flag_scan(speed)
+            else:
+                eng = analysis._SweepEngine(c, False)
+                g = lambda f: analysis.flag_branch(c, speed, f, False,  # noqa: E731
+                                                   eng).damping_ratio
+            return _scan(c, g, OPTIMUM_SHARE if optimum else None, SCAN_STRIDE)
 
         def band(grades: int, speed: float, optimum: bool) -> Fc1Scan:
             key = (grades, speed)
             if key not in bands or (optimum and math.isnan(bands[key].optimum_edges[0])
                                     and not math.isnan(bands[key].edges[0])):
-                c = cfg.replace(notch={"grades": grades})
-                if self.sampled:
-                    g = split(grades).flag_scan(speed)
-                else:
-                    eng = analysis._SweepEngine(c, False)
-                    g = lambda f: analysis.flag_branch(c, speed, f, False,  # noqa: E731
-                                                       eng).damping_ratio
-                bands[key] = _scan(c, g, OPTIMUM_SHARE if optimum else None, SCAN_STRIDE)
+                bands[key] = _memo(_SCANS, (self.sampled, cfg, grades, speed, optimum),
+                                   lambda: new_scan(grades, speed, optimum))
             return bands[key]
 
         def cycle(speed: float):
             if speed not in cycles:
-                cycles[speed] = limit_cycle(cfg, mp.saturations, speed) if self.sampled else None
+                cycles[speed] = (_memo(_CYCLES, _cycle_key(cfg, mp.saturations, speed),
+                                       lambda: limit_cycle(cfg, mp.saturations, speed))
+                                 if self.sampled else None)
             return cycles[speed]
+
+        def flag(grades: int, speed: float, fc1: float | None):
+            key = (grades, speed, fc1)
+            if key not in flags:
+                flags[key] = self._flag(split(grades), at(grades), speed, fc1)
+            return flags[key]
 
         out = []
         for q in qs:
@@ -336,12 +357,10 @@ class SummaryModel:
                 edges = scan.optimum_edges if opt else scan.edges
                 v = edges[0 if lo_edge else 1]
             elif q.what == "flag_frequency":
-                c = cfg.replace(notch={"grades": grades})
-                m = self._flag(split(grades), c, speed, fc1)
+                m = flag(grades, speed, fc1)
                 v = math.nan if m is None else m.freq_hz
             else:                                   # flag_amplitude_rise_db
-                c = cfg.replace(notch={"grades": grades})
-                m0, m1 = (self._flag(split(grades), c, v_rpm, fc1) for v_rpm in q.get("speeds"))
+                m0, m1 = (flag(grades, v_rpm, fc1) for v_rpm in q.get("speeds"))
                 z0 = math.nan if m0 is None else m0.damping_ratio
                 z1 = math.nan if m1 is None else m1.damping_ratio
                 v = 20 * math.log10(z0 / z1) if z0 > 0 and z1 > 0 else math.nan
@@ -351,6 +370,37 @@ class SummaryModel:
     def limit_cycle(self, model: ModelPoint, speed_rpm: float = 0.0):
         """The model's :class:`codegen.nonlinear.LimitCycle` (None for the continuous loop)."""
         return limit_cycle(model.cfg, model.saturations, speed_rpm) if self.sampled else None
+
+
+# Process-wide memos of what a prediction is made of (a fit's finite differences and grids
+# move one parameter at a time: a level moves the limit cycle alone, a notch parameter every
+# number but the limit cycle), keyed by exactly what each depends on, least recently used
+# dropped beyond MEMO_LIMIT: the fc1 scans by the model's config (not its saturations), the
+# limit cycle by its saturations and its config but the notch's shape (the balance runs
+# without notch: notch.grades = 0, so q_factor, feedback_k and omega2_ratio never enter it).
+MEMO_LIMIT = 512
+_SCANS: OrderedDict = OrderedDict()
+_CYCLES: OrderedDict = OrderedDict()
+
+
+def _memo(store: OrderedDict, key, build):
+    if key in store:
+        store.move_to_end(key)
+        return store[key]
+    v = build()
+    store[key] = v
+    if len(store) > MEMO_LIMIT:
+        store.popitem(last=False)
+    return v
+
+
+def _cycle_key(cfg: Config, sat: Saturations, speed_rpm: float) -> tuple:
+    """What :func:`codegen.nonlinear.limit_cycle` of ``cfg`` depends on: every section but the
+    notch's shape (its centre and table kept), the saturations, the speed."""
+    n = cfg.notch
+    return (tuple(getattr(cfg, f.name) for f in fields(cfg) if f.name != "notch"),
+            (n.fc1_hz, n.table_fc1_min_hz, n.table_fc1_max_hz, n.table_fc1_step_hz), sat,
+            float(speed_rpm))
 
 
 NAN_PENALTY = 30.0       # residual (in sigma) of a number a model cannot produce (no stable fc1)
