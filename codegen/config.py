@@ -339,7 +339,10 @@ class Config:
 
     def replace(self, **sections: Mapping[str, Any]) -> "Config":
         """A copy with some keys changed, validated: ``cfg.replace(notch={"fc1_hz": 1090.0})``."""
-        d = self.to_dict()
+        # the sections' values are numbers, strings and tuples of numbers: a shallow copy is
+        # what to_dict's deep one gives config_from_dict
+        d = {name: {f.name: getattr(sec, f.name) for f in dataclasses.fields(sec)}
+             for name, sec in ((n, getattr(self, n)) for n in SECTION_TYPES)}
         for sec, kv in sections.items():
             if sec not in d:
                 raise ConfigError(f"unknown section [{sec}]; allowed: {', '.join(d)}")
@@ -408,7 +411,7 @@ def config_from_dict(data: Mapping[str, Any], source: str = "", base: Config | N
     user file may hold only what it changes. Unknown sections or keys are errors.
     """
     where = f"{source}: " if source else ""
-    base_d = (base or default_config()).to_dict()
+    base_d = None                      # the base's values, built when a key is missing
     merged: dict[str, dict[str, Any]] = {}
     for sec in data:
         if sec not in SCHEMA:
@@ -425,6 +428,8 @@ def config_from_dict(data: Mapping[str, Any], source: str = "", base: Config | N
             if sec in data and key in data[sec]:
                 merged[sec][key] = _check_value(sec, key, data[sec][key], source)
             else:
+                if base_d is None:
+                    base_d = (base or default_config()).to_dict()
                 merged[sec][key] = base_d[sec][key]
     return _build(merged, where)
 

@@ -112,3 +112,24 @@ def test_table_grid_holds_the_default_fc1():
     assert grid[0] == 1000.0 and grid[-1] == 1250.0 and len(grid) == 51
     assert n.fc1_hz in grid
     assert grid[19] == load_config("builtin:paper").notch.fc1_hz == 1095.0
+
+
+def test_replace_is_the_validated_round_trip_through_a_dict():
+    """Config.replace (a shallow copy of the sections' values) gives what config_from_dict of
+    the deep to_dict with the keys changed gives, and refuses what it refuses."""
+    from codegen.config import paper_design
+    for cfg in (default_config(), paper_design(default_config())):
+        for sections in ({"notch": {"grades": 0}}, {"notch": {"q_factor": 0.4, "feedback_k": 0.5}},
+                         {"controller": {"fs_hz": 8000.0, "derivative_filter_hz": 3000.0},
+                          "effects": {"delay_s": 1e-5}},
+                         {"schedule": {"cross_fraction": [0.1] * len(cfg.schedule.cross_fraction)}},
+                         {}):
+            d = cfg.to_dict()
+            for sec, kv in sections.items():
+                d[sec].update(kv)
+            new = cfg.replace(**sections)
+            assert new == config_from_dict(d) and new.to_dict() == config_from_dict(d).to_dict()
+        with pytest.raises(ConfigError, match="below Nyquist"):
+            cfg.replace(controller={"fs_hz": 2000.0})
+        with pytest.raises(ConfigError, match="unknown section"):
+            cfg.replace(nothing={"a": 1})
