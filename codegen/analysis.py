@@ -449,8 +449,7 @@ def eig_modes(M: np.ndarray, groups: np.ndarray, tilt: tuple[int, int, int, int]
     if not vectors:
         return _to_s(np.linalg.eigvals(M), dt_s), None, None
     T, Ti = _tilt_transform(n, tilt, J1, J2)
-    Mt = T @ M @ Ti
-    ev, vl, vr = scipy.linalg.eig(Mt, left=True, right=True)
+    ev, vl, vr = eig_lr(T @ M @ Ti, overwrite=True)
     p = np.abs(np.conj(vl) * vr)                        # (state, mode)
     p /= np.maximum(p.sum(axis=0, keepdims=True), 1e-300)
     share = np.zeros((n, len(GROUPS)))
@@ -459,6 +458,55 @@ def eig_modes(M: np.ndarray, groups: np.ndarray, tilt: tuple[int, int, int, int]
         if mask.any():
             share[:, g] = p[mask].sum(axis=0)
     return _to_s(ev, dt_s), share, (Ti @ vr if right else None)
+
+
+_GEEV: dict = {}
+
+
+def _geev(M: np.ndarray):
+    """LAPACK's ``geev`` for ``M``'s type and its workspace size (queried once per type and
+    order), as ``scipy.linalg.eig`` gets them."""
+    key = (M.dtype.char, M.shape[0])
+    if key not in _GEEV:
+        geev, geev_lwork = scipy.linalg.get_lapack_funcs(("geev", "geev_lwork"), (M,))
+        work, info = geev_lwork(M.shape[0], compute_vl=1, compute_vr=1)[-2:]
+        if info != 0:
+            raise RuntimeError(f"geev workspace query failed (info {info})")
+        _GEEV[key] = (geev, int(work.real))
+    return _GEEV[key]
+
+
+def eig_lr(M: np.ndarray, overwrite: bool = False) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``scipy.linalg.eig(M, left=True, right=True)``: the eigenvalues and the left and right
+    eigenvectors (columns) of a square float or complex matrix, by the same LAPACK call (bit
+    for bit; tests/test_envloop.py) without the wrapper's overhead (a loop's modes are many
+    small decompositions). ``overwrite``: ``M`` may be destroyed."""
+    if not np.isfinite(M).all():
+        raise ValueError("array must not contain infs or NaNs")
+    geev, lwork = _geev(M)
+    if geev.typecode in "cz":
+        w, vl, vr, info = geev(M, lwork=lwork, compute_vl=1, compute_vr=1,
+                               overwrite_a=overwrite)
+    else:
+        wr, wi, vl, vr, info = geev(M, lwork=lwork, compute_vl=1, compute_vr=1,
+                                    overwrite_a=overwrite)
+        w = wr + 1j * wi
+        if not np.all(w.imag == 0.0):
+            vl, vr = _complex_vectors(w, vl), _complex_vectors(w, vr)
+    if info != 0:
+        raise np.linalg.LinAlgError(f"eig algorithm (geev) did not converge (info {info})")
+    return w, vl, vr
+
+
+def _complex_vectors(w: np.ndarray, v: np.ndarray) -> np.ndarray:
+    """Complex eigenvectors from the real ``geev``'s packed pairs (as ``scipy.linalg.eig``)."""
+    out = np.array(v, dtype=complex)
+    m = w.imag > 0
+    m[:-1] |= w.imag[1:] < 0
+    for i in np.flatnonzero(m):
+        out.imag[:, i] = v[:, i + 1]
+        np.conj(out[:, i], out[:, i + 1])
+    return out
 
 
 def loop_modes(cfg: Config, speed_rpm: float, fc1_hz: float | None = None,

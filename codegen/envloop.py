@@ -336,48 +336,16 @@ def _series(A1, B1, C1, D1, A2, B2, C2, D2) -> tuple[np.ndarray, ...]:
     return A, np.vstack([B1, B2 @ D1]), np.hstack([D2 @ C1, C2]), D2 @ D1
 
 
-_GEEV: dict = {}
-
-
-def _eig_lr(M: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``scipy.linalg.eig(M, left=True, right=True)`` (eigenvalues, left and right eigenvectors
-    as columns) by the same LAPACK call, without the wrapper's checks: ``M`` finite and square,
-    overwritten."""
-    n = M.shape[0]
-    key = (M.dtype.char, n)
-    if key not in _GEEV:
-        from scipy.linalg import get_lapack_funcs
-        geev, geev_lwork = get_lapack_funcs(("geev", "geev_lwork"), (M,))
-        work, info = geev_lwork(n, compute_vl=1, compute_vr=1)[-2:]
-        if info != 0:
-            raise RuntimeError(f"geev workspace query failed (info {info})")
-        _GEEV[key] = (geev, int(work.real))
-    geev, lwork = _GEEV[key]
-    if geev.typecode in "cz":
-        w, vl, vr, info = geev(M, lwork=lwork, compute_vl=1, compute_vr=1, overwrite_a=1)
-    else:
-        wr, wi, vl, vr, info = geev(M, lwork=lwork, compute_vl=1, compute_vr=1,
-                                    overwrite_a=1)
-        w = wr + 1j * wi
-        if not np.all(w.imag == 0.0):
-            vl, vr = _complex_vectors(w, vl), _complex_vectors(w, vr)
-    if info != 0:
-        raise np.linalg.LinAlgError(f"eig algorithm (geev) did not converge (info {info})")
-    return w, vl, vr
-
-
 def _eig_participation(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """The eigenvalues of ``M`` and ``|conj(vl) * vr|`` (state, mode): the participations of
     :func:`codegen.analysis.eig_modes` before their normalization. For a real ``M`` from the
     real ``geev``'s packed pairs directly: ``|conj(a) b| = |a| |b|``."""
     if np.iscomplexobj(M):
-        w, vl, vr = _eig_lr(M)
+        w, vl, vr = analysis.eig_lr(M)
         return w, np.abs(np.conj(vl) * vr)
-    n = M.shape[0]
-    key = (M.dtype.char, n)
-    if key not in _GEEV:
-        _eig_lr(M.copy())
-    geev, lwork = _GEEV[key]
+    if not np.isfinite(M).all():
+        raise ValueError("array must not contain infs or NaNs")
+    geev, lwork = analysis._geev(M)
     wr, wi, vl, vr, info = geev(M, lwork=lwork, compute_vl=1, compute_vr=1, overwrite_a=1)
     if info != 0:
         raise np.linalg.LinAlgError(f"eig algorithm (geev) did not converge (info {info})")
@@ -390,17 +358,6 @@ def _eig_participation(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         al[:, i] = al[:, i + 1] = np.hypot(vl[:, i], vl[:, i + 1])
         ar[:, i] = ar[:, i + 1] = np.hypot(vr[:, i], vr[:, i + 1])
     return w, al * ar
-
-
-def _complex_vectors(w: np.ndarray, v: np.ndarray) -> np.ndarray:
-    """Complex eigenvectors from the real ``geev``'s packed pairs (as ``scipy.linalg.eig``)."""
-    out = np.array(v, dtype=complex)
-    m = w.imag > 0
-    m[:-1] |= w.imag[1:] < 0
-    for i in np.flatnonzero(m):
-        out.imag[:, i] = v[:, i + 1]
-        np.conj(out[:, i], out[:, i + 1])
-    return out
 
 
 def bearing_map(cfg: Config, speed_rpm: float, n_states: int) -> np.ndarray:

@@ -89,10 +89,10 @@ def test_the_fc1_scan_refuses_what_the_split_loops_refuse():
 
 
 def test_geev_called_directly_is_scipy_eig():
-    """_eig_lr is scipy.linalg.eig's call bit for bit; _eig_participation's |conj(vl) vr| from
+    """analysis.eig_lr is scipy.linalg.eig's call bit for bit; _eig_participation's |conj(vl) vr| from
     the real geev's packed pairs (|a| |b|, by hypot) agrees with the complex product to 4.4e-16
     relative (measured over 200 loop and random matrices; asserted 5e-16)."""
-    from codegen.envloop import _eig_lr, _eig_participation
+    from codegen.envloop import _eig_participation
     rng = np.random.default_rng(3)
     sl = SplitLoops(PAPER)
     mats = [rng.normal(size=(13, 13)), rng.normal(size=(9, 9)) + 1j * rng.normal(size=(9, 9)),
@@ -100,12 +100,14 @@ def test_geev_called_directly_is_scipy_eig():
             sl._matrix(sl.plant(10000.0)[1], sl.channel(1095.0))]
     for M in mats:
         w, vl, vr = scipy.linalg.eig(M, left=True, right=True)
-        w2, vl2, vr2 = _eig_lr(M.copy())
+        w2, vl2, vr2 = an.eig_lr(M)
         assert np.array_equal(w, w2) and np.array_equal(vl, vl2) and np.array_equal(vr, vr2)
         w3, p = _eig_participation(M.copy())
         assert np.array_equal(w, w3)
         ref = np.abs(np.conj(vl) * vr)
         assert np.max(np.abs(p - ref) / np.maximum(ref, 1e-300)) <= 5e-16
+    with pytest.raises(ValueError, match="NaN"):
+        an.eig_lr(np.full((3, 3), np.nan))
 
 
 def test_biquad_state_space_is_tf2ss():
