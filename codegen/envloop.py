@@ -251,6 +251,7 @@ class FlagScan:
         self.grades = cfg.notch.grades
         pid = discrete_channel_ss(dd.channels[0], loops.dt_s, ())
         self.pid = (pid.A, pid.B, pid.C, pid.D)
+        self._pid_lists = _lists(*self.pid)
         probe = loops._build_channel(None if self.grades == 0 else
                                      float(cfg.notch.fc1_hz))
         self.ch_groups = probe.groups
@@ -273,15 +274,14 @@ class FlagScan:
     def channel(self, fc1_hz: float | None) -> tuple[np.ndarray, ...]:
         """``(A, B, C, D)`` of one channel's controller with the notch at ``fc1_hz`` (the
         matrices of :meth:`SplitLoops.channel`; ``fc1_hz`` ignored without notch)."""
-        Ap, Bp, Cp, Dp = self.pid
         if self.grades == 0:
-            return Ap, Bp, Cp, Dp
+            return self.pid
         secs = notch_sections(self.notch.with_fc1(fc1_hz), self.fs_hz)
-        An, Bn, Cn, Dn = _biquad_ss(secs[0].b, secs[0].a)
+        sys = _biquad_ss(secs[0].b, secs[0].a)
         for bq in secs[1:]:                                  # lti.series(casc, section)
-            A2, B2, C2, D2 = _biquad_ss(bq.b, bq.a)
-            An, Bn, Cn, Dn = _series(An, Bn, Cn, Dn, A2, B2, C2, D2)
-        return _series(An, Bn, Cn, Dn, Ap, Bp, Cp, Dp)
+            sys = _series(*sys, *_biquad_ss(bq.b, bq.a))
+        A, B, C, D = _series(*sys, *self._pid_lists)
+        return (np.array(A), np.array(B).reshape(-1, 1), np.array([C]), np.array([[D]]))
 
     def __call__(self, fc1_hz: float) -> float:
         f = float(fc1_hz)
@@ -314,26 +314,32 @@ class FlagScan:
         return best
 
 
-def _biquad_ss(b, a) -> tuple[np.ndarray, ...]:
+def _biquad_ss(b, a) -> tuple[list, list, list, float]:
     """``scipy.signal.tf2ss(b, a)`` of a biquad with ``a[0] = 1`` (the controllable canonical
-    form), element for element; anything else through ``tf2ss`` itself."""
+    form), element for element, as ``(A rows, B column, C row, D)`` of floats; anything else
+    through ``tf2ss`` itself."""
     b0, b1, b2 = (float(v) for v in b)
     a0, a1, a2 = (float(v) for v in a)
     if a0 != 1.0 or abs(b0) <= 1e-14:
         from scipy import signal
-        return signal.tf2ss(np.asarray(b, float), np.asarray(a, float))
-    return (np.array([[-a1, -a2], [1.0, 0.0]]), np.array([[1.0], [0.0]]),
-            np.array([[b1 - b0 * a1, b2 - b0 * a2]]), np.array([[b0]]))
+        return _lists(*signal.tf2ss(np.asarray(b, float), np.asarray(a, float)))
+    return [[-a1, -a2], [1.0, 0.0]], [1.0, 0.0], [b1 - b0 * a1, b2 - b0 * a2], b0
 
 
-def _series(A1, B1, C1, D1, A2, B2, C2, D2) -> tuple[np.ndarray, ...]:
-    """:func:`codegen.lti.series` on bare matrices: the second after the first."""
-    n1, n2 = A1.shape[0], A2.shape[0]
-    A = np.zeros((n1 + n2, n1 + n2))
-    A[:n1, :n1] = A1
-    A[n1:, :n1] = B2 @ C1
-    A[n1:, n1:] = A2
-    return A, np.vstack([B1, B2 @ D1]), np.hstack([D2 @ C1, C2]), D2 @ D1
+def _lists(A, B, C, D) -> tuple[list, list, list, float]:
+    """A SISO state space's matrices as ``(A rows, B column, C row, D)`` of floats."""
+    return (np.asarray(A, float).tolist(), np.asarray(B, float)[:, 0].tolist(),
+            np.asarray(C, float)[0].tolist(), float(np.asarray(D, float)[0, 0]))
+
+
+def _series(A1, B1, C1, D1, A2, B2, C2, D2) -> tuple[list, list, list, float]:
+    """:func:`codegen.lti.series` on :func:`_lists` (the second after the first): each element
+    the one product ``series``'s matrix products form (their inner dimension is one), added to
+    zero as a matrix product does (a zero product is +0, never -0)."""
+    A = ([row + [0.0] * len(A2) for row in A1]
+         + [[0.0 + b * c for c in C1] + row for b, row in zip(B2, A2)])
+    return (A, B1 + [0.0 + b * D1 for b in B2], [0.0 + D2 * c for c in C1] + C2,
+            0.0 + D2 * D1)
 
 
 def _eig_participation(M: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -76,7 +76,7 @@ def test_the_fc1_scan_gives_the_split_loops_flag_damping(name, cfg):
         for f in (FC1[0], 1095.0):                   # its channel is SplitLoops.channel's
             ch = sl.channel(f, v)
             for a, b in zip((ch.A, ch.B, ch.C, ch.D), scan.channel(f)):
-                assert np.array_equal(a, b)
+                assert np.array_equal(a, b) and np.array_equal(np.signbit(a), np.signbit(b))
 
 
 def test_the_fc1_scan_refuses_what_the_split_loops_refuse():
@@ -118,9 +118,10 @@ def test_biquad_state_space_is_tf2ss():
     notch = SplitLoops(PAPER).dd.design.channels[0].notch
     for f in (700.0, 1095.0, 1500.0):
         bq = notch_sections(notch.with_fc1(f), PAPER.controller.fs_hz)[0]
-        for a, b in zip(signal.tf2ss(np.asarray(bq.b), np.asarray(bq.a)),
-                        _biquad_ss(bq.b, bq.a)):
-            assert np.array_equal(a, b)
+        A, B, C, D = signal.tf2ss(np.asarray(bq.b), np.asarray(bq.a))
+        a, b, c, d = _biquad_ss(bq.b, bq.a)
+        for x, y in ((A, a), (B[:, 0], b), (C[0], c), (D[0, 0], d)):
+            assert np.array_equal(x, y) and np.array_equal(np.signbit(x), np.signbit(y))
 
 
 @pytest.mark.parametrize("name,cfg", CASES, ids=[c[0] for c in CASES])
