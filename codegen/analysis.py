@@ -453,10 +453,8 @@ def eig_modes(M: np.ndarray, groups: np.ndarray, tilt: tuple[int, int, int, int]
     p = np.abs(np.conj(vl) * vr)                        # (state, mode)
     p /= np.maximum(p.sum(axis=0, keepdims=True), 1e-300)
     share = np.zeros((n, len(GROUPS)))
-    for g in range(len(GROUPS)):
-        mask = groups == g
-        if mask.any():
-            share[:, g] = p[mask].sum(axis=0)
+    for g in np.unique(groups):                         # the groups present
+        share[:, g] = p[groups == g].sum(axis=0)
     return _to_s(ev, dt_s), share, (Ti @ vr if right else None)
 
 

@@ -40,6 +40,7 @@ from .model import rotor_model, sampled_plant, symmetric_split
 __all__ = ["SplitLoops", "FlagScan", "LoopPart", "split_plant", "bearing_map"]
 
 _TILT_NAMES = ("beta_rad", "beta_disk_rad", "betadot_rad_per_s", "betadot_disk_rad_per_s")
+_GROUPS: dict = {}        # plant layout (states, delay line) -> (group per x state, positions)
 
 
 @dataclass(frozen=True)
@@ -63,8 +64,13 @@ def split_plant(cfg: Config, plant: StateSpace, speed_rpm: float, bearing_map: n
     :func:`codegen.model.sampled_plant`, or a plant of the same layout); ``bearing_map`` (4 x
     n_states) reads the rotor's displacement at the four bearings (m)."""
     m = symmetric_split(plant, cfg, speed_rpm, bearing_map)
-    grp = {x: GROUPS.index(g) for x, _, g in analysis.plant_state_pairs(plant)}
-    pos = {n: i for i, n in enumerate(plant.states)}
+    key = (tuple(plant.states), plant.delay)
+    if key not in _GROUPS:                    # the layout's groups and positions, once
+        if len(_GROUPS) > 64:
+            _GROUPS.clear()
+        _GROUPS[key] = ({x: GROUPS.index(g) for x, _, g in analysis.plant_state_pairs(plant)},
+                        {n: i for i, n in enumerate(plant.states)})
+    grp, pos = _GROUPS[key]
     where = {src: k for k, src in enumerate(m.tilt_sources)}
     tilt = tuple(where[pos[n]] for n in _TILT_NAMES)
     At, Bt, Ct, _ = m.trans

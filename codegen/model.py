@@ -402,22 +402,14 @@ def symmetric_split(ss: StateSpace, cfg: Config, speed_rpm: float,
     ``outputs`` (4 x n_states, channel order, e.g. the displacement at the bearings) are split
     as ``C`` is, into ``ModalPlant.trans_outputs`` and ``tilt_outputs``."""
     n_rotor = 16 if cfg.effects.second_mode_hz > 0.0 else 12
-    T, Ti, (tx, ty, rx, ry), sources = _split_layout(tuple(ss.states), n_rotor)
+    T, Ti, (tx, ty, rx, ry), zero, sources = _split_layout(tuple(ss.states), n_rotor)
     A = T @ ss.A @ Ti
     B = T @ ss.B @ _MU_INV
     C = _MU @ ss.C @ Ti
     D = _MU @ ss.D @ _MU_INV
-    blocks = [tx, ty, rx, ry]          # contiguous: slices
     scale = max(np.abs(A).max(), 1e-300)
     # block structure: translation x/y equal and uncoupled, tilt [[P, -G], [G, P]], no t-r coupling
-    off = 0.0
-    for i, bi in enumerate(blocks):
-        for j, bj in enumerate(blocks):
-            if {i, j} in ({0, 1}, {2, 3}) or i == j:
-                continue
-            off = max(off, np.abs(A[bi, bj]).max(initial=0.0))
-    off = max(off, np.abs(A[tx, ty]).max(initial=0.0),
-              np.abs(A[ty, tx]).max(initial=0.0),
+    off = max(np.abs(A[zero]).max(initial=0.0),          # every block off the diagonal but P/G
               np.abs(A[tx, tx] - A[ty, ty]).max(initial=0.0),
               np.abs(A[rx, rx] - A[ry, ry]).max(initial=0.0),
               np.abs(A[rx, ry] + A[ry, rx]).max(initial=0.0))
@@ -449,8 +441,8 @@ _LAYOUTS: dict = {}
 
 
 def _split_layout(states: tuple[str, ...], n_rotor: int):
-    """``(T, T^-1, the four blocks as slices, sources)`` of :func:`_split_transform`, kept per
-    state layout (read-only)."""
+    """``(T, T^-1, the four blocks as slices, the mask of the blocks that must be zero,
+    sources)`` of :func:`_split_transform`, kept per state layout (read-only)."""
     key = (states, n_rotor)
     if key not in _LAYOUTS:
         T, blocks, _, sources = _split_transform(states, n_rotor)
@@ -461,9 +453,14 @@ def _split_layout(states: tuple[str, ...], n_rotor: int):
             if len(b) and not np.array_equal(b, np.arange(lo, lo + len(b))):
                 raise RuntimeError("split blocks must be contiguous")
             sl.append(slice(lo, lo + len(b)))
-        for a in (T, Ti):
+        zero = np.ones((len(states),) * 2, bool)          # the blocks that must be zero
+        for i, bi in enumerate(sl):
+            for j, bj in enumerate(sl):
+                if i == j or {i, j} == {2, 3}:
+                    zero[bi, bj] = False
+        for a in (T, Ti, zero):
             a.setflags(write=False)
         if len(_LAYOUTS) > 64:
             _LAYOUTS.clear()
-        _LAYOUTS[key] = (T, Ti, tuple(sl), tuple(tuple(x) for x in sources))
+        _LAYOUTS[key] = (T, Ti, tuple(sl), zero, tuple(tuple(x) for x in sources))
     return _LAYOUTS[key]

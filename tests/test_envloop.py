@@ -152,3 +152,23 @@ def test_the_symmetric_split_is_the_transform_it_states(name, cfg):
             assert np.array_equal(m.trans_outputs, Co[ix([0], tx)])
             assert np.array_equal(m.tilt_outputs, Co[ix([2], rx)] + 1j * Co[ix([3], rx)])
             assert m.trans_sources == tuple(src[0]) and m.tilt_sources == tuple(src[2])
+
+
+def test_the_symmetric_split_refuses_each_broken_symmetry():
+    """The split's check (one mask of the blocks that must be zero, the x/y blocks equal)
+    refuses a coupling of translation and tilt, of the translation's x and y, unequal x and y
+    planes, and a tilt coupling that is not gyroscopic."""
+    from dataclasses import replace as dc_replace
+
+    from codegen.model import _split_layout, sampled_plant, symmetric_split
+    P = sampled_plant(PAPER, 10000.0)
+    T, Ti, (tx, ty, rx, ry), _, _ = _split_layout(tuple(P.states), 12)
+    symmetric_split(P, PAPER, 10000.0)
+    big = np.abs(P.A).max()
+    for rows, cols, sign in ((rx, tx, 1.0), (tx, ty, 1.0), (ty, ty, 1.0), (rx, ry, 1.0),
+                             (ry, tx, 1.0)):
+        E = np.zeros_like(P.A)
+        E[rows.start, cols.start] = 1e-3 * big * sign
+        A = Ti @ (T @ P.A @ Ti + E) @ T              # the perturbation in the split coordinates
+        with pytest.raises(RuntimeError, match="not symmetric"):
+            symmetric_split(dc_replace(P, A=A), PAPER, 10000.0)
