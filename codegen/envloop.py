@@ -23,6 +23,7 @@ feedback raises ``ValueError`` (:func:`codegen.analysis.loop_modes` handles thos
 """
 from __future__ import annotations
 
+import math
 from collections import OrderedDict
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -233,7 +234,8 @@ class FlagScan:
 
     What does not depend on the notch is built once: the plant's parts, the PID's state space,
     the loop matrix's plant block products, the modal transform. Per centre only the notch is:
-    its sections (:func:`codegen.discretize.notch_sections`), their state space (the
+    its sections (:meth:`section`: :func:`codegen.discretize.notch_sections`), their state
+    space (the
     controllable canonical form ``scipy.signal.tf2ss`` gives a biquad) and the loop matrix's
     controller rows and columns, each element the same product as in
     :meth:`SplitLoops.channel` and :meth:`SplitLoops.part_modes`; the eigenvalues and the
@@ -282,12 +284,31 @@ class FlagScan:
         matrices of :meth:`SplitLoops.channel`; ``fc1_hz`` ignored without notch)."""
         if self.grades == 0:
             return self.pid
-        secs = notch_sections(self.notch.with_fc1(fc1_hz), self.fs_hz)
-        sys = _biquad_ss(secs[0].b, secs[0].a)
-        for bq in secs[1:]:                                  # lti.series(casc, section)
-            sys = _series(*sys, *_biquad_ss(bq.b, bq.a))
+        b, a = self.section(fc1_hz)
+        one = _biquad_ss(b, a)
+        sys = one
+        for _ in range(1, self.grades):                      # lti.series(casc, section)
+            sys = _series(*sys, *one)
         A, B, C, D = _series(*sys, *self._pid_lists)
         return (np.array(A), np.array(B).reshape(-1, 1), np.array([C]), np.array([[D]]))
+
+    def section(self, fc1_hz: float) -> tuple[tuple[float, ...], tuple[float, ...]]:
+        """``(b, a)`` of each of the notch's sections at ``fc1_hz``: the arithmetic of
+        :func:`codegen.discretize.notch_sections` (eq. 7 through :func:`codegen.design.notch_tf`
+        and the Tustin map prewarped at fc1, ``b2 = b0``) on floats, number for number."""
+        n, fs = self.notch, self.fs_hz
+        w1 = 2.0 * math.pi * float(fc1_hz)
+        if not 0 < float(fc1_hz) * n.omega2_ratio < fs / 2:
+            return tuple(map(tuple, notch_sections(n.with_fc1(fc1_hz), fs)[0]))   # it raises
+        w2 = n.omega2_ratio * w1
+        c = w1 / math.tan(w1 / (2.0 * fs))
+        n0, n1, n2 = 1.0, 0.0, w1 * w1
+        d0, d1, d2 = 1.0, w2 / n.q_factor * (1.0 - n.feedback_k), w2 * w2
+        cc = c * c
+        a0 = d0 * cc + d1 * c + d2
+        b0 = (n0 * cc + n1 * c + n2) / a0
+        return ((b0, (2.0 * (n2 - n0 * cc)) / a0, b0),
+                (1.0, (2.0 * (d2 - d0 * cc)) / a0, (d0 * cc - d1 * c + d2) / a0))
 
     def __call__(self, fc1_hz: float) -> float:
         f = float(fc1_hz)

@@ -11,6 +11,7 @@ import scipy.linalg
 
 from codegen import analysis as an
 from codegen.config import default_config, paper_design
+from codegen.discretize import notch_sections
 from codegen.envloop import FlagScan, SplitLoops
 
 PAPER = paper_design(default_config())
@@ -73,6 +74,10 @@ def test_the_fc1_scan_gives_the_split_loops_flag_damping(name, cfg):
     for v in (0.0, 10000.0, 20000.0):
         scan = sl.flag_scan(v)
         assert [scan(f) for f in FC1] == [sl.flag_damping(v, f) for f in FC1], v
+        if cfg.notch.grades:                         # its sections are notch_sections'
+            for f in FC1:
+                bq = notch_sections(scan.notch.with_fc1(f), cfg.controller.fs_hz)
+                assert scan.section(f) == (bq[0].b, bq[0].a) and len(bq) == cfg.notch.grades
         for f in (FC1[0], 1095.0):                   # its channel is SplitLoops.channel's
             ch = sl.channel(f, v)
             for a, b in zip((ch.A, ch.B, ch.C, ch.D), scan.channel(f)):
