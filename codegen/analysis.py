@@ -461,13 +461,14 @@ def eig_modes(M: np.ndarray, groups: np.ndarray, tilt: tuple[int, int, int, int]
 _GEEV: dict = {}
 
 
-def _geev(M: np.ndarray):
-    """LAPACK's ``geev`` for ``M``'s type and its workspace size (queried once per type and
-    order), as ``scipy.linalg.eig`` gets them."""
-    key = (M.dtype.char, M.shape[0])
+def _geev(M: np.ndarray, vectors: bool = True):
+    """LAPACK's ``geev`` for ``M``'s type and its workspace size (queried once per type, order
+    and whether both eigenvector sets are wanted), as ``scipy.linalg.eig`` gets them."""
+    key = (M.dtype.char, M.shape[0], vectors)
     if key not in _GEEV:
         geev, geev_lwork = scipy.linalg.get_lapack_funcs(("geev", "geev_lwork"), (M,))
-        work, info = geev_lwork(M.shape[0], compute_vl=1, compute_vr=1)[-2:]
+        work, info = geev_lwork(M.shape[0], compute_vl=int(vectors),
+                                compute_vr=int(vectors))[-2:]
         if info != 0:
             raise RuntimeError(f"geev workspace query failed (info {info})")
         _GEEV[key] = (geev, int(work.real))

@@ -244,11 +244,15 @@ class FlagScan:
     :meth:`SplitLoops.flag_damping` (tests/test_envloop.py): the fits that use it follow the
     same path. (A real loop matrix, the tilt at standstill, stays complex as there: decomposed
     as real its modes move by rounding, 5e-15, and the summary's fits, which are sensitive to
-    that, end elsewhere within their reproducibility.) Each centre's damping is kept: a
-    bisection between two points of the scan's grid starts on their values."""
+    that, end elsewhere within their reproducibility.) The translation's eigenvectors, which
+    only decide which of its modes belong to the ENV family, are skipped when its eigenvalues
+    alone show every one of its modes damped more than the tilt's flag (:func:`_above`,
+    ``bound``): then none of them can be the flag, whatever the family. Each centre's damping
+    is kept: a bisection between two points of the scan's grid starts on their values."""
 
-    def __init__(self, loops: SplitLoops, speed_rpm: float):
+    def __init__(self, loops: SplitLoops, speed_rpm: float, bound: bool = True):
         cfg = loops.cfg
+        self.bound = bound
         self.speed = float(speed_rpm)
         self.cfg = cfg
         loops.channel(None, self.speed)            # refuses a band with cross feedback
@@ -321,14 +325,17 @@ class FlagScan:
         Ac, Bc, Cc, Dc = self.channel(fc1_hz)
         d = Dc[0, 0]
         best = None
-        for p in self.parts:
+        for k, p in enumerate(self.parts):
             n = p["n"]
             M = np.empty((n + Ac.shape[0],) * 2, p["dtype"])
             M[:n, :n] = p["A"] - self.g * d * p["BC"]
             M[:n, n:] = p["gB"] @ Cc
             M[n:, :n] = Bc @ p["C"]
             M[n:, n:] = Ac
-            ev, q = _eig_participation(p["T"] @ M @ p["Ti"])
+            Mt = p["T"] @ M @ p["Ti"]
+            if k and best is not None and self.bound and _above(Mt, self.dt_s, best):
+                continue                   # no mode of this part is as little damped
+            ev, q = _eig_participation(Mt)
             q /= np.maximum(q.sum(axis=0, keepdims=True), 1e-300)
             sh = q[p["env"]].sum(axis=0) + q[p["notch"]].sum(axis=0)
             s = analysis._to_s(ev, self.dt_s)
@@ -339,6 +346,27 @@ class FlagScan:
         if best is None:
             raise RuntimeError("no ENV-dominated mode found in the closed loop")
         return best
+
+
+BOUND_MARGIN = 1e-6      # FlagScan's bound: a damping ratio this far above the flag's
+
+
+def _above(M: np.ndarray, dt_s: float, zeta: float) -> bool:
+    """Whether every oscillatory mode of ``M`` (``|Im s| > 0.5`` rad/s, a superset of the
+    ENV family's ``> 1``) is damped more than ``zeta + BOUND_MARGIN``, from the eigenvalues
+    alone (``geev`` without vectors: the same eigenvalues to rounding, far below the margin).
+    Then no member of the part's ENV family can be the flag, and the flag's damping is
+    ``zeta`` exactly, without the eigenvectors that decide the membership."""
+    if not np.isfinite(M).all():
+        return False
+    geev, lwork = analysis._geev(M, vectors=False)
+    out = geev(M, lwork=lwork, compute_vl=0, compute_vr=0, overwrite_a=1)
+    w = out[0] if geev.typecode in "cz" else out[0] + 1j * out[1]
+    if out[-1] != 0:
+        return False
+    s = analysis._to_s(w, dt_s)
+    osc = np.abs(s.imag) > 0.5
+    return not osc.any() or float(np.min(analysis._zeta(s[osc]))) > zeta + BOUND_MARGIN
 
 
 def _biquad_ss(b, a) -> tuple[list, list, list, float]:

@@ -69,11 +69,20 @@ FC1 = np.linspace(900.0, 1400.0, 41)
 
 
 @pytest.mark.parametrize("name,cfg", SCAN_CASES, ids=[c[0] for c in SCAN_CASES])
-def test_the_fc1_scan_gives_the_split_loops_flag_damping(name, cfg):
+def test_the_fc1_scan_gives_the_split_loops_flag_damping(name, cfg, monkeypatch):
+    """With and without the bound that skips the translation's eigenvectors (every one of
+    its modes damped more than the tilt's flag: on the paper design always, with the second
+    mode 67 of 123 times), bit for bit."""
+    import codegen.envloop as el
+    bounds = []
+    above = el._above
+    monkeypatch.setattr(el, "_above", lambda *a: bounds.append(above(*a)) or bounds[-1])
     sl = SplitLoops(cfg)
     for v in (0.0, 10000.0, 20000.0):
         scan = sl.flag_scan(v)
-        assert [scan(f) for f in FC1] == [sl.flag_damping(v, f) for f in FC1], v
+        ref = [sl.flag_damping(v, f) for f in FC1]
+        assert [scan(f) for f in FC1] == ref, v
+        assert [FlagScan(sl, v, bound=False)(f) for f in FC1] == ref, v
         if cfg.notch.grades:                         # its sections are notch_sections'
             for f in FC1:
                 bq = notch_sections(scan.notch.with_fc1(f), cfg.controller.fs_hz)
@@ -82,6 +91,9 @@ def test_the_fc1_scan_gives_the_split_loops_flag_damping(name, cfg):
             ch = sl.channel(f, v)
             for a, b in zip((ch.A, ch.B, ch.C, ch.D), scan.channel(f)):
                 assert np.array_equal(a, b) and np.array_equal(np.signbit(a), np.signbit(b))
+    assert any(bounds)
+    if name == "second mode":                        # the bound also fails: the full path
+        assert not all(bounds)
 
 
 def test_the_fc1_scan_refuses_what_the_split_loops_refuse():
