@@ -338,13 +338,21 @@ class Config:
         return {name: dataclasses.asdict(getattr(self, name)) for name in SECTION_TYPES}
 
     def replace(self, **sections: Mapping[str, Any]) -> "Config":
-        """A copy with some keys changed, validated: ``cfg.replace(notch={"fc1_hz": 1090.0})``."""
-        d = self.to_dict()
+        """A copy with some keys changed, validated: ``cfg.replace(notch={"fc1_hz": 1090.0})``.
+
+        The changed keys are checked one by one and the whole config across keys, as
+        :func:`config_from_dict` does (the others are this config's, already valid)."""
         for sec, kv in sections.items():
-            if sec not in d:
-                raise ConfigError(f"unknown section [{sec}]; allowed: {', '.join(d)}")
-            d[sec].update(kv)
-        return config_from_dict(d)
+            if sec not in SCHEMA:
+                raise ConfigError(f"unknown section [{sec}]; allowed: {', '.join(SCHEMA)}")
+            for key in kv:
+                if key not in SCHEMA[sec]:
+                    raise ConfigError(f"unknown key {sec}.{key}; allowed in [{sec}]: "
+                                      f"{', '.join(SCHEMA[sec])}")
+        merged = {sec: dict(vars(getattr(self, sec))) for sec in SCHEMA}
+        for sec, kv in sections.items():
+            merged[sec].update({k: _check_value(sec, k, v, "") for k, v in kv.items()})
+        return _build(merged, "")
 
 
 def _toml_text(v: Any) -> str:

@@ -143,8 +143,21 @@ def freqresp(ss: StateSpace, f_hz: np.ndarray) -> np.ndarray:
         VB = np.linalg.solve(V, ss.B)
         H = np.einsum("ok,fk,ki->foi", CV, 1.0 / (pts[:, None] - evals[None, :]), VB)
     else:
-        n = ss.A.shape[0]
-        H = np.empty((len(f), ss.C.shape[0], ss.B.shape[1]), dtype=complex)
-        for k, p in enumerate(pts):
-            H[k] = ss.C @ np.linalg.solve(p * np.eye(n) - ss.A, ss.B)
+        H = _freqresp_solve(ss.A, ss.B, ss.C, pts)
     return H + ss.D[None, :, :]
+
+
+def _freqresp_solve(A: np.ndarray, B: np.ndarray, C: np.ndarray, pts: np.ndarray
+                    ) -> np.ndarray:
+    """``C (pI - A)^-1 B`` by one LU solve per point (batched, up to 2^21 matrix entries at a
+    time): exact where the eigenvectors are degenerate (a nilpotent delay line, a filter
+    whose sampled poles underflow to zero)."""
+    n = A.shape[0]
+    chunk = max(1, min(1024, 2 ** 21 // max(n * n, 1)))
+    Bc = np.asarray(B, complex)
+    H = np.empty((len(pts), C.shape[0], B.shape[1]), dtype=complex)
+    for a in range(0, len(pts), chunk):
+        p = pts[a:a + chunk]
+        M = p[:, None, None] * np.eye(n)[None] - A[None]
+        H[a:a + chunk] = C @ np.linalg.solve(M, np.broadcast_to(Bc, (len(p),) + Bc.shape))
+    return H

@@ -27,3 +27,116 @@ def test_fast_plant_response_equals_two_independent_ones(delay_s, speed_rpm):
     pc = control.ss(ss.A, ss.B, ss.C, ss.D, ss.dt_s)
     ref = np.moveaxis(pc.frequency_response(2 * np.pi * f).complex, -1, 0)   # (nf, out, in)
     assert np.abs(fast - ref).max() < 1e-9 * scale
+
+
+# ---------------------------------------------------------------------------------------------
+# The fit's model evaluation (hil.ident.response): the Welch image of the closed loop from the
+# loop's modal form against the direct computation (the plant on the fine grid, one 4 x 4 solve
+# per point, the kernel applied) and against python-control's closed loop; the residual as the
+# difference of closed loops against its definition S_meas (P_meas - P_model) Si_model.
+from codegen.config import default_config                                       # noqa: E402
+from hil.ident import response                                                  # noqa: E402
+from hil.ident.fitdata import prepare                                           # noqa: E402
+from hil.ident.measurement import read_measurement                              # noqa: E402
+from hil.sim.rig import run_rig                                                 # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def fit_data(tmp_path_factory):
+    """A short rig set of the built-in default design (integral action, cross feedback) at
+    standstill and at speed, prepared for the fit."""
+    cfg = default_config()
+    d = run_rig(cfg, tmp_path_factory.mktemp("frf") / "set", speeds_rpm=[0.0, 20000.0],
+                duration_s=1.0, seed=2, design_cfg=cfg)
+    return cfg, prepare(read_measurement(d), cfg)
+
+
+#: (name, changes) of the models compared: the design, each kind of extension the candidates
+#: make (extra plant states, a fractional delay, a structural change)
+MODELS = (("design", {}), ("delay", {"effects": {"delay_s": 3.7e-5}}),
+          ("sensor_filter", {"effects": {"sensor_filter_hz": 8000.0}}),
+          ("eddy_current", {"effects": {"eddy_current_hz": 3000.0}}),
+          ("second_mode", {"effects": {"second_mode_hz": 900.0, "second_mode_damping_ratio": 0.01,
+                                       "second_mode_gain_per_kg": 0.005}}),
+          ("kk", {"rotor": {"kk_Nm_per_rad": 4.5e5}}))
+
+
+def _rel(a: np.ndarray, ref: np.ndarray) -> float:
+    """Largest error of (nf, out, in) responses relative to each output's largest entry (the
+    responses to one sensor share a unit; at standstill the cross-plane ones are zero)."""
+    return float(np.max(np.abs(a - ref) / np.abs(ref).max(axis=(0, 2))[None, :, None]))
+
+
+@pytest.mark.parametrize("name, changes", MODELS, ids=[m[0] for m in MODELS])
+def test_modal_image_equals_the_direct_computation(fit_data, name, changes):
+    cfg, data = fit_data
+    model = cfg.replace(**changes)
+    for s in data.speeds:
+        plant = sampled_plant(model, s.speed_rpm)
+        assert response._image_modal(plant, s) is not None          # the fast path is taken
+        direct = response.model_estimate_direct(plant, s)
+        assert _rel(response.model_estimate(plant, s), direct) < 1e-10   # measured <= 1.4e-11
+        T_direct = response.closed_loop_response(direct, s.K)
+        assert _rel(response.model_closed_loop(plant, s), T_direct) < 1e-10
+
+
+def test_modal_image_against_python_control(fit_data):
+    """The closed loop ``T = (I + P K)^-1 P`` and ``Ti = I - K T`` by python-control's
+    feedback of the plant and the controller that ran, on the fine grid, smoothed by the
+    kernel: the images the modal form gives."""
+    cfg, data = fit_data
+    for s in data.speeds:
+        plant = sampled_plant(cfg, s.speed_rpm)
+        k = s.controller
+        P = control.ss(plant.A, plant.B, plant.C, plant.D, plant.dt_s)
+        K = control.ss(k.A, k.B, k.C, k.D, k.dt_s)
+        T = control.feedback(P, K)                                   # (I + P K)^-1 P
+        w = 2 * np.pi * s.image.f_fine_hz
+        Tf = np.moveaxis(T.frequency_response(w).complex, -1, 0)
+        Kf = np.moveaxis(K.frequency_response(w).complex, -1, 0)
+        T_hat, Ti_hat = response._image_modal(plant, s)
+        ref_T = s.image.apply(Tf)
+        ref_Ti = np.eye(4) - s.image.apply(Kf @ Tf)
+        assert _rel(T_hat[s.dense], ref_T) < 1e-11             # measured 4.5e-13
+        assert _rel(Ti_hat[s.dense], ref_Ti) < 1e-11           # measured 1.8e-12
+
+
+def test_degenerate_loop_falls_back_to_the_direct_computation(fit_data):
+    """A sensor filter far above the sample rate: its sampled poles underflow to zero, the
+    loop's eigenvectors are degenerate (condition ~1e80), and the evaluation is the direct one."""
+    cfg, data = fit_data
+    s = data.speeds[0]
+    plant = sampled_plant(cfg.replace(effects={"sensor_filter_hz": 8.5e5}), s.speed_rpm)
+    assert response._image_modal(plant, s) is None
+    assert np.array_equal(response.model_estimate(plant, s),
+                          response.model_estimate_direct(plant, s))
+
+
+def test_residual_is_the_difference_of_closed_loops(fit_data):
+    """``T_meas - T_model`` (what the cache computes) against the definition
+    ``S_meas (P_meas - P_model) Si_model`` with the direct model estimate."""
+    cfg, data = fit_data
+    cache = response.PlantCache(data)
+    for model in (cfg, cfg.replace(effects={"delay_s": 2e-5})):
+        parts = []
+        for s in data.speeds:
+            Pm = response.model_estimate_direct(sampled_plant(model, s.speed_rpm), s)
+            Si = np.linalg.inv(np.eye(4) + s.K @ Pm)
+            d = (s.S @ (s.P - Pm) @ Si) * s.w
+            parts += [d.real.ravel(), d.imag.ravel()]
+        ref = np.concatenate(parts)
+        got = cache.residual(model)
+        assert np.abs(got - ref).max() < 2e-8          # sigmas; measured 2.7e-10, 2.5e-9
+        assert abs(got @ got - ref @ ref) < 5e-11 * (ref @ ref)   # measured 4e-13, 4.5e-12
+
+
+def test_degenerate_response_solves_per_point():
+    """codegen.lti.freqresp's fallback (batched LU, chunked) is the per-point solve."""
+    from codegen.lti import _freqresp_solve
+    ss = sampled_plant(DESIGN.replace(effects={"sensor_filter_hz": 8.5e5}), 12000.0)
+    f = np.linspace(15.0, 4500.0, 3001)
+    z = np.exp(2j * np.pi * f * ss.dt_s)
+    n = ss.A.shape[0]
+    ref = np.array([ss.C @ np.linalg.solve(p * np.eye(n) - ss.A, ss.B) for p in z])
+    assert np.array_equal(_freqresp_solve(ss.A, ss.B, ss.C, z), ref)
+    assert np.array_equal(freqresp(ss, f), ref + ss.D[None])

@@ -64,7 +64,8 @@ def test_model_estimate_explains_the_smoothed_peak(tmp_path):
     df = s.frf.f_hz[1] - s.frf.f_hz[0]
     assert rest.size and np.all(s.f_hz[rest] <= IMAGE_MIN_LINES * df)
     assert np.all(s.f_hz[s.dense] > IMAGE_MIN_LINES * df)
-    assert np.array_equal(model_estimate(plant, s)[rest], plant_freqresp(plant, s.f_hz)[rest])
+    exact = plant_freqresp(plant, s.f_hz)[rest]
+    assert np.abs(model_estimate(plant, s)[rest] - exact).max() < 5e-12 * np.abs(exact).max()  # 5.5e-13
     # away from any sharp peak the image is the response (a smooth function's mean)
     far = s.dense[np.abs(s.f_hz[s.dense] - f_env) > 300.0]
     rel = np.abs(model_estimate(plant, s)[far] - plant_freqresp(plant, s.f_hz)[far]).max() \

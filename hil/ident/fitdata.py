@@ -65,6 +65,12 @@ class SpeedData:
     env_band_hz: tuple[float, float] = (0.0, 0.0)    # the ENV band: every line used
     controller: StateSpace | None = None     # the controller the fit assumes here (m -> A)
 
+    @functools.cached_property
+    def T_meas(self) -> np.ndarray:
+        """(nf, 4, 4) the measured closed loop ``S P`` the residual compares (excitation ->
+        sensor, m/A)."""
+        return self.S @ self.P
+
 
 @dataclass(frozen=True)
 class FitData:

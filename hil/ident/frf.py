@@ -19,9 +19,11 @@ controller residual gives ``var(K)``.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
+from scipy import sparse
 
 from .excitation_check import ExcitationCheck, check_excitation
 from .measurement import MIN_SEGMENTS, MeasurementSet, Run
@@ -91,9 +93,19 @@ class WelchImage:
     idx: np.ndarray             # (n_lines, n_kernel) fine-grid index of f_i - nu_k
     w: np.ndarray               # (n_kernel,) weights, sum 1
 
+    @functools.cached_property
+    def matrix(self) -> sparse.csr_matrix:
+        """The image as a sparse (n_lines, n_fine) matrix: row ``i`` holds the kernel's
+        weights at the fine-grid points ``idx[i]``."""
+        nl, nk = self.idx.shape
+        rows = np.repeat(np.arange(nl), nk)
+        return sparse.csr_matrix((np.tile(self.w, nl), (rows, self.idx.ravel())),
+                                 shape=(nl, len(self.f_fine_hz)))
+
     def apply(self, X_fine: np.ndarray) -> np.ndarray:
         """(n_fine, ...) response on the fine grid -> (n_lines, ...) its Welch image."""
-        return np.tensordot(self.w, X_fine[self.idx], axes=([0], [1]))
+        X = np.asarray(X_fine)
+        return (self.matrix @ X.reshape(len(X), -1)).reshape((self.idx.shape[0],) + X.shape[1:])
 
 
 def welch_image(lines_hz: np.ndarray, nperseg: int, fs_hz: float, per_line: int = 2,

@@ -24,7 +24,9 @@ from codegen.model import sampled_plant
 
 from .fitdata import FitData, SpeedData
 
-__all__ = ["plant_freqresp", "model_estimate", "closed_loop_response", "PlantCache", "chi2_of"]
+__all__ = ["plant_freqresp", "model_estimate", "model_estimate_direct", "model_closed_loop",
+           "closed_loop_ss",
+           "closed_loop_response", "PlantCache", "chi2_of", "MODAL_COND_MAX"]
 
 
 def plant_freqresp(ss, f_hz: np.ndarray) -> np.ndarray:
@@ -33,8 +35,10 @@ def plant_freqresp(ss, f_hz: np.ndarray) -> np.ndarray:
     The delay-line states (``v_*[k-j]``) form a nilpotent shift whose eigenvectors are
     degenerate, so the general :func:`codegen.lti.freqresp` falls back to one solve per line.
     Here the shift is eliminated exactly, ``B(z) = B_x + sum_j A_x,j z^-j``, and the physical
-    part is diagonalized once: ``H = C V diag(1/(z - lam)) V^-1 B(z)``. Falls back to
-    :func:`codegen.lti.freqresp` when ``V`` is ill-conditioned."""
+    part is diagonalized once: ``H = C V diag(1/(z - lam)) V^-1 B(z)``, a sum over the modes
+    ``i`` and delay powers ``j`` of ``z^-j / (z - lam_i)`` times a constant 4 x 4 matrix (one
+    matrix product over all lines). Falls back to :func:`codegen.lti.freqresp` when ``V`` is
+    ill-conditioned."""
     f = np.asarray(f_hz, float)
     line = ss.delay
     if line is None or ss.dt_s is None:
@@ -47,12 +51,72 @@ def plant_freqresp(ss, f_hz: np.ndarray) -> np.ndarray:
     # V^-1 B(z) = V^-1 B_x + sum_j z^-j V^-1 A_x,j: the L + 1 blocks solved once, not per line
     blocks = np.concatenate([ss.B[:n]] + [ss.A[:n, line.block(j)] for j in range(1, L + 1)],
                             axis=1)
-    VB = np.linalg.solve(V, blocks.astype(complex)).reshape(n, L + 1, m).transpose(1, 0, 2)
-    zpow = z[:, None] ** (-np.arange(L + 1))[None, :]                   # (nf, L + 1)
-    VBf = (zpow @ VB.reshape(L + 1, n * m)).reshape(len(f), n, m)      # V^-1 B(z), per line
-    CVg = (ss.C[:, :n] @ V)[None] / (z[:, None] - lam[None])[:, None, :]   # (nf, out, n)
-    return CVg @ VBf + ss.D[None]
+    VB = np.linalg.solve(V, blocks.astype(complex)).reshape(n, L + 1, m)   # (mode, j, in)
+    CV = ss.C[:, :n] @ V                                                   # (out, mode)
+    R = (CV.T[:, None, :, None] * VB[:, :, None, :]).reshape(n * (L + 1), -1)
+    g = 1.0 / (z[:, None] - lam[None, :])                                  # (nf, mode)
+    zpow = z[:, None] ** (-np.arange(L + 1))[None, :]                      # (nf, j)
+    G = (g[:, :, None] * zpow[:, None, :]).reshape(len(f), n * (L + 1))
+    return (G @ R).reshape(len(f), CV.shape[0], m) + ss.D[None]
 
+
+#: above this condition number of the eigenvectors a modal evaluation falls back to the
+#: general one (the measured error of the closed loop's modal form, whose condition is ~2e7
+#: for the default design, is ~1e-12 of the response)
+MODAL_COND_MAX = 1e10
+
+
+def closed_loop_ss(plant, ctrl):
+    """``(A, B, C)`` of the sampled loop ``v = -K y + u``: states (plant, controller), input
+    the excitation ``u`` (A), outputs the sensors ``y`` (m, rows 0-3) then the command ``v``
+    (A, rows 4-7); its response is ``[T; Ti] = [(I + P K)^-1 P; I - K T]`` minus ``[0; I]``
+    (the direct part ``D = [0; I]`` is left to the caller). The plant has no direct term
+    (the loop's delay: :func:`codegen.model.sampled_plant`)."""
+    A, B, C = plant.A, plant.B, plant.C
+    Ak, Bk, Ck, Dk = ctrl.A, ctrl.B, ctrl.C, ctrl.D
+    nk = Ak.shape[0]
+    Acl = np.block([[A - B @ Dk @ C, -B @ Ck], [Bk @ C, Ak]])
+    Bcl = np.vstack([B, np.zeros((nk, B.shape[1]))])
+    Ccl = np.vstack([np.hstack([C, np.zeros((C.shape[0], nk))]), np.hstack([-Dk @ C, -Ck])])
+    return Acl, Bcl, Ccl
+
+
+def _image_modal(plant, s: SpeedData) -> tuple[np.ndarray, np.ndarray] | None:
+    """``(T_hat, Ti_hat)`` (nf, 4, 4) at ``s.f_hz``: the model's closed loop as the estimate
+    forms it, the Welch images on the ``s.dense`` lines and the exact responses on the others,
+    from the closed loop's modal form (None where it does not apply: then
+    :func:`model_estimate_direct`).
+
+    With ``[T; Ti - I](z) = sum_i R_i / (z - mu_i)`` over the closed-loop poles ``mu_i``
+    (``R_i`` the 8 x 4 residue, rank one), the image is linear in the scalar responses
+    ``1 / (z - mu_i)``: the kernel is applied to those on the fine grid (one sparse product)
+    and the residues summed once per line. Same quantity as :func:`model_estimate_direct`
+    without a 4 x 4 solve per fine-grid point."""
+    ctrl = s.controller
+    if (ctrl is None or s.image is None or plant.dt_s is None or ctrl.dt_s != plant.dt_s
+            or np.any(plant.D != 0.0)):
+        return None
+    Acl, Bcl, Ccl = closed_loop_ss(plant, ctrl)
+    mu, V = np.linalg.eig(Acl)
+    try:
+        Vi = np.linalg.inv(V)
+    except np.linalg.LinAlgError:
+        return None
+    if np.linalg.norm(V, 1) * np.linalg.norm(Vi, 1) > MODAL_COND_MAX:
+        return None
+    CV = Ccl @ V                                                          # (8, pole)
+    VB = Vi @ Bcl                                                         # (pole, 4)
+    R = (CV.T[:, :, None] * VB[:, None, :]).reshape(len(mu), -1)          # (pole, 8 * 4)
+    z = np.exp(2j * np.pi * s.image.f_fine_hz * plant.dt_s)
+    g = np.empty((len(s.f_hz), len(mu)), complex)                         # (line, pole)
+    g[s.dense] = s.image.matrix @ (1.0 / (z[:, None] - mu[None, :]))
+    rest = _rest_mask(s)
+    if rest.any():
+        z_rest = np.exp(2j * np.pi * s.f_hz[rest] * plant.dt_s)
+        g[rest] = 1.0 / (z_rest[:, None] - mu[None, :])
+    Y = (g @ R).reshape(len(g), Ccl.shape[0], Bcl.shape[1])
+    n_out = Ccl.shape[0] // 2
+    return Y[:, :n_out], Y[:, n_out:] + np.eye(n_out)
 
 
 def model_estimate(plant, s: SpeedData) -> np.ndarray:
@@ -63,7 +127,39 @@ def model_estimate(plant, s: SpeedData) -> np.ndarray:
     kernel), as P_hat = G_xu G_iu^-1 forms it from the data; its response elsewhere. Without
     it a 12 Hz wide ENV peak smoothed by the 5 Hz estimate reads as extra ENV damping once
     records are long enough (a correct model was diagnosed ``env_damping`` from 64 s
-    records)."""
+    records). Computed from the closed loop's modal form (:func:`_image_modal`), else as
+    :func:`model_estimate_direct` does."""
+    img = _image_modal(plant, s)
+    if img is None:
+        return model_estimate_direct(plant, s)
+    return img[0] @ np.linalg.inv(img[1])
+
+
+def model_closed_loop(plant, s: SpeedData) -> np.ndarray:
+    """The model's closed loop ``T = P_hat (I + K P_hat)^-1`` (excitation -> sensor, (nf, 4,
+    4)) for the :func:`model_estimate` ``P_hat`` and the controller ``s.K`` that ran:
+    ``T_hat (Ti_hat + K T_hat)^-1``, one 4 x 4 inverse per line (``T`` itself where the
+    responses are exact, ``Ti = I - K T``)."""
+    img = _image_modal(plant, s)
+    if img is None:
+        return closed_loop_response(model_estimate_direct(plant, s), s.K)
+    T_hat, Ti_hat = img
+    return T_hat @ np.linalg.inv(Ti_hat + s.K @ T_hat)
+
+
+def _rest_mask(s: SpeedData) -> np.ndarray:
+    """The used lines compared exactly, not as images."""
+    rest = np.ones(len(s.f_hz), bool)
+    if s.dense is not None:
+        rest[s.dense] = False
+    return rest
+
+
+def model_estimate_direct(plant, s: SpeedData) -> np.ndarray:
+    """:func:`model_estimate` the direct way: the plant on the fine grid, the closed loop
+    ``T = (I + P K)^-1 P`` solved per fine-grid point with the controller's response
+    ``s.K_fine``, then each smoothed by the kernel (the reference for the modal form, and its
+    fallback)."""
     dense, image, K_fine = s.dense, s.image, s.K_fine
     if image is None:
         return plant_freqresp(plant, s.f_hz)
@@ -82,34 +178,39 @@ def model_estimate(plant, s: SpeedData) -> np.ndarray:
 
 
 class PlantCache:
-    """Sampled-plant responses at the used lines, cached by (config, speed)."""
+    """The model's closed-loop responses at the used lines (:func:`model_closed_loop`), cached
+    by (config, speed); ``n_evals`` counts the configs evaluated."""
 
     def __init__(self, data: FitData):
         self.data = data
         self.cache: dict[tuple, list[np.ndarray]] = {}
         self.n_evals = 0
 
-    def responses(self, cfg: Config) -> list[np.ndarray]:
+    def closed_loops(self, cfg: Config) -> list[np.ndarray]:
         key = _cfg_key(cfg)
         hit = self.cache.get(key)
         if hit is None:
             self.n_evals += 1
-            hit = [model_estimate(sampled_plant(cfg, s.speed_rpm), s)
+            hit = [model_closed_loop(sampled_plant(cfg, s.speed_rpm), s)
                    for s in self.data.speeds]
             if len(self.cache) > 4000:
                 self.cache.clear()
             self.cache[key] = hit
         return hit
 
+    def responses(self, cfg: Config) -> list[np.ndarray]:
+        """The model plant as estimated (:func:`model_estimate`) per speed (not cached)."""
+        return [model_estimate(sampled_plant(cfg, s.speed_rpm), s) for s in self.data.speeds]
+
     def residual(self, cfg: Config) -> np.ndarray:
         """Weighted closed-loop residual ``S_meas (P_meas - P_model) Si_model``, which is
         exactly ``T_meas - T_model`` for ``T = (I + P K)^-1 P`` (excitation -> sensor) with the
         controller K: bounded where the open-loop plant has undamped poles (the free
-        rotor's whirl modes), so the fit's landscape stays smooth in the parameters."""
+        rotor's whirl modes), so the fit's landscape stays smooth in the parameters. Computed
+        as the difference (``T_meas = S_meas P_meas`` once per set)."""
         parts = []
-        for s, Pm in zip(self.data.speeds, self.responses(cfg)):
-            Si = np.linalg.inv(np.eye(Pm.shape[1]) + s.K @ Pm)
-            d = (s.S @ (s.P - Pm) @ Si) * s.w
+        for s, Tm in zip(self.data.speeds, self.closed_loops(cfg)):
+            d = (s.T_meas - Tm) * s.w
             parts.append(d.real.ravel())
             parts.append(d.imag.ravel())
         return np.concatenate(parts)
