@@ -140,3 +140,24 @@ def test_degenerate_response_solves_per_point():
     ref = np.array([ss.C @ np.linalg.solve(p * np.eye(n) - ss.A, ss.B) for p in z])
     assert np.array_equal(_freqresp_solve(ss.A, ss.B, ss.C, z), ref)
     assert np.array_equal(freqresp(ss, f), ref + ss.D[None])
+
+
+@pytest.mark.parametrize("cause", ["sensor_filter", "env_stiffness"])
+def test_a_start_that_reaches_a_known_optimum_ends_there(fit_data, cause, monkeypatch):
+    """The fit's later starts stop where they reach an interior optimum found before
+    (hil.ident.fit.SAME_OPTIMUM): the same fit as running every start to its end, in fewer
+    evaluations. The sensor filter's null sits on a bound with a sharp optimum next to it
+    (a filter near 850 kHz, a phase lag of a fraction of a microsecond, improves chi2 by
+    hundreds): a start stuck on the bound is no optimum to stop at."""
+    from hil.ident import fit
+    from hil.ident.candidates import candidates
+    cfg, data = fit_data
+    cand = next(c for c in candidates(cfg) if c.cause == cause)
+    chi2_nom = response.chi2_of(response.PlantCache(data), cfg)
+    got = fit.fit_candidate(cand, response.PlantCache(data), chi2_nom)
+    monkeypatch.setattr(fit, "SAME_OPTIMUM", -1.0)                   # every start to its end
+    ref = fit.fit_candidate(cand, response.PlantCache(data), chi2_nom)
+    assert abs(got.chi2 - ref.chi2) < 5e-4             # measured <= 7e-5 of chi2 ~ 4e4
+    for k, v in ref.parameters.items():
+        assert got.parameters[k] == pytest.approx(v, rel=5e-6, abs=1e-12), k   # <= 6e-7
+    assert got.n_evals < ref.n_evals                   # measured 51/61, 54/64

@@ -164,9 +164,20 @@ def _at_bound(cands: list[Candidate], x: np.ndarray) -> tuple[str, ...]:
     return tuple(out)
 
 
+#: a start whose path comes this close (share of each variable's range) to an interior optimum
+#: an earlier start found stops there (it would converge to it: the starts are the grid's best
+#: points, often neighbours in one basin)
+SAME_OPTIMUM = 1e-4
+
+
+class _KnownOptimum(Exception):
+    pass
+
+
 def fit_candidate(cand: Candidate, cache: PlantCache, chi2_nom: float, n_starts: int = 3
                   ) -> CandidateFit:
-    """Weighted least squares of one candidate from the best points of its starting grid."""
+    """Weighted least squares of one candidate from the best points of its starting grid (a
+    start that runs into an optimum found before stops there: :data:`SAME_OPTIMUM`)."""
     cfg0 = cache.data.cfg
     n0 = cache.n_evals
     lo, hi = np.array(cand.lo), np.array(cand.hi)
@@ -182,11 +193,26 @@ def fit_candidate(cand: Candidate, cache: PlantCache, chi2_nom: float, n_starts:
         starts = [np.array(g) for _, g in scored[:n_starts]]
     best = None
     span = hi - lo
+    found: list[np.ndarray] = []
+
+    def fun(x):
+        # a start whose path reaches an optimum already found ends there: it would converge to it
+        for xk in found:
+            if np.all(np.abs(x - xk) <= SAME_OPTIMUM * span):
+                raise _KnownOptimum
+        return cache.residual(cfg_at(x))
+
     for x0 in starts:
         x0 = np.clip(x0, lo + 1e-9 * span, hi - 1e-9 * span)
-        res = optimize.least_squares(lambda x: cache.residual(cfg_at(x)), x0, bounds=(lo, hi),
-                                     x_scale=np.maximum(span / 20.0, 1e-12),
-                                     diff_step=1e-4, xtol=1e-6, ftol=1e-7, max_nfev=60)
+        try:
+            res = optimize.least_squares(fun, x0, bounds=(lo, hi),
+                                         x_scale=np.maximum(span / 20.0, 1e-12),
+                                         diff_step=1e-4, xtol=1e-6, ftol=1e-7, max_nfev=60)
+        except _KnownOptimum:
+            continue
+        xe = np.asarray(res.x, float)
+        if np.all((xe - lo > BOUND_TOL * span) & (hi - xe > BOUND_TOL * span)):
+            found.append(xe)            # an optimum on a bound may be a start stuck there
         c = float(res.fun @ res.fun)
         if best is None or c < best[1]:
             best = (res, c)
