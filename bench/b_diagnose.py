@@ -27,7 +27,8 @@ def run() -> None:
     from codegen.model import sampled_plant
     from hil.ident import diagnose as dg
     from hil.ident.measurement import read_measurement
-    from hil.ident.response import PlantCache
+    from hil.ident.response import (PlantCache, closed_loop_response, model_closed_loop,
+                                    model_estimate_direct)
     from hil.ident.threads import single_thread_blas
     from hil.sim.rig import run_rig
 
@@ -69,6 +70,12 @@ def run() -> None:
         _, t_thr, _ = _timed(evals)
         with single_thread_blas():
             _, t_one, _ = _timed(evals)
+            # one model evaluation as the fit sees it (the Welch image of the closed loop):
+            # from the loop's modal form against the direct per-point solve
+            s1 = res.data.speeds[1]
+            _, t_modal, _ = _timed(lambda: [model_closed_loop(P, s1) for _ in range(n)])
+            _, t_direct, _ = _timed(lambda: [closed_loop_response(
+                model_estimate_direct(P, s1), s1.K) for _ in range(n)])
         # the built-in default design at the default speeds (0, 10000, 20000 rpm)
         dflt = default_config()
         d2 = run_rig(dflt.replace(effects={"delay_s": 25e-6},
@@ -99,3 +106,6 @@ def run() -> None:
           f"{t_fast / n * 1e3:.2f} ms, speed-up {t_gen / t_fast:.1f}x, max rel diff {err:.1e}")
     print(f"   {len(kks)} model evaluations (3 speeds): default BLAS threads {t_thr:.2f} s, one "
           f"thread {t_one:.2f} s, ratio {t_thr / t_one:.2f}")
+    print(f"   one model evaluation (Welch image of the closed loop, {len(s1.image.f_fine_hz)} "
+          f"fine-grid points): direct {t_direct / n * 1e3:.2f} ms, modal "
+          f"{t_modal / n * 1e3:.2f} ms, speed-up {t_direct / t_modal:.1f}x")
