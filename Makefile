@@ -10,7 +10,7 @@ CFG_ARG := $(if $(CONFIG),--config $(CONFIG),)
 JOBS    ?= auto
 PYTEST  := $(BIN)/python -m pytest -q -n $(JOBS) --dist loadgroup
 
-.PHONY: all venv firmware test test-fast analyze sil bench cross check docs clean
+.PHONY: all venv firmware test test-fast test-long analyze sil bench cross check docs clean
 
 all: firmware
 
@@ -26,10 +26,13 @@ firmware: $(STAMP)
 	$(BIN)/amb-codesign firmware $(CFG_ARG) --out firmware/generated
 
 test: $(STAMP)
-	$(PYTEST)
+	$(PYTEST) -m 'not long'
 
 test-fast: $(STAMP)
-	$(PYTEST) -m 'not slow'
+	$(PYTEST) -m 'not slow and not long'
+
+test-long: $(STAMP)
+	$(PYTEST) -m long
 
 analyze: $(STAMP)
 	$(BIN)/amb-codesign analyze $(CFG_ARG) --out out/analysis

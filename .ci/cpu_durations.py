@@ -2,7 +2,7 @@
 
 Wall-clock durations on a shared 2-core machine measure the neighbours; CPU time measures the
 test. Load with ``-p cpu_durations`` (``PYTHONPATH=.ci``); ``AMB_CPU_DURATIONS=FILE`` appends one
-tab-separated line per test (nodeid, setup+call+teardown CPU seconds, slow marker) to FILE.
+tab-separated line per test (nodeid, setup+call+teardown CPU seconds, tier: fast, slow or long) to FILE.
 """
 from __future__ import annotations
 
@@ -26,6 +26,7 @@ def pytest_runtest_protocol(item, nextitem):
     dt = _cpu() - t0
     path = os.environ.get("AMB_CPU_DURATIONS")
     if path:
-        slow = "slow" if item.get_closest_marker("slow") else "fast"
+        slow = ("long" if item.get_closest_marker("long") else
+                "slow" if item.get_closest_marker("slow") else "fast")
         with open(path, "a", encoding="utf-8") as f:
             f.write(f"{item.nodeid}\t{dt:.3f}\t{slow}\n")

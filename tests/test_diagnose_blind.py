@@ -21,6 +21,12 @@ stable. Beside them: two effects at once (the cause is the pair), an effect outs
 vocabulary (a rotated sensor frame: ``unexplained``), and the coverage of the reported
 uncertainty over seeds. Every recovered parameter must also lie within ``Z_MAX`` of its
 one-sigma, and only the cause (and its ties) may be marked significant.
+
+Tiers (:func:`tiered`): the fast tier names every cause and the null case once over the two
+sets, the pair delay + kk, the rotated frame and a second mode above the band; the slow tier
+(``make test``) every cause once per set, every pair and the coverage; the ``long`` marker
+(``make test-long``, which CI runs after ``make test``) the second cycle of seeds and the
+short-record coverage.
 """
 from __future__ import annotations
 
@@ -129,11 +135,16 @@ def _check_diagnosis(seed, cause, truth, dg):
 
 
 def tiered(seeds, fast_parity: int):
-    """The seeds with the slow marker on all but one cycle's seeds of one parity: the fast tier
-    diagnoses every cause (and the null case) once over the two sets together, half here (even
-    cause index) and half in the other set (odd); the slow tier runs every cause twice per set."""
-    return [s if s < len(ORDER) and s % 2 == fast_parity else pytest.param(s, marks=pytest.mark.slow)
-            for s in seeds]
+    """The seeds in three tiers: the fast tier diagnoses every cause (and the null case) once
+    over the two sets together, half here (even cause index) and half in the other set (odd);
+    the slow tier (``make test``) the rest of the first cycle, every cause once per set; the
+    ``long`` marker (``make test-long``, run by CI after ``make test``) the second cycle, every
+    cause a second time per set with other sizes."""
+    def tier(s):
+        if s >= len(ORDER):
+            return pytest.param(s, marks=pytest.mark.long)
+        return s if s % 2 == fast_parity else pytest.param(s, marks=pytest.mark.slow)
+    return [tier(s) for s in seeds]
 
 
 SEEDS = tiered(range(2 * len(ORDER)), 0)
@@ -171,7 +182,7 @@ def test_delay_and_kk_together_are_the_pair(tmp_path):
     assert dg.extended.rotor.kk_Nm_per_rad == pytest.approx(js["parameters"]["kk_Nm_per_rad"])
 
 
-@pytest.mark.parametrize("f2_hz", [4800.0, 20000.0])
+@pytest.mark.parametrize("f2_hz", [4800.0, pytest.param(20000.0, marks=pytest.mark.slow)])
 def test_second_mode_outside_the_band_is_none(f2_hz, tmp_path):
     """A bending mode above the analysed band (15 Hz - 0.45 fs = 4500 Hz) leaves only its
     quasi-static tail in it: the data are the design model's within the noise, so the answer is
@@ -282,7 +293,7 @@ def hidden_pair(seed: int):
     return "+".join(sorted(causes, key=CAUSES.index)), truth, cfg
 
 
-@pytest.mark.parametrize("seed", [s if s == 1 else pytest.param(s, marks=pytest.mark.slow)
+@pytest.mark.parametrize("seed", [pytest.param(s, marks=pytest.mark.slow)
                                   for s in range(len(PAIRS))])
 def test_blind_pair_is_named_and_recovered(seed, tmp_path):
     cause, truth, true_cfg = hidden_pair(seed)
@@ -326,9 +337,8 @@ def test_effect_outside_the_vocabulary_is_unexplained(deg, design, speeds, tmp_p
 # ---------------------------------------------------------------------------------------------
 # The uncertainty: over blind seeds of the one-parameter causes (and a pair), the reported value
 # lies within two of its one-sigma of the truth in most seeds, and the sigma is not inflated
-# (the rms of the normalized errors is near 1, not near 0). Shorter sets than the blind tests
-# above (two speeds, 1 s each) keep it in the fast tier; the slow tier repeats it on the
-# standard sets.
+# (the rms of the normalized errors is near 1, not near 0): on the standard sets (slow tier),
+# and on shorter ones (two speeds, 1 s each: sigma at a lower signal-to-noise ratio; long).
 COVERAGE_CAUSES = ("delay", "env_stiffness", "current_gain", "sensor_filter", "eddy_current",
                    "amplifier_bandwidth", "negative_stiffness", "env_damping")
 
@@ -338,7 +348,7 @@ def _normalized_errors(dg, truth):
 
 
 @pytest.mark.parametrize("speeds, duration_s", [
-    ((0.0, 6000.0), 1.0),
+    pytest.param((0.0, 6000.0), 1.0, marks=pytest.mark.long),
     pytest.param(SPEEDS, 2.0, marks=pytest.mark.slow)])
 def test_uncertainty_covers_the_truth(speeds, duration_s, tmp_path):
     z = []

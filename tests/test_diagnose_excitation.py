@@ -146,7 +146,7 @@ def test_diagnose_refuses_what_it_cannot_average(tmp_path, capsys, kind, why):
     assert not out.exists()
 
 
-@pytest.mark.parametrize("kind", ["random", "multisine"])
+@pytest.mark.parametrize("kind", ["random", pytest.param("multisine", marks=pytest.mark.slow)])
 def test_broadband_excitations_are_diagnosed(tmp_path, capsys, kind):
     """The rig's random noise and its random-phase multisine (every line of the record's grid):
     nothing hidden gives none, a hidden delay is found."""
