@@ -10,7 +10,7 @@ import numpy as np
 from scipy import signal
 
 __all__ = ["StateSpace", "DelayLine", "feedback_closed_loop", "freqresp", "series", "block_diag",
-           "tf2ss_small"]
+           "tf2ss_small", "resolvent_blocks"]
 
 
 @dataclass(frozen=True)
@@ -161,3 +161,54 @@ def _freqresp_solve(A: np.ndarray, B: np.ndarray, C: np.ndarray, pts: np.ndarray
         M = p[:, None, None] * np.eye(n)[None] - A[None]
         H[a:a + chunk] = C @ np.linalg.solve(M, np.broadcast_to(Bc, (len(p),) + Bc.shape))
     return H
+
+
+def resolvent_blocks(A: np.ndarray, pts: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """``X[k] = (p_k I - A)^-1 rhs[k]`` at every point (``rhs`` (n, m) or (n_points, n, m)),
+    block by block: the strongly connected groups of states (``A[i, j] != 0``: state j drives
+    state i) in the order they drive one another, each group's own block diagonalized when its
+    eigenvectors are well conditioned, else solved per point, the groups it reads as inputs.
+    Exact where the whole matrix's eigenvectors are degenerate only through a group that drives
+    nothing else (a sensor filter whose sampled poles underflow to zero), at the cost of the
+    well-conditioned part's modal form rather than one LU per point."""
+    from scipy.sparse.csgraph import connected_components
+    n = A.shape[0]
+    pts = np.asarray(pts, complex)
+    R = np.broadcast_to(np.asarray(rhs, complex), (len(pts),) + np.shape(rhs)[-2:])
+    R = R.transpose(1, 0, 2)                                  # (state, point, input)
+    nc, lab = connected_components(A != 0.0, directed=True, connection="strong")
+    groups = [np.flatnonzero(lab == k) for k in range(nc)]
+    reads = [{int(lab[j]) for j in np.flatnonzero((A[g] != 0.0).any(axis=0))} - {k}
+             for k, g in enumerate(groups)]
+    X = np.zeros((n, len(pts), R.shape[2]), complex)
+    done: set[int] = set()
+    while len(done) < nc:
+        k = next(k for k in range(nc) if k not in done and reads[k] <= done)
+        g = groups[k]
+        r = R[g]
+        for j in reads[k]:
+            h = groups[j]
+            r = r + np.tensordot(A[np.ix_(g, h)], X[h], axes=1)
+        X[g] = _resolvent_block(A[np.ix_(g, g)], pts, r)
+        done.add(k)
+    return X.transpose(1, 0, 2)
+
+
+def _resolvent_block(Akk: np.ndarray, pts: np.ndarray, r: np.ndarray) -> np.ndarray:
+    """``(p I - Akk)^-1 r[:, p]`` per point (``r`` (state, point, input)): modal when well
+    conditioned, else one LU per point."""
+    nk = Akk.shape[0]
+    if nk == 1:
+        return r / (pts - Akk[0, 0])[None, :, None]
+    if nk == 2:                        # the 2 x 2 inverse written out (a sensor filter's pair)
+        a, b, c, d = pts - Akk[0, 0], -Akk[0, 1], -Akk[1, 0], pts - Akk[1, 1]
+        det = (a * d - b * c)[:, None]
+        return np.stack([(d[:, None] * r[0] - b * r[1]) / det,
+                         (a[:, None] * r[1] - c * r[0]) / det])
+    lam, V = np.linalg.eig(Akk)
+    if np.linalg.cond(V) < 1e8:
+        Y = np.linalg.solve(V, r.reshape(nk, -1)).reshape(r.shape)
+        Y /= (pts[None, :] - lam[:, None])[:, :, None]
+        return np.tensordot(V, Y, axes=1)
+    M = pts[:, None, None] * np.eye(nk)[None] - Akk[None]
+    return np.linalg.solve(M, r.transpose(1, 0, 2)).transpose(1, 0, 2)

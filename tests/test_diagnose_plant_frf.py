@@ -161,3 +161,38 @@ def test_a_start_that_reaches_a_known_optimum_ends_there(fit_data, cause, monkey
     for k, v in ref.parameters.items():
         assert got.parameters[k] == pytest.approx(v, rel=5e-6, abs=1e-12), k   # <= 6e-7
     assert got.n_evals < ref.n_evals                   # measured 51/61, 54/64
+
+
+@pytest.mark.parametrize("effects", [{"sensor_filter_hz": 8.5e5},
+                                     {"sensor_filter_hz": 1e5, "delay_s": 3.7e-5},
+                                     {"sensor_filter_hz": 9e5, "eddy_current_hz": 3000.0}])
+def test_degenerate_plant_by_its_connected_blocks(effects):
+    """A sensor filter far above the sample rate makes the plant's eigenvectors degenerate
+    (its sampled poles underflow to zero); the fast response then solves the physical part by
+    its strongly connected blocks (codegen.lti.resolvent_blocks): the per-point solve."""
+    ss = sampled_plant(DESIGN.replace(effects=effects), 12000.0)
+    n = ss.delay.n_physical
+    assert np.linalg.cond(np.linalg.eig(ss.A[:n, :n])[1]) > 1e8          # the fallback runs
+    f = np.linspace(15.0, 4500.0, 301)
+    z = np.exp(2j * np.pi * f * ss.dt_s)
+    N = ss.A.shape[0]
+    ref = np.array([ss.C @ np.linalg.solve(p * np.eye(N) - ss.A, ss.B) for p in z])
+    got = plant_freqresp(ss, f)
+    assert np.max(np.abs(got - ref) / np.abs(ref).max(axis=(0, 2))[None, :, None]) < 2e-11  # <= 3.5e-12
+
+
+def test_resolvent_blocks_on_a_cascade_with_a_defective_sink():
+    """A well-conditioned block driving a Jordan block at zero (defective: no eigenvector
+    basis) and a scalar: the block solve against one LU per point."""
+    from codegen.lti import resolvent_blocks
+    rng = np.random.default_rng(3)
+    A = np.zeros((7, 7))
+    A[:4, :4] = 0.5 * rng.standard_normal((4, 4))
+    A[4:6, 4:6] = [[0.0, 1.0], [0.0, 0.0]]                  # nilpotent, driven by the first
+    A[4:6, :4] = rng.standard_normal((2, 4))
+    A[6, 6], A[6, 5] = 0.3, 2.0                              # driven by the Jordan block
+    B = rng.standard_normal((7, 2))
+    z = np.exp(2j * np.pi * np.linspace(0.01, 0.49, 97))
+    ref = np.array([np.linalg.solve(p * np.eye(7) - A, B) for p in z])
+    got = resolvent_blocks(A, z, B)
+    assert np.abs(got - ref).max() < 1e-13 * np.abs(ref).max()          # measured 1.1e-14

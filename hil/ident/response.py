@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from codegen.config import Config
-from codegen.lti import freqresp
+from codegen.lti import freqresp, resolvent_blocks
 from codegen.model import sampled_plant
 
 from .fitdata import FitData, SpeedData
@@ -37,20 +37,24 @@ def plant_freqresp(ss, f_hz: np.ndarray) -> np.ndarray:
     Here the shift is eliminated exactly, ``B(z) = B_x + sum_j A_x,j z^-j``, and the physical
     part is diagonalized once: ``H = C V diag(1/(z - lam)) V^-1 B(z)``, a sum over the modes
     ``i`` and delay powers ``j`` of ``z^-j / (z - lam_i)`` times a constant 4 x 4 matrix (one
-    matrix product over all lines). Falls back to :func:`codegen.lti.freqresp` when ``V`` is
-    ill-conditioned."""
+    matrix product over all lines). When ``V`` is ill-conditioned (a sensor filter far above
+    the sample rate: its sampled poles underflow to zero), the physical part is solved by its
+    strongly connected blocks (:func:`codegen.lti.resolvent_blocks`)."""
     f = np.asarray(f_hz, float)
     line = ss.delay
     if line is None or ss.dt_s is None:
         return freqresp(ss, f)
     n, m, L = line.n_physical, line.n_inputs, line.blocks
     lam, V = np.linalg.eig(ss.A[:n, :n])
-    if np.linalg.cond(V) > 1e8:
-        return freqresp(ss, f)
     z = np.exp(2j * np.pi * f * ss.dt_s)
-    # V^-1 B(z) = V^-1 B_x + sum_j z^-j V^-1 A_x,j: the L + 1 blocks solved once, not per line
+    # B(z) = B_x + sum_j z^-j A_x,j from the L + 1 blocks
     blocks = np.concatenate([ss.B[:n]] + [ss.A[:n, line.block(j)] for j in range(1, L + 1)],
                             axis=1)
+    if np.linalg.cond(V) > 1e8:
+        zpow = z[:, None] ** (-np.arange(L + 1))[None, :]                  # (nf, j)
+        Bz = (zpow @ blocks.reshape(n, L + 1, m).transpose(1, 0, 2).reshape(L + 1, n * m)
+              ).reshape(len(f), n, m)
+        return ss.C[:, :n] @ resolvent_blocks(ss.A[:n, :n], z, Bz) + ss.D[None]
     VB = np.linalg.solve(V, blocks.astype(complex)).reshape(n, L + 1, m)   # (mode, j, in)
     CV = ss.C[:, :n] @ V                                                   # (out, mode)
     R = (CV.T[:, None, :, None] * VB[:, :, None, :]).reshape(n * (L + 1), -1)
