@@ -78,17 +78,20 @@ def test_partial_file_keeps_defaults(tmp_path):
     ("[effects]\nkk_drop_at_rated = 0.8\n", "effects.kk_drop_at_rated"),
     ("[bearing]\nki_N_per_A = true\n", "bearing.ki_N_per_A"),
 ])
-def test_bad_values_are_one_line_errors_naming_the_key(tmp_path, text, needle):
+def test_bad_values_are_one_line_errors_naming_the_key(tmp_path, text, needle, capsys):
+    """The loader's message, and the command's (in the test's process: the entry point runs as
+    a process in test_missing_and_invalid_files_exit_2): exit 2, nothing on stdout, one line."""
+    from codegen.cli import main
     p = tmp_path / "bad.toml"
     p.write_text(text)
     with pytest.raises(ConfigError) as exc:
         load_config(p)
     msg = str(exc.value)
     assert needle in msg and "\n" not in msg
-    res = run_cli("plant", "--rpm", "0", "--config", str(p))
-    assert res.returncode == 2
-    assert res.stdout == ""
-    assert needle in res.stderr and res.stderr.count("\n") == 1
+    assert main(["plant", "--rpm", "0", "--config", str(p)]) == 2
+    res = capsys.readouterr()
+    assert res.out == ""
+    assert needle in res.err and res.err.count("\n") == 1
 
 
 def test_out_of_range_message_names_the_allowed_range():

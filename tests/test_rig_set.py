@@ -209,10 +209,17 @@ def _cli(*args):
                                  ["--speeds", "99999"], ["--channels", "zz"],
                                  ["--duration-s", "0"], ["--seed", "-1"],
                                  ["--noise-m-rms", "-1e-9"], ["--amplitude-a", "0"]])
-def test_rig_command_bad_input_exit_2(tmp_path, bad):
-    r = _cli("--out", str(tmp_path / "o"), *bad)
-    assert r.returncode == 2, r.stderr
-    assert len(r.stderr.strip().splitlines()) == 1
+def test_rig_command_bad_input_exit_2(tmp_path, bad, capsys):
+    """In the test's process (the command's own entry point runs as a process in
+    test_rig_command_writes_a_set): exit 2, one line, nothing written."""
+    from codegen.cli import main
+    try:
+        code = main(["rig", "--out", str(tmp_path / "o"), *bad])
+    except SystemExit as e:                   # argparse's own errors
+        code = e.code
+    err = capsys.readouterr().err
+    assert code == 2, err
+    assert len(err.strip().splitlines()) == 1, err
     assert not (tmp_path / "o").exists()
 
 
