@@ -338,16 +338,21 @@ class Config:
         return {name: dataclasses.asdict(getattr(self, name)) for name in SECTION_TYPES}
 
     def replace(self, **sections: Mapping[str, Any]) -> "Config":
-        """A copy with some keys changed, validated: ``cfg.replace(notch={"fc1_hz": 1090.0})``."""
-        # the sections' values are numbers, strings and tuples of numbers: a shallow copy is
-        # what to_dict's deep one gives config_from_dict
-        d = {name: {f.name: getattr(sec, f.name) for f in dataclasses.fields(sec)}
-             for name, sec in ((n, getattr(self, n)) for n in SECTION_TYPES)}
+        """A copy with some keys changed, validated: ``cfg.replace(notch={"fc1_hz": 1090.0})``.
+
+        The changed keys are checked one by one and the whole config across keys, as
+        :func:`config_from_dict` does (the others are this config's, already valid)."""
         for sec, kv in sections.items():
-            if sec not in d:
-                raise ConfigError(f"unknown section [{sec}]; allowed: {', '.join(d)}")
-            d[sec].update(kv)
-        return config_from_dict(d)
+            if sec not in SCHEMA:
+                raise ConfigError(f"unknown section [{sec}]; allowed: {', '.join(SCHEMA)}")
+            for key in kv:
+                if key not in SCHEMA[sec]:
+                    raise ConfigError(f"unknown key {sec}.{key}; allowed in [{sec}]: "
+                                      f"{', '.join(SCHEMA[sec])}")
+        merged = {sec: dict(vars(getattr(self, sec))) for sec in SCHEMA}
+        for sec, kv in sections.items():
+            merged[sec].update({k: _check_value(sec, k, v, "") for k, v in kv.items()})
+        return _build(merged, "")
 
 
 def _toml_text(v: Any) -> str:
@@ -411,7 +416,7 @@ def config_from_dict(data: Mapping[str, Any], source: str = "", base: Config | N
     user file may hold only what it changes. Unknown sections or keys are errors.
     """
     where = f"{source}: " if source else ""
-    base_d = None                      # the base's values, built when a key is missing
+    base_d = (base or default_config()).to_dict()
     merged: dict[str, dict[str, Any]] = {}
     for sec in data:
         if sec not in SCHEMA:
@@ -428,8 +433,6 @@ def config_from_dict(data: Mapping[str, Any], source: str = "", base: Config | N
             if sec in data and key in data[sec]:
                 merged[sec][key] = _check_value(sec, key, data[sec][key], source)
             else:
-                if base_d is None:
-                    base_d = (base or default_config()).to_dict()
                 merged[sec][key] = base_d[sec][key]
     return _build(merged, where)
 
