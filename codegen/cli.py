@@ -6,6 +6,10 @@ group (pyproject.toml): each exposes ``register(subparsers)`` that adds its pars
 (hil's commands plug in the same way). Exit codes: :data:`EXIT_CODES` (docs/commands.md).
 A command module may also expose ``doc_formats() -> str``: Markdown describing the file formats
 it reads or writes, which :mod:`codegen.docs` collects into docs/formats.md.
+
+Every command runs on one BLAS thread (threadpoolctl): the models are 12-50 states, where BLAS
+threads only contend for the cores (``design --quick`` on 2 busy cores: 75 CPU-s with OpenBLAS's
+two threads, 42 with one, the same designed.toml).
 """
 from __future__ import annotations
 
@@ -69,8 +73,10 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
         return EXIT_BAD_INPUT
+    from threadpoolctl import threadpool_limits
     try:
-        return int(args.func(args) or EXIT_OK)
+        with threadpool_limits(limits=1, user_api="blas"):
+            return int(args.func(args) or EXIT_OK)
     except InputError as exc:
         msg = str(exc).replace("\n", " ")
         print(f"amb-codesign {args.command}: error: {msg}", file=sys.stderr)
