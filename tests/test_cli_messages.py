@@ -31,3 +31,22 @@ def test_help_texts_name_nothing_outside_the_repository():
         texts += [p.description or ""] + [a.help or "" for a in p._actions]
     bad = [t for t in texts for s in ("interfaces.md", "../shared", "the issue") if s in t]
     assert not bad, bad
+
+
+def test_every_command_runs_on_one_blas_thread(monkeypatch):
+    """codegen.cli.main runs the command on one BLAS thread and restores the caller's count: a
+    20-50 state model gains nothing from BLAS threads, which only contend for the cores."""
+    import numpy as np
+    from threadpoolctl import threadpool_info, threadpool_limits
+    from codegen import cli, cli_basic
+
+    def blas():
+        return {i["num_threads"] for i in threadpool_info() if i["user_api"] == "blas"}
+
+    np.linalg.eigvals(np.eye(3))                   # numpy's BLAS is loaded
+    seen = []
+    monkeypatch.setattr(cli_basic, "_config", lambda args: seen.append(blas()) or 0)
+    with threadpool_limits(limits=2, user_api="blas"):
+        outer = blas()
+        assert cli.main(["config"]) == 0
+        assert seen == [{1}] and blas() == outer
