@@ -8,39 +8,46 @@ and the model gain (the diagnosis) and the control gain (the redesign) are both 
 
 (A kk 15 % below the model is the other example of the issue: there the ENV's backward branch
 descends below the board's notch table (1000 Hz at its lower end) at speed, and no design on
-this board holds the top of the range: the synthesis reports the table's end as what binds.)"""
+this board holds the top of the range: the synthesis reports the table's end as what binds.)
+
+The chain (rig, diagnose, design --quick: about a minute of CPU) runs once for the module, in
+this process (``codegen.cli.main``, as the command line runs it); the module is one xdist group,
+so under ``--dist loadgroup`` (make test) one worker runs it and every test reads it."""
 from __future__ import annotations
 
+import contextlib
+import io
 import json
-import subprocess
-import sys
 
 import pytest
 
+from codegen.cli import main
 from codegen.config import default_config, load_config, with_overrides
 from codegen.synthesis.assess import assess
 from codegen.synthesis.resolve import apply_controller
 from hil.sim import sil_experiments as E
 
-pytestmark = pytest.mark.slow
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("redesign")]
 
 DELAY_S = 6e-5
 
 
-def _cli(*args, cwd):
-    p = subprocess.run([sys.executable, "-m", "codegen", *map(str, args)], cwd=cwd,
-                       capture_output=True, text=True)
-    assert p.returncode == 0, p.stderr
-    return p.stdout
+def _cli(*args):
+    """``amb-codesign ARGS``: what it prints."""
+    buf = io.StringIO()
+    with contextlib.redirect_stdout(buf):
+        rc = main([str(a) for a in args])
+    assert rc == 0, (args, rc)
+    return buf.getvalue()
 
 
 @pytest.fixture(scope="module")
 def loop(tmp_path_factory):
     work = tmp_path_factory.mktemp("redesign")
-    _cli("rig", "--out", "m", "--set", f"effects.delay_s={DELAY_S!r}", "--seed", "5", cwd=work)
-    diag = json.loads(_cli("diagnose", "m", "--json", "--out", "report", cwd=work))
-    _cli("design", "--quick", "--config", "report/extended.toml", "--baseline",
-         "builtin:default", "--out", "redesign", cwd=work)
+    _cli("rig", "--out", work / "m", "--set", f"effects.delay_s={DELAY_S!r}", "--seed", "5")
+    diag = json.loads(_cli("diagnose", work / "m", "--json", "--out", work / "report"))
+    _cli("design", "--quick", "--config", work / "report" / "extended.toml", "--baseline",
+         "builtin:default", "--out", work / "redesign")
     design = default_config()
     truth = with_overrides(design, [f"effects.delay_s={DELAY_S!r}"])
     redesigned = load_config(work / "redesign" / "designed.toml")
