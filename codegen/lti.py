@@ -7,7 +7,6 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
 
 __all__ = ["StateSpace", "DelayLine", "feedback_closed_loop", "freqresp", "series", "block_diag",
            "tf2ss_small"]
@@ -74,6 +73,7 @@ class StateSpace:
 
 def tf2ss_small(b, a, dt_s: float | None = None, name: str = "s") -> StateSpace:
     """State space of a low-order (<= 2) transfer function; order kept small for conditioning."""
+    from scipy import signal     # here: scipy.signal costs 1 s of import, most commands never need it
     A, B, C, D = signal.tf2ss(np.asarray(b, float), np.asarray(a, float))
     n = A.shape[0]
     return StateSpace(A, B, C, D, tuple(f"{name}{k}" for k in range(n)), ("u",), ("y",), dt_s)

@@ -93,7 +93,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import signal
 
 from . import __version__
 from .config import config_hash, signed_counts
@@ -360,6 +359,7 @@ def _impulse_len(radius: float) -> int:
 
 def _node_l1(sections: tuple[QSection, ...], dfilt_a1: float) -> tuple[float, list[float]]:
     """l1 norms from the input to each section output and to the derivative-filter node."""
+    from scipy import signal     # here: scipy.signal costs 1 s of import, most commands never need it
     r = max([_pole_radius(q) for q in sections] + [abs(dfilt_a1)])
     n = _impulse_len(r)
     h = np.zeros(n)
