@@ -10,6 +10,8 @@ from codegen import analysis as an
 from codegen.cli import main
 from codegen.config import load_config
 
+from tour_run import tour
+
 # the paper's own controller on the default rotor and board (the built-in default ships the
 # synthesized design): these tests reproduce and check the paper's structure
 PAPER_CFG = load_config("builtin:paper")
@@ -94,11 +96,15 @@ def test_calibrate_command_and_bad_input(tmp_path, capsys):
 
 
 @pytest.mark.slow
-def test_full_report(tmp_path, capsys):
-    """The full-resolution report (what `make analyze` writes): the calibrated config is valid,
-    reproduces f_p1, and its band is quoted the same in the report and by `calibrate`."""
-    out = tmp_path / "full"
-    assert main(["analyze", "--config", "builtin:paper", "--out", str(out)]) == 0
+@pytest.mark.xdist_group("tour")
+def test_full_report():
+    """The full-resolution report (what `make analyze` writes), as the README's tour writes it
+    with `analyze --config builtin:paper` (tests/tour_run.py: the tour runs once per process,
+    its test reads the same run): the calibrated config is valid, reproduces f_p1, and its band
+    is quoted the same in the report and by the tour's `calibrate --config builtin:paper`."""
+    t = tour()
+    assert t.failed is None, t.describe_failure()
+    out = t.work / t.ran("amb-codesign analyze --config builtin:paper ").option("--out")
     text = _check_folder(out, FULL_FIGS)
     _check_wording(text)
     assert "Quick mode" not in text
@@ -115,14 +121,13 @@ def test_full_report(tmp_path, capsys):
     own = "\n".join(ln for ln in text.splitlines()
                     if not re.match(r"\| [\w.]+ = ", ln))
     _one_number(own, lim.loop_rpm)
-    capsys.readouterr()
-    assert main(["calibrate", "--config", "builtin:paper", "--out", str(tmp_path / "c.toml")]) == 0
-    line = capsys.readouterr().out
-    band = re.search(r"; (band .*); wrote", line).group(1)
+    c = t.ran("amb-codesign calibrate --config builtin:paper ")
+    band = re.search(r"; (band .*); wrote", c.stdout).group(1)
     assert band in text                                         # the command's words, verbatim
     desc = re.match(r"band (.*?): ", band).group(1)
     assert f"| {desc} |" in text                                # the side-by-side table
-    assert load_config(tmp_path / "c.toml") == cal
+    assert load_config(t.work / c.option("--out")) == cal, \
+        f"{c.cmd!r} calibrates to other measurements than analyze does"
     r = subprocess.run([sys.executable, "-m", "codegen", "config", "--config",
                         str(out / "calibrated.toml")], capture_output=True, text=True)
     assert r.returncode == 0 and "kk_Nm_per_rad" in r.stdout

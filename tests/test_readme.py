@@ -13,21 +13,16 @@ from __future__ import annotations
 
 import functools
 import math
-import os
 import re
 import shutil
 import subprocess
-import sys
-from pathlib import Path
 
 import pytest
 
 from codegen.config import default_config
 
 from conftest import require
-
-ROOT = Path(__file__).resolve().parents[1]
-README = (ROOT / "README.md").read_text(encoding="utf-8")
+from tour_run import README, ROOT, run_in, tour, tour_blocks
 
 
 # --------------------------------------------------------------------------- figures
@@ -310,18 +305,6 @@ def test_the_figure_check_can_fail():
 
 # --------------------------------------------------------------------------- the tour
 
-def tour_blocks(text: str = README) -> list[tuple[list[str], list[str]]]:
-    """The tour's ``sh`` blocks as (commands, the lines of the ``text`` block that follows, if
-    any: what the block's commands print, a line ending in ``...`` a prefix)."""
-    section = text.split("\n## A tour\n", 1)[1].split("\n## ", 1)[0]
-    blocks = []
-    for m in re.finditer(r"```sh\n(.*?)```\n(?:```text\n(.*?)```)?", section, re.S):
-        cmds = [ln.split("  #")[0].strip() for ln in m.group(1).splitlines()]
-        expect = m.group(2).splitlines() if m.group(2) else []
-        blocks.append(([c for c in cmds if c], expect))
-    return blocks
-
-
 _NUMBER = r"-?\d+(?:\.\d+)?(?:e[-+]?\d+)?"
 
 
@@ -370,35 +353,28 @@ def _git_ignored(paths: list[str]) -> set[str]:
 
 
 @pytest.mark.slow
+@pytest.mark.xdist_group("tour")
 def test_every_tour_command_runs_as_written_and_make_clean_removes_its_output(tmp_path):
-    bindir = Path(sys.executable).parent
-    venv = bindir.parent
-    env = dict(os.environ, PATH=f"{bindir}{os.pathsep}{os.environ['PATH']}",
-               PYTHONSAFEPATH="1",      # `python -m` from a directory holding firmware/generated
-               AMB_PROGRESS="0")
-    # `make` is the checkout's Makefile on the installed venv, never reinstalling it
-    prelude = (f'make() {{ command make --no-print-directory -f "{ROOT}/Makefile" '
-               f'VENV="{venv}" -o "{venv}/.installed" "$@"; }}\nset -e\n')
-    work = tmp_path / "tour"
-    work.mkdir()
-    for cmds, expect in tour_blocks():
-        out = []
-        for cmd in cmds:
-            p = subprocess.run(["bash", "-c", prelude + cmd], cwd=work, env=env,
-                               capture_output=True, text=True, timeout=900)
-            assert p.returncode == 0, f"{cmd} -> {p.returncode}\n{p.stdout[-2000:]}\n{p.stderr[-3000:]}"
-            out += (p.stdout + p.stderr).splitlines()
+    """The tour as written (tests/tour_run.py: once per process, the full report's test reads
+    its analysis), what it prints, what it writes; ``make clean`` on a copy of what it wrote."""
+    t = tour()
+    assert t.failed is None, t.describe_failure()
+    for rans, expect in t.blocks:
+        out = [o for r in rans for o in (r.stdout + r.stderr).splitlines()]
         for line in expect:       # the output shown comes from the block's commands
             assert any(shows(line, o) for o in out), \
-                f"{cmds}: the README shows {line!r}, they printed:\n" + \
+                f"{[r.cmd for r in rans]}: the README shows {line!r}, they printed:\n" + \
                 "\n".join(o[:300] for o in out[-20:])
+    work = t.work
     written = sorted(str(q.relative_to(work)) for q in work.rglob("*") if q.is_file())
     assert any(w.startswith("out/") for w in written), written
     assert any(w.startswith("firmware/generated/") for w in written), written
     ignored = _git_ignored(written)
     assert ignored == set(written), f"written and not git-ignored: {sorted(set(written) - ignored)}"
-    p = subprocess.run(["bash", "-c", prelude + "make clean"], cwd=work, env=env,
-                       capture_output=True, text=True)
+    # make clean on a copy: the tour's own folder stays for the other readers of the run
+    work = tmp_path / "tour"
+    shutil.copytree(t.work, work, symlinks=True)
+    p = run_in(work, "make clean")
     assert p.returncode == 0, p.stderr
     # what is left is at most the empty folders of the checkout's own layout (firmware/)
     left = [str(q.relative_to(work)) for q in work.rglob("*")
