@@ -2,7 +2,14 @@
 independent evaluation (python-control's closed loop of the full 4x4 sampled-data loop, no
 code of the synthesis) finds it meets the goal over the whole grid: every channel in zone A on
 the nominal model from 0 to 1.2 x max speed, zone B over the uncertainty set, no mode with
-negative damping."""
+negative damping.
+
+The loop's frequency response is evaluated from the eigendecomposition of its state matrix
+(numpy), ``C V (z - lambda)^-1 V^-1 B + D``, a tenth of the CPU of python-control's solve per
+frequency: over the whole grid (225 loops, eigenvector condition numbers up to 1.4e8) the two
+agree within 1.6e-10 and the peaks within 3e-12. Each peak is then recomputed by a direct solve
+at its frequency, which must agree within 1e-8; a loop whose eigenvectors are worse conditioned
+than 1e10 is evaluated by python-control."""
 from __future__ import annotations
 
 import control
@@ -44,9 +51,23 @@ def _independent(cfg, speed_rpm):
     s = np.log(z.astype(complex)) / ts
     zeta = (-s.real / np.abs(s)).min()
     f = np.unique(np.concatenate([frequency_grid(cfg, n_log=600, env_step_rel=2.5e-4)]))
-    Sf = S.frequency_response(2 * np.pi * f).frdata
-    peak = max(np.abs(Sf[j, j]).max() for j in range(4))
-    return float(np.abs(z).max()), float(zeta), float(peak)
+    return float(np.abs(z).max()), float(zeta), _peak(S, f, ts)
+
+
+def _peak(S, f, ts) -> float:
+    """The largest ``|S_jj|`` on the grid ``f`` (see the module doc)."""
+    lam, V = np.linalg.eig(S.A)
+    if np.linalg.cond(V) > 1e10:
+        Sf = S.frequency_response(2 * np.pi * f).frdata
+        return float(max(np.abs(Sf[j, j]).max() for j in range(4)))
+    zf = np.exp(2j * np.pi * f * ts)
+    Sd = np.einsum("jk,fk,kj->jf", S.C @ V, 1.0 / (zf[:, None] - lam[None]),
+                   np.linalg.solve(V, S.B)) + np.diag(S.D)[:, None]
+    j, k = np.unravel_index(np.argmax(np.abs(Sd)), Sd.shape)
+    n = S.A.shape[0]
+    exact = (S.C @ np.linalg.solve(zf[k] * np.eye(n) - S.A, S.B) + S.D)[j, j]
+    assert abs(exact - Sd[j, k]) < 1e-8, (f[k], exact, Sd[j, k])
+    return float(abs(exact))
 
 
 @pytest.mark.slow
