@@ -31,7 +31,30 @@ def delay_set(tmp_path_factory):
     return d, cfg_path, root
 
 
-def test_json_report_and_extended_config(delay_set, capsys):
+@pytest.fixture(scope="module")
+def _diagnoses():
+    return {}
+
+
+@pytest.fixture
+def diagnose_once(_diagnoses, monkeypatch):
+    """The command's JSON and text forms of one diagnosis: ``diagnose_path`` (what the command
+    runs) computes each (set, config, resolution) once for the module; the two tests that read
+    the delay set are one xdist group, so one worker runs it."""
+    from codegen.config import config_hash
+    from hil.ident import diagnose as dmod
+    real = dmod.diagnose_path
+
+    def once(path, cfg, resolution_hz=5.0, progress=None, **kw):
+        key = (str(path), config_hash(cfg), resolution_hz, tuple(sorted(kw.items())))
+        if key not in _diagnoses:
+            _diagnoses[key] = real(path, cfg, resolution_hz, progress=progress, **kw)
+        return _diagnoses[key]
+    monkeypatch.setattr(dmod, "diagnose_path", once)
+
+
+@pytest.mark.xdist_group("diagnose_cli_delay")
+def test_json_report_and_extended_config(delay_set, diagnose_once, capsys):
     d, cfg_path, root = delay_set
     out = root / "report"
     assert main(["diagnose", str(d), "--config", str(cfg_path), "--json", "--out", str(out)]) == 0
@@ -78,7 +101,8 @@ def test_json_report_and_extended_config(delay_set, capsys):
     assert "delay_s = 3" in capsys.readouterr().out
 
 
-def test_text_output(delay_set, capsys):
+@pytest.mark.xdist_group("diagnose_cli_delay")
+def test_text_output(delay_set, diagnose_once, capsys):
     d, cfg_path, _ = delay_set
     assert main(["diagnose", str(d), "--config", str(cfg_path)]) == 0
     out = capsys.readouterr().out
