@@ -46,12 +46,18 @@ def _speeds(cfg: Config) -> np.ndarray:
 
 
 def meets_goal(cfg: Config) -> bool:
-    """Whether the design ``cfg`` pins meets the synthesis goal on its model (fast evaluator)."""
-    grid = E.build_plant_grid(cfg, _speeds(cfg), E.uncertainty_corners(cfg))
-    ev = E.evaluate_params(grid, params_of_config(cfg))
+    """Whether the design ``cfg`` pins meets the synthesis goal on its model (fast evaluator).
+    One model of the uncertainty set at a time, the nominal first: the first that misses the
+    goal decides (every point is evaluated alone, so the answer is that of the whole set)."""
     s = cfg.synthesis
-    return bool(ev.peak[ev.nominal].max() < s.peak_nominal_max
-                and ev.peak.max() < s.peak_uncertain_max and ev.zeta_min.min() > 0.0)
+    speeds, params = _speeds(cfg), params_of_config(cfg)
+    for corner in E.uncertainty_corners(cfg):
+        ev = E.evaluate_params(E.build_plant_grid(cfg, speeds, (corner,)), params)
+        limit = min(s.peak_nominal_max, s.peak_uncertain_max) if corner.nominal \
+            else s.peak_uncertain_max
+        if not (ev.peak.max() < limit and ev.zeta_min.min() > 0.0):
+            return False
+    return True
 
 
 def board_requirements(cfg: Config, fs_tol_hz: float = 100.0, delay_tol_s: float = 1e-6

@@ -257,7 +257,7 @@ def _sens_at(grid: "PlantGrid", ctrl: "ChannelController", r: np.ndarray, index:
     Kp = xk @ ctrl.Ci[0] + ctrl.Di
     Dp = xk @ ctrl.Cd[0] + ctrl.Dd
     Kn, Dn = np.conj(Kp), np.conj(Dp)                   # real-coefficient channel controller
-    if trans_ctrl is None:
+    if trans_ctrl is None or trans_ctrl is ctrl:
         Kt = Kp
     else:
         Kt = _stacked_solve(trans_ctrl.A, trans_ctrl.B, zp) @ trans_ctrl.Ci[0] + trans_ctrl.Di
