@@ -38,7 +38,7 @@ from .discretize import discrete_channel_ss, discretize, notch_sections
 from .lti import StateSpace
 from .model import rotor_model, sampled_plant, symmetric_split
 
-__all__ = ["SplitLoops", "FlagScan", "LoopPart", "split_plant", "bearing_map"]
+__all__ = ["SplitLoops", "FlagScan", "LoopPart", "split_plant", "bearing_map", "lru_memo"]
 
 _TILT_NAMES = ("beta_rad", "beta_disk_rad", "betadot_rad_per_s", "betadot_disk_rad_per_s")
 _GROUPS: dict = {}        # plant layout (states, delay line) -> (group per x state, positions)
@@ -448,12 +448,18 @@ _CHANNELS: OrderedDict = OrderedDict()
 _LIMITS = {id(_PLANTS): 256, id(_CHANNELS): 8192}
 
 
-def _cached(store: OrderedDict, key, build):
+def lru_memo(store: OrderedDict, key, build, limit: int):
+    """``store[key]``, built by ``build()`` when missing; least recently used dropped beyond
+    ``limit`` entries."""
     if key in store:
         store.move_to_end(key)
         return store[key]
     v = build()
     store[key] = v
-    if len(store) > _LIMITS[id(store)]:
+    if len(store) > limit:
         store.popitem(last=False)
     return v
+
+
+def _cached(store: OrderedDict, key, build):
+    return lru_memo(store, key, build, _LIMITS[id(store)])

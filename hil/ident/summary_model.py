@@ -29,7 +29,7 @@ from scipy.optimize import brentq, minimize_scalar
 from codegen import analysis
 from codegen.analysis import stable_run
 from codegen.config import Config, paper_design
-from codegen.envloop import SplitLoops
+from codegen.envloop import SplitLoops, lru_memo
 from codegen.errors import InputError
 from codegen.nonlinear import Saturations, board_saturations, limit_cycle
 from codegen.paper import Quantity
@@ -384,14 +384,7 @@ _CYCLES: OrderedDict = OrderedDict()
 
 
 def _memo(store: OrderedDict, key, build):
-    if key in store:
-        store.move_to_end(key)
-        return store[key]
-    v = build()
-    store[key] = v
-    if len(store) > MEMO_LIMIT:
-        store.popitem(last=False)
-    return v
+    return lru_memo(store, key, build, MEMO_LIMIT)
 
 
 def _cycle_key(cfg: Config, sat: Saturations, speed_rpm: float) -> tuple:
