@@ -24,7 +24,9 @@ label (a parameter of the family, ``a+b`` for a pair, ``board`` or ``board+<caus
 reproduces the numbers (rms z <= :data:`EXPLAINS_RMS`) and improves on the design model
 significantly, ``none`` when the design model does already, else ``unexplained`` with the best
 model found. At the extended model, :func:`hil.ident.summary_fit.identifiability` says which
-parameters the numbers determine. When no model reproduces the numbers, the group of the number
+parameters the numbers determine; the reported ``parameters`` (the best model's) carry their
+one-sigma ``uncertainty`` (:func:`own_uncertainty`: the same computation over the best model's
+own parameters, the others held at their values). When no model reproduces the numbers, the group of the number
 the best model misses most (the quantities of its kind, e.g. both edges of a band) is fitted
 alone with the board's unknowns and levels, from :data:`REACH_STARTS` starts (the best model's
 board, the design's, the cover's point nearest to that group): if even that leaves it beyond
@@ -52,12 +54,14 @@ from codegen.nonlinear import amplifier_table
 from codegen.paper import Quantity
 from codegen.progress import Progress
 
+from .candidates import fmt_params_sigma
 from .summary_fit import Fit, Fitter, Identifiability, Param, family, identifiability
 from .summary_model import (NAN_PENALTY, ModelPoint, SummaryModel, read_summary, summary_design,
                             z_scores)
 from .threads import single_thread_blas
 
-__all__ = ["SummaryDiagnosis", "diagnose_summary", "SUMMARY_METRIC", "EXPLAINS_RMS"]
+__all__ = ["SummaryDiagnosis", "diagnose_summary", "SUMMARY_METRIC", "EXPLAINS_RMS",
+           "own_uncertainty", "fmt_params_uncertainty"]
 
 EXPLAINS_RMS = 1.5        # a model that leaves rms z at most this reproduces the numbers
 LR_5PCT = 3.84            # likelihood-ratio threshold, chi2_1 at 5 %
@@ -89,6 +93,9 @@ class SummaryDiagnosis:
     predictions_made: int = 0
     reach: dict[str, Any] | None = None          # the worst number fitted alone (no explanation)
     board_starts: list[dict[str, Any]] = field(default_factory=list)   # the board fit's starts
+    # one-sigma of ``parameters`` (same keys, SI; inf: not determined): the best model's own,
+    # the parameters it does not fit held at their values (:func:`own_uncertainty`)
+    uncertainty: dict[str, float] = field(default_factory=dict)
 
     def discrepancies(self, model: str = "board") -> list[tuple[str, float, float, float]]:
         """(name, measured, predicted, z) sorted by |z|, largest first."""
@@ -101,6 +108,7 @@ class SummaryDiagnosis:
         lcs = {m: _lc_json(lc) for m, lc in self.limit_cycles.items()}
         return {
             "cause": self.cause, "parameters": self.parameters,
+            "uncertainty": dict(self.uncertainty),
             **({"best_candidate": self.extended_cause}
                if self.cause == "unexplained" and self.extended_cause != "none" else {}),
             "error_nominal": self.error_nominal, "error_extended": self.error_extended,
@@ -140,7 +148,7 @@ class SummaryDiagnosis:
 
     def headline(self) -> str:
         """The verdict in one line: the cause, or what the best model found leaves."""
-        p = ", ".join(f"{k} = {v:.5g}" for k, v in self.parameters.items())
+        p = fmt_params_uncertainty(self.parameters, self.uncertainty)
         if self.cause == "unexplained" and self.extended_cause != "none":
             return (f"cause: unexplained; the best model found, {self.extended_cause} ({p}), "
                     f"leaves error {self.error_extended:.3g} (design model "
@@ -438,6 +446,8 @@ def _diagnose_summary(path, cfg: Config, progress: Progress, jobs: int) -> Summa
     preds["extended"] = board_model.predict(ext, qs, scans["extended"])
     errs["extended"] = float(np.sqrt(np.mean(z_scores(preds["extended"], qs) ** 2)))
     ident = identifiability(fitter, best, params)
+    reported = use is not None or cause == "unexplained"
+    sigma = own_uncertainty(fitter, best) if reported else {}
     qk = _q_k_tie(fitter, best.model)
     notes += _notes(qs, best, ident, qk, preds, scans, errs)
     reach_json = None
@@ -478,12 +488,41 @@ def _diagnose_summary(path, cfg: Config, progress: Progress, jobs: int) -> Summa
         ext, base, lcs, [_param_json(p, base) for p in params],
         fitter.predictions + pool.predictions, reach_json)
     res.board_starts = board_starts
+    res.uncertainty = sigma
     if cause == "unexplained":
         res.extended_model, res.extended = best.model, best.model.cfg
         res.error_extended = best.error
     progress.update(f"summary: cause {cause} ({res.predictions_made} model predictions)",
                     force=True)
     return res
+
+
+def own_uncertainty(fitter: Fitter, fit: Fit) -> dict[str, float]:
+    """The one-sigma (SI, under the names of ``fit.values``) of the parameters ``fit`` fitted,
+    conditional on the ones it did not fit (held at their values in its model): from the
+    curvature ``J^T J`` of its chi2, ``J = dz/du`` over its own parameters
+    (:func:`hil.ident.summary_fit.identifiability` of them; one-sided at a bound), unscaled
+    (the model taken as right). ``inf`` where the numbers do not see a parameter at all."""
+    if not fit.params:
+        return {}
+    own = identifiability(fitter, fit, list(fit.params))
+    return {n: float(s) for n, s in zip(own.names, own.sigma)}
+
+
+def fmt_params_uncertainty(p: dict[str, float], sigma: dict[str, float]) -> str:
+    """``name = value +- sigma, ...`` (:func:`hil.ident.candidates.fmt_params_sigma`; a
+    parameter without a sigma as its value alone, one with an infinite sigma as ``(not
+    determined)``)."""
+    out = []
+    for k, v in p.items():
+        s = sigma.get(k)
+        if s is None:
+            out.append(f"{k} = {v:.5g}")
+        elif not math.isfinite(s):
+            out.append(f"{k} = {v:.5g} (not determined)")
+        else:
+            out.append(fmt_params_sigma({k: v}, {k: s}))
+    return ", ".join(out)
 
 
 def _hz(v: float | None) -> str:

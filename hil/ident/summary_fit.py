@@ -140,7 +140,8 @@ class Param:
         """A one-sigma in ``u`` as SI about the value ``v`` (log parameters: the relative
         one-sigma times ``v``)."""
         if self.log:
-            return v * (math.exp(sigma_u * (math.log(self.hi) - math.log(self.lo))) - 1.0)
+            x = sigma_u * (math.log(self.hi) - math.log(self.lo))
+            return v * math.expm1(x) if x < 700.0 else math.inf     # beyond: exp overflows
         return sigma_u * (self.hi - self.lo)
 
 

@@ -1,8 +1,9 @@
 """The summary form's report: ``diagnosis.md``, ``summary_z.png``, ``extended.toml``,
 ``diagnosis.json`` (written atomically into one directory).
 
-``diagnosis.md`` holds the verdict, every measured number beside the design model, the ideal
-continuous controller and the extended model, the limit cycles without notch, the fitted
+``diagnosis.md`` holds the verdict (the best model's parameters with their one-sigma), every
+measured number beside the design model, the ideal continuous controller and the extended
+model, the limit cycles without notch, the fitted
 models (singles, the pair, the board, the board with a cause), the family of parameters with
 their plausible ranges and why, and the identifiability at the extended model (rank, one-sigma
 uncertainties, ties, correlated pairs). ``summary_z.png``: the z-score of every number under
@@ -40,6 +41,19 @@ def _fmt(v, unit: str = "") -> str:
     if a != 0 and (a >= 1e5 or a < 1e-2):
         return f"{v:.4g}"
     return f"{v:.4g}"
+
+
+def _params(p: dict, sigma: dict, units: dict) -> str:
+    """``name = value``, with ``+- sigma`` where ``sigma`` has it (``not determined`` where it
+    is infinite), in the report's units."""
+    out = []
+    for k, v in p.items():
+        u = units.get(k, "")
+        s = sigma.get(k)
+        out.append(f"{k} = {_fmt(v, u)}" + ("" if s is None else
+                                           " (not determined)" if not math.isfinite(s) else
+                                           f" +- {_fmt(s, u)}"))
+    return ", ".join(out)
 
 
 def _figure(res) -> bytes:
@@ -86,6 +100,7 @@ def _markdown(res) -> str:
     ext = ("extended" if res.extended_cause == "none" else
            f"extended ({res.extended_cause.replace('+', ' + ')})")
     head = res.headline()
+    units = {f["name"]: f["unit"] for f in res.family}
     L = ["# Diagnosis of a summary of measured numbers", "",
          f"Source: {res.meta.get('source', '')}", "",
          f"Controller structure of the numbers: `{res.meta.get('controller', 'config')}`"
@@ -99,6 +114,11 @@ def _markdown(res) -> str:
          f"- error of the same rotor under an ideal continuous controller = "
          f"{res.errors['continuous']:.4g}",
          f"- metric: {SUMMARY_METRIC}",
+         *([f"- one sigma of the {'best' if res.cause == 'unexplained' else 'extended'} "
+            f"model's parameters, the parameters it does not fit held at their values: "
+            + _params(res.parameters, res.uncertainty, units)
+            + " (from the curvature J^T J of chi2 at the fit, the model taken as right; "
+              "one-sided at a range's edge)"] if res.uncertainty else []),
          f"- {res.predictions_made} model predictions in {res.fit_time_s:.0f} s", "",
          "Predictions in the unit of the measured number; `-`: the model cannot produce it (see "
          "the notes); `<` / `>`: a band edge at the limit of the fc1 scan.", "",
@@ -124,9 +144,9 @@ def _markdown(res) -> str:
                  f"{lc.linear_damping_ratio:+.4f} | - (ENV stable) | - | - | - | - | - |")
     L += ["", "## Fitted models (best first, by BIC = chi2 + k ln n)", "",
           "| model | parameters | rms z | chi2 | on a range's edge |", "|---|---|---|---|---|"]
-    units = {f["name"]: f["unit"] for f in res.family}
     for m in res.models:
-        pp = ", ".join(f"{k} = {_fmt(v, units.get(k, ''))}" for k, v in m["parameters"].items())
+        best = m["cause"] == res.extended_cause and m["parameters"] == res.parameters
+        pp = _params(m["parameters"], res.uncertainty if best else {}, units)
         L.append(f"| {m['cause']} | {pp} | {m['error']:.3g} | {m['chi2']:.4g} | "
                  f"{', '.join(m['at_bound']) or '-'} |")
     if res.board_starts:
