@@ -171,6 +171,22 @@ sigma = 2.0
     assert res.error_extended < 0.5 < res.error_nominal
     js = res.to_json()
     assert js["kind"] == "summary" and len(js["quantities"]) == 3
+    # its one-sigma: the truth within a few sigma, and the sigma the curvature of chi2 says
+    # (chi2 rises by about 1 a sigma away on either side: not inflated, not shrunk)
+    kk, s = res.parameters["kk_Nm_per_rad"], res.uncertainty["kk_Nm_per_rad"]
+    assert js["uncertainty"] == {"kk_Nm_per_rad": s}
+    assert 0 < s < 0.01 * kk
+    assert abs(kk - true.rotor.kk_Nm_per_rad) < 3 * s
+    from hil.ident.summary_fit import family
+    from hil.ident.summary_model import SummaryModel, read_summary, z_scores
+    qs, _ = read_summary(p)
+    env = next(q for q in family(cfg) if q.name == "kk_Nm_per_rad")
+    chi2 = [float(np.sum(z_scores(SummaryModel(True).predict(env.set(res.extended_model, v),
+                                                             qs), qs) ** 2))
+            for v in (kk - s, kk, kk + s)]
+    assert 0.6 < chi2[0] - chi2[1] < 1.5 and 0.6 < chi2[2] - chi2[1] < 1.5, chi2
+    from hil.ident.candidates import fmt_params_sigma
+    assert f"({fmt_params_sigma(res.parameters, res.uncertainty)})" in res.headline()
     # the ideal continuous controller keeps the un-notched ENV stable (no oscillation to
     # compare), and predicts the flag branch
     assert math.isnan(js["quantities"][0]["predicted_continuous"])

@@ -61,12 +61,13 @@ JSON_KEYS = {
 # The summary form's own keys (hil.ident.summary.SummaryDiagnosis.to_json).
 SUMMARY_JSON_KEYS = {
     "kind": "`\"summary\"`",
-    "uncertainty": "one-sigma of each of `parameters`, under the same names, SI (null: the "
-                   "numbers do not determine it): the best model's own, the parameters it does "
-                   "not fit held at their values, from the curvature J^T J of chi2 at the fit "
-                   "(J: the sensitivity of the z-scores to its parameters, one-sided at a "
-                   "range's edge), not scaled (the model taken as right); empty when `cause` "
-                   "is `none`",
+    "uncertainty": "one-sigma of each of `parameters`, under the same names, SI: the best "
+                   "model's own, the parameters it does not fit held at their values, from the "
+                   "curvature J^T J of chi2 at the fit (J: the sensitivity of the z-scores to "
+                   "its parameters), not scaled (the model taken as right); null for a "
+                   "parameter the numbers do not determine and for one on the edge of its "
+                   "range (held there, by the range: the others' sigma is conditional on it); "
+                   "empty when `cause` is `none`",
     "controller": "the controller structure the numbers were compared with: `paper` (the "
                   "default: the paper's decentralized PID and eq. 7 notch on the config's "
                   "rotor and board) or `config`",

@@ -104,6 +104,15 @@ class SummaryDiagnosis:
                                                                   self.quantities))]
         return sorted(rows, key=lambda r: -abs(r[3]))
 
+    def edge_parameters(self) -> tuple[str, ...]:
+        """The names of the reported parameters on the edge of their range (the best model's
+        ``at_bound``, which holds labels)."""
+        if not self.parameters or not self.models:
+            return ()
+        at = set(self.models[0]["at_bound"])
+        return tuple(f["name"] for f in self.family if f["label"] in at
+                     and f["name"] in self.parameters)
+
     def to_json(self) -> dict[str, Any]:
         lcs = {m: _lc_json(lc) for m, lc in self.limit_cycles.items()}
         return {
@@ -148,7 +157,7 @@ class SummaryDiagnosis:
 
     def headline(self) -> str:
         """The verdict in one line: the cause, or what the best model found leaves."""
-        p = fmt_params_uncertainty(self.parameters, self.uncertainty)
+        p = fmt_params_uncertainty(self.parameters, self.uncertainty, self.edge_parameters())
         if self.cause == "unexplained" and self.extended_cause != "none":
             return (f"cause: unexplained; the best model found, {self.extended_cause} ({p}), "
                     f"leaves error {self.error_extended:.3g} (design model "
@@ -501,25 +510,34 @@ def own_uncertainty(fitter: Fitter, fit: Fit) -> dict[str, float]:
     """The one-sigma (SI, under the names of ``fit.values``) of the parameters ``fit`` fitted,
     conditional on the ones it did not fit (held at their values in its model): from the
     curvature ``J^T J`` of its chi2, ``J = dz/du`` over its own parameters
-    (:func:`hil.ident.summary_fit.identifiability` of them; one-sided at a bound), unscaled
-    (the model taken as right). ``inf`` where the numbers do not see a parameter at all."""
-    if not fit.params:
-        return {}
-    own = identifiability(fitter, fit, list(fit.params))
-    return {n: float(s) for n, s in zip(own.names, own.sigma)}
+    (:func:`hil.ident.summary_fit.identifiability` of them), unscaled (the model taken as
+    right). ``inf`` where the numbers do not see a parameter at all, and for a parameter on the
+    edge of its range (``fit.at_bound``): there the fit is held by the range, not by the
+    numbers (chi2 is not stationary in it, so its curvature is no uncertainty), and it is held
+    there for the others' (taken free, the one-sided curvature of the paper's best model has
+    singular values down to 1e-3, and its J2z sigma moves by a factor 4 with the difference
+    step)."""
+    free = [p for p in fit.params if p.label not in fit.at_bound]
+    sigma = {p.name: math.inf for p in fit.params}
+    if free:
+        own = identifiability(fitter, fit, free)
+        sigma.update({n: float(s) for n, s in zip(own.names, own.sigma)})
+    return sigma
 
 
-def fmt_params_uncertainty(p: dict[str, float], sigma: dict[str, float]) -> str:
+def fmt_params_uncertainty(p: dict[str, float], sigma: dict[str, float],
+                           edge: tuple[str, ...] = ()) -> str:
     """``name = value +- sigma, ...`` (:func:`hil.ident.candidates.fmt_params_sigma`; a
-    parameter without a sigma as its value alone, one with an infinite sigma as ``(not
-    determined)``)."""
+    parameter without a sigma as its value alone, one with an infinite sigma as ``(on its
+    range's edge)`` when its name is in ``edge``, else ``(not determined)``)."""
     out = []
     for k, v in p.items():
         s = sigma.get(k)
         if s is None:
             out.append(f"{k} = {v:.5g}")
         elif not math.isfinite(s):
-            out.append(f"{k} = {v:.5g} (not determined)")
+            why = "on its range's edge" if k in edge else "not determined"
+            out.append(f"{k} = {v:.5g} ({why})")
         else:
             out.append(fmt_params_sigma({k: v}, {k: s}))
     return ", ".join(out)

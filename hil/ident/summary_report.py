@@ -43,16 +43,17 @@ def _fmt(v, unit: str = "") -> str:
     return f"{v:.4g}"
 
 
-def _params(p: dict, sigma: dict, units: dict) -> str:
-    """``name = value``, with ``+- sigma`` where ``sigma`` has it (``not determined`` where it
-    is infinite), in the report's units."""
+def _params(p: dict, sigma: dict, units: dict, edge: tuple[str, ...] = ()) -> str:
+    """``name = value``, with ``+- sigma`` where ``sigma`` has it (where it is infinite: ``on
+    its range's edge`` for a name in ``edge``, else ``not determined``), in the report's
+    units."""
     out = []
     for k, v in p.items():
         u = units.get(k, "")
         s = sigma.get(k)
-        out.append(f"{k} = {_fmt(v, u)}" + ("" if s is None else
-                                           " (not determined)" if not math.isfinite(s) else
-                                           f" +- {_fmt(s, u)}"))
+        out.append(f"{k} = {_fmt(v, u)}" + (
+            "" if s is None else f" +- {_fmt(s, u)}" if math.isfinite(s) else
+            " (on its range's edge)" if k in edge else " (not determined)"))
     return ", ".join(out)
 
 
@@ -116,9 +117,10 @@ def _markdown(res) -> str:
          f"- metric: {SUMMARY_METRIC}",
          *([f"- one sigma of the {'best' if res.cause == 'unexplained' else 'extended'} "
             f"model's parameters, the parameters it does not fit held at their values: "
-            + _params(res.parameters, res.uncertainty, units)
-            + " (from the curvature J^T J of chi2 at the fit, the model taken as right; "
-              "one-sided at a range's edge)"] if res.uncertainty else []),
+            + _params(res.parameters, res.uncertainty, units, res.edge_parameters())
+            + " (from the curvature J^T J of chi2 at the fit over its parameters inside their "
+              "ranges, the model taken as right; a parameter on its range's edge is held there "
+              "by the range, not by the numbers)"] if res.uncertainty else []),
          f"- {res.predictions_made} model predictions in {res.fit_time_s:.0f} s", "",
          "Predictions in the unit of the measured number; `-`: the model cannot produce it (see "
          "the notes); `<` / `>`: a band edge at the limit of the fc1 scan.", "",
@@ -146,7 +148,8 @@ def _markdown(res) -> str:
           "| model | parameters | rms z | chi2 | on a range's edge |", "|---|---|---|---|---|"]
     for m in res.models:
         best = m["cause"] == res.extended_cause and m["parameters"] == res.parameters
-        pp = _params(m["parameters"], res.uncertainty if best else {}, units)
+        pp = _params(m["parameters"], res.uncertainty if best else {}, units,
+                     res.edge_parameters())
         L.append(f"| {m['cause']} | {pp} | {m['error']:.3g} | {m['chi2']:.4g} | "
                  f"{', '.join(m['at_bound']) or '-'} |")
     if res.board_starts:
