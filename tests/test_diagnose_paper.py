@@ -12,7 +12,10 @@ Tolerances, measured from the code: the design model is deterministic (band edge
 doubled (DIFF_STEP 1e-3 / 4e-3 for 2e-3) the best model's error is 3.0087 / 3.0236 for 3.0062,
 its J2z 0.10095 / 0.09933 for 0.10162 kgm^2, the optimum alone +2.47 / +2.43 and -2.84 / -2.88
 sigma for +2.47 and -2.85; the same in one process as in two (AMB_JOBS). Tolerances: the error
-0.1, J2z 0.004, the optimum alone 0.3 sigma."""
+0.1, J2z 0.004, the optimum alone 0.3 sigma. The best model's own J2z sigma (its parameters inside their ranges
+free, J^T J of chi2): 0.0022 kgm^2, the same to 1e-4 relative with the Jacobian's step halved or
+doubled (taken with the parameters on a range's edge free too, it is 0.41 / 0.26 / 0.11 kgm^2:
+those directions are nearly singular); tolerance 25 % for where the fit ends."""
 import math
 
 import pytest
@@ -23,7 +26,7 @@ from hil.ident.summary_model import read_summary
 
 PIN = {"cause": "unexplained", "error_nominal": 26.5445, "best_candidate": "board+disk_polar_inertia",
        "error_extended": 3.006, "J2z_kgm2": 0.10162, "lc_board_hz": 1186.85, "lc_board_db": 21.5,
-       "reach_z": {"optimum_band_lo": 2.47, "optimum_band_hi": -2.85}}
+       "reach_z": {"optimum_band_lo": 2.47, "optimum_band_hi": -2.85}, "J2z_sigma": 0.0022}
 
 
 def test_the_summary_reader_gives_the_papers_numbers():
@@ -136,6 +139,14 @@ def test_paper_summary_through_diagnose():
     # fastest DSP without extra latency, the slowest amplifier, the smallest force limit
     assert {"notch_q", "sample_rate", "delay", "amplifier_bandwidth",
             "force_limit"} <= set(best["at_bound"])
+    # the best model's own one-sigma, the family's other parameters held at their values and
+    # those on a range's edge held there (null): J2z pinned well inside its +-5 % range
+    sig = js["uncertainty"]
+    assert set(sig) == set(js["parameters"])
+    label = {f["name"]: f["label"] for f in js["family"]}
+    for k, v in sig.items():
+        assert (v is None) == (label[k] in best["at_bound"]), (k, v)
+    assert sig["J2z_kgm2"] == pytest.approx(PIN["J2z_sigma"], rel=0.25)
     # the un-notched ENV: a limit cycle (design board: 1186.9 Hz, +21.5 dB of 35 um p-p)
     lc = js["limit_cycles"]["board"]
     assert lc["bounded"] and lc["freq_hz"] == pytest.approx(PIN["lc_board_hz"], rel=1e-4)
@@ -161,5 +172,20 @@ def test_paper_summary_through_diagnose():
     assert set(js) <= set(JSON_KEYS) | set(SUMMARY_JSON_KEYS), set(js) - set(JSON_KEYS)
     md = (rep / "diagnosis.md").read_text()
     assert "the best model found, board+disk_polar_inertia" in md
+    assert f"J2z_kgm2 = {js['parameters']['J2z_kgm2']:.4g} +- {sig['J2z_kgm2']:.4g}" in md
+    assert "pole_q = 10 (on its range's edge)" in md
     assert "What no model found reaches: optimum_band_lo and optimum_band_hi" in md
     assert (rep / "extended.toml").exists()
+
+
+def test_reported_parameters_with_their_sigma():
+    """The verdict's parameters: ``value +- sigma`` (fmt_params_sigma), an infinite sigma as
+    on the range's edge (a name in ``edge``) or not determined; and in the JSON null."""
+    from hil.ident.diagnose_report import _clean
+    from hil.ident.summary import fmt_params_uncertainty
+    p = {"J2z_kgm2": 0.101619, "pole_q": 9.99996, "kv_Nms_per_rad": 3.0, "fs_hz": 2e4}
+    s = {"J2z_kgm2": 0.0022, "pole_q": math.inf, "kv_Nms_per_rad": math.inf}
+    assert fmt_params_uncertainty(p, s, ("pole_q",)) == (
+        "J2z_kgm2 = 0.1016 +- 0.0022, pole_q = 10 (on its range's edge), "
+        "kv_Nms_per_rad = 3 (not determined), fs_hz = 20000")
+    assert _clean(s) == {"J2z_kgm2": 0.0022, "pole_q": None, "kv_Nms_per_rad": None}
