@@ -171,7 +171,8 @@ def _paper_verdict(_):
     return (js["best_candidate"], f"{js['error_extended']:.2f}", f"{js['gain']:.1f}",
             f"{js['error_nominal']:.1f}",
             f"{(p['J2z_kgm2'] / default_config().rotor.J2z_kgm2 - 1) * 100:.0f}",
-            f"{p['J2z_kgm2']:.4f}", f"{p['pole_q']:.3g}", f"{p['omega2_ratio']:.2f}",
+            f"{p['J2z_kgm2']:.4f}", f"{js['uncertainty']['J2z_kgm2']:.2g}",
+            f"{p['pole_q']:.3g}", f"{p['omega2_ratio']:.2f}",
             f"{p['fs_hz'] / 1e3:.3g}", f"{p['delay_s'] * 1e6:.0f}",
             f"{p['derivative_filter_hz']:.0f}", f"{p['amplifier_bandwidth_hz']:.0f}",
             f"{p['slew_limit_A_per_s']:.0f}", f"{p['force_limit_N']:.0f}",
@@ -213,7 +214,8 @@ PAPER_TABLE_HEAD = (r"\| quantity \| measured \| design model \(paper's structur
                     r"\|---\|---\|---\|---\|---\|\n((?:\|.*\|\n)+)\n")
 PAPER_VERDICT = _phrase(
     "The best found, `{}` (RMS z **{}**, gain {} over the design model's {}), fits the board's "
-    "unknowns and levels with a disk polar inertia {} % above Table 2's (J2z = {} kgm^2): a "
+    "unknowns and levels with a disk polar inertia {} % above Table 2's (J2z = {} +- {} kgm^2, "
+    "its one-sigma with the parameters on their ranges' edges held there): a "
     "notch of pole quality Q/(1-k) = {} and omega2/omega1 = {}, a {} kHz DSP with {} us of "
     "latency beyond its compute sample, a {} Hz derivative roll-off, a {} Hz amplifier whose "
     "coil current slews at most {} A/s, a {} N force limit. {} sit on the edges of their "
