@@ -23,8 +23,8 @@ uncertainty over seeds. Every recovered parameter must also lie within ``Z_MAX``
 one-sigma, and only the cause (and its ties) may be marked significant.
 
 Tiers (:func:`tiered`): the fast tier names every cause and the null case once over the two
-sets, the pair delay + kk, the rotated frame and a second mode above the band; the slow tier
-(``make test``) every cause once per set, every pair and the coverage; the ``long`` marker
+sets, the pair delay + kk and the rotated frame; the slow tier (``make test``) every cause
+once per set, every pair, a second mode above the band and the coverage; the ``long`` marker
 (``make test-long``, which CI runs after ``make test``) the second cycle of seeds and the
 short-record coverage.
 """
@@ -182,7 +182,8 @@ def test_delay_and_kk_together_are_the_pair(tmp_path):
     assert dg.extended.rotor.kk_Nm_per_rad == pytest.approx(js["parameters"]["kk_Nm_per_rad"])
 
 
-@pytest.mark.parametrize("f2_hz", [4800.0, pytest.param(20000.0, marks=pytest.mark.slow)])
+@pytest.mark.parametrize("f2_hz", [4800.0, 20000.0])
+@pytest.mark.slow
 def test_second_mode_outside_the_band_is_none(f2_hz, tmp_path):
     """A bending mode above the analysed band (15 Hz - 0.45 fs = 4500 Hz) leaves only its
     quasi-static tail in it: the data are the design model's within the noise, so the answer is

@@ -76,6 +76,7 @@ def test_a_mismatch_is_the_headline_and_the_fit_uses_the_recorded_controller(boa
     assert f"{BOARD_FC1_HZ:g}" in first
 
 
+@pytest.mark.slow
 def test_without_the_record_the_fit_assumes_the_design_and_the_data_check_objects(board_set,
                                                                                 tmp_path):
     """The same data without [controller]: the fit assumes the design's notch, so the
@@ -91,6 +92,7 @@ def test_without_the_record_the_fit_assumes_the_design_and_the_data_check_object
     assert dg.cause == "none"
 
 
+@pytest.mark.slow
 def test_a_recorded_table_alone_gives_the_fit_its_notch(board_set, tmp_path):
     """A rig that logs only coefficients.json and notch_index (no config): the fit takes the
     recorded notch sections with the design's PID."""

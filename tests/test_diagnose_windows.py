@@ -69,6 +69,7 @@ def test_the_second_rotor_is_a_different_rotor():
     assert env_band_hz(b, 0.0)[0] > _closed_form_env_hz(a)
 
 
+@pytest.mark.slow
 def test_second_rotor_hidden_delay_end_to_end(tmp_path):
     """The virtual rig on the second rotor with 30 us of hidden delay (the command of issue 9:
     ``rig --set effects.delay_s=3e-5``, then ``diagnose``) at 0, 10000 and 15000 rpm: with

@@ -76,7 +76,8 @@ def _full_loop(cfg, v):
     return P, K
 
 
-@pytest.mark.parametrize("name", list(CASES))
+@pytest.mark.parametrize("name", [n if n == "cross" else pytest.param(n, marks=pytest.mark.slow)
+                                  for n in CASES])
 def test_damping_and_peak_against_python_control(name):
     cfg = _cfg(name)
     speeds = [0.0, 10800.0, 24000.0, 28800.0]
