@@ -29,7 +29,7 @@ def run() -> None:
     from hil.ident.measurement import read_measurement
     from hil.ident.response import (PlantCache, closed_loop_response, model_closed_loop,
                                     model_estimate_direct)
-    from hil.ident.threads import single_thread_blas
+    from codegen.threads import single_thread_blas
     from hil.sim.rig import run_rig
 
     design = default_config().replace(controller={"integral_corner_hz": 0.0,

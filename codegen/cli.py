@@ -73,9 +73,9 @@ def main(argv: list[str] | None = None) -> int:
     if not getattr(args, "func", None):
         parser.print_help(sys.stderr)
         return EXIT_BAD_INPUT
-    from threadpoolctl import threadpool_limits
+    from .threads import single_thread_blas
     try:
-        with threadpool_limits(limits=1, user_api="blas"):
+        with single_thread_blas():
             return int(args.func(args) or EXIT_OK)
     except InputError as exc:
         msg = str(exc).replace("\n", " ")

@@ -71,8 +71,6 @@ def _parse_band(text: str) -> tuple[float, float]:
 
 
 def _calibrate(args) -> int:
-    from threadpoolctl import threadpool_limits
-
     from .calibration import calibrate
     from .fileio import write_text_atomic
     cfg = load_design_config(args.config)
@@ -83,7 +81,7 @@ def _calibrate(args) -> int:
     if not 1 <= args.band_grades <= 4:
         raise InputError(f"--band-grades {args.band_grades}: allowed 1..4")
     try:
-        with Progress("calibrate") as prog, threadpool_limits(limits=1, user_api="blas"):
+        with Progress("calibrate") as prog:          # on one BLAS thread, as every command
             cal = calibrate(cfg, f, band, grades=args.band_grades, progress=prog)
     except RuntimeError as exc:
         raise InputError(f"calibration failed: {exc}") from None

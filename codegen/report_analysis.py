@@ -11,14 +11,13 @@ import math
 import time
 from pathlib import Path
 
-from threadpoolctl import threadpool_limits
-
 from . import paper, plots
 from . import study as st
 from .calibration import KV_MAX_CRITICAL
 from .analysis import SpeedLimit
 from .config import Config, config_hash, default_config, to_toml
 from .fileio import atomic_dir, write_text_atomic
+from .threads import single_thread_blas
 
 __all__ = ["build_report", "render"]
 
@@ -736,7 +735,7 @@ def build_report(cfg: Config, out_dir: str | Path, quick: bool = False, progress
     """
     out_dir = Path(out_dir)
     t_start = time.perf_counter()
-    with threadpool_limits(limits=1, user_api="blas"):
+    with single_thread_blas():
         s = st.run(cfg, quick=quick, progress=progress)
         if progress is not None:
             progress.update("figures and report.md")

@@ -15,7 +15,7 @@ A measurement set goes through these modules, one job each:
   the design effect; :mod:`hil.ident.synchronous` the 1X/2X response per speed and channel.
 
 A summary of measured numbers (the paper's) goes through :mod:`hil.ident.summary` and
-:mod:`hil.ident.summary_model` instead. :mod:`hil.ident.threads` holds the fit to one BLAS
+:mod:`hil.ident.summary_model` instead. :mod:`codegen.threads` holds the fit to one BLAS
 thread.
 """
 from __future__ import annotations
@@ -24,6 +24,7 @@ import time
 
 from codegen.config import Config
 from codegen.progress import Progress
+from codegen.threads import single_thread_blas
 
 from .checks import controller_check, design_effect, env_comparison, env_mode
 from .decision import FIT_TOL, METRIC, TIE_MARGIN, Diagnosis, decide
@@ -34,7 +35,6 @@ from .measurement import MeasurementSet, read_measurement
 from .response import model_estimate, plant_freqresp
 from .summary import SummaryDiagnosis, diagnose_summary
 from .synchronous import synchronous_response
-from .threads import single_thread_blas
 
 __all__ = ["FitData", "CandidateFit", "Diagnosis", "prepare", "fit_candidate", "diagnose",
            "diagnose_path", "diagnose_summary", "SummaryDiagnosis", "env_mode", "env_comparison",

@@ -53,12 +53,12 @@ from codegen.config import Config
 from codegen.nonlinear import amplifier_table
 from codegen.paper import Quantity
 from codegen.progress import Progress
+from codegen.threads import single_thread_blas
 
 from .candidates import fmt_params_sigma
 from .summary_fit import Fit, Fitter, Identifiability, Param, family, identifiability
 from .summary_model import (NAN_PENALTY, ModelPoint, SummaryModel, read_summary, summary_design,
                             z_scores)
-from .threads import single_thread_blas
 
 __all__ = ["SummaryDiagnosis", "diagnose_summary", "SUMMARY_METRIC", "EXPLAINS_RMS",
            "own_uncertainty", "fmt_params_uncertainty"]

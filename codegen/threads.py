@@ -1,6 +1,7 @@
-"""The BLAS thread limit of the fit: one thread while the diagnosis runs.
+"""One BLAS thread for the small-matrix numerics: every command (:func:`codegen.cli.main`), the
+analysis report and the diagnosis's fit.
 
-The fit evaluates thousands of small problems (eigendecompositions and solves of 20-50 states,
+They evaluate thousands of small problems (eigendecompositions and solves of 12-50 states,
 4x4 products per line), where BLAS threads only contend for the cores instead of sharing work;
 the limit is measured in ``make bench`` (``bench diagnose``). threadpoolctl finds whichever BLAS
 numpy and scipy loaded (OpenBLAS, MKL, BLIS, on any platform) and restores its thread count
