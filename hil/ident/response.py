@@ -50,8 +50,8 @@ def plant_freqresp(ss, f_hz: np.ndarray) -> np.ndarray:
     # B(z) = B_x + sum_j z^-j A_x,j from the L + 1 blocks
     blocks = np.concatenate([ss.B[:n]] + [ss.A[:n, line.block(j)] for j in range(1, L + 1)],
                             axis=1)
+    zpow = z[:, None] ** (-np.arange(L + 1))[None, :]                      # (nf, j)
     if np.linalg.cond(V) > 1e8:
-        zpow = z[:, None] ** (-np.arange(L + 1))[None, :]                  # (nf, j)
         Bz = (zpow @ blocks.reshape(n, L + 1, m).transpose(1, 0, 2).reshape(L + 1, n * m)
               ).reshape(len(f), n, m)
         return ss.C[:, :n] @ resolvent_blocks(ss.A[:n, :n], z, Bz) + ss.D[None]
@@ -59,7 +59,6 @@ def plant_freqresp(ss, f_hz: np.ndarray) -> np.ndarray:
     CV = ss.C[:, :n] @ V                                                   # (out, mode)
     R = (CV.T[:, None, :, None] * VB[:, :, None, :]).reshape(n * (L + 1), -1)
     g = 1.0 / (z[:, None] - lam[None, :])                                  # (nf, mode)
-    zpow = z[:, None] ** (-np.arange(L + 1))[None, :]                      # (nf, j)
     G = (g[:, :, None] * zpow[:, None, :]).reshape(len(f), n * (L + 1))
     return (G @ R).reshape(len(f), CV.shape[0], m) + ss.D[None]
 
@@ -167,8 +166,7 @@ def model_estimate_direct(plant, s: SpeedData) -> np.ndarray:
     dense, image, K_fine = s.dense, s.image, s.K_fine
     if image is None:
         return plant_freqresp(plant, s.f_hz)
-    rest = np.ones(len(s.f_hz), bool)
-    rest[dense] = False
+    rest = _rest_mask(s)
     H = plant_freqresp(plant, np.concatenate([s.f_hz[rest], image.f_fine_hz]))
     P = np.empty((len(s.f_hz),) + H.shape[1:], complex)
     P[rest] = H[:rest.sum()]
