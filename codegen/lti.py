@@ -149,18 +149,23 @@ def freqresp(ss: StateSpace, f_hz: np.ndarray) -> np.ndarray:
 
 def _freqresp_solve(A: np.ndarray, B: np.ndarray, C: np.ndarray, pts: np.ndarray
                     ) -> np.ndarray:
-    """``C (pI - A)^-1 B`` by one LU solve per point (batched, up to 2^21 matrix entries at a
-    time): exact where the eigenvectors are degenerate (a nilpotent delay line, a filter
-    whose sampled poles underflow to zero)."""
+    """``C (pI - A)^-1 B`` by one LU solve per point: exact where the eigenvectors are
+    degenerate (a nilpotent delay line, a filter whose sampled poles underflow to zero)."""
+    return C @ _solve_per_point(A, pts, B)
+
+
+def _solve_per_point(A: np.ndarray, pts: np.ndarray, rhs: np.ndarray) -> np.ndarray:
+    """``(p I - A)^-1 rhs`` (``rhs`` (n, m) or (n_points, n, m)) by one LU per point,
+    batched, up to 2^21 matrix entries at a time; (n_points, n, m)."""
     n = A.shape[0]
     chunk = max(1, min(1024, 2 ** 21 // max(n * n, 1)))
-    Bc = np.asarray(B, complex)
-    H = np.empty((len(pts), C.shape[0], B.shape[1]), dtype=complex)
+    R = np.broadcast_to(np.asarray(rhs, complex), (len(pts),) + np.shape(rhs)[-2:])
+    X = np.empty(R.shape, dtype=complex)
     for a in range(0, len(pts), chunk):
         p = pts[a:a + chunk]
         M = p[:, None, None] * np.eye(n)[None] - A[None]
-        H[a:a + chunk] = C @ np.linalg.solve(M, np.broadcast_to(Bc, (len(p),) + Bc.shape))
-    return H
+        X[a:a + chunk] = np.linalg.solve(M, R[a:a + chunk])
+    return X
 
 
 def resolvent_blocks(A: np.ndarray, pts: np.ndarray, rhs: np.ndarray) -> np.ndarray:
@@ -210,5 +215,4 @@ def _resolvent_block(Akk: np.ndarray, pts: np.ndarray, r: np.ndarray) -> np.ndar
         Y = np.linalg.solve(V, r.reshape(nk, -1)).reshape(r.shape)
         Y /= (pts[None, :] - lam[:, None])[:, :, None]
         return np.tensordot(V, Y, axes=1)
-    M = pts[:, None, None] * np.eye(nk)[None] - Akk[None]
-    return np.linalg.solve(M, r.transpose(1, 0, 2)).transpose(1, 0, 2)
+    return _solve_per_point(Akk, pts, r.transpose(1, 0, 2)).transpose(1, 0, 2)
