@@ -340,19 +340,9 @@ class Config:
     def replace(self, **sections: Mapping[str, Any]) -> "Config":
         """A copy with some keys changed, validated: ``cfg.replace(notch={"fc1_hz": 1090.0})``.
 
-        The changed keys are checked one by one and the whole config across keys, as
-        :func:`config_from_dict` does (the others are this config's, already valid)."""
-        for sec, kv in sections.items():
-            if sec not in SCHEMA:
-                raise ConfigError(f"unknown section [{sec}]; allowed: {', '.join(SCHEMA)}")
-            for key in kv:
-                if key not in SCHEMA[sec]:
-                    raise ConfigError(f"unknown key {sec}.{key}; allowed in [{sec}]: "
-                                      f"{', '.join(SCHEMA[sec])}")
-        merged = {sec: dict(vars(getattr(self, sec))) for sec in SCHEMA}
-        for sec, kv in sections.items():
-            merged[sec].update({k: _check_value(sec, k, v, "") for k, v in kv.items()})
-        return _build(merged, "")
+        :func:`config_from_dict` with this config as the base: the changed keys are checked one
+        by one and the whole config across keys (the others are this config's, already valid)."""
+        return config_from_dict(sections, base=self)
 
 
 def _toml_text(v: Any) -> str:
@@ -416,7 +406,9 @@ def config_from_dict(data: Mapping[str, Any], source: str = "", base: Config | N
     user file may hold only what it changes. Unknown sections or keys are errors.
     """
     where = f"{source}: " if source else ""
-    base_d = (base or default_config()).to_dict()
+    b = base or default_config()
+    # the sections' values as they are (scalars, strings, tuples: nothing to copy deeply)
+    base_d = {sec: vars(getattr(b, sec)) for sec in SCHEMA}
     merged: dict[str, dict[str, Any]] = {}
     for sec in data:
         if sec not in SCHEMA:

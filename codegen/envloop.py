@@ -255,7 +255,8 @@ class FlagScan:
         self.bound = bound
         self.speed = float(speed_rpm)
         self.cfg = cfg
-        loops.channel(None, self.speed)            # refuses a band with cross feedback
+        # the channel's state groups (the call refuses a band with cross feedback)
+        self.ch_groups = loops.channel(None, self.speed).groups
         dd = loops.dd
         self.fs_hz = dd.fs_hz
         self.dt_s = loops.dt_s
@@ -264,9 +265,6 @@ class FlagScan:
         pid = discrete_channel_ss(dd.channels[0], loops.dt_s, ())
         self.pid = (pid.A, pid.B, pid.C, pid.D)
         self._pid_lists = _lists(*self.pid)
-        probe = loops._build_channel(None if self.grades == 0 else
-                                     float(cfg.notch.fc1_hz))
-        self.ch_groups = probe.groups
         self.g = loops.gain
         r = cfg.rotor
         self.parts = []
