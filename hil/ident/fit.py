@@ -231,10 +231,12 @@ def fit_candidate(cand: Candidate, cache: PlantCache, chi2_nom: float, n_starts:
                         _at_bound([cand], x))
 
 
-def _second_mode_starts(cand: Candidate, cache: PlantCache) -> list[np.ndarray]:
-    """Grid over (frequency, damping); the modal gain enters linearly (the mode is seen by the
-    sensors only: ``P(g) = P_nom + g (P(1) - P_nom)``), so it is solved for in closed form."""
-    cfg0 = cache.data.cfg
+def _second_mode_starts(cand: Candidate, cache: PlantCache, cfg0: Config | None = None
+                        ) -> list[np.ndarray]:
+    """Grid over (frequency, damping) on top of ``cfg0`` (the set's design config if None); the
+    modal gain enters linearly (the mode is seen by the sensors only: ``P(g) = P_nom + g (P(1)
+    - P_nom)``), so it is solved for in closed form."""
+    cfg0 = cache.data.cfg if cfg0 is None else cfg0
     nom = cache.responses(cfg0)
     fmax = math.exp(cand.hi[0])
     freqs = np.geomspace(60.0, fmax, 50)
@@ -315,7 +317,7 @@ def pair_start(ca: Candidate, fa: CandidateFit, cb: Candidate, cache: PlantCache
         c, g = min((chi2_of(cache, cb.apply(fa.config, cb.from_x(g))), g)
                    for g in cb.grid[::step])
     else:
-        g = tuple(_second_mode_starts(cb, _Shifted(cache, fa.config))[0])
+        g = tuple(_second_mode_starts(cb, cache, fa.config)[0])
         c = chi2_of(cache, cb.apply(fa.config, cb.from_x(g)))
     return c, CandidateFit(cb.cause, {n: v for n, v in zip(cb.names, cb.from_x(g))}, c,
                            cb.n_params, 0.0, 0.0, 0.0, False, 0, fa.config)
@@ -329,24 +331,3 @@ def fit_pair(ca: Candidate, fa: CandidateFit, cb: Candidate, cache: PlantCache,
         start = pair_start(ca, fa, cb, cache)[1]
     order = sorted([(ca, fa), (cb, start)], key=lambda t: CAUSES.index(t[0].cause))
     return fit_combination([o[0] for o in order], [o[1] for o in order], cache, chi2_nom)
-
-
-class _Shifted:
-    """A :class:`PlantCache` view whose nominal config is another one (for a grid search of a
-    second cause on top of a first)."""
-
-    def __init__(self, cache: PlantCache, cfg: Config):
-        self._cache = cache
-        self.data = _DataView(cache.data, cfg)
-
-    def responses(self, cfg: Config):
-        return self._cache.responses(cfg)
-
-
-class _DataView:
-    def __init__(self, data, cfg: Config):
-        self._data = data
-        self.cfg = cfg
-
-    def __getattr__(self, name):
-        return getattr(self._data, name)

@@ -59,11 +59,18 @@ class SpeedData:
     S: np.ndarray               # (nf, 4, 4) measured output sensitivity (I + P K)^-1
     dense: np.ndarray | None = None     # positions (in f_hz) of the lines read as Welch images
     image: WelchImage | None = None     # their fine grid and kernel
-    K_fine: np.ndarray | None = None    # that controller on image.f_fine_hz
     dropped_biased: int = 0             # band lines the excitation check dropped (lines, burst)
     band_hz: tuple[float, float] = (0.0, math.inf)   # the analysed band (f_lo, f_hi)
     env_band_hz: tuple[float, float] = (0.0, 0.0)    # the ENV band: every line used
     controller: StateSpace | None = None     # the controller the fit assumes here (m -> A)
+
+    @functools.cached_property
+    def K_fine(self) -> np.ndarray | None:
+        """(n_fine, 4, 4) the controller on ``image.f_fine_hz`` (the direct model estimate's:
+        :func:`hil.ident.response.model_estimate_direct`)."""
+        if self.image is None or self.controller is None:
+            return None
+        return freqresp(self.controller, self.image.f_fine_hz)
 
     @functools.cached_property
     def T_meas(self) -> np.ndarray:
@@ -153,17 +160,14 @@ def prepare(ms: MeasurementSet, cfg: Config, resolution_hz: float = 5.0, f_lo: f
         ctrl = board.controller_ss(fr.speed_rpm)
         K = freqresp(ctrl, f)
         dpos = np.flatnonzero(f > IMAGE_MIN_LINES * (fr.f_hz[1] - fr.f_hz[0]))
-        image = K_fine = None
-        if dpos.size:
-            image = welch_image(f[dpos], fr.nperseg, ms.fs_hz)
-            K_fine = freqresp(ctrl, image.f_fine_hz)
+        image = welch_image(f[dpos], fr.nperseg, ms.fs_hz) if dpos.size else None
         eye = np.eye(P.shape[1])
         S = np.linalg.inv(eye + P @ K)
         Si = np.linalg.inv(eye + K @ P)
         # first-order propagation of the plant variance into dT = S dP Si (pairs independent)
         var_T = (np.abs(S) ** 2) @ var_u @ (np.abs(Si) ** 2)
         speeds.append(SpeedData(fr.speed_rpm, f, P, np.sqrt(2.0 / var_T), fr, K, S,
-                                dpos if dpos.size else None, image, K_fine,
+                                dpos if dpos.size else None, image,
                                 int((band & fr.excitation.biased).sum()), (f_lo, f_hi),
                                 (float(env[0]), float(env[1])), ctrl))
     return FitData(cfg, tuple(speeds), converter_warnings(ms, cfg), board)

@@ -19,7 +19,7 @@ from __future__ import annotations
 import numpy as np
 
 from codegen.config import Config
-from codegen.lti import freqresp, resolvent_blocks
+from codegen.lti import feedback_closed_loop, freqresp, resolvent_blocks
 from codegen.model import sampled_plant
 
 from .fitdata import FitData, SpeedData
@@ -74,14 +74,10 @@ def closed_loop_ss(plant, ctrl):
     the excitation ``u`` (A), outputs the sensors ``y`` (m, rows 0-3) then the command ``v``
     (A, rows 4-7); its response is ``[T; Ti] = [(I + P K)^-1 P; I - K T]`` minus ``[0; I]``
     (the direct part ``D = [0; I]`` is left to the caller). The plant has no direct term
-    (the loop's delay: :func:`codegen.model.sampled_plant`)."""
-    A, B, C = plant.A, plant.B, plant.C
-    Ak, Bk, Ck, Dk = ctrl.A, ctrl.B, ctrl.C, ctrl.D
-    nk = Ak.shape[0]
-    Acl = np.block([[A - B @ Dk @ C, -B @ Ck], [Bk @ C, Ak]])
-    Bcl = np.vstack([B, np.zeros((nk, B.shape[1]))])
-    Ccl = np.vstack([np.hstack([C, np.zeros((C.shape[0], nk))]), np.hstack([-Dk @ C, -Ck])])
-    return Acl, Bcl, Ccl
+    (the loop's delay: :func:`codegen.model.sampled_plant`). The loop is
+    :func:`codegen.lti.feedback_closed_loop`'s, with the command rows added."""
+    cl = feedback_closed_loop(plant, ctrl)
+    return cl.A, cl.B, np.vstack([cl.C, np.hstack([-ctrl.D @ plant.C, -ctrl.C])])
 
 
 def _image_modal(plant, s: SpeedData) -> tuple[np.ndarray, np.ndarray] | None:
