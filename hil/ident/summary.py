@@ -284,6 +284,8 @@ class _Pool:
 
     def __init__(self, path, cfg: Config, jobs: int, fitter: Fitter):
         self.jobs, self.fitter = jobs, fitter
+        # this fit's family (a worker builds its own from the same config: _init_worker)
+        self.params = family(fitter.base.cfg)
         self.ex = None
         self.predictions = 0
         if jobs > 1:
@@ -294,7 +296,7 @@ class _Pool:
             self.ex = ProcessPoolExecutor(jobs, mp_context=ctx, initializer=_init_worker,
                                           initargs=(path, cfg))
         else:
-            _WORK.update(fitter=fitter, params=family(fitter.base.cfg))
+            _WORK.update(fitter=fitter, params=self.params)
 
     def evaluate(self, labels: tuple[str, ...], points: list, progress: Progress,
                  what: str) -> list[list[float]]:
@@ -320,7 +322,7 @@ class _Pool:
 
     def run(self, jobs: list[tuple], progress: Progress, what: str) -> list[Fit]:
         out: list[Fit | None] = [None] * len(jobs)
-        by = {p.label: p for p in _WORK.get("params") or family(self.fitter.base.cfg)}
+        by = {p.label: p for p in self.params}
         if self.ex is None:
             for i, j in enumerate(jobs):
                 progress.update(f"summary: {what} {j[1]}", i + 1, len(jobs), force=True)
@@ -350,8 +352,6 @@ def _diagnose_summary(path, cfg: Config, progress: Progress, jobs: int) -> Summa
     base = ModelPoint.of(design)
     fitter = Fitter(base, qs, progress)
     params = family(design)
-    by = {p.label: p for p in params}
-    n = len(qs)
     scans: dict[str, dict] = {"board": {}, "continuous": {}, "extended": {}}
     progress.update("summary: the design model on the board and under an ideal controller",
                     force=True)
@@ -455,10 +455,10 @@ def _diagnose_summary(path, cfg: Config, progress: Progress, jobs: int) -> Summa
     preds["extended"] = board_model.predict(ext, qs, scans["extended"])
     errs["extended"] = float(np.sqrt(np.mean(z_scores(preds["extended"], qs) ** 2)))
     ident = identifiability(fitter, best, params)
-    reported = use is not None or cause == "unexplained"
+    reported = cause != "none"          # the best model's values (also when unexplained)
     sigma = own_uncertainty(fitter, best) if reported else {}
     qk = _q_k_tie(fitter, best.model)
-    notes += _notes(qs, best, ident, qk, preds, scans, errs)
+    notes += _notes(qs, best, ident, qk, preds, scans)
     reach_json = None
     if reach is not None:
         group, rf, seen = reach
@@ -488,10 +488,9 @@ def _diagnose_summary(path, cfg: Config, progress: Progress, jobs: int) -> Summa
     lcs = {"board": board_model.limit_cycle(base), "extended": board_model.limit_cycle(ext)}
     cand = [f.to_json() for f in singles]
     res = SummaryDiagnosis(
-        qs, meta, preds, errs, cand, cause, dict(best.values) if use is not None or
-        cause == "unexplained" else {}, errs["board"], errs["extended"], ext.cfg, notes,
-        time.perf_counter() - t0, pair.to_json(),
-        best.label if (use is not None or cause == "unexplained") else "none", limit,
+        qs, meta, preds, errs, cand, cause, dict(best.values) if reported else {},
+        errs["board"], errs["extended"], ext.cfg, notes, time.perf_counter() - t0, pair.to_json(),
+        best.label if reported else "none", limit,
         [f.to_json() for f in fits], {**ident.to_json(), "q_k_cosine": qk,
                                       "at": best.label},
         ext, base, lcs, [_param_json(p, base) for p in params],
@@ -643,7 +642,7 @@ def _q_k_tie(fitter: Fitter, model: ModelPoint) -> float:
     return float(abs(J[:, 0] @ J[:, 1]) / (nrm[0] * nrm[1]))
 
 
-def _notes(qs, best: Fit, ident: Identifiability, qk: float, preds, scans, errs) -> list[str]:
+def _notes(qs, best: Fit, ident: Identifiability, qk: float, preds, scans) -> list[str]:
     out = []
     worst = sorted(zip(qs, best.z), key=lambda t: -abs(t[1]))
     off = [(q, z) for q, z in worst if abs(z) > EXPLAINS_RMS]

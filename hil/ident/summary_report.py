@@ -35,11 +35,8 @@ __all__ = ["write_summary_report"]
 def _fmt(v, unit: str = "") -> str:
     if v is None or (isinstance(v, float) and not math.isfinite(v)):
         return "-"
-    a = abs(v)
     if unit == "s":
         return f"{v * 1e6:.4g} us" if abs(v) >= 1e-9 else "0 us"
-    if a != 0 and (a >= 1e5 or a < 1e-2):
-        return f"{v:.4g}"
     return f"{v:.4g}"
 
 
@@ -60,12 +57,8 @@ def _params(p: dict, sigma: dict, units: dict, edge: tuple[str, ...] = ()) -> st
 def _figure(res) -> bytes:
     qs = res.quantities
     names = [q.name for q in qs]
-    models = [("design model", res.predictions["board"])]
-    if res.models:
-        single = next((m for m in res.models if "+" not in m["cause"]
-                       and m["cause"] != "board"), None)
-    else:
-        single = None
+    single = next((m for m in res.models if "+" not in m["cause"] and m["cause"] != "board"),
+                  None)
     fig, (ax, ax2) = plt.subplots(1, 2, figsize=(12, 4.8), gridspec_kw={"width_ratios": [3, 1]})
     x = np.arange(len(qs))
     zs = [("design model", z_scores(res.predictions["board"], qs))]
