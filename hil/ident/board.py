@@ -27,7 +27,8 @@ from typing import Any
 
 from codegen.config import Config, config_hash
 from codegen.design import design_controller
-from codegen.discretize import Biquad, DiscreteDesign, discrete_controller_ss, discretize
+from codegen.discretize import (Biquad, DiscreteDesign, NotchEntry, discrete_controller_ss,
+                               discretize)
 from codegen.errors import InputError
 from codegen.lti import StateSpace
 
@@ -223,7 +224,7 @@ def board_check(ms: MeasurementSet, cfg: Config) -> Board:
             pass                                     # the very config: nothing differs
         else:
             diffs += controller_differences(dd, design_dd)
-        table = [NotchRow(e.index, e.fc1_hz, e.sections) for e in dd.notch_table]
+        table = list(dd.notch_table)
         if rec.coefficients is not None and _coefficient_differences(rec.coefficients, dd):
             notes.append(f"{rec.coefficients_file} is not the table {rec.config_file} builds: "
                          f"the fit uses {rec.config_file}")
@@ -232,7 +233,7 @@ def board_check(ms: MeasurementSet, cfg: Config) -> Board:
                     f"config's PID and cross feedback (not recorded)")
         if rec.config_hash != h_design:
             diffs += _coefficient_differences(rec.coefficients, design_dd)
-        table = [NotchRow(i, float(e["fc1_hz"]), _sections(e))
+        table = [NotchEntry(i, float(e["fc1_hz"]), _sections(e))
                  for i, e in enumerate(rec.coefficients["notch_table"])]
         if rec.config_hash is not None and rec.config_hash != h_design and not diffs:
             notes.append(f"config hash {rec.config_hash} differs from the design's "
@@ -252,8 +253,7 @@ def board_check(ms: MeasurementSet, cfg: Config) -> Board:
                                "design_speed_band": None if d_band is None else d_band.index}
         idx = indices[sp]
         if idx is not None:
-            src = table if table is not None else [
-                NotchRow(e.index, e.fc1_hz, e.sections) for e in design_dd.notch_table]
+            src = table if table is not None else design_dd.notch_table
             if idx >= len(src):
                 raise InputError(f"{ms.path}: notch_index = {idx} at {sp:g} rpm: the "
                                  f"controller has {len(src)} notch entries")
@@ -275,9 +275,3 @@ def board_check(ms: MeasurementSet, cfg: Config) -> Board:
     return Board(recorded, matches, None if rec is None else rec.config_hash, h_design,
                  tuple(diffs), fit_uses, tuple(runs), tuple(notes), dd, notch)
 
-
-@dataclass(frozen=True)
-class NotchRow:
-    index: int
-    fc1_hz: float
-    sections: tuple[Biquad, ...]

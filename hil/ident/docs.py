@@ -21,7 +21,8 @@ JSON_KEYS = {
              "data within its noise) or `unexplained`",
     "parameters": "the fitted parameters of the cause, SI, under their config key names",
     "uncertainty": "one-sigma of each reported parameter, under the same names (from the "
-                   "curvature of chi2 at the fit, scaled by chi2/dof when above 1)",
+                   "curvature of chi2 at the fit, with the residuals' correlation within and "
+                   "between lines and the weights' own noise taken in)",
     "error_nominal": "error of the design model, in `metric`",
     "error_extended": "error of the model with the cause applied, in `metric`",
     "gain": "error_nominal / error_extended",

@@ -117,16 +117,13 @@ def _column_scale(J: np.ndarray) -> np.ndarray:
     return np.where(d > 0, d, 1.0)
 
 
-def _uncertainty(cands: list[Candidate], x: np.ndarray, jac: np.ndarray, chi2: float,
-                 N: int, r: np.ndarray | None = None, data=None) -> dict[str, float]:
-    """One-sigma of the SI parameters (module doc) at the fit variables ``x``."""
+def _uncertainty(cands: list[Candidate], x: np.ndarray, jac: np.ndarray, r: np.ndarray,
+                 data) -> dict[str, float]:
+    """One-sigma of the SI parameters (module doc) at the fit variables ``x``: the residual
+    ``r``'s correlation and the weights' noise taken in (:func:`_covariance`)."""
     J = np.asarray(jac, float)
     try:
-        if r is None or data is None:
-            D = _column_scale(J)
-            cov = np.linalg.pinv((J / D).T @ (J / D)) / np.outer(D, D) * max(1.0, chi2 / N)
-        else:
-            cov = _covariance(J, r, data) * data.weight_noise_factor
+        cov = _covariance(J, r, data) * data.weight_noise_factor
     except np.linalg.LinAlgError:
         cov = np.full((len(x), len(x)), np.nan)
     sx = np.sqrt(np.maximum(np.diag(cov), 0.0))
@@ -225,7 +222,7 @@ def fit_candidate(cand: Candidate, cache: PlantCache, chi2_nom: float, n_starts:
     bic = best_c + cand.n_params * math.log(N)
     return CandidateFit(cand.cause, params, best_c, cand.n_params, math.sqrt(best_c / N), bic,
                         lr, False, cache.n_evals - n0, cfg,
-                        _uncertainty([cand], x, res.jac, best_c, N, res.fun, cache.data),
+                        _uncertainty([cand], x, res.jac, res.fun, cache.data),
                         improves(lr, bic, chi2_nom, lr_threshold(cand.one_sided, cand.n_params),
                                  N),
                         _at_bound([cand], x))
@@ -301,7 +298,7 @@ def fit_combination(cands: list[Candidate], singles: list[CandidateFit], cache: 
     lr = chi2_nom - c2
     return CandidateFit(pair_name(c.cause for c in cands), params, c2, k, math.sqrt(c2 / N),
                         bic, lr, False, cache.n_evals - n0, cfg_at(x),
-                        _uncertainty(cands, x, res.jac, c2, N, res.fun, cache.data),
+                        _uncertainty(cands, x, res.jac, res.fun, cache.data),
                         improves(lr, bic, chi2_nom, lr_threshold(False, k), N),
                         _at_bound(cands, x))
 
