@@ -316,6 +316,10 @@ def _path_partner(name: str) -> tuple[str, str] | None:
     return None
 
 
+#: the tilt's x-plane states (shaft and disk angle, their rates): the flag mode's coordinates
+TILT_STATES = ("beta_rad", "beta_disk_rad", "betadot_rad_per_s", "betadot_disk_rad_per_s")
+
+
 @dataclass(frozen=True)
 class _Layout:
     """x-plane state indices, their y-plane partners, and per x-state the group it belongs to;
@@ -392,8 +396,7 @@ def _layout(plant: StateSpace, ctrl: StateSpace) -> _Layout:
     loc = {int(x): k for k, x in enumerate(xi)}
     tilt = None
     if "beta_rad" in pos:
-        tilt = tuple(loc[pos[n]] for n in ("beta_rad", "beta_disk_rad", "betadot_rad_per_s",
-                                            "betadot_disk_rad_per_s"))
+        tilt = tuple(loc[pos[n]] for n in TILT_STATES)
     return _Layout(xi, yi, grp, tilt)
 
 

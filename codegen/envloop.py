@@ -40,8 +40,8 @@ from .model import rotor_model, sampled_plant, symmetric_split
 
 __all__ = ["SplitLoops", "FlagScan", "LoopPart", "split_plant", "bearing_map", "lru_memo"]
 
-_TILT_NAMES = ("beta_rad", "beta_disk_rad", "betadot_rad_per_s", "betadot_disk_rad_per_s")
-_GROUPS: dict = {}        # plant layout (states, delay line) -> (group per x state, positions)
+# plant layout (states, delay line) -> (group per x state, positions)
+_GROUPS: OrderedDict = OrderedDict()
 
 
 @dataclass(frozen=True)
@@ -66,14 +66,11 @@ def split_plant(cfg: Config, plant: StateSpace, speed_rpm: float, bearing_map: n
     n_states) reads the rotor's displacement at the four bearings (m)."""
     m = symmetric_split(plant, cfg, speed_rpm, bearing_map)
     key = (tuple(plant.states), plant.delay)
-    if key not in _GROUPS:                    # the layout's groups and positions, once
-        if len(_GROUPS) > 64:
-            _GROUPS.clear()
-        _GROUPS[key] = ({x: GROUPS.index(g) for x, _, g in analysis.plant_state_pairs(plant)},
-                        {n: i for i, n in enumerate(plant.states)})
-    grp, pos = _GROUPS[key]
+    grp, pos = lru_memo(_GROUPS, key, lambda: (        # the layout's groups and positions
+        {x: GROUPS.index(g) for x, _, g in analysis.plant_state_pairs(plant)},
+        {n: i for i, n in enumerate(plant.states)}), 64)
     where = {src: k for k, src in enumerate(m.tilt_sources)}
-    tilt = tuple(where[pos[n]] for n in _TILT_NAMES)
+    tilt = tuple(where[pos[n]] for n in analysis.TILT_STATES)
     At, Bt, Ct, _ = m.trans
     Ar, Br, Cr, _ = m.tilt
     trans = LoopPart(At, Bt, Ct, m.trans_outputs, np.array([grp[i] for i in m.trans_sources]),

@@ -445,14 +445,10 @@ def _split_layout(states: tuple[str, ...], n_rotor: int):
     sources)`` of :func:`_split_transform`, kept per state layout (read-only)."""
     key = (states, n_rotor)
     if key not in _LAYOUTS:
-        T, blocks, _, sources = _split_transform(states, n_rotor)
+        T, _, sizes, sources = _split_transform(states, n_rotor)
         Ti = np.linalg.inv(T)
-        sl = []
-        for b in blocks:
-            lo = int(b[0]) if len(b) else 0
-            if len(b) and not np.array_equal(b, np.arange(lo, lo + len(b))):
-                raise RuntimeError("split blocks must be contiguous")
-            sl.append(slice(lo, lo + len(b)))
+        edges = np.cumsum([0] + sizes)                    # the blocks are consecutive rows
+        sl = [slice(int(edges[k]), int(edges[k + 1])) for k in range(4)]
         zero = np.ones((len(states),) * 2, bool)          # the blocks that must be zero
         for i, bi in enumerate(sl):
             for j, bj in enumerate(sl):

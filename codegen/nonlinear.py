@@ -78,6 +78,7 @@ from __future__ import annotations
 
 import functools
 import math
+from collections import OrderedDict
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -85,7 +86,7 @@ from scipy.interpolate import RegularGridInterpolator
 from scipy.optimize import brentq
 
 from .config import Config
-from .envloop import SplitLoops, bearing_map
+from .envloop import SplitLoops, bearing_map, lru_memo
 from .lti import StateSpace
 from .model import continuous_plant, rotor_model, sampled_plant
 
@@ -329,19 +330,16 @@ class _Balance:
         self._rot = rotor_model(self.cfg, self.speed)
         self._coils = [k for k, n in enumerate(self._cont.states) if n.startswith("i_coil_")]
         self._cb = bearing_map(self.cfg, self.speed, self._cont.n_states)
-        self._split: dict[tuple, SplitLoops] = {}
+        self._split: OrderedDict = OrderedDict()      # per gains: SplitLoops
         self._cbd = None                                # the sampled plant's bearing map
 
     def _loops(self, g: _Gains) -> SplitLoops:
         """The split loops with the gains ``g`` (plants cached per amplifier and contact gain:
         the current limit's gain is the controller's)."""
         key = (g.amp_gain, g.amp_corner, g.contact)
-        if key not in self._split:
-            P = self._plant(g)
-            self._split[key] = self.loops.variant(lambda v: P)    # split once, on first use
-            if len(self._split) > 64:
-                self._split.pop(next(iter(self._split)))
-        return self._split[key].with_gain(g.current)
+        loops = lru_memo(self._split, key, lambda: self.loops.variant(
+            lambda v, P=self._plant(g): P), 64)                 # split once, on first use
+        return loops.with_gain(g.current)
 
     def _plant(self, g: _Gains):
         sat, cont = self.sat, self._cont
