@@ -802,14 +802,14 @@ def _flag_zeta(eng: _SweepEngine, speed_rpm: float, fc1_hz: float) -> float:
     return float(_zeta(lm.s[[lm.flag_index()]])[0])
 
 
-def stable_run(z: np.ndarray) -> tuple[int, int]:
-    """First and last index of the run of positive values of ``z`` that holds its maximum
-    (the stable stretch of a damping scan around its best point). ``z`` must have a positive
-    value."""
+def stable_run(z: np.ndarray, thr: float = 0.0) -> tuple[int, int]:
+    """First and last index of the run of values of ``z`` above ``thr`` that holds its maximum
+    (with ``thr`` 0: the stable stretch of a damping scan around its best point). The maximum
+    must be above ``thr``."""
     a = b = int(np.argmax(z))
-    while a > 0 and z[a - 1] > 0:
+    while a > 0 and z[a - 1] > thr:
         a -= 1
-    while b < len(z) - 1 and z[b + 1] > 0:
+    while b < len(z) - 1 and z[b + 1] > thr:
         b += 1
     return a, b
 

@@ -56,7 +56,8 @@ from codegen.progress import Progress
 from codegen.threads import single_thread_blas
 
 from .candidates import fmt_params_sigma
-from .summary_fit import Fit, Fitter, Identifiability, Param, family, identifiability
+from .summary_fit import (Fit, Fitter, Identifiability, Param, family, identifiability,
+                          keyed_param)
 from .summary_model import (NAN_PENALTY, ModelPoint, SummaryModel, read_summary, summary_design,
                             z_scores)
 
@@ -628,13 +629,9 @@ def _q_k_tie(fitter: Fitter, model: ModelPoint) -> float:
     n = model.cfg.notch
     q, k = n.q_factor, n.feedback_k
 
-    def prm(name, key, lo, hi, log):
-        return Param(name, key, "board", "", lo, hi, log, "",
-                     lambda mp, key=key: getattr(mp.cfg.notch, key),
-                     lambda mp, v, key=key: mp.with_cfg(mp.cfg.replace(notch={key: v})))
-
-    pq = prm("notch_passive_q", "q_factor", 0.9 * q, 1.1 * q, True)
-    pk = prm("notch_feedback_k", "feedback_k", max(0.0, k - 0.01), min(0.98, k + 0.01), False)
+    pq = keyed_param("notch_passive_q", "notch", "q_factor", "", 0.9 * q, 1.1 * q, True, "")
+    pk = keyed_param("notch_feedback_k", "notch", "feedback_k", "", max(0.0, k - 0.01),
+                     min(0.98, k + 0.01), False, "")
     J = fitter.jacobian([pq, pk], np.array([pq.to_u(q), pk.to_u(k)]), h=1e-2, base=model)
     nrm = np.linalg.norm(J, axis=0)
     if min(nrm) == 0:

@@ -98,7 +98,7 @@ from codegen.progress import Progress
 from .candidates import candidates
 from .summary_model import ModelPoint, SummaryModel, z_scores
 
-__all__ = ["Param", "family", "Fitter", "Fit", "Identifiability", "identifiability",
+__all__ = ["Param", "keyed_param", "family", "Fitter", "Fit", "Identifiability", "identifiability",
            "DETERMINED_SINGULAR", "DETERMINED_SIGMA", "TIE_COSINE", "q_and_k"]
 
 DETERMINED_SINGULAR = 1.0     # a direction moving the numbers by less than 1 sigma is free
@@ -165,7 +165,7 @@ def _sat(mp: ModelPoint, **kw) -> ModelPoint:
     return replace(mp, saturations=replace(mp.saturations, **kw))
 
 
-def _keyed(label: str, section: str, key: str, unit: str, lo: float, hi: float, log: bool,
+def keyed_param(label: str, section: str, key: str, unit: str, lo: float, hi: float, log: bool,
            why: str) -> Param:
     """A board parameter that is one config key, ``section.key``, as it is."""
     return Param(label, key, "board", unit, lo, hi, log, why,
@@ -180,14 +180,14 @@ def _board(cfg: Config) -> list[Param]:
               "bootstrap (k < 0.95) raises the pole quality to about 10",
               lambda mp: mp.cfg.notch.q_factor / (1.0 - mp.cfg.notch.feedback_k),
               lambda mp, v: _cfg(mp, notch=dict(zip(("q_factor", "feedback_k"), q_and_k(v))))),
-        _keyed("notch_omega2", "notch", "omega2_ratio", "", 1.0, 1.2, False,
+        keyed_param("notch_omega2", "notch", "omega2_ratio", "", 1.0, 1.2, False,
                "eq. 7's omega2 'a bit larger than omega1': the notch's DC gain no lower than "
                "-3.2 dB"),
         Param("sample_rate", "fs_hz", "board", "Hz", 3200.0, 20000.0, True,
               "DSPs of the paper's time ran AMB loops at a few kHz to 20 kHz; below 3.2 kHz the "
               "notch table is not realizable",
               lambda mp: mp.cfg.controller.fs_hz, _set_fs),
-        _keyed("delay", "effects", "delay_s", "s", 0.0, 250e-6, False,
+        keyed_param("delay", "effects", "delay_s", "s", 0.0, 250e-6, False,
                "ADC conversion, anti-alias and sensor filters, a PWM amplifier: tens to a "
                "couple of hundred microseconds beyond the compute sample"),
         Param("derivative_filter", "derivative_filter_hz", "board", "Hz", 1000.0, 10000.0, True,
@@ -196,7 +196,7 @@ def _board(cfg: Config) -> list[Param]:
               lambda mp: mp.cfg.controller.derivative_filter_hz,
               lambda mp, v: _cfg(mp, controller={
                   "derivative_filter_hz": min(v, 0.45 * mp.cfg.controller.fs_hz)})),
-        _keyed("amplifier_bandwidth", "bearing", "amplifier_bandwidth_hz", "Hz", 1000.0, 10000.0,
+        keyed_param("amplifier_bandwidth", "bearing", "amplifier_bandwidth_hz", "Hz", 1000.0, 10000.0,
                True, "PWM current amplifiers on AMB coils reach 1 to 5 kHz; a 4 kHz system "
                "bandwidth needs about 1 kHz at least"),
         Param("force_limit", "force_limit_N", "level", "N", 100.0, 2000.0, True,

@@ -166,20 +166,10 @@ class Fc1Scan:
         return self.optimum_edges
 
 
-def _run(z: np.ndarray, thr: float) -> tuple[int, int]:
-    """First and last index of the run of ``z > thr`` holding the maximum."""
-    a = b = int(np.argmax(z))
-    while a > 0 and z[a - 1] > thr:
-        a -= 1
-    while b < len(z) - 1 and z[b + 1] > thr:
-        b += 1
-    return a, b
-
-
 def _refine(g: Callable[[float], float], f: np.ndarray, z: np.ndarray, thr: float
             ) -> tuple[float, float]:
     """Edges of the run of ``g > thr`` around the best scan point, bisected."""
-    a, b = _run(z, thr)
+    a, b = stable_run(z, thr)
     h = lambda x: g(x) - thr  # noqa: E731
     lo = f[a] if a == 0 else brentq(h, f[a - 1], f[a], xtol=EDGE_TOL_HZ)
     hi = f[b] if b == len(z) - 1 else brentq(h, f[b], f[b + 1], xtol=EDGE_TOL_HZ)
@@ -237,7 +227,7 @@ def _scan(cfg: Config, g: Callable[[float], float], share: float | None, stride:
 
 
 def fc1_scan(cfg: Config, speed_rpm: float, sampled: bool, optimum: bool = True,
-             stride: int = 1) -> Fc1Scan:
+             stride: int = 1, loops: SplitLoops | None = None) -> Fc1Scan:
     """The flag-branch damping over notch centres at one speed, and the bands on it.
 
     Starts on the board's table (``notch.table_fc1_hz()``, its step) and walks outwards in the
@@ -249,9 +239,10 @@ def fc1_scan(cfg: Config, speed_rpm: float, sampled: bool, optimum: bool = True,
     the scan's points. The band is so found at the cost of its own width, for any rotor and table,
     on the centres the board can realize. Sampled loops use the split loops' fc1 scan
     (:meth:`codegen.envloop.SplitLoops.flag_scan`), the continuous one
-    :func:`codegen.analysis.flag_branch`."""
+    :func:`codegen.analysis.flag_branch`; ``loops``: the split loops of ``cfg`` to use (built
+    if None)."""
     if sampled:
-        g = SplitLoops(cfg).flag_scan(speed_rpm)
+        g = (SplitLoops(cfg) if loops is None else loops).flag_scan(speed_rpm)
     else:
         eng = analysis._SweepEngine(cfg, False)
         g = lambda f: analysis.flag_branch(cfg, speed_rpm, f, False, eng).damping_ratio  # noqa
@@ -307,14 +298,8 @@ class SummaryModel:
             return loops[grades]
 
         def new_scan(grades: int, speed: float, optimum: bool) -> Fc1Scan:
-            c = at(grades)
-            if self.sampled:
-                g = split(grades).flag_scan(speed)
-            else:
-                eng = analysis._SweepEngine(c, False)
-                g = lambda f: analysis.flag_branch(c, speed, f, False,  # noqa: E731
-                                                   eng).damping_ratio
-            return _scan(c, g, OPTIMUM_SHARE if optimum else None, SCAN_STRIDE)
+            return fc1_scan(at(grades), speed, self.sampled, optimum, SCAN_STRIDE,
+                            split(grades))
 
         def band(grades: int, speed: float, optimum: bool) -> Fc1Scan:
             key = (grades, speed)
