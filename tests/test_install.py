@@ -21,7 +21,9 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-pytestmark = pytest.mark.slow
+# one worker builds the wheel for both tests (under xdist two module fixtures on two workers
+# built it at once in the same source tree: setuptools' build/bdist.* collided)
+pytestmark = [pytest.mark.slow, pytest.mark.xdist_group("install")]
 
 
 def _run(cmd, cwd, env=None, timeout=600):
